@@ -1,0 +1,89 @@
+"""The ``simcrowd`` command line: every command has --help, bad input exits 2 with one line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from simcrowd.errors import SimCrowdError
+
+
+def _threads(n: int) -> None:
+    import torch
+
+    torch.set_num_threads(n)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from simcrowd.predictors.training import TrainConfig, train
+
+    _threads(args.threads)
+    cfg = TrainConfig(
+        fold=args.fold, epochs=args.epochs, seed=args.seed, max_minutes=args.max_minutes,
+        flip=not args.no_flip,
+    )
+    out = Path(args.out or f"social_pec_{args.fold}.safetensors")
+    summary = train(cfg, args.data, out, progress=not args.quiet)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from simcrowd.evaluation import evaluate, format_table
+
+    _threads(args.threads)
+    result = evaluate(
+        args.data, folds=args.fold, predictors=args.predictor, n_samples=args.samples,
+        seed=args.seed, weights=args.weights, progress=not args.quiet,
+    )
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simcrowd", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    pred = sub.add_parser("predict", help="train and evaluate trajectory predictors on ETH/UCY")
+    psub = pred.add_subparsers(dest="predict_command", required=True)
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--data", help="ETH/UCY folder (default: $SIMCROWD_DATA)")
+    common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    common.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    common.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    t = psub.add_parser("train", parents=[common], help="train Social-PEC on one leave-one-out fold")
+    t.add_argument("--fold", required=True, help="eth, hotel, univ, zara1, zara2, or all (every scene)")
+    t.add_argument("--epochs", type=int, default=150, help="epochs (default 150, the paper's)")
+    t.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that crosses this")
+    t.add_argument("--no-flip", action="store_true", help="no mirror augmentation (the paper's recipe)")
+    t.add_argument("--out", help="checkpoint path (default social_pec_FOLD.safetensors)")
+    t.set_defaults(func=cmd_train)
+
+    e = psub.add_parser("evaluate", parents=[common], help="best-of-K ADE/FDE and NLL on test folds")
+    e.add_argument("--fold", action="append", help="eth, hotel, univ, zara1, zara2 or all (repeatable; default all)")
+    e.add_argument("--predictor", action="append", help="social-pec, cv, cv-heading, cv-speed (repeatable; default social-pec)")
+    e.add_argument("--samples", type=int, default=20, help="samples per pedestrian for best-of-K (default 20)")
+    e.add_argument("--weights", help="Social-PEC checkpoint to use for every fold (default: the shipped one per fold)")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    e.set_defaults(func=cmd_evaluate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SimCrowdError as e:
+        print(f"simcrowd: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("simcrowd: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""ETH/UCY scene files and the Social-GAN / Social-STGCNN leave-one-out windows.
+
+Each file is read whole and validated (errors name the file and line). Time is indexed by the sorted
+unique frames of a file; a window is ``seq_len`` consecutive indices, sliding by one, keeping only the
+pedestrians present in all of its frames, and only windows with at least ``min_peds`` of them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simcrowd.errors import ConfigError, DataError, UnknownNameError
+
+DT_S = 0.4  # time between two frames of the data (10 video frames at 25 fps)
+OBS_LEN = 8
+PRED_LEN = 12
+
+# Fold name -> the scene files that are its test set.
+FOLD_SCENES: dict[str, tuple[str, ...]] = {
+    "eth": ("biwi_eth",),
+    "hotel": ("biwi_hotel",),
+    "univ": ("students001", "students003"),
+    "zara1": ("crowds_zara01",),
+    "zara2": ("crowds_zara02",),
+}
+FOLDS = tuple(FOLD_SCENES)
+# Scenes used for training only, in every fold.
+EXTRA_SCENES = ("crowds_zara03", "uni_examples")
+ALL_SCENES = tuple(s for f in FOLDS for s in FOLD_SCENES[f]) + EXTRA_SCENES
+SPLITS = ("train", "val", "test")
+
+
+def resolve_data_dir(path: str | os.PathLike[str] | None = None) -> Path:
+    """The ETH/UCY folder: ``path`` if given, else ``$SIMCROWD_DATA``."""
+    if path is None:
+        path = os.environ.get("SIMCROWD_DATA")
+        if not path:
+            raise ConfigError("no data folder: pass --data DIR or set SIMCROWD_DATA")
+    p = Path(path)
+    if not p.is_dir():
+        raise DataError(f"{p}: data folder not found (expected all_data/, train/, val/ inside)")
+    return p
+
+
+def check_fold(fold: str) -> str:
+    if fold not in FOLD_SCENES:
+        raise UnknownNameError("fold", fold, FOLDS)
+    return fold
+
+
+def read_scene_file(path: str | os.PathLike[str]) -> np.ndarray:
+    """Rows ``(frame, ped_id, x_m, y_m)`` of one file, shape (R, 4) float64, validated."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: scene file not found")
+    rows: list[list[float]] = []
+    seen: dict[tuple[float, float], int] = {}
+    with path.open() as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            fields = line.split()
+            if len(fields) != 4:
+                raise DataError(
+                    f"{path}:{lineno}: expected 4 columns (frame, ped_id, x, y), found {len(fields)}"
+                )
+            try:
+                vals = [float(v) for v in fields]
+            except ValueError:
+                raise DataError(f"{path}:{lineno}: non-numeric value in {line.strip()!r}") from None
+            if not all(math.isfinite(v) for v in vals):
+                raise DataError(f"{path}:{lineno}: NaN or infinite value in {line.strip()!r}")
+            key = (vals[0], vals[1])
+            if key in seen:
+                raise DataError(
+                    f"{path}:{lineno}: duplicate row for frame {vals[0]:g}, pedestrian {vals[1]:g} "
+                    f"(first at line {seen[key]})"
+                )
+            seen[key] = lineno
+            rows.append(vals)
+    if not rows:
+        raise DataError(f"{path}: empty file (expected rows of frame, ped_id, x, y)")
+    return np.asarray(rows, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One file as a dense grid: ``pos (F, P, 2)`` metres, ``present (F, P)``, over sorted frames."""
+
+    name: str
+    frames: np.ndarray  # (F,) frame numbers
+    ped_ids: np.ndarray  # (P,)
+    pos: np.ndarray  # (F, P, 2), NaN where absent
+    present: np.ndarray  # (F, P) bool
+
+
+def scene_from_rows(name: str, rows: np.ndarray) -> Scene:
+    frames, f_idx = np.unique(rows[:, 0], return_inverse=True)
+    ped_ids, p_idx = np.unique(rows[:, 1], return_inverse=True)
+    pos = np.full((len(frames), len(ped_ids), 2), np.nan)
+    present = np.zeros((len(frames), len(ped_ids)), dtype=bool)
+    pos[f_idx, p_idx] = rows[:, 2:4]
+    present[f_idx, p_idx] = True
+    return Scene(name, frames, ped_ids, pos, present)
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    path = Path(path)
+    return scene_from_rows(path.stem, read_scene_file(path))
+
+
+@dataclass(frozen=True)
+class Windows:
+    """Pedestrian windows of one split, flattened: window ``w`` holds ``traj[offsets[w]:offsets[w+1]]``.
+
+    ``traj (S, T, 2)`` float32 metres, S pedestrian-windows over all windows.
+    """
+
+    traj: np.ndarray
+    offsets: np.ndarray  # (W + 1,)
+    scene: tuple[str, ...]  # (W,) scene name of each window
+    start_frame: np.ndarray  # (W,) first frame number of each window
+
+    @property
+    def n_windows(self) -> int:
+        return len(self.offsets) - 1
+
+    @property
+    def n_peds(self) -> int:
+        return int(self.offsets[-1])
+
+    def window(self, w: int) -> np.ndarray:
+        """Trajectories ``(M, T, 2)`` of window ``w``."""
+        return self.traj[self.offsets[w] : self.offsets[w + 1]]
+
+    def window_index(self) -> np.ndarray:
+        """Window of each pedestrian-window, shape (S,)."""
+        return np.repeat(np.arange(self.n_windows), np.diff(self.offsets))
+
+
+def scene_windows(scene: Scene, *, seq_len: int) -> list[np.ndarray]:
+    """Windows of one scene as ``(M, seq_len, 2)`` arrays, in time order, with their start index."""
+    n_frames = len(scene.frames)
+    if n_frames < seq_len:
+        return []
+    csum = np.concatenate([np.zeros((1, scene.present.shape[1]), int), np.cumsum(scene.present, 0)])
+    full = (csum[seq_len:] - csum[:-seq_len]) == seq_len  # (F - seq_len + 1, P)
+    return [scene.pos[s : s + seq_len, full[s]].transpose(1, 0, 2) for s in range(len(full))]
+
+
+def windows_from_scenes(scenes: list[Scene], *, seq_len: int, min_peds: int) -> Windows:
+    trajs: list[np.ndarray] = []
+    names: list[str] = []
+    starts: list[float] = []
+    for sc in scenes:
+        for s, win in enumerate(scene_windows(sc, seq_len=seq_len)):
+            if len(win) >= min_peds:
+                trajs.append(win)
+                names.append(sc.name)
+                starts.append(sc.frames[s])
+    counts = np.array([len(t) for t in trajs], dtype=np.int64)
+    traj = np.concatenate(trajs).astype(np.float32) if trajs else np.zeros((0, seq_len, 2), np.float32)
+    return Windows(traj, np.concatenate([[0], np.cumsum(counts)]), tuple(names), np.asarray(starts))
+
+
+def split_files(data_dir: Path, fold: str, split: str) -> list[Path]:
+    """The files of ``split`` for leave-one-out ``fold`` (``fold='all'``: every scene)."""
+    if split not in SPLITS:
+        raise UnknownNameError("split", split, SPLITS)
+    if fold == "all":
+        held_out: tuple[str, ...] = ()
+        if split == "test":
+            raise ConfigError("fold 'all' trains on every scene and has no test split")
+    else:
+        held_out = FOLD_SCENES[check_fold(fold)]
+    if split == "test":
+        return [data_dir / "all_data" / f"{s}.txt" for s in held_out]
+    return [data_dir / split / f"{s}_{split}.txt" for s in ALL_SCENES if s not in held_out]
+
+
+def load_split(
+    data_dir: str | os.PathLike[str] | None,
+    fold: str,
+    split: str,
+    *,
+    seq_len: int = OBS_LEN + PRED_LEN,
+    min_peds: int = 2,
+) -> Windows:
+    """Windows of one fold's split, e.g. ``load_split(dir, 'eth', 'test')``."""
+    root = resolve_data_dir(data_dir)
+    return windows_from_scenes(
+        [load_scene(p) for p in split_files(root, fold, split)], seq_len=seq_len, min_peds=min_peds
+    )

@@ -1,0 +1,92 @@
+"""Predictors by name, and the Social-PEC predictor over its shipped weights."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from simcrowd.errors import ConfigError, DataError, UnknownNameError
+from simcrowd.interfaces import Predictor
+from simcrowd.predictors.baselines import ConstantVelocity
+from simcrowd.predictors.checkpoint import read_checkpoint
+from simcrowd.predictors.social_pec import SocialPECNet, rollout
+from simcrowd.types import Forecast, History
+
+WEIGHT_NAMES = ("eth", "hotel", "univ", "zara1", "zara2", "all")
+
+
+def shipped_weights(fold: str) -> Path:
+    """Path of the shipped Social-PEC weights trained for leave-one-out ``fold`` ('all': every scene)."""
+    if fold not in WEIGHT_NAMES:
+        raise UnknownNameError("weights", fold, WEIGHT_NAMES)
+    path = Path(str(resources.files("simcrowd") / "weights" / f"social_pec_{fold}.safetensors"))
+    if not path.is_file():
+        raise DataError(f"{path}: shipped weights for {fold!r} are missing from this install")
+    return path
+
+
+@dataclass
+class SocialPEC:
+    """Social-PEC as a :class:`Predictor`: autoregressive rollout of the whole scene.
+
+    With ``n_samples = 0`` the forecast is the mean rollout, its covariance the running sum of each
+    step's predicted covariance (one-step errors taken as independent). With K samples it is the
+    moment-matched Gaussian of K sampled rollouts, which keep the samples.
+    """
+
+    net: SocialPECNet
+    name: str = "social-pec"
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, weights: str | os.PathLike[str] | None = None, *, fold: str = "all") -> SocialPEC:
+        """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None."""
+        net, info = read_checkpoint(weights if weights is not None else shipped_weights(fold))
+        return cls(net, info=info)
+
+    def forecast(
+        self,
+        history: History,
+        *,
+        horizon: int,
+        n_samples: int,
+        rng: np.random.Generator,
+        groups: np.ndarray | None = None,
+    ) -> Forecast:
+        if history.n_peds == 0:
+            return Forecast(np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2, 2)), None, history.dt_s)
+        if history.positions.shape[1] < self.net.config.obs_len:
+            raise ConfigError(
+                f"{self.name}: needs {self.net.config.obs_len} observed steps, found {history.positions.shape[1]}"
+            )
+        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        hist = torch.from_numpy(history.filled()).float()
+        paths, step_cov = rollout(
+            self.net, hist, horizon=horizon, n_samples=n_samples, groups=groups, generator=gen
+        )
+        if n_samples:
+            return Forecast.from_samples(paths.permute(1, 0, 2, 3).double().numpy(), history.dt_s)
+        cov = step_cov[0].cumsum(1).double().numpy()
+        return Forecast(paths[0].double().numpy(), cov, None, history.dt_s)
+
+
+PREDICTORS: dict[str, Callable[..., Predictor]] = {
+    "social-pec": SocialPEC.load,
+    "cv": lambda: ConstantVelocity(),
+    "cv-heading": lambda: ConstantVelocity(name="cv-heading", heading_std_deg=25.0),
+    "cv-speed": lambda: ConstantVelocity(name="cv-speed", heading_std_deg=25.0, speed_std=0.3),
+}
+
+
+def make_predictor(name: str, **kwargs: Any) -> Predictor:
+    """A registered predictor by name, e.g. ``make_predictor('social-pec', fold='eth')``."""
+    if name not in PREDICTORS:
+        raise UnknownNameError("predictor", name, PREDICTORS)
+    return PREDICTORS[name](**kwargs)

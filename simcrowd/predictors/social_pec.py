@@ -1,0 +1,301 @@
+"""Social-PEC (Zhao & Oh, RA-L 2021): a temporal CNN over the Pattern Extraction Convolution.
+
+Choices where the paper is open, each fixed here:
+
+- PEC scale: ``psi[t, j] = -exp(s_j) * log(sum_k ||phi[t+k] - P[j, k]||_eps) + b_j``. The negative
+  scale makes "closer to pattern j" mean "larger"; distances are smoothed at ``eps`` (1 mm),
+  ``||v||_eps = sqrt(||v||^2 + eps^2)``, so the log stays finite where a track lies on a pattern.
+- Pooling is ceil-mode max pooling (kernel 2, stride 2), which gives the paper's ``(160, 3)``
+  context output for 8 observed steps.
+- Context pooling is the element-wise max over the encoded neighbours (paper eq. 8). With no
+  neighbour the pooled vector is all -1: the lower bound of tanh and so the identity of the max, so a
+  lone pedestrian and one whose neighbours all encode to -1 look the same.
+- Frames: each target is encoded in its own egocentric frame, origin at its last observed
+  position, +x along its last displacement longer than ``still_m``; if it stood still for the whole
+  history, the world frame's axes. Neighbours are expressed in the target's frame.
+- Output: ``(mu_x, mu_y, a, b, c)`` of the next position in that frame, ``sigma = exp(a), exp(b)``
+  standard deviations and ``rho = tanh(c)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from simcrowd.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SocialPECConfig:
+    """Model sizes; the defaults are the paper's."""
+
+    obs_len: int = 8
+    kernel: int = 2
+    target_patterns: int = 50
+    target_channels: int = 80
+    context_patterns: int = 100
+    context_channels: int = 160
+    hidden: tuple[int, ...] = (300, 120, 80)
+    # None: every other pedestrian is context (paper); a number: only those this close (metres)
+    # at the last observed step.
+    context_radius_m: float | None = None
+    eps_m: float = 1e-3
+    still_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in ("obs_len", "kernel", "target_patterns", "target_channels",
+                  "context_patterns", "context_channels"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or v < 1:
+                raise ConfigError(f"SocialPECConfig.{f}: expected a positive integer, found {v!r}")
+        if self.encoded_len < 1:
+            raise ConfigError(
+                f"SocialPECConfig: obs_len {self.obs_len} is too short for kernel {self.kernel}"
+            )
+        if self.context_radius_m is not None and not self.context_radius_m > 0:
+            raise ConfigError(
+                f"SocialPECConfig.context_radius_m: expected > 0 or None, found {self.context_radius_m}"
+            )
+
+    @property
+    def encoded_len(self) -> int:
+        """Time length after PEC, pooling and convolution (3 for the paper's sizes)."""
+        t = self.obs_len - self.kernel + 1
+        t = -(-t // 2)  # ceil-mode pooling
+        return t - self.kernel + 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, where: str = "config") -> SocialPECConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"{where}: unknown model key(s) {sorted(unknown)} (valid: {sorted(names)})")
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
+
+
+class PEC(nn.Module):
+    """Pattern Extraction Convolution: ``(B, T, 2) -> (B, T - L + 1, N)``.
+
+    Distances come from one matrix product, ``|x|^2 - 2 x.p + |p|^2``, and are smoothed as
+    ``sqrt(d^2 + eps^2)``: the operator stays differentiable where a track lies on a pattern and no
+    per-pattern broadcast tensor is built (about 5x faster on CPU than the broadcast form).
+    """
+
+    def __init__(self, n_patterns: int, length: int, eps_m: float) -> None:
+        super().__init__()
+        self.patterns = nn.Parameter(torch.randn(n_patterns, length, 2))
+        self.log_scale = nn.Parameter(torch.zeros(n_patterns))
+        self.bias = nn.Parameter(torch.zeros(n_patterns))
+        self.eps_m = eps_m
+
+    def distances(self, phi: Tensor) -> Tensor:
+        """``||phi[b, t] - P[n, k]||`` smoothed, shape (B, T, N, L)."""
+        n, length, _ = self.patterns.shape
+        p = self.patterns.reshape(n * length, 2)
+        eps2 = self.eps_m**2
+        # Rows of w: -2 p, 1, |p|^2 + eps^2, so that a @ w = |x - p|^2 + eps^2.
+        w = torch.cat([-2 * p.T, p.new_ones(1, n * length), p.square().sum(1)[None] + eps2])
+        a = torch.cat([phi, phi.square().sum(-1, keepdim=True), torch.ones_like(phi[..., :1])], -1)
+        # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
+        return (a @ w).clamp_min_(eps2).sqrt_().view(*phi.shape[:2], n, length)
+
+    def forward(self, phi: Tensor) -> Tensor:
+        d = self.distances(phi)
+        length = d.shape[-1]
+        t_out = phi.shape[1] - length + 1
+        total = sum(d[:, k : k + t_out, :, k] for k in range(length))
+        return -self.log_scale.exp() * torch.log(total) + self.bias
+
+
+class Encoder(nn.Module):
+    """PEC -> tanh -> max pool -> conv1d -> tanh, flattened: ``(B, T, 2) -> (B, T_enc * C)``.
+
+    The convolution is a matrix product over the stacked ``kernel`` neighbouring steps (the same
+    function as ``nn.Conv1d``, in the (B, T, N) layout the PEC produces, with no transposes).
+    """
+
+    def __init__(self, n_patterns: int, channels: int, kernel: int, eps_m: float) -> None:
+        super().__init__()
+        self.pec = PEC(n_patterns, kernel, eps_m)
+        self.conv = nn.Linear(kernel * n_patterns, channels)
+        self.kernel = kernel
+
+    def forward(self, phi: Tensor) -> Tensor:
+        x = torch.tanh(self.pec(phi))  # (B, T', N)
+        if x.shape[1] % 2:  # ceil-mode pooling: the last step is pooled with itself
+            x = torch.cat([x, x[:, -1:]], 1)
+        x = x.view(x.shape[0], -1, 2, x.shape[2]).amax(2)  # (B, T'', N)
+        t_enc = x.shape[1] - self.kernel + 1
+        x = torch.cat([x[:, k : k + t_enc] for k in range(self.kernel)], -1)
+        return torch.tanh(self.conv(x)).flatten(1)
+
+
+class SocialPECNet(nn.Module):
+    """One-step Social-PEC: target and its neighbours (in the target's frame) -> 5 Gaussian params."""
+
+    def __init__(self, config: SocialPECConfig | None = None) -> None:
+        super().__init__()
+        c = self.config = config or SocialPECConfig()
+        self.target_enc = Encoder(c.target_patterns, c.target_channels, c.kernel, c.eps_m)
+        self.context_enc = Encoder(c.context_patterns, c.context_channels, c.kernel, c.eps_m)
+        self.context_dim = c.context_channels * c.encoded_len
+        layers: list[nn.Module] = []
+        width = c.target_channels * c.encoded_len + self.context_dim
+        for h in c.hidden:
+            layers += [nn.Linear(width, h), nn.LeakyReLU()]
+            width = h
+        layers.append(nn.Linear(width, 5))
+        self.head = nn.Sequential(*layers)
+
+    def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
+        """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
+        h_target = self.target_enc(target)
+        pooled = target.new_full((target.shape[0], self.context_dim), -1.0)
+        if context.shape[0]:
+            h_ctx = self.context_enc(context)
+            pooled = pooled.scatter_reduce(
+                0, owner[:, None].expand(-1, self.context_dim), h_ctx, "amax", include_self=True
+            )
+        return self.head(torch.cat([h_target, pooled], dim=1))
+
+
+# --- Gaussian head --------------------------------------------------------------------------------
+
+LOG_SIGMA_RANGE = (-6.0, 3.0)  # 2.5 mm .. 20 m: keeps an untrained or diverging head finite
+
+
+def split_params(out: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``(B, 5)`` -> ``mu (B, 2)``, ``sigma_x (B,)``, ``sigma_y (B,)``, ``rho (B,)``."""
+    log_s = out[:, 2:4].clamp(*LOG_SIGMA_RANGE)
+    rho = torch.tanh(out[:, 4]) * 0.999
+    return out[:, :2], log_s[:, 0].exp(), log_s[:, 1].exp(), rho
+
+
+def gaussian_nll(out: Tensor, y: Tensor) -> Tensor:
+    """Bivariate Gaussian negative log-likelihood of ``y (B, 2)``, nats, shape (B,)."""
+    mu, sx, sy, rho = split_params(out)
+    dx, dy = (y[:, 0] - mu[:, 0]) / sx, (y[:, 1] - mu[:, 1]) / sy
+    one_m = 1 - rho.square()
+    z = (dx.square() + dy.square() - 2 * rho * dx * dy) / one_m
+    return 0.5 * z + torch.log(2 * torch.pi * sx * sy * one_m.sqrt())
+
+
+def params_cov(out: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Mean ``(B, 2)``, covariance ``(B, 2, 2)`` and its lower Cholesky factor ``(B, 2, 2)``."""
+    mu, sx, sy, rho = split_params(out)
+    chol = torch.zeros(out.shape[0], 2, 2, dtype=out.dtype)
+    chol[:, 0, 0] = sx
+    chol[:, 1, 0] = rho * sy
+    chol[:, 1, 1] = sy * (1 - rho.square()).sqrt()
+    return mu, chol @ chol.transpose(1, 2), chol
+
+
+# --- Egocentric frames ----------------------------------------------------------------------------
+
+
+def ego_frames(hist: Tensor, still_m: float) -> tuple[Tensor, Tensor]:
+    """Origin ``(..., 2)`` and rotation ``(..., 2, 2)`` (world -> ego) of tracks ``(..., T, 2)``.
+
+    ``ego = rot @ (x - origin)``; +x is the last displacement longer than ``still_m``.
+    """
+    disp = hist[..., 1:, :] - hist[..., :-1, :]
+    moving = disp.norm(dim=-1) > still_m  # (..., T-1)
+    steps = torch.arange(disp.shape[-2], device=hist.device)
+    last = torch.where(moving, steps, -1).amax(dim=-1)  # (...,) index of last moving step, -1 none
+    heading = disp.gather(-2, last.clamp_min(0)[..., None, None].expand(*last.shape, 1, 2))[..., 0, :]
+    heading = torch.where((last >= 0)[..., None], heading, torch.tensor([1.0, 0.0], dtype=hist.dtype))
+    c, s = (heading / heading.norm(dim=-1, keepdim=True)).unbind(-1)
+    rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)
+    return hist[..., -1, :], rot
+
+
+def to_frame(x: Tensor, origin: Tensor, rot: Tensor) -> Tensor:
+    """Points ``(B, T, 2)`` into frames ``origin (B, 2)``, ``rot (B, 2, 2)``."""
+    return (x - origin[:, None]) @ rot.transpose(1, 2)
+
+
+# --- Scene rollout (the paper's Algorithm 1) ------------------------------------------------------
+
+
+def scene_pairs(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every ordered pair ``(i, j)``, ``i != j``, of pedestrians in the same group.
+
+    ``groups (M,)`` sorted group labels (windows of a batch, or all zeros for one scene).
+    """
+    if len(groups) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+    sizes = np.diff(np.r_[starts, len(groups)])
+    owner, neigh = [], []
+    for s, m in zip(starts, sizes):  # one iteration per group, not per pedestrian
+        i, j = np.nonzero(~np.eye(m, dtype=bool))
+        owner.append(i + s)
+        neigh.append(j + s)
+    return np.concatenate(owner), np.concatenate(neigh)
+
+
+@torch.no_grad()
+def rollout(
+    net: SocialPECNet,
+    hist: Tensor,
+    *,
+    horizon: int,
+    n_samples: int,
+    groups: np.ndarray | None = None,
+    noise: Tensor | None = None,
+    generator: torch.Generator | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Roll Social-PEC forward over whole scenes, every pedestrian as target at every step.
+
+    ``hist (M, T, 2)`` world positions; ``groups (M,)`` sorted labels of independent scenes (None:
+    one scene). ``n_samples = 0`` is the deterministic mode (each step's mean); otherwise K samples,
+    each step drawn from the predicted Gaussian with ``noise (K, H, M, 2)`` standard normals (drawn
+    from ``generator`` when None).
+
+    Returns ``paths (K', M, H, 2)`` (K' = max(K, 1)) and ``step_cov (K', M, H, 2, 2)``, the
+    covariance of each step's Gaussian in the world frame.
+    """
+    cfg = net.config
+    m = hist.shape[0]
+    k = max(n_samples, 1)
+    if groups is None:
+        groups = np.zeros(m, np.int64)
+    if n_samples and noise is None:
+        noise = torch.randn(k, horizon, m, 2, generator=generator)
+    owner0, neigh0 = (torch.from_numpy(a) for a in scene_pairs(groups))
+    # Pairs of all K sample-scenes at once: sample k's pedestrian i is row k * M + i.
+    shift = (torch.arange(k) * m).repeat_interleave(len(owner0))
+    owner_all, neigh_all = owner0.repeat(k) + shift, neigh0.repeat(k) + shift
+    window = hist[:, -cfg.obs_len :].repeat(k, 1, 1)  # (K*M, T, 2)
+    paths, covs = [], []
+    for h in range(horizon):
+        origin, rot = ego_frames(window, cfg.still_m)
+        owner, neigh = owner_all, neigh_all
+        if cfg.context_radius_m is not None:
+            near = (window[owner, -1] - window[neigh, -1]).norm(dim=-1) <= cfg.context_radius_m
+            owner, neigh = owner[near], neigh[near]
+        target = to_frame(window, origin, rot)
+        context = to_frame(window[neigh], origin[owner], rot[owner])
+        out = net(target, context, owner)
+        mu, cov, chol = params_cov(out)
+        if noise is not None:
+            mu = mu + (chol @ noise[:, h].reshape(-1, 2, 1))[..., 0]
+        nxt = origin + (mu[:, None] @ rot)[:, 0]  # rot is orthonormal: ego -> world is rot^T
+        covs.append(rot.transpose(1, 2) @ cov @ rot)
+        paths.append(nxt)
+        window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
+    path = torch.stack(paths, 1).reshape(k, m, horizon, 2)
+    return path, torch.stack(covs, 1).reshape(k, m, horizon, 2, 2)

@@ -1,0 +1,230 @@
+"""Training Social-PEC as the paper does: one-step Gaussian NLL, Adam, batches of 64 targets.
+
+A sample is one pedestrian of a 9-frame window (8 observed, 1 target) with every other pedestrian
+of the window as context, all in the target's egocentric frame, precomputed once. Model selection
+uses the validation split only: after each epoch, the deterministic 12-step rollout ADE + FDE on a
+fixed set of validation windows; the best epoch is what gets saved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from simcrowd.data import FOLDS, OBS_LEN, PRED_LEN, Windows, load_split
+from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.forecast_metrics import displacement_errors
+from simcrowd.predictors.checkpoint import save_checkpoint
+from simcrowd.predictors.social_pec import (
+    SocialPECConfig,
+    SocialPECNet,
+    ego_frames,
+    gaussian_nll,
+    rollout,
+    scene_pairs,
+    to_frame,
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    fold: str
+    epochs: int = 150
+    batch_size: int = 64
+    lr: float = 1e-3
+    seed: int = 0
+    # Wall-clock budget; training stops after the epoch that crosses it (None: no limit).
+    max_minutes: float | None = None
+    # Mirror each sample across its heading axis with probability 1/2 (walking is left-right
+    # symmetric in the egocentric frame). Not in the paper; off reproduces its recipe.
+    flip: bool = True
+    val_windows: int = 200
+    grad_clip: float = 10.0
+    model: SocialPECConfig = field(default_factory=SocialPECConfig)
+
+    def __post_init__(self) -> None:
+        if self.fold not in (*FOLDS, "all"):
+            raise UnknownNameError("fold", self.fold, (*FOLDS, "all"))
+        for f in ("epochs", "batch_size", "val_windows"):
+            if getattr(self, f) < 1:
+                raise ConfigError(f"TrainConfig.{f}: expected >= 1, found {getattr(self, f)}")
+        if not self.lr > 0:
+            raise ConfigError(f"TrainConfig.lr: expected > 0, found {self.lr}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+
+@dataclass(frozen=True)
+class OneStepSet:
+    """Egocentric one-step samples: ``target (S, T, 2)``, ``y (S, 2)``; sample s's context is
+    ``context[start[s]:start[s+1]]`` of shape (n_s, T, 2)."""
+
+    target: torch.Tensor
+    y: torch.Tensor
+    context: torch.Tensor
+    start: np.ndarray
+
+    @classmethod
+    def from_windows(cls, w: Windows, model: SocialPECConfig) -> OneStepSet:
+        traj = torch.from_numpy(w.traj)
+        obs, nxt = traj[:, : model.obs_len], traj[:, model.obs_len]
+        origin, rot = ego_frames(obs, model.still_m)
+        owner, neigh = scene_pairs(w.window_index())
+        if model.context_radius_m is not None:
+            near = np.linalg.norm(w.traj[owner, model.obs_len - 1] - w.traj[neigh, model.obs_len - 1], axis=-1)
+            keep = near <= model.context_radius_m
+            owner, neigh = owner[keep], neigh[keep]
+        o, n = torch.from_numpy(owner), torch.from_numpy(neigh)
+        context = to_frame(obs[n], origin[o], rot[o]) if len(o) else torch.zeros(0, model.obs_len, 2)
+        start = np.searchsorted(owner, np.arange(len(traj) + 1))
+        y = to_frame(nxt[:, None], origin, rot)[:, 0]
+        return cls(to_frame(obs, origin, rot), y, context, start)
+
+    def __len__(self) -> int:
+        return len(self.target)
+
+    def batch(self, idx: np.ndarray, flip: np.ndarray | None = None) -> tuple[torch.Tensor, ...]:
+        """Targets, next positions, contexts and their owners (positions in the batch) of ``idx``."""
+        counts = self.start[idx + 1] - self.start[idx]
+        owner = np.repeat(np.arange(len(idx)), counts)
+        pair = np.repeat(self.start[idx] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        target, y, ctx = self.target[idx], self.y[idx], self.context[pair]
+        own = torch.from_numpy(owner)
+        if flip is not None:
+            sign = torch.from_numpy(np.where(flip, -1.0, 1.0).astype(np.float32))
+            target = target * torch.stack([torch.ones_like(sign), sign], -1)[:, None]
+            y = y * torch.stack([torch.ones_like(sign), sign], -1)
+            ctx = ctx * torch.stack([torch.ones_like(sign), sign], -1)[own][:, None]
+        return target, y, ctx, own
+
+
+def init_patterns(net: SocialPECNet, data: OneStepSet, rng: np.random.Generator) -> None:
+    """Start each pattern as a real track segment (targets' for the target encoder, neighbours'
+    for the context encoder), so no pattern begins far from every input."""
+    for enc, source in ((net.target_enc, data.target), (net.context_enc, data.context)):
+        n, length, _ = enc.pec.patterns.shape
+        if len(source) == 0:
+            continue
+        rows = rng.integers(len(source), size=n)
+        t0 = rng.integers(source.shape[1] - length + 1, size=n)
+        seg = torch.stack([source[r, t : t + length] for r, t in zip(rows, t0)])
+        with torch.no_grad():
+            enc.pec.patterns.copy_(seg)
+
+
+def rollout_errors(net: SocialPECNet, w: Windows, *, batch_windows: int = 64) -> tuple[float, float]:
+    """Deterministic 12-step ADE and FDE (metres) over every pedestrian of ``w``."""
+    ades, fdes = [], []
+    for b in range(0, w.n_windows, batch_windows):
+        lo, hi = w.offsets[b], w.offsets[min(b + batch_windows, w.n_windows)]
+        traj = torch.from_numpy(w.traj[lo:hi])
+        groups = w.window_index()[lo:hi]
+        paths, _ = rollout(net, traj[:, :OBS_LEN], horizon=PRED_LEN, n_samples=0, groups=groups)
+        ade, fde = displacement_errors(paths.permute(1, 0, 2, 3).numpy(), traj[:, OBS_LEN:].numpy())
+        ades.append(ade[:, 0])
+        fdes.append(fde[:, 0])
+    return float(np.concatenate(ades).mean()), float(np.concatenate(fdes).mean())
+
+
+def subset_windows(w: Windows, n: int) -> Windows:
+    """``n`` windows evenly spread over ``w`` (all of them when it has fewer)."""
+    keep = np.unique(np.linspace(0, w.n_windows - 1, min(n, w.n_windows)).round().astype(int))
+    parts = [w.window(i) for i in keep]
+    counts = np.array([len(p) for p in parts])
+    return Windows(
+        np.concatenate(parts), np.r_[0, np.cumsum(counts)],
+        tuple(w.scene[i] for i in keep), w.start_frame[keep],
+    )
+
+
+def train(
+    cfg: TrainConfig,
+    data_dir: str | os.PathLike[str] | None,
+    out: str | os.PathLike[str],
+    *,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train on ``cfg.fold``'s training split, save the best-on-validation epoch to ``out``.
+
+    The log goes to ``out`` with suffix ``.log.jsonl`` (one JSON object per epoch), written as it
+    goes so a killed run keeps both its best checkpoint and its log. Returns the summary.
+    """
+    out = Path(out)
+    log_path = out.with_name(out.name.removesuffix(".safetensors") + ".log.jsonl")
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    seq = cfg.model.obs_len + 1
+    train_set = OneStepSet.from_windows(load_split(data_dir, cfg.fold, "train", seq_len=seq, min_peds=1), cfg.model)
+    val_one = OneStepSet.from_windows(load_split(data_dir, cfg.fold, "val", seq_len=seq, min_peds=1), cfg.model)
+    val_roll = subset_windows(load_split(data_dir, cfg.fold, "val"), cfg.val_windows)
+    net = SocialPECNet(cfg.model)
+    init_patterns(net, train_set, rng)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    n_batches = -(-len(train_set) // cfg.batch_size)
+    best: dict[str, Any] = {}
+    t_start = time.perf_counter()
+    log_path.write_text("")
+    bar = tqdm(total=cfg.epochs * n_batches, disable=not progress, unit="batch", dynamic_ncols=True)
+    for epoch in range(1, cfg.epochs + 1):
+        net.train()
+        perm = rng.permutation(len(train_set))
+        flips = rng.random(len(train_set)) < 0.5 if cfg.flip else None
+        total = 0.0
+        for b in range(n_batches):
+            idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+            target, y, ctx, own = train_set.batch(idx, None if flips is None else flips[idx])
+            loss = gaussian_nll(net(target, ctx, own), y).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+            opt.step()
+            total += float(loss) * len(idx)
+            bar.update()
+            if b % 50 == 0:
+                bar.set_postfix(epoch=epoch, nll=f"{float(loss):.3f}", **_short(best))
+        net.eval()
+        with torch.no_grad():
+            val_nll = _one_step_nll(net, val_one)
+        ade, fde = rollout_errors(net, val_roll)
+        row = {
+            "epoch": epoch, "train_nll": total / len(train_set), "val_nll": val_nll,
+            "val_ade": ade, "val_fde": fde, "minutes": (time.perf_counter() - t_start) / 60,
+        }
+        improved = not best or ade + fde < best["val_ade"] + best["val_fde"]
+        if improved:
+            best = row
+            save_checkpoint(out, net, {"train": cfg.to_dict(), "selected": row})
+        with log_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        bar.set_postfix(epoch=epoch, **_short(best))
+        if cfg.max_minutes is not None and row["minutes"] >= cfg.max_minutes:
+            break
+    bar.close()
+    return {"checkpoint": str(out), "log": str(log_path), "best": best, "epochs_run": epoch}
+
+
+def _short(best: dict[str, Any]) -> dict[str, str]:
+    if not best:
+        return {}
+    return {"val_ade": f"{best['val_ade']:.3f}", "val_fde": f"{best['val_fde']:.3f}"}
+
+
+def _one_step_nll(net: SocialPECNet, data: OneStepSet, batch: int = 1024) -> float:
+    total = 0.0
+    for b in range(0, len(data), batch):
+        idx = np.arange(b, min(b + batch, len(data)))
+        target, y, ctx, own = data.batch(idx)
+        total += float(gaussian_nll(net(target, ctx, own), y).sum())
+    return total / max(len(data), 1)
