@@ -18,12 +18,17 @@ def _threads(n: int) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from simcrowd.predictors.social_pec import model_config
     from simcrowd.predictors.training import TrainConfig, train
 
     _threads(args.threads)
     cfg = TrainConfig(
-        fold=args.fold, epochs=args.epochs, seed=args.seed, max_minutes=args.max_minutes,
+        fold=args.fold,
+        epochs=args.epochs,
+        seed=args.seed,
+        max_minutes=args.max_minutes,
         flip=not args.no_flip,
+        model=model_config(args.model),
     )
     out = Path(args.out or f"social_pec_{args.fold}.safetensors")
     summary = train(cfg, args.data, out, progress=not args.quiet)
@@ -36,8 +41,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     result = evaluate(
-        args.data, folds=args.fold, predictors=args.predictor, n_samples=args.samples,
-        seed=args.seed, weights=args.weights, progress=not args.quiet,
+        args.data,
+        folds=args.fold,
+        predictors=args.predictor,
+        n_samples=args.samples,
+        seed=args.seed,
+        weights=args.weights,
+        progress=not args.quiet,
     )
     print(json.dumps(result, indent=2) if args.json else format_table(result))
     return 0
@@ -60,14 +70,29 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=150, help="epochs (default 150, the paper's)")
     t.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that crosses this")
     t.add_argument("--no-flip", action="store_true", help="no mirror augmentation (the paper's recipe)")
+    t.add_argument(
+        "--model",
+        default="residual",
+        help="named model configuration: 'paper', or 'residual' (default; see the README)",
+    )
     t.add_argument("--out", help="checkpoint path (default social_pec_FOLD.safetensors)")
     t.set_defaults(func=cmd_train)
 
     e = psub.add_parser("evaluate", parents=[common], help="best-of-K ADE/FDE and NLL on test folds")
-    e.add_argument("--fold", action="append", help="eth, hotel, univ, zara1, zara2 or all (repeatable; default all)")
-    e.add_argument("--predictor", action="append", help="social-pec, cv, cv-heading, cv-speed (repeatable; default social-pec)")
-    e.add_argument("--samples", type=int, default=20, help="samples per pedestrian for best-of-K (default 20)")
-    e.add_argument("--weights", help="Social-PEC checkpoint to use for every fold (default: the shipped one per fold)")
+    e.add_argument(
+        "--fold", action="append", help="eth, hotel, univ, zara1, zara2 or all (repeatable; default all)"
+    )
+    e.add_argument(
+        "--predictor",
+        action="append",
+        help="social-pec, cv, cv-heading, cv-speed (repeatable; default social-pec)",
+    )
+    e.add_argument(
+        "--samples", type=int, default=20, help="samples per pedestrian for best-of-K (default 20)"
+    )
+    e.add_argument(
+        "--weights", help="Social-PEC checkpoint to use for every fold (default: the shipped one per fold)"
+    )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
     return p

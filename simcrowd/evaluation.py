@@ -104,7 +104,8 @@ def evaluate(
             rng = np.random.default_rng([seed, i])
             per[fold] = evaluate_windows(pred, tests[fold], n_samples=n_samples, rng=rng, bar=bar)
             per[fold].update(
-                n_windows=tests[fold].n_windows, n_peds=tests[fold].n_peds,
+                n_windows=tests[fold].n_windows,
+                n_peds=tests[fold].n_peds,
                 seconds=time.perf_counter() - t0,
             )
         if len(fold_list) == len(FOLDS):
@@ -113,7 +114,11 @@ def evaluate(
         results[name] = per
     bar.close()
     protocol = {
-        "obs_len": OBS_LEN, "pred_len": PRED_LEN, "dt_s": DT_S, "samples": n_samples, "seed": seed,
+        "obs_len": OBS_LEN,
+        "pred_len": PRED_LEN,
+        "dt_s": DT_S,
+        "samples": n_samples,
+        "seed": seed,
         "ade_ped/fde_ped": "best-of-K per pedestrian (Social-STGCNN)",
         "ade_scene/fde_scene": "best-of-K per scene (Social-GAN)",
         "nll": "nats per pedestrian-step under the moment-matched Gaussian",
@@ -128,13 +133,21 @@ def format_table(result: dict[str, Any]) -> str:
     k = result["protocol"]["samples"]
     lines = []
     for title, a, b in (("per pedestrian", "ade_ped", "fde_ped"), ("per scene", "ade_scene", "fde_scene")):
-        lines += [f"Best-of-{k} ADE/FDE (m), {title}:", "", "| predictor | " + " | ".join(cols) + " |",
-                  "|---" * (len(cols) + 1) + "|"]
+        lines += [
+            f"Best-of-{k} ADE/FDE (m), {title}:",
+            "",
+            "| predictor | " + " | ".join(cols) + " |",
+            "|---" * (len(cols) + 1) + "|",
+        ]
         for name, per in res.items():
             lines.append(f"| {name} | " + " | ".join(f"{per[c][a]:.2f}/{per[c][b]:.2f}" for c in cols) + " |")
         lines.append("")
-    lines += ["Gaussian NLL (nats per pedestrian-step):", "", "| predictor | " + " | ".join(cols) + " |",
-              "|---" * (len(cols) + 1) + "|"]
+    lines += [
+        "Gaussian NLL (nats per pedestrian-step):",
+        "",
+        "| predictor | " + " | ".join(cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
     for name, per in res.items():
         lines.append(f"| {name} | " + " | ".join(f"{per[c]['nll']:.2f}" for c in cols) + " |")
     return "\n".join(lines)

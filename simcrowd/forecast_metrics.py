@@ -40,7 +40,8 @@ def gaussian_nll(mean: np.ndarray, cov: np.ndarray, truth: np.ndarray) -> np.nda
     d = truth - mean
     det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] * cov[..., 1, 0]
     inv_quad = (
-        cov[..., 1, 1] * d[..., 0] ** 2 - 2 * cov[..., 0, 1] * d[..., 0] * d[..., 1]
+        cov[..., 1, 1] * d[..., 0] ** 2
+        - 2 * cov[..., 0, 1] * d[..., 0] * d[..., 1]
         + cov[..., 0, 0] * d[..., 1] ** 2
     ) / det
     return 0.5 * inv_quad + np.log(2 * np.pi * np.sqrt(det))

@@ -19,7 +19,8 @@ class Predictor(Protocol):
     All randomness comes from ``rng``.
     """
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def forecast(
         self,

@@ -60,7 +60,9 @@ def read_checkpoint(path: str | os.PathLike[str]) -> tuple[SocialPECNet, dict[st
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))
     if missing or extra:
-        raise DataError(f"{path}: tensors do not match the configuration (missing {missing}, unexpected {extra})")
+        raise DataError(
+            f"{path}: tensors do not match the configuration (missing {missing}, unexpected {extra})"
+        )
     for k, v in expected.items():
         if tensors[k].shape != v.shape:
             raise DataError(

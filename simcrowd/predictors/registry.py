@@ -63,9 +63,8 @@ class SocialPEC:
         if history.n_peds == 0:
             return Forecast(np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2, 2)), None, history.dt_s)
         if history.positions.shape[1] < self.net.config.obs_len:
-            raise ConfigError(
-                f"{self.name}: needs {self.net.config.obs_len} observed steps, found {history.positions.shape[1]}"
-            )
+            need, found = self.net.config.obs_len, history.positions.shape[1]
+            raise ConfigError(f"{self.name}: needs {need} observed steps, found {found}")
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         hist = torch.from_numpy(history.filled()).float()
         paths, step_cov = rollout(

@@ -13,13 +13,15 @@ Choices where the paper is open, each fixed here:
 - Frames: each target is encoded in its own egocentric frame, origin at its last observed
   position, +x along its last displacement longer than ``still_m``; if it stood still for the whole
   history, the world frame's axes. Neighbours are expressed in the target's frame.
-- Output: ``(mu_x, mu_y, a, b, c)`` of the next position in that frame, ``sigma = exp(a), exp(b)``
+- Output: ``(mu_x, mu_y, a, b, c)`` of the next position in that frame (optionally as an offset from
+  the constant-velocity step, ``residual_cv``), ``sigma = exp(a), exp(b)``
   standard deviations and ``rho = tanh(c)``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from simcrowd.errors import ConfigError
+from simcrowd.errors import ConfigError, UnknownNameError
 
 
 @dataclass(frozen=True)
@@ -46,10 +48,25 @@ class SocialPECConfig:
     context_radius_m: float | None = None
     eps_m: float = 1e-3
     still_m: float = 0.01
+    # Floor of the predicted standard deviations. The annotations are piecewise linear, so on
+    # many samples the next step is exactly the constant-velocity one and the NLL rewards
+    # ever-smaller sigmas; a floor near the annotation precision keeps the loss bounded.
+    min_sigma_m: float = 0.0025
+    # True: the head predicts the offset from the constant-velocity step (the target's last
+    # displacement) rather than the next position itself. Not in the paper (False is its model):
+    # one-step training leaves small speed biases that compound over a 12-step rollout, and
+    # "keep walking" as the zero of the head removes them.
+    residual_cv: bool = False
 
     def __post_init__(self) -> None:
-        for f in ("obs_len", "kernel", "target_patterns", "target_channels",
-                  "context_patterns", "context_channels"):
+        for f in (
+            "obs_len",
+            "kernel",
+            "target_patterns",
+            "target_channels",
+            "context_patterns",
+            "context_channels",
+        ):
             v = getattr(self, f)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"SocialPECConfig.{f}: expected a positive integer, found {v!r}")
@@ -57,6 +74,8 @@ class SocialPECConfig:
             raise ConfigError(
                 f"SocialPECConfig: obs_len {self.obs_len} is too short for kernel {self.kernel}"
             )
+        if not 0 < self.min_sigma_m < 1:
+            raise ConfigError(f"SocialPECConfig.min_sigma_m: expected in (0, 1) m, found {self.min_sigma_m}")
         if self.context_radius_m is not None and not self.context_radius_m > 0:
             raise ConfigError(
                 f"SocialPECConfig.context_radius_m: expected > 0 or None, found {self.context_radius_m}"
@@ -86,10 +105,17 @@ class SocialPECConfig:
         return cls(**d)
 
 
+# Named configurations: the paper's model, and this project's improvement of it (see the README).
+MODEL_CONFIGS: dict[str, SocialPECConfig] = {
+    "paper": SocialPECConfig(),
+    "residual": SocialPECConfig(residual_cv=True, min_sigma_m=0.01),
+}
+
+
 class PEC(nn.Module):
     """Pattern Extraction Convolution: ``(B, T, 2) -> (B, T - L + 1, N)``.
 
-    Distances come from one matrix product, ``|x|^2 - 2 x.p + |p|^2``, and are smoothed as
+    Distances come from matrix products, ``|x|^2 - 2 x.p + |p|^2``, and are smoothed as
     ``sqrt(d^2 + eps^2)``: the operator stays differentiable where a track lies on a pattern and no
     per-pattern broadcast tensor is built (about 5x faster on CPU than the broadcast form).
     """
@@ -101,30 +127,36 @@ class PEC(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n_patterns))
         self.eps_m = eps_m
 
-    def distances(self, phi: Tensor) -> Tensor:
-        """``||phi[b, t] - P[n, k]||`` smoothed, shape (B, T, N, L)."""
+    def summed_distances(self, phi: Tensor) -> Tensor:
+        """``sum_k ||phi[b, t+k] - P[n, k]||_eps``, shape (B, T - L + 1, N)."""
         n, length, _ = self.patterns.shape
-        p = self.patterns.reshape(n * length, 2)
+        t_out = phi.shape[1] - length + 1
         eps2 = self.eps_m**2
-        # Rows of w: -2 p, 1, |p|^2 + eps^2, so that a @ w = |x - p|^2 + eps^2.
-        w = torch.cat([-2 * p.T, p.new_ones(1, n * length), p.square().sum(1)[None] + eps2])
+        # Features (x, |x|^2, 1) against rows (-2 p, 1, |p|^2 + eps^2) give |x - p|^2 + eps^2.
         a = torch.cat([phi, phi.square().sum(-1, keepdim=True), torch.ones_like(phi[..., :1])], -1)
-        # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
-        return (a @ w).clamp_min_(eps2).sqrt_().view(*phi.shape[:2], n, length)
+        total = phi.new_zeros(())
+        for k in range(length):
+            p = self.patterns[:, k]  # (N, 2)
+            w = torch.cat([-2 * p.T, p.new_ones(1, n), p.square().sum(1)[None] + eps2])  # (4, N)
+            # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
+            total = total + (a[:, k : k + t_out] @ w).clamp_min_(eps2).sqrt_()
+        return total
+
+    def activation(self, total: Tensor) -> Tensor:
+        """``psi = -exp(s) * log(total) + b``, per pattern."""
+        return torch.addcmul(self.bias, torch.log(total), -self.log_scale.exp())
 
     def forward(self, phi: Tensor) -> Tensor:
-        d = self.distances(phi)
-        length = d.shape[-1]
-        t_out = phi.shape[1] - length + 1
-        total = sum(d[:, k : k + t_out, :, k] for k in range(length))
-        return -self.log_scale.exp() * torch.log(total) + self.bias
+        return self.activation(self.summed_distances(phi))
 
 
 class Encoder(nn.Module):
     """PEC -> tanh -> max pool -> conv1d -> tanh, flattened: ``(B, T, 2) -> (B, T_enc * C)``.
 
-    The convolution is a matrix product over the stacked ``kernel`` neighbouring steps (the same
-    function as ``nn.Conv1d``, in the (B, T, N) layout the PEC produces, with no transposes).
+    tanh and the PEC's ``-exp(s) log(.)`` are monotonic, so max-pooling the activations equals
+    min-pooling the summed distances before them: the same function with the log and tanh taken on
+    half the elements. The convolution is a matrix product over the stacked ``kernel`` neighbouring
+    steps (``nn.Conv1d``'s function in the (B, T, N) layout the PEC produces, with no transposes).
     """
 
     def __init__(self, n_patterns: int, channels: int, kernel: int, eps_m: float) -> None:
@@ -134,10 +166,12 @@ class Encoder(nn.Module):
         self.kernel = kernel
 
     def forward(self, phi: Tensor) -> Tensor:
-        x = torch.tanh(self.pec(phi))  # (B, T', N)
-        if x.shape[1] % 2:  # ceil-mode pooling: the last step is pooled with itself
-            x = torch.cat([x, x[:, -1:]], 1)
-        x = x.view(x.shape[0], -1, 2, x.shape[2]).amax(2)  # (B, T'', N)
+        d = self.pec.summed_distances(phi)  # (B, T', N)
+        t = d.shape[1]
+        pooled = torch.minimum(d[:, 0 : t - 1 : 2], d[:, 1:t:2])  # pairs (0, 1), (2, 3), ...
+        if t % 2:  # ceil mode: the last step is a window of its own
+            pooled = torch.cat([pooled, d[:, t - 1 :]], 1)
+        x = torch.tanh(self.pec.activation(pooled))  # (B, T'', N)
         t_enc = x.shape[1] - self.kernel + 1
         x = torch.cat([x[:, k : k + t_enc] for k in range(self.kernel)], -1)
         return torch.tanh(self.conv(x)).flatten(1)
@@ -157,8 +191,11 @@ class SocialPECNet(nn.Module):
         for h in c.hidden:
             layers += [nn.Linear(width, h), nn.LeakyReLU()]
             width = h
-        layers.append(nn.Linear(width, 5))
-        self.head = nn.Sequential(*layers)
+        last = nn.Linear(width, 5)
+        if c.residual_cv:  # start exactly at constant velocity with unit sigmas
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        self.head = nn.Sequential(*layers, last)
 
     def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
         """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
@@ -169,33 +206,37 @@ class SocialPECNet(nn.Module):
             pooled = pooled.scatter_reduce(
                 0, owner[:, None].expand(-1, self.context_dim), h_ctx, "amax", include_self=True
             )
-        return self.head(torch.cat([h_target, pooled], dim=1))
+        out = self.head(torch.cat([h_target, pooled], dim=1))
+        if self.config.residual_cv:
+            cv_step = target[:, -1] - target[:, -2]
+            out = torch.cat([out[:, :2] + cv_step, out[:, 2:]], dim=1)
+        return out
 
 
 # --- Gaussian head --------------------------------------------------------------------------------
 
-LOG_SIGMA_RANGE = (-6.0, 3.0)  # 2.5 mm .. 20 m: keeps an untrained or diverging head finite
+MAX_LOG_SIGMA = 3.0  # 20 m: keeps an untrained or diverging head finite
 
 
-def split_params(out: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def split_params(out: Tensor, min_sigma_m: float = 0.0025) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``(B, 5)`` -> ``mu (B, 2)``, ``sigma_x (B,)``, ``sigma_y (B,)``, ``rho (B,)``."""
-    log_s = out[:, 2:4].clamp(*LOG_SIGMA_RANGE)
+    log_s = out[:, 2:4].clamp(math.log(min_sigma_m), MAX_LOG_SIGMA)
     rho = torch.tanh(out[:, 4]) * 0.999
     return out[:, :2], log_s[:, 0].exp(), log_s[:, 1].exp(), rho
 
 
-def gaussian_nll(out: Tensor, y: Tensor) -> Tensor:
+def gaussian_nll(out: Tensor, y: Tensor, min_sigma_m: float = 0.0025) -> Tensor:
     """Bivariate Gaussian negative log-likelihood of ``y (B, 2)``, nats, shape (B,)."""
-    mu, sx, sy, rho = split_params(out)
+    mu, sx, sy, rho = split_params(out, min_sigma_m)
     dx, dy = (y[:, 0] - mu[:, 0]) / sx, (y[:, 1] - mu[:, 1]) / sy
     one_m = 1 - rho.square()
     z = (dx.square() + dy.square() - 2 * rho * dx * dy) / one_m
     return 0.5 * z + torch.log(2 * torch.pi * sx * sy * one_m.sqrt())
 
 
-def params_cov(out: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def params_cov(out: Tensor, min_sigma_m: float = 0.0025) -> tuple[Tensor, Tensor, Tensor]:
     """Mean ``(B, 2)``, covariance ``(B, 2, 2)`` and its lower Cholesky factor ``(B, 2, 2)``."""
-    mu, sx, sy, rho = split_params(out)
+    mu, sx, sy, rho = split_params(out, min_sigma_m)
     chol = torch.zeros(out.shape[0], 2, 2, dtype=out.dtype)
     chol[:, 0, 0] = sx
     chol[:, 1, 0] = rho * sy
@@ -240,7 +281,7 @@ def scene_pairs(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
     sizes = np.diff(np.r_[starts, len(groups)])
     owner, neigh = [], []
-    for s, m in zip(starts, sizes):  # one iteration per group, not per pedestrian
+    for s, m in zip(starts, sizes, strict=True):  # one iteration per group, not per pedestrian
         i, j = np.nonzero(~np.eye(m, dtype=bool))
         owner.append(i + s)
         neigh.append(j + s)
@@ -290,7 +331,7 @@ def rollout(
         target = to_frame(window, origin, rot)
         context = to_frame(window[neigh], origin[owner], rot[owner])
         out = net(target, context, owner)
-        mu, cov, chol = params_cov(out)
+        mu, cov, chol = params_cov(out, cfg.min_sigma_m)
         if noise is not None:
             mu = mu + (chol @ noise[:, h].reshape(-1, 2, 1))[..., 0]
         nxt = origin + (mu[:, None] @ rot)[:, 0]  # rot is orthonormal: ego -> world is rot^T
@@ -299,3 +340,10 @@ def rollout(
         window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
     path = torch.stack(paths, 1).reshape(k, m, horizon, 2)
     return path, torch.stack(covs, 1).reshape(k, m, horizon, 2, 2)
+
+
+def model_config(name: str) -> SocialPECConfig:
+    """A named model configuration (``MODEL_CONFIGS``)."""
+    if name not in MODEL_CONFIGS:
+        raise UnknownNameError("model configuration", name, MODEL_CONFIGS)
+    return MODEL_CONFIGS[name]

@@ -83,7 +83,9 @@ class OneStepSet:
         origin, rot = ego_frames(obs, model.still_m)
         owner, neigh = scene_pairs(w.window_index())
         if model.context_radius_m is not None:
-            near = np.linalg.norm(w.traj[owner, model.obs_len - 1] - w.traj[neigh, model.obs_len - 1], axis=-1)
+            near = np.linalg.norm(
+                w.traj[owner, model.obs_len - 1] - w.traj[neigh, model.obs_len - 1], axis=-1
+            )
             keep = near <= model.context_radius_m
             owner, neigh = owner[keep], neigh[keep]
         o, n = torch.from_numpy(owner), torch.from_numpy(neigh)
@@ -119,7 +121,7 @@ def init_patterns(net: SocialPECNet, data: OneStepSet, rng: np.random.Generator)
             continue
         rows = rng.integers(len(source), size=n)
         t0 = rng.integers(source.shape[1] - length + 1, size=n)
-        seg = torch.stack([source[r, t : t + length] for r, t in zip(rows, t0)])
+        seg = torch.stack([source[r, t : t + length] for r, t in zip(rows, t0, strict=True)])
         with torch.no_grad():
             enc.pec.patterns.copy_(seg)
 
@@ -144,8 +146,10 @@ def subset_windows(w: Windows, n: int) -> Windows:
     parts = [w.window(i) for i in keep]
     counts = np.array([len(p) for p in parts])
     return Windows(
-        np.concatenate(parts), np.r_[0, np.cumsum(counts)],
-        tuple(w.scene[i] for i in keep), w.start_frame[keep],
+        np.concatenate(parts),
+        np.r_[0, np.cumsum(counts)],
+        tuple(w.scene[i] for i in keep),
+        w.start_frame[keep],
     )
 
 
@@ -166,8 +170,12 @@ def train(
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     seq = cfg.model.obs_len + 1
-    train_set = OneStepSet.from_windows(load_split(data_dir, cfg.fold, "train", seq_len=seq, min_peds=1), cfg.model)
-    val_one = OneStepSet.from_windows(load_split(data_dir, cfg.fold, "val", seq_len=seq, min_peds=1), cfg.model)
+    train_set = OneStepSet.from_windows(
+        load_split(data_dir, cfg.fold, "train", seq_len=seq, min_peds=1), cfg.model
+    )
+    val_one = OneStepSet.from_windows(
+        load_split(data_dir, cfg.fold, "val", seq_len=seq, min_peds=1), cfg.model
+    )
     val_roll = subset_windows(load_split(data_dir, cfg.fold, "val"), cfg.val_windows)
     net = SocialPECNet(cfg.model)
     init_patterns(net, train_set, rng)
@@ -185,22 +193,26 @@ def train(
         for b in range(n_batches):
             idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
             target, y, ctx, own = train_set.batch(idx, None if flips is None else flips[idx])
-            loss = gaussian_nll(net(target, ctx, own), y).mean()
+            loss = gaussian_nll(net(target, ctx, own), y, cfg.model.min_sigma_m).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
             bar.update()
             if b % 50 == 0:
-                bar.set_postfix(epoch=epoch, nll=f"{float(loss):.3f}", **_short(best))
+                bar.set_postfix(epoch=epoch, nll=f"{loss.item():.3f}", **_short(best))
         net.eval()
         with torch.no_grad():
             val_nll = _one_step_nll(net, val_one)
         ade, fde = rollout_errors(net, val_roll)
         row = {
-            "epoch": epoch, "train_nll": total / len(train_set), "val_nll": val_nll,
-            "val_ade": ade, "val_fde": fde, "minutes": (time.perf_counter() - t_start) / 60,
+            "epoch": epoch,
+            "train_nll": total / len(train_set),
+            "val_nll": val_nll,
+            "val_ade": ade,
+            "val_fde": fde,
+            "minutes": (time.perf_counter() - t_start) / 60,
         }
         improved = not best or ade + fde < best["val_ade"] + best["val_fde"]
         if improved:
@@ -226,5 +238,5 @@ def _one_step_nll(net: SocialPECNet, data: OneStepSet, batch: int = 1024) -> flo
     for b in range(0, len(data), batch):
         idx = np.arange(b, min(b + batch, len(data)))
         target, y, ctx, own = data.batch(idx)
-        total += float(gaussian_nll(net(target, ctx, own), y).sum())
+        total += float(gaussian_nll(net(target, ctx, own), y, net.config.min_sigma_m).sum())
     return total / max(len(data), 1)

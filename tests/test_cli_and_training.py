@@ -1,0 +1,74 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from simcrowd.cli import main
+from simcrowd.predictors.checkpoint import read_checkpoint
+from simcrowd.predictors.social_pec import SocialPECConfig
+from simcrowd.predictors.training import TrainConfig, train
+
+SMALL = SocialPECConfig(
+    target_patterns=8, target_channels=8, context_patterns=8, context_channels=8, hidden=(16,)
+)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "simcrowd.cli", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("cmd", [[], ["predict"], ["predict", "train"], ["predict", "evaluate"]])
+def test_every_command_has_help(cmd: list[str]) -> None:
+    r = run_cli(*cmd, "--help")
+    assert r.returncode == 0 and "usage: simcrowd" in r.stdout
+
+
+def test_bad_input_is_one_line_and_exit_2(tiny_data: Path, tmp_path: Path) -> None:
+    r = run_cli("predict", "evaluate", "--data", str(tiny_data), "--predictor", "cv-headng", "--quiet")
+    assert r.returncode == 2
+    assert r.stderr.strip() == (
+        "simcrowd: error: unknown predictor 'cv-headng'; did you mean 'cv-heading'? "
+        "(valid: cv, cv-heading, cv-speed, social-pec)"
+    )
+    r = run_cli("predict", "evaluate", "--data", str(tmp_path / "none"), "--quiet")
+    assert (
+        r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "data folder not found" in r.stderr
+    )
+    r = run_cli("predict", "train", "--fold", "ethh", "--data", str(tiny_data))
+    assert r.returncode == 2 and "did you mean 'eth'" in r.stderr
+
+
+def test_evaluate_json_has_every_fold_and_the_average(
+    tiny_data: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert (
+        main(["predict", "evaluate", "--data", str(tiny_data), "--predictor", "cv", "--json", "--quiet"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    per = out["results"]["cv"]
+    assert set(per) == {"eth", "hotel", "univ", "zara1", "zara2", "average"}
+    for key in ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll"):
+        assert np.isfinite(per["average"][key])
+    # Constant velocity is deterministic: both conventions agree for it.
+    assert per["eth"]["ade_ped"] == pytest.approx(per["eth"]["ade_scene"])
+
+
+def test_training_learns_is_seeded_and_keeps_its_log(tiny_data: Path, tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    cfg = TrainConfig(fold="eth", epochs=4, seed=5, model=SMALL, val_windows=20)
+    a = train(cfg, tiny_data, tmp_path / "a.safetensors", progress=False)
+    train(cfg, tiny_data, tmp_path / "b.safetensors", progress=False)
+    log = [json.loads(line) for line in Path(a["log"]).read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [1, 2, 3, 4]
+    assert log[-1]["train_nll"] < log[0]["train_nll"]  # it learns
+    net_a, info = read_checkpoint(tmp_path / "a.safetensors")
+    net_b, _ = read_checkpoint(tmp_path / "b.safetensors")
+    for k, v in net_a.state_dict().items():
+        assert torch.equal(v, net_b.state_dict()[k]), k  # same seed, same weights
+    assert info["train"]["seed"] == 5 and info["selected"]["epoch"] == a["best"]["epoch"]
+    best = min(log, key=lambda r: r["val_ade"] + r["val_fde"])
+    assert a["best"]["epoch"] == best["epoch"]  # selected on validation

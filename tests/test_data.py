@@ -1,0 +1,106 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simcrowd.data import (
+    FOLDS,
+    load_split,
+    read_scene_file,
+    resolve_data_dir,
+    scene_from_rows,
+    windows_from_scenes,
+)
+from simcrowd.errors import ConfigError, DataError, UnknownNameError
+
+# Test-split and train-split (windows, pedestrian-windows) of the Social-GAN / Social-STGCNN loader.
+TEST_COUNTS = {
+    "eth": (70, 181),
+    "hotel": (301, 1053),
+    "univ": (947, 24334),
+    "zara1": (602, 2253),
+    "zara2": (921, 5833),
+}
+TRAIN_COUNTS = {
+    "eth": (2785, 29809),
+    "hotel": (2594, 29152),
+    "univ": (2076, 9231),
+    "zara1": (2322, 28010),
+    "zara2": (2112, 25507),
+}
+
+
+@pytest.mark.parametrize("fold", FOLDS)
+def test_real_split_counts_match_the_protocol(real_data: Path, fold: str) -> None:
+    test = load_split(real_data, fold, "test")
+    train = load_split(real_data, fold, "train")
+    assert (test.n_windows, test.n_peds) == TEST_COUNTS[fold]
+    assert (train.n_windows, train.n_peds) == TRAIN_COUNTS[fold]
+    assert test.traj.shape[1:] == (20, 2) and np.isfinite(test.traj).all()
+
+
+def rows_of(frames_peds: dict[int, list[int]]) -> np.ndarray:
+    return np.array([(f, p, float(f), float(p)) for f, ps in frames_peds.items() for p in ps], float)
+
+
+def test_windows_keep_only_pedestrians_present_throughout() -> None:
+    # Ped 1 in frames 0..4, ped 2 in 0..4 but missing frame 2, ped 3 in 1..4.
+    rows = rows_of({0: [1, 2], 1: [1, 2, 3], 2: [1, 3], 3: [1, 2, 3], 4: [1, 2, 3]})
+    w = windows_from_scenes([scene_from_rows("s", rows)], seq_len=3, min_peds=1)
+    # Windows start at frames 0, 1, 2: {1}, {1, 3}, {1, 3}.
+    assert list(np.diff(w.offsets)) == [1, 2, 2]
+    w2 = windows_from_scenes([scene_from_rows("s", rows)], seq_len=3, min_peds=2)
+    assert w2.n_windows == 2 and list(w2.start_frame) == [1, 2]
+    # Positions follow the sorted frames: x holds the frame number.
+    np.testing.assert_array_equal(w2.window(0)[:, :, 0], [[1, 2, 3], [1, 2, 3]])
+
+
+def test_time_is_indexed_by_unique_frames_not_frame_numbers() -> None:
+    rows = rows_of({0: [1, 2], 10: [1, 2], 50: [1, 2]})  # a gap between 10 and 50
+    w = windows_from_scenes([scene_from_rows("s", rows)], seq_len=3, min_peds=2)
+    assert w.n_windows == 1
+    np.testing.assert_array_equal(w.window(0)[0, :, 0], [0, 10, 50])
+
+
+@pytest.mark.parametrize(
+    ("text", "message", "line"),
+    [
+        ("1\t1\t2.0\n", "expected 4 columns", 2),
+        ("1\t1\t2.0\tabc\n", "non-numeric", 2),
+        ("1\t1\t2.0\tnan\n", "NaN or infinite", 2),
+        ("1\t1\t2.0\tinf\n", "NaN or infinite", 2),
+        ("1\t1\t2.0\t3.0\n1\t1\t2.5\t3.0\n", "duplicate row for frame 1, pedestrian 1 (first at line 2)", 3),
+        ("", "empty file", 0),
+    ],
+)
+def test_malformed_files_name_file_and_line(tmp_path: Path, text: str, message: str, line: int) -> None:
+    path = tmp_path / "scene.txt"
+    path.write_text("0\t1\t0.0\t0.0\n" + text if text else "")
+    with pytest.raises(DataError) as e:
+        read_scene_file(path)
+    assert message in str(e.value)
+    assert str(path) in str(e.value)
+    if line:
+        assert f"{path}:{line}:" in str(e.value)
+
+
+def test_missing_data_and_names(tmp_path: Path, tiny_data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("SIMCROWD_DATA", raising=False)
+    with pytest.raises(ConfigError, match="--data"):
+        resolve_data_dir(None)
+    with pytest.raises(DataError, match="data folder not found"):
+        resolve_data_dir(tmp_path / "nope")
+    with pytest.raises(UnknownNameError, match="did you mean 'hotel'"):
+        load_split(tiny_data, "hotle", "test")
+    (tmp_path / "train").mkdir()
+    with pytest.raises(DataError, match=r"biwi_hotel_train\.txt: scene file not found"):
+        load_split(tmp_path, "eth", "train")
+
+
+def test_fold_files_leave_the_test_scenes_out(tiny_data: Path) -> None:
+    from simcrowd.data import split_files
+
+    train = {p.name for p in split_files(tiny_data, "univ", "train")}
+    assert "students001_train.txt" not in train and "students003_train.txt" not in train
+    assert {"crowds_zara03_train.txt", "uni_examples_train.txt"} <= train
+    assert [p.name for p in split_files(tiny_data, "univ", "test")] == ["students001.txt", "students003.txt"]
