@@ -12,7 +12,7 @@ from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.predictors.checkpoint import read_checkpoint, save_checkpoint
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor, shipped_weights
 from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
-from simcrowd.predictors.training import TrainConfig, train
+from simcrowd.training import TrainConfig, train
 from simcrowd.types import Forecast, History
 
 __version__ = "0.1.0"

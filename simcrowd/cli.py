@@ -19,7 +19,7 @@ def _threads(n: int) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from simcrowd.predictors.social_pec import model_config
-    from simcrowd.predictors.training import TrainConfig, train
+    from simcrowd.training import TrainConfig, train
 
     _threads(args.threads)
     cfg = TrainConfig(
@@ -33,6 +33,24 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"social_pec_{args.fold}.safetensors")
     summary = train(cfg, args.data, out, progress=not args.quiet)
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from simcrowd.data import load_split, subset_windows
+    from simcrowd.training import TrainConfig, calibrate_checkpoint
+
+    _threads(args.threads)
+    cfg = TrainConfig(fold=args.fold)
+    val = subset_windows(load_split(args.data, cfg.fold, "val"), cfg.val_windows)
+    scale, table = calibrate_checkpoint(
+        args.weights,
+        val,
+        scales=tuple(args.scales or cfg.sample_scales),
+        seed=args.seed,
+        progress=not args.quiet,
+    )
+    print(json.dumps({"sample_scale": scale, "calibration": table}, indent=2))
     return 0
 
 
@@ -77,6 +95,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--out", help="checkpoint path (default social_pec_FOLD.safetensors)")
     t.set_defaults(func=cmd_train)
+
+    c = psub.add_parser(
+        "calibrate", parents=[common], help="choose a checkpoint's sampling scale on the validation split"
+    )
+    c.add_argument("--fold", required=True, help="the fold the checkpoint was trained for")
+    c.add_argument("--weights", required=True, help="checkpoint to rewrite with the chosen scale")
+    c.add_argument("--scales", type=float, nargs="+", help="candidate scales (default 1 1.5 2 3 4)")
+    c.set_defaults(func=cmd_calibrate)
 
     e = psub.add_parser("evaluate", parents=[common], help="best-of-K ADE/FDE and NLL on test folds")
     e.add_argument(

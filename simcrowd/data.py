@@ -143,6 +143,19 @@ class Windows:
         return np.repeat(np.arange(self.n_windows), np.diff(self.offsets))
 
 
+def subset_windows(w: Windows, n: int) -> Windows:
+    """``n`` windows evenly spread over ``w`` (all of them when it has fewer)."""
+    keep = np.unique(np.linspace(0, w.n_windows - 1, min(n, w.n_windows)).round().astype(int))
+    parts = [w.window(i) for i in keep]
+    counts = np.array([len(p) for p in parts])
+    return Windows(
+        np.concatenate(parts),
+        np.r_[0, np.cumsum(counts)],
+        tuple(w.scene[i] for i in keep),
+        w.start_frame[keep],
+    )
+
+
 def scene_windows(scene: Scene, *, seq_len: int) -> list[np.ndarray]:
     """Windows of one scene as ``(M, seq_len, 2)`` arrays, in time order, with their start index."""
     n_frames = len(scene.frames)

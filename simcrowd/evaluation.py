@@ -6,6 +6,7 @@ under the forecast's moment-matched Gaussians, per fold and averaged over the fi
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Sequence
@@ -19,6 +20,7 @@ from simcrowd.errors import ConfigError
 from simcrowd.forecast_metrics import best_of_k, displacement_errors, gaussian_nll
 from simcrowd.interfaces import Predictor
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
+from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.types import History
 
 METRICS = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll")
@@ -64,6 +66,30 @@ def evaluate_windows(
     out = best_of_k(np.concatenate(ade), np.concatenate(fde), w.offsets)
     out["nll"] = float(np.concatenate(nll).mean())
     return out
+
+
+def calibrate_sample_scale(
+    net: SocialPECNet,
+    windows: Windows,
+    *,
+    scales: Sequence[float],
+    n_samples: int = 20,
+    seed: int = 0,
+    progress: bool = False,
+) -> tuple[float, list[dict[str, float]]]:
+    """The sampling scale with the lowest best-of-K ADE + FDE (per pedestrian) on ``windows``.
+
+    Meant for validation windows only. Returns the scale and one row of metrics per candidate.
+    """
+    table = []
+    base = net.config
+    for s in tqdm(scales, desc="sample scale", disable=not progress):
+        net.config = dataclasses.replace(base, sample_scale=float(s))
+        r = evaluate_windows(SocialPEC(net), windows, n_samples=n_samples, rng=np.random.default_rng(seed))
+        table.append({"sample_scale": float(s), **r})
+    net.config = base
+    best = min(table, key=lambda r: r["ade_ped"] + r["fde_ped"])
+    return best["sample_scale"], table
 
 
 def evaluate(

@@ -10,7 +10,7 @@ import torch
 from simcrowd.cli import main
 from simcrowd.predictors.checkpoint import read_checkpoint
 from simcrowd.predictors.social_pec import SocialPECConfig
-from simcrowd.predictors.training import TrainConfig, train
+from simcrowd.training import TrainConfig, train
 
 SMALL = SocialPECConfig(
     target_patterns=8, target_channels=8, context_patterns=8, context_channels=8, hidden=(16,)

@@ -52,6 +52,10 @@ class SocialPECConfig:
     # many samples the next step is exactly the constant-velocity one and the NLL rewards
     # ever-smaller sigmas; a floor near the annotation precision keeps the loss bounded.
     min_sigma_m: float = 0.0025
+    # Multiplies the predicted standard deviations when sampling and in the forecast covariances.
+    # One-step training fits each step's noise, not how a 12-step rollout spreads; the training
+    # run picks this on the validation split (1.0 is the model as trained).
+    sample_scale: float = 1.0
     # True: the head predicts the offset from the constant-velocity step (the target's last
     # displacement) rather than the next position itself. Not in the paper (False is its model):
     # one-step training leaves small speed biases that compound over a 12-step rollout, and
@@ -74,6 +78,8 @@ class SocialPECConfig:
             raise ConfigError(
                 f"SocialPECConfig: obs_len {self.obs_len} is too short for kernel {self.kernel}"
             )
+        if not self.sample_scale > 0:
+            raise ConfigError(f"SocialPECConfig.sample_scale: expected > 0, found {self.sample_scale}")
         if not 0 < self.min_sigma_m < 1:
             raise ConfigError(f"SocialPECConfig.min_sigma_m: expected in (0, 1) m, found {self.min_sigma_m}")
         if self.context_radius_m is not None and not self.context_radius_m > 0:
@@ -332,6 +338,7 @@ def rollout(
         context = to_frame(window[neigh], origin[owner], rot[owner])
         out = net(target, context, owner)
         mu, cov, chol = params_cov(out, cfg.min_sigma_m)
+        cov, chol = cov * cfg.sample_scale**2, chol * cfg.sample_scale
         if noise is not None:
             mu = mu + (chol @ noise[:, h].reshape(-1, 2, 1))[..., 0]
         nxt = origin + (mu[:, None] @ rot)[:, 0]  # rot is orthonormal: ego -> world is rot^T

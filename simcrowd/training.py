@@ -3,7 +3,8 @@
 A sample is one pedestrian of a 9-frame window (8 observed, 1 target) with every other pedestrian
 of the window as context, all in the target's egocentric frame, precomputed once. Model selection
 uses the validation split only: after each epoch, the deterministic 12-step rollout ADE + FDE on a
-fixed set of validation windows; the best epoch is what gets saved.
+fixed set of validation windows; the best epoch is what gets saved. Last, the sampling scale of the
+saved model is chosen on the same validation windows (best-of-20 ADE + FDE).
 """
 
 from __future__ import annotations
@@ -20,16 +21,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.data import FOLDS, OBS_LEN, PRED_LEN, Windows, load_split
+from simcrowd.data import FOLDS, Windows, load_split, subset_windows
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.forecast_metrics import displacement_errors
-from simcrowd.predictors.checkpoint import save_checkpoint
+from simcrowd.evaluation import calibrate_sample_scale, evaluate_windows
+from simcrowd.predictors.checkpoint import read_checkpoint, save_checkpoint
+from simcrowd.predictors.registry import SocialPEC
 from simcrowd.predictors.social_pec import (
     SocialPECConfig,
     SocialPECNet,
     ego_frames,
     gaussian_nll,
-    rollout,
     scene_pairs,
     to_frame,
 )
@@ -49,6 +50,8 @@ class TrainConfig:
     flip: bool = True
     val_windows: int = 200
     grad_clip: float = 10.0
+    # Candidate sampling scales tried on validation after training; (1.0,) keeps the model as trained.
+    sample_scales: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.0)
     model: SocialPECConfig = field(default_factory=SocialPECConfig)
 
     def __post_init__(self) -> None:
@@ -57,6 +60,10 @@ class TrainConfig:
         for f in ("epochs", "batch_size", "val_windows"):
             if getattr(self, f) < 1:
                 raise ConfigError(f"TrainConfig.{f}: expected >= 1, found {getattr(self, f)}")
+        if not self.sample_scales or min(self.sample_scales) <= 0:
+            raise ConfigError(
+                f"TrainConfig.sample_scales: expected positive values, found {self.sample_scales}"
+            )
         if not self.lr > 0:
             raise ConfigError(f"TrainConfig.lr: expected > 0, found {self.lr}")
 
@@ -126,33 +133,6 @@ def init_patterns(net: SocialPECNet, data: OneStepSet, rng: np.random.Generator)
             enc.pec.patterns.copy_(seg)
 
 
-def rollout_errors(net: SocialPECNet, w: Windows, *, batch_windows: int = 64) -> tuple[float, float]:
-    """Deterministic 12-step ADE and FDE (metres) over every pedestrian of ``w``."""
-    ades, fdes = [], []
-    for b in range(0, w.n_windows, batch_windows):
-        lo, hi = w.offsets[b], w.offsets[min(b + batch_windows, w.n_windows)]
-        traj = torch.from_numpy(w.traj[lo:hi])
-        groups = w.window_index()[lo:hi]
-        paths, _ = rollout(net, traj[:, :OBS_LEN], horizon=PRED_LEN, n_samples=0, groups=groups)
-        ade, fde = displacement_errors(paths.permute(1, 0, 2, 3).numpy(), traj[:, OBS_LEN:].numpy())
-        ades.append(ade[:, 0])
-        fdes.append(fde[:, 0])
-    return float(np.concatenate(ades).mean()), float(np.concatenate(fdes).mean())
-
-
-def subset_windows(w: Windows, n: int) -> Windows:
-    """``n`` windows evenly spread over ``w`` (all of them when it has fewer)."""
-    keep = np.unique(np.linspace(0, w.n_windows - 1, min(n, w.n_windows)).round().astype(int))
-    parts = [w.window(i) for i in keep]
-    counts = np.array([len(p) for p in parts])
-    return Windows(
-        np.concatenate(parts),
-        np.r_[0, np.cumsum(counts)],
-        tuple(w.scene[i] for i in keep),
-        w.start_frame[keep],
-    )
-
-
 def train(
     cfg: TrainConfig,
     data_dir: str | os.PathLike[str] | None,
@@ -205,7 +185,8 @@ def train(
         net.eval()
         with torch.no_grad():
             val_nll = _one_step_nll(net, val_one)
-        ade, fde = rollout_errors(net, val_roll)
+        val = evaluate_windows(SocialPEC(net), val_roll, n_samples=0, rng=np.random.default_rng(0))
+        ade, fde = val["ade_ped"], val["fde_ped"]
         row = {
             "epoch": epoch,
             "train_nll": total / len(train_set),
@@ -224,7 +205,33 @@ def train(
         if cfg.max_minutes is not None and row["minutes"] >= cfg.max_minutes:
             break
     bar.close()
-    return {"checkpoint": str(out), "log": str(log_path), "best": best, "epochs_run": epoch}
+    scale, table = calibrate_checkpoint(
+        out, val_roll, scales=cfg.sample_scales, seed=cfg.seed, progress=progress
+    )
+    return {
+        "checkpoint": str(out),
+        "log": str(log_path),
+        "best": best,
+        "epochs_run": epoch,
+        "sample_scale": scale,
+        "calibration": table,
+    }
+
+
+def calibrate_checkpoint(
+    path: str | os.PathLike[str],
+    windows: Windows,
+    *,
+    scales: tuple[float, ...],
+    seed: int = 0,
+    progress: bool = True,
+) -> tuple[float, list[dict[str, float]]]:
+    """Choose the checkpoint's sampling scale on ``windows`` and rewrite it with that scale."""
+    net, info = read_checkpoint(path)
+    scale, table = calibrate_sample_scale(net, windows, scales=scales, seed=seed, progress=progress)
+    net.config = dataclasses.replace(net.config, sample_scale=scale)
+    save_checkpoint(path, net, dict(info, calibration=table))
+    return scale, table
 
 
 def _short(best: dict[str, Any]) -> dict[str, str]:
