@@ -115,6 +115,7 @@ class SocialPECConfig:
 MODEL_CONFIGS: dict[str, SocialPECConfig] = {
     "paper": SocialPECConfig(),
     "residual": SocialPECConfig(residual_cv=True, min_sigma_m=0.01),
+    "residual-r4": SocialPECConfig(residual_cv=True, min_sigma_m=0.01, context_radius_m=4.0),
 }
 
 
