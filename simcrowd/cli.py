@@ -101,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--fold", required=True, help="the fold the checkpoint was trained for")
     c.add_argument("--weights", required=True, help="checkpoint to rewrite with the chosen scale")
-    c.add_argument("--scales", type=float, nargs="+", help="candidate scales (default 1 1.5 2 3 4)")
+    c.add_argument("--scales", type=float, nargs="+", help="candidate scales (default 0.75 1 1.25 1.5 2)")
     c.set_defaults(func=cmd_calibrate)
 
     e = psub.add_parser("evaluate", parents=[common], help="best-of-K ADE/FDE and NLL on test folds")

@@ -51,7 +51,7 @@ class TrainConfig:
     val_windows: int = 200
     grad_clip: float = 10.0
     # Candidate sampling scales tried on validation after training; (1.0,) keeps the model as trained.
-    sample_scales: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.0)
+    sample_scales: tuple[float, ...] = (0.75, 1.0, 1.25, 1.5, 2.0)
     model: SocialPECConfig = field(default_factory=SocialPECConfig)
 
     def __post_init__(self) -> None:

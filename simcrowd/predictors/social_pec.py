@@ -137,16 +137,19 @@ class PEC(nn.Module):
     def summed_distances(self, phi: Tensor) -> Tensor:
         """``sum_k ||phi[b, t+k] - P[n, k]||_eps``, shape (B, T - L + 1, N)."""
         n, length, _ = self.patterns.shape
-        t_out = phi.shape[1] - length + 1
+        b, t, _ = phi.shape
+        t_out = t - length + 1
         eps2 = self.eps_m**2
-        # Features (x, |x|^2, 1) against rows (-2 p, 1, |p|^2 + eps^2) give |x - p|^2 + eps^2.
+        # Features (x, |x|^2, 1) against rows (-2 p, 1, |p|^2 + eps^2) give |x - p|^2 + eps^2, for
+        # every step and every (k, n) in one matrix product.
+        p = self.patterns.transpose(0, 1).reshape(length * n, 2)  # row k * N + n is P[n, k]
+        w = torch.cat([-2 * p.T, p.new_ones(1, length * n), p.square().sum(1)[None] + eps2])
         a = torch.cat([phi, phi.square().sum(-1, keepdim=True), torch.ones_like(phi[..., :1])], -1)
-        total = phi.new_zeros(())
-        for k in range(length):
-            p = self.patterns[:, k]  # (N, 2)
-            w = torch.cat([-2 * p.T, p.new_ones(1, n), p.square().sum(1)[None] + eps2])  # (4, N)
-            # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
-            total = total + (a[:, k : k + t_out] @ w).clamp_min_(eps2).sqrt_()
+        # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
+        d = torch.mm(a.view(b * t, 4), w).clamp_min_(eps2).sqrt_().view(b, t, length * n)
+        total = d[:, :t_out, :n]
+        for k in range(1, length):
+            total = total + d[:, k : k + t_out, k * n : (k + 1) * n]
         return total
 
     def activation(self, total: Tensor) -> Tensor:
@@ -184,6 +187,9 @@ class Encoder(nn.Module):
         return torch.tanh(self.conv(x)).flatten(1)
 
 
+CONTEXT_CHUNK = 1024  # pairs per context-encoder call: ~3 MB of temporaries
+
+
 class SocialPECNet(nn.Module):
     """One-step Social-PEC: target and its neighbours (in the target's frame) -> 5 Gaussian params."""
 
@@ -208,11 +214,11 @@ class SocialPECNet(nn.Module):
         """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
         h_target = self.target_enc(target)
         pooled = target.new_full((target.shape[0], self.context_dim), -1.0)
-        if context.shape[0]:
-            h_ctx = self.context_enc(context)
-            pooled = pooled.scatter_reduce(
-                0, owner[:, None].expand(-1, self.context_dim), h_ctx, "amax", include_self=True
-            )
+        # Pairs go through the context encoder in chunks whose temporaries stay in cache.
+        for a in range(0, context.shape[0], CONTEXT_CHUNK):
+            h_ctx = self.context_enc(context[a : a + CONTEXT_CHUNK])
+            idx = owner[a : a + CONTEXT_CHUNK, None].expand(-1, self.context_dim)
+            pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
         out = self.head(torch.cat([h_target, pooled], dim=1))
         if self.config.residual_cv:
             cv_step = target[:, -1] - target[:, -2]
@@ -327,11 +333,11 @@ def rollout(
     # Pairs of all K sample-scenes at once: sample k's pedestrian i is row k * M + i.
     shift = (torch.arange(k) * m).repeat_interleave(len(owner0))
     owner_all, neigh_all = owner0.repeat(k) + shift, neigh0.repeat(k) + shift
-    window = hist[:, -cfg.obs_len :].repeat(k, 1, 1)  # (K*M, T, 2)
+    window = hist[:, -cfg.obs_len :]  # (M, T, 2); (K*M, T, 2) after the first step
     paths, covs = [], []
     for h in range(horizon):
         origin, rot = ego_frames(window, cfg.still_m)
-        owner, neigh = owner_all, neigh_all
+        owner, neigh = (owner0, neigh0) if h == 0 else (owner_all, neigh_all)
         if cfg.context_radius_m is not None:
             near = (window[owner, -1] - window[neigh, -1]).norm(dim=-1) <= cfg.context_radius_m
             owner, neigh = owner[near], neigh[near]
@@ -340,6 +346,11 @@ def rollout(
         out = net(target, context, owner)
         mu, cov, chol = params_cov(out, cfg.min_sigma_m)
         cov, chol = cov * cfg.sample_scale**2, chol * cfg.sample_scale
+        if h == 0:  # every sample starts from the same history: predict once, then branch
+            mu, cov, chol, origin, rot = (
+                x.repeat(k, *[1] * (x.dim() - 1)) for x in (mu, cov, chol, origin, rot)
+            )
+            window = window.repeat(k, 1, 1)
         if noise is not None:
             mu = mu + (chol @ noise[:, h].reshape(-1, 2, 1))[..., 0]
         nxt = origin + (mu[:, None] @ rot)[:, 0]  # rot is orthonormal: ego -> world is rot^T

@@ -1,0 +1,166 @@
+"""Speed of a Social-PEC forecast against the machine's limit and a plain torch version.
+
+Prints, on the chosen threads: the median and p90 time of a deterministic 12-step forecast of a
+30-pedestrian scene with every neighbour in context, of 20 sampled rollouts, and of the same
+deterministic forecast through a plain torch transcription of the paper's layers (broadcast PEC,
+nn.Conv1d, nn.MaxPool1d); the FLOPs of one forecast and the rate achieved beside a large matrix
+product on the same threads.
+
+    python bench/predictor_speed.py [--threads 1] [--peds 30] [--repeats 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
+
+
+def scene(m: int, seed: int = 0) -> torch.Tensor:
+    """``m`` walkers crossing a 12 m circle, 8 observed steps of 0.4 s."""
+    rng = np.random.default_rng(seed)
+    ang = rng.uniform(0, 2 * np.pi, m)
+    start = 6 * np.c_[np.cos(ang), np.sin(ang)]
+    vel = -start / np.linalg.norm(start, axis=1, keepdims=True) * rng.uniform(0.4, 0.6, (m, 1))
+    return torch.tensor(start[:, None] + vel[:, None] * np.arange(8)[None, :, None], dtype=torch.float32)
+
+
+class PlainPEC(nn.Module):
+    """The paper's operator by broadcasting, as a first transcription would write it."""
+
+    def __init__(self, pec: nn.Module) -> None:
+        super().__init__()
+        self.pec = pec
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        p = self.pec.patterns
+        t_out = phi.shape[1] - p.shape[1] + 1
+        total = sum(
+            ((phi[:, k : k + t_out, None] - p[:, k]).square().sum(-1) + self.pec.eps_m**2).sqrt()
+            for k in range(p.shape[1])
+        )
+        return -self.pec.log_scale.exp() * torch.log(total) + self.pec.bias
+
+
+class PlainEncoder(nn.Module):
+    def __init__(self, enc: nn.Module) -> None:
+        super().__init__()
+        self.pec = PlainPEC(enc.pec)
+        n = enc.pec.patterns.shape[0]
+        self.conv = nn.Conv1d(n, enc.conv.out_features, enc.kernel)
+        with torch.no_grad():  # the same weights in Conv1d's layout
+            self.conv.weight.copy_(enc.conv.weight.view(-1, enc.kernel, n).transpose(1, 2))
+            self.conv.bias.copy_(enc.conv.bias)
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        x = torch.tanh(self.pec(phi)).transpose(1, 2)
+        x = F.max_pool1d(x, 2, 2, ceil_mode=True)
+        return torch.tanh(self.conv(x)).transpose(1, 2).flatten(1)
+
+
+def plain_net(net: SocialPECNet) -> SocialPECNet:
+    plain = SocialPECNet(net.config)
+    plain.load_state_dict(net.state_dict())
+    plain.target_enc = PlainEncoder(net.target_enc)  # type: ignore[assignment]
+    plain.context_enc = PlainEncoder(net.context_enc)  # type: ignore[assignment]
+    return plain.eval()
+
+
+def forecast_flops(cfg: SocialPECConfig, m: int, horizon: int, k: int) -> dict[str, float]:
+    """Arithmetic of one forecast: matrix-product FLOPs (2 per multiply-add) and element-wise ops."""
+    t1 = cfg.obs_len - cfg.kernel + 1
+    t2 = -(-t1 // 2)
+    te = cfg.encoded_len
+
+    def encoder(n: int, c: int) -> tuple[float, float]:
+        mm = 2 * (t1 * cfg.kernel * 4 * n) + 2 * (te * cfg.kernel * n * c)  # distances, convolution
+        ew = t1 * cfg.kernel * n * 2 + t1 * n + t2 * n * 4 + te * c * 2  # clamp+sqrt, sum, pool/log/scale/tanh
+        return mm, ew
+
+    widths = [cfg.target_channels * te + cfg.context_channels * te, *cfg.hidden, 5]
+    head = sum(2 * a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    tm, tw = encoder(cfg.target_patterns, cfg.target_channels)
+    cm, cw = encoder(cfg.context_patterns, cfg.context_channels)
+    steps = horizon * k
+    pairs = m * (m - 1)
+    return {
+        "matmul": steps * (m * (tm + head) + pairs * cm),
+        "elementwise": steps * (m * tw + pairs * cw),
+        "context_passes": steps * pairs,
+    }
+
+
+def timed(fn, repeats: int) -> list[float]:
+    fn()  # warm-up
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def matmul_rate(repeats: int = 5, n: int = 2048) -> float:
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return 2 * n**3 / statistics.median(timed(lambda: a @ b, repeats)) / 1e9
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--peds", type=int, default=30)
+    ap.add_argument("--samples", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=15)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    net = SocialPECNet(SocialPECConfig()).eval()  # paper sizes, every neighbour in context
+    hist = scene(args.peds)
+    gen = torch.Generator().manual_seed(0)
+
+    def det() -> None:
+        rollout(net, hist, horizon=12, n_samples=0)
+
+    def sampled() -> None:
+        rollout(net, hist, horizon=12, n_samples=args.samples, generator=gen)
+
+    plain = plain_net(net)
+    with torch.no_grad():
+        a, _ = rollout(net, hist, horizon=12, n_samples=0)
+        b, _ = rollout(plain, hist, horizon=12, n_samples=0)
+    assert torch.allclose(a, b, atol=1e-3), "plain and fast versions disagree"
+
+    t_det = timed(det, args.repeats)
+    t_plain = timed(lambda: rollout(plain, hist, horizon=12, n_samples=0), max(3, args.repeats // 3))
+    t_smp = timed(sampled, max(3, args.repeats // 3))
+    rate = matmul_rate()
+    f1 = forecast_flops(net.config, args.peds, 12, 1)
+    med = statistics.median
+    p90 = lambda xs: float(np.percentile(xs, 90))  # noqa: E731
+    print(f"threads {args.threads}, {args.peds} pedestrians, 12 steps, every neighbour in context")
+    print(f"  deterministic forecast   median {med(t_det) * 1e3:7.1f} ms  p90 {p90(t_det) * 1e3:7.1f} ms")
+    print(f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  -> {med(t_plain) / med(t_det):.1f}x faster")
+    print(
+        f"  {args.samples} samples               median {med(t_smp) * 1e3:7.1f} ms  "
+        f"= {med(t_smp) / med(t_det):.1f}x deterministic"
+    )
+    total = f1["matmul"] + f1["elementwise"]
+    print(
+        f"  one forecast: {f1['context_passes']:.0f} context-encoder passes, "
+        f"{f1['matmul'] / 1e9:.2f} GFLOP in matrix products + {f1['elementwise'] / 1e9:.2f} G element-wise ops"
+    )
+    print(
+        f"  achieved {total / med(t_det) / 1e9:.1f} G ops/s (matrix products alone "
+        f"{f1['matmul'] / med(t_det) / 1e9:.1f} GFLOP/s); a 2048^2 fp32 matmul here: {rate:.1f} GFLOP/s"
+    )
+
+
+if __name__ == "__main__":
+    main()
