@@ -12,6 +12,7 @@ product on the same threads.
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
 
@@ -81,11 +82,13 @@ def forecast_flops(cfg: SocialPECConfig, m: int, horizon: int, k: int) -> dict[s
 
     def encoder(n: int, c: int) -> tuple[float, float]:
         mm = 2 * (t1 * cfg.kernel * 4 * n) + 2 * (te * cfg.kernel * n * c)  # distances, convolution
-        ew = t1 * cfg.kernel * n * 2 + t1 * n + t2 * n * 4 + te * c * 2  # clamp+sqrt, sum, pool/log/scale/tanh
+        ew = (
+            t1 * cfg.kernel * n * 2 + t1 * n + t2 * n * 4 + te * c * 2
+        )  # clamp+sqrt, sum, pool/log/scale/tanh
         return mm, ew
 
     widths = [cfg.target_channels * te + cfg.context_channels * te, *cfg.hidden, 5]
-    head = sum(2 * a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    head = sum(2 * a * b for a, b in itertools.pairwise(widths))
     tm, tw = encoder(cfg.target_patterns, cfg.target_channels)
     cm, cw = encoder(cfg.context_patterns, cfg.context_channels)
     steps = horizon * k
@@ -146,7 +149,9 @@ def main() -> None:
     p90 = lambda xs: float(np.percentile(xs, 90))  # noqa: E731
     print(f"threads {args.threads}, {args.peds} pedestrians, 12 steps, every neighbour in context")
     print(f"  deterministic forecast   median {med(t_det) * 1e3:7.1f} ms  p90 {p90(t_det) * 1e3:7.1f} ms")
-    print(f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  -> {med(t_plain) / med(t_det):.1f}x faster")
+    print(
+        f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  -> {med(t_plain) / med(t_det):.1f}x faster"
+    )
     print(
         f"  {args.samples} samples               median {med(t_smp) * 1e3:7.1f} ms  "
         f"= {med(t_smp) / med(t_det):.1f}x deterministic"
@@ -154,7 +159,8 @@ def main() -> None:
     total = f1["matmul"] + f1["elementwise"]
     print(
         f"  one forecast: {f1['context_passes']:.0f} context-encoder passes, "
-        f"{f1['matmul'] / 1e9:.2f} GFLOP in matrix products + {f1['elementwise'] / 1e9:.2f} G element-wise ops"
+        f"{f1['matmul'] / 1e9:.2f} GFLOP in matrix products "
+        f"+ {f1['elementwise'] / 1e9:.2f} G element-wise ops"
     )
     print(
         f"  achieved {total / med(t_det) / 1e9:.1f} G ops/s (matrix products alone "
