@@ -150,7 +150,8 @@ def main() -> None:
     print(f"threads {args.threads}, {args.peds} pedestrians, 12 steps, every neighbour in context")
     print(f"  deterministic forecast   median {med(t_det) * 1e3:7.1f} ms  p90 {p90(t_det) * 1e3:7.1f} ms")
     print(
-        f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  -> {med(t_plain) / med(t_det):.1f}x faster"
+        f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  "
+        f"-> {med(t_plain) / med(t_det):.1f}x faster"
     )
     print(
         f"  {args.samples} samples               median {med(t_smp) * 1e3:7.1f} ms  "
