@@ -10,6 +10,7 @@ from simcrowd.forecast_metrics import best_of_k, displacement_errors, gaussian_n
 from simcrowd.interfaces import Predictor
 from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.predictors.checkpoint import read_checkpoint, save_checkpoint
+from simcrowd.predictors.conformance import ConformanceError, check_predictor
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor, shipped_weights
 from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
 from simcrowd.training import TrainConfig, train
@@ -21,6 +22,7 @@ __all__ = [
     "FOLDS",
     "PREDICTORS",
     "ConfigError",
+    "ConformanceError",
     "ConstantVelocity",
     "DataError",
     "Forecast",
@@ -36,6 +38,7 @@ __all__ = [
     "Windows",
     "__version__",
     "best_of_k",
+    "check_predictor",
     "displacement_errors",
     "evaluate",
     "gaussian_nll",

@@ -61,7 +61,8 @@ class SocialPEC:
         groups: np.ndarray | None = None,
     ) -> Forecast:
         if history.n_peds == 0:
-            return Forecast(np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2, 2)), None, history.dt_s)
+            samples = np.zeros((0, n_samples, horizon, 2)) if n_samples else None
+            return Forecast(np.zeros((0, horizon, 2)), np.zeros((0, horizon, 2, 2)), samples, history.dt_s)
         if history.positions.shape[1] < self.net.config.obs_len:
             need, found = self.net.config.obs_len, history.positions.shape[1]
             raise ConfigError(f"{self.name}: needs {need} observed steps, found {found}")
@@ -73,6 +74,7 @@ class SocialPEC:
         if n_samples:
             return Forecast.from_samples(paths.permute(1, 0, 2, 3).double().numpy(), history.dt_s)
         cov = step_cov[0].cumsum(1).double().numpy()
+        cov = 0.5 * (cov + cov.swapaxes(-1, -2))  # exactly symmetric despite float32 rotations
         return Forecast(paths[0].double().numpy(), cov, None, history.dt_s)
 
 
