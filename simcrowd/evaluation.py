@@ -176,4 +176,8 @@ def format_table(result: dict[str, Any]) -> str:
     ]
     for name, per in res.items():
         lines.append(f"| {name} | " + " | ".join(f"{per[c]['nll']:.2f}" for c in cols) + " |")
+    seconds = ", ".join(
+        f"{n} {sum(per[c]['seconds'] for c in cols if c != 'average'):.0f} s" for n, per in res.items()
+    )
+    lines += ["", f"Evaluation time: {seconds}."]
     return "\n".join(lines)

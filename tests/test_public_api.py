@@ -4,4 +4,4 @@ import simcrowd
 def test_every_public_name_resolves() -> None:
     for name in simcrowd.__all__:
         assert getattr(simcrowd, name) is not None, name
-    assert sorted(simcrowd.__all__) == simcrowd.__all__ or len(set(simcrowd.__all__)) == len(simcrowd.__all__)
+    assert len(set(simcrowd.__all__)) == len(simcrowd.__all__)
