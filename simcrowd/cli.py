@@ -90,8 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-flip", action="store_true", help="no mirror augmentation (the paper's recipe)")
     t.add_argument(
         "--model",
-        default="residual",
-        help="named model configuration: 'paper', or 'residual' (default; see the README)",
+        default="residual-r4",
+        help="named model configuration: 'paper', or 'residual-r4' (default; see the README)",
     )
     t.add_argument("--out", help="checkpoint path (default social_pec_FOLD.safetensors)")
     t.set_defaults(func=cmd_train)

@@ -114,7 +114,6 @@ class SocialPECConfig:
 # Named configurations: the paper's model, and this project's improvement of it (see the README).
 MODEL_CONFIGS: dict[str, SocialPECConfig] = {
     "paper": SocialPECConfig(),
-    "residual": SocialPECConfig(residual_cv=True, min_sigma_m=0.01),
     "residual-r4": SocialPECConfig(residual_cv=True, min_sigma_m=0.01, context_radius_m=4.0),
 }
 
