@@ -106,4 +106,4 @@ def test_shipped_model_beats_constant_velocity_on_the_eth_test_fold(real_data: P
     pec, cv = res["social-pec"]["eth"], res["cv"]["eth"]
     assert pec["n_peds"] == 181
     assert pec["ade_ped"] < cv["ade_ped"] and pec["fde_ped"] < cv["fde_ped"]
-    assert pec["nll"] < cv["nll"]
+    assert pec["ade_scene"] < cv["ade_scene"] and pec["fde_scene"] < cv["fde_scene"]
