@@ -117,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--samples", type=int, default=20, help="samples per pedestrian for best-of-K (default 20)"
     )
     e.add_argument(
-        "--weights", help="Social-PEC checkpoint to use for every fold (default: the shipped one per fold)"
+        "--weights",
+        help="Social-PEC checkpoint for every fold, or a folder of social_pec_FOLD.safetensors "
+        "(default: the shipped ones)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)

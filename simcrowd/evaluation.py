@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from pathlib import Path
 from collections.abc import Sequence
 from typing import Any
 
@@ -92,6 +93,15 @@ def calibrate_sample_scale(
     return best["sample_scale"], table
 
 
+def fold_weights(weights: str | os.PathLike[str] | None, fold: str) -> Path | None:
+    """The checkpoint for ``fold``: ``weights`` itself, or its ``social_pec_<fold>.safetensors``
+    when it is a folder (None: the shipped one)."""
+    if weights is None:
+        return None
+    p = Path(weights)
+    return p / f"social_pec_{fold}.safetensors" if p.is_dir() else p
+
+
 def evaluate(
     data_dir: str | os.PathLike[str] | None,
     *,
@@ -99,12 +109,13 @@ def evaluate(
     predictors: Sequence[str] | None = None,
     n_samples: int = 20,
     seed: int = 0,
-    weights: str | None = None,
+    weights: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate each predictor on each fold's test split; ``folds`` None or ['all'] is all five.
 
-    Social-PEC uses the shipped weights trained without the fold (or ``weights`` for every fold).
+    Social-PEC uses the shipped weights trained without the fold; ``weights`` a checkpoint for
+    every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each.
     Returns ``{"protocol": ..., "results": {predictor: {fold: {metric: value}, "average": ...}}}``.
     """
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
@@ -122,7 +133,7 @@ def evaluate(
         per: dict[str, Any] = {}
         for i, fold in enumerate(fold_list):
             if name == "social-pec":
-                pred: Predictor = SocialPEC.load(weights, fold=fold)
+                pred: Predictor = SocialPEC.load(fold_weights(weights, fold), fold=fold)
             else:
                 pred = make_predictor(name)
             bar.set_description(f"{name} {fold}")

@@ -107,3 +107,11 @@ def test_shipped_model_beats_constant_velocity_on_the_eth_test_fold(real_data: P
     assert pec["n_peds"] == 181
     assert pec["ade_ped"] < cv["ade_ped"] and pec["fde_ped"] < cv["fde_ped"]
     assert pec["ade_scene"] < cv["ade_scene"] and pec["fde_scene"] < cv["fde_scene"]
+
+
+def test_weights_folder_gives_each_fold_its_own(tmp_path: Path) -> None:
+    from simcrowd.evaluation import fold_weights
+
+    assert fold_weights(None, "eth") is None
+    assert fold_weights(tmp_path, "zara1") == tmp_path / "social_pec_zara1.safetensors"
+    assert fold_weights(tmp_path / "one.safetensors", "eth") == tmp_path / "one.safetensors"
