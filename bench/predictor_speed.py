@@ -110,8 +110,8 @@ def timed(fn, repeats: int) -> list[float]:
     return out
 
 
-def matmul_rate(repeats: int = 5, n: int = 2048) -> float:
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_rate(repeats: int = 5, n: int = 2048, dtype: torch.dtype = torch.float32) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     return 2 * n**3 / statistics.median(timed(lambda: a @ b, repeats)) / 1e9
 
 
@@ -140,32 +140,39 @@ def main() -> None:
         b, _ = rollout(plain, hist, horizon=12, n_samples=0)
     assert torch.allclose(a, b, atol=1e-3), "plain and fast versions disagree"
 
-    t_det = timed(det, args.repeats)
     t_plain = timed(lambda: rollout(plain, hist, horizon=12, n_samples=0), max(3, args.repeats // 3))
-    t_smp = timed(sampled, max(3, args.repeats // 3))
     rate = matmul_rate()
     f1 = forecast_flops(net.config, args.peds, 12, 1)
-    med = statistics.median
-    p90 = lambda xs: float(np.percentile(xs, 90))  # noqa: E731
-    print(f"threads {args.threads}, {args.peds} pedestrians, 12 steps, every neighbour in context")
-    print(f"  deterministic forecast   median {med(t_det) * 1e3:7.1f} ms  p90 {p90(t_det) * 1e3:7.1f} ms")
-    print(
-        f"  plain torch (baseline)   median {med(t_plain) * 1e3:7.1f} ms  "
-        f"-> {med(t_plain) / med(t_det):.1f}x faster"
-    )
-    print(
-        f"  {args.samples} samples               median {med(t_smp) * 1e3:7.1f} ms  "
-        f"= {med(t_smp) / med(t_det):.1f}x deterministic"
-    )
     total = f1["matmul"] + f1["elementwise"]
+    med = statistics.median
+    print(f"threads {args.threads}, {args.peds} pedestrians, 12 steps, every neighbour in context")
+    print(f"  plain torch transcription (baseline)  median {med(t_plain) * 1e3:7.1f} ms")
     print(
         f"  one forecast: {f1['context_passes']:.0f} context-encoder passes, "
         f"{f1['matmul'] / 1e9:.2f} GFLOP in matrix products "
         f"+ {f1['elementwise'] / 1e9:.2f} G element-wise ops"
     )
+    for precision in ("fp32", "bf16"):
+        net.set_precision(precision)
+        t_det = timed(det, args.repeats)
+        t_smp = timed(sampled, max(3, args.repeats // 3))
+        print(f"  [{precision}]")
+        print(
+            f"    deterministic   median {med(t_det) * 1e3:7.1f} ms  "
+            f"p90 {np.percentile(t_det, 90) * 1e3:7.1f} ms"
+            f"  ({med(t_plain) / med(t_det):.1f}x faster than the baseline)"
+        )
+        print(
+            f"    {args.samples} samples      median {med(t_smp) * 1e3:7.1f} ms  "
+            f"= {med(t_smp) / med(t_det):.1f}x deterministic"
+        )
+        print(
+            f"    achieved {total / med(t_det) / 1e9:.1f} G ops/s "
+            f"(matrix products {f1['matmul'] / med(t_det) / 1e9:.1f} GFLOP/s)"
+        )
     print(
-        f"  achieved {total / med(t_det) / 1e9:.1f} G ops/s (matrix products alone "
-        f"{f1['matmul'] / med(t_det) / 1e9:.1f} GFLOP/s); a 2048^2 fp32 matmul here: {rate:.1f} GFLOP/s"
+        f"  a 2048^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
+        f"bf16 {matmul_rate(dtype=torch.bfloat16):.1f} GFLOP/s"
     )
 
 

@@ -65,6 +65,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         n_samples=args.samples,
         seed=args.seed,
         weights=args.weights,
+        precision=args.precision,
         progress=not args.quiet,
     )
     print(json.dumps(result, indent=2) if args.json else format_table(result))
@@ -120,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--weights",
         help="Social-PEC checkpoint for every fold, or a folder of social_pec_FOLD.safetensors "
         "(default: the shipped ones)",
+    )
+    e.add_argument(
+        "--precision", default="fp32", help="Social-PEC convolutions in fp32 (default, as trained) or bf16"
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)

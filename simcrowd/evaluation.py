@@ -110,6 +110,7 @@ def evaluate(
     n_samples: int = 20,
     seed: int = 0,
     weights: str | os.PathLike[str] | None = None,
+    precision: str = "fp32",
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate each predictor on each fold's test split; ``folds`` None or ['all'] is all five.
@@ -133,7 +134,7 @@ def evaluate(
         per: dict[str, Any] = {}
         for i, fold in enumerate(fold_list):
             if name == "social-pec":
-                pred: Predictor = SocialPEC.load(fold_weights(weights, fold), fold=fold)
+                pred: Predictor = SocialPEC.load(fold_weights(weights, fold), fold=fold, precision=precision)
             else:
                 pred = make_predictor(name)
             bar.set_description(f"{name} {fold}")
@@ -156,6 +157,7 @@ def evaluate(
         "dt_s": DT_S,
         "samples": n_samples,
         "seed": seed,
+        "precision": precision,
         "ade_ped/fde_ped": "best-of-K per pedestrian (Social-STGCNN)",
         "ade_scene/fde_scene": "best-of-K per scene (Social-GAN)",
         "nll": "nats per pedestrian-step under the moment-matched Gaussian",

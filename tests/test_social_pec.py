@@ -168,3 +168,19 @@ def test_scene_pairs_cover_each_group() -> None:
     pairs = set(zip(owner.tolist(), neigh.tolist(), strict=True))
     assert pairs == {(0, 1), (1, 0), (2, 3), (2, 4), (3, 2), (3, 4), (4, 2), (4, 3)}
     assert list(owner) == sorted(owner)
+
+
+def test_bf16_convolutions_move_forecasts_by_millimetres() -> None:
+    torch.manual_seed(4)
+    net = SocialPECNet().eval()
+    hist = random_scene(12)
+    exact, _ = rollout(net, hist, horizon=12, n_samples=0)
+    fast, _ = rollout(net.set_precision("bf16"), hist, horizon=12, n_samples=0)
+    assert net.context_enc.conv_dtype == torch.bfloat16
+    assert not torch.equal(exact, fast) and (exact - fast).abs().max() < 5e-3
+    again, _ = rollout(net.set_precision("fp32"), hist, horizon=12, n_samples=0)
+    assert torch.equal(again, exact)
+    with pytest.raises(Exception, match="did you mean 'bf16'"):
+        net.set_precision("bf61")
+    with pytest.raises(Exception, match="inference"):
+        SocialPECNet().train().set_precision("bf16")

@@ -46,10 +46,15 @@ class SocialPEC:
     info: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def load(cls, weights: str | os.PathLike[str] | None = None, *, fold: str = "all") -> SocialPEC:
-        """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None."""
+    def load(
+        cls, weights: str | os.PathLike[str] | None = None, *, fold: str = "all", precision: str = "fp32"
+    ) -> SocialPEC:
+        """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None.
+
+        ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``).
+        """
         net, info = read_checkpoint(weights if weights is not None else shipped_weights(fold))
-        return cls(net, info=info)
+        return cls(net.set_precision(precision), info=info)
 
     def forecast(
         self,

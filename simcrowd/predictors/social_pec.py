@@ -166,6 +166,9 @@ class Encoder(nn.Module):
     min-pooling the summed distances before them: the same function with the log and tanh taken on
     half the elements. The convolution is a matrix product over the stacked ``kernel`` neighbouring
     steps (``nn.Conv1d``'s function in the (B, T, N) layout the PEC produces, with no transposes).
+
+    ``conv_dtype = torch.bfloat16`` runs that product in bfloat16 (inference only): the CPU's bf16
+    matrix units do it several times faster, and 12-step forecasts move by about a millimetre.
     """
 
     def __init__(self, n_patterns: int, channels: int, kernel: int, eps_m: float) -> None:
@@ -173,6 +176,7 @@ class Encoder(nn.Module):
         self.pec = PEC(n_patterns, kernel, eps_m)
         self.conv = nn.Linear(kernel * n_patterns, channels)
         self.kernel = kernel
+        self.conv_dtype = torch.float32
 
     def forward(self, phi: Tensor) -> Tensor:
         d = self.pec.summed_distances(phi)  # (B, T', N)
@@ -180,10 +184,14 @@ class Encoder(nn.Module):
         pooled = torch.minimum(d[:, 0 : t - 1 : 2], d[:, 1:t:2])  # pairs (0, 1), (2, 3), ...
         if t % 2:  # ceil mode: the last step is a window of its own
             pooled = torch.cat([pooled, d[:, t - 1 :]], 1)
-        x = torch.tanh(self.pec.activation(pooled))  # (B, T'', N)
+        x = torch.tanh(self.pec.activation(pooled)).to(self.conv_dtype)  # (B, T'', N)
         t_enc = x.shape[1] - self.kernel + 1
         x = torch.cat([x[:, k : k + t_enc] for k in range(self.kernel)], -1)
-        return torch.tanh(self.conv(x)).flatten(1)
+        if self.conv_dtype == torch.float32:
+            y = self.conv(x)
+        else:
+            y = torch.nn.functional.linear(x, self.conv.weight.to(self.conv_dtype)).float() + self.conv.bias
+        return torch.tanh(y).flatten(1)
 
 
 CONTEXT_CHUNK = 1024  # pairs per context-encoder call: ~3 MB of temporaries
@@ -208,6 +216,16 @@ class SocialPECNet(nn.Module):
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
         self.head = nn.Sequential(*layers, last)
+
+    def set_precision(self, precision: str) -> SocialPECNet:
+        """'fp32' (as trained) or 'bf16' (the encoders' convolutions in bfloat16, for inference)."""
+        dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
+        if precision not in dtypes:
+            raise UnknownNameError("precision", precision, dtypes)
+        if precision != "fp32" and self.training:
+            raise ConfigError("bf16 precision is for inference; call .eval() first")
+        self.target_enc.conv_dtype = self.context_enc.conv_dtype = dtypes[precision]
+        return self
 
     def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
         """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
