@@ -113,9 +113,8 @@ class OneStepSet:
         own = torch.from_numpy(owner)
         if flip is not None:
             sign = torch.from_numpy(np.where(flip, -1.0, 1.0).astype(np.float32))
-            target = target * torch.stack([torch.ones_like(sign), sign], -1)[:, None]
-            y = y * torch.stack([torch.ones_like(sign), sign], -1)
-            ctx = ctx * torch.stack([torch.ones_like(sign), sign], -1)[own][:, None]
+            mirror = torch.stack([torch.ones_like(sign), sign], -1)  # (B, 2): y -> -y where flipped
+            target, y, ctx = target * mirror[:, None], y * mirror, ctx * mirror[own][:, None]
         return target, y, ctx, own
 
 
