@@ -1,0 +1,48 @@
+"""Robot models: each is an MJCF file beside the Python module holding its parameters and kinematics.
+
+Imports only numpy, mujoco, the standard library and ``simcrowd.errors`` (the bottom import layer).
+"""
+
+from __future__ import annotations
+
+from simcrowd.robots.diff_drive import (
+    DIFF_DRIVE,
+    PEDESTRIAN_COLLISION_BITS,
+    ROBOT_BASE_COLLISION_BITS,
+    ROBOT_WHEEL_COLLISION_BITS,
+    ROBOTS,
+    STATIC_COLLISION_BITS,
+    CollisionBits,
+    DiffDriveParams,
+    body_twist,
+    clip_command,
+    make_robot,
+    read_pose,
+    read_twist,
+    scene_spec,
+    set_pose,
+    unicycle_step,
+    wheel_ramp,
+    wheel_speeds,
+)
+
+__all__ = [
+    "DIFF_DRIVE",
+    "PEDESTRIAN_COLLISION_BITS",
+    "ROBOTS",
+    "ROBOT_BASE_COLLISION_BITS",
+    "ROBOT_WHEEL_COLLISION_BITS",
+    "STATIC_COLLISION_BITS",
+    "CollisionBits",
+    "DiffDriveParams",
+    "body_twist",
+    "clip_command",
+    "make_robot",
+    "read_pose",
+    "read_twist",
+    "scene_spec",
+    "set_pose",
+    "unicycle_step",
+    "wheel_ramp",
+    "wheel_speeds",
+]
