@@ -1,4 +1,4 @@
-"""The contracts every predictor (and, in later issues, planner and pedestrian model) implements."""
+"""The contracts every predictor and planner implements."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from simcrowd.types import Forecast, History
+from simcrowd.types import Forecast, History, Observation, PlanResult
 
 
 @runtime_checkable
@@ -31,3 +31,24 @@ class Predictor(Protocol):
         rng: np.random.Generator,
         groups: np.ndarray | None = None,
     ) -> Forecast: ...
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """Turns what the robot observes (and, if it asks, a forecast of those pedestrians) into a
+    command for the next control period. Built for one robot and control period; ``reset`` starts
+    a new episode. A failed solve comes back as a :class:`PlanResult` status, never an exception.
+
+    ``forecast`` covers ``observation.ped_ids`` in order, at 0.4 s steps from the observation's
+    time; it is None when ``uses_forecast`` is False.
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def uses_forecast(self) -> bool: ...
+
+    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None: ...
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult: ...

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import enum
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -85,3 +86,105 @@ class Forecast:
         d = samples - mean[:, None]
         cov = np.einsum("mkhi,mkhj->mhij", d, d) / max(samples.shape[1] - 1, 1)
         return cls(mean, cov, samples, dt_s)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot knows at one control step.
+
+    ``pose (3,)`` x, y (m) and heading (rad); ``twist (2,)`` measured v (m/s) and w (rad/s);
+    ``goal (2,)``; the pedestrians within the sensing radius: ``ped_ids (M,)`` and their last
+    observed positions ``history`` (M, T, 2) at 0.4 s, the present last.
+    """
+
+    time_s: float
+    pose: np.ndarray
+    twist: np.ndarray
+    goal: np.ndarray
+    ped_ids: np.ndarray
+    history: History
+    robot_radius_m: float
+    ped_radius_m: float
+
+
+class PlanStatus(enum.Enum):
+    """How a planning step ended; ``message`` says it in words."""
+
+    SOLVED = "solved"
+    INACCURATE = "inaccurate"  # the solver stopped early; its command is used
+    FALLBACK_PREVIOUS = "fallback-previous"  # no solution: following the shifted previous plan
+    FALLBACK_BRAKE = "fallback-brake"  # no solution for too long: braking
+
+    @property
+    def message(self) -> str:
+        return _PLAN_STATUS_MESSAGES[self]
+
+    @property
+    def is_fallback(self) -> bool:
+        return self in (PlanStatus.FALLBACK_PREVIOUS, PlanStatus.FALLBACK_BRAKE)
+
+
+_PLAN_STATUS_MESSAGES = {
+    PlanStatus.SOLVED: "the planner solved its problem",
+    PlanStatus.INACCURATE: "the solver stopped before full accuracy; its solution is used",
+    PlanStatus.FALLBACK_PREVIOUS: "the solve failed; the robot follows the shifted previous plan",
+    PlanStatus.FALLBACK_BRAKE: "the solve failed repeatedly; the robot brakes",
+}
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planner's answer: a failed solve is a status, never an exception.
+
+    ``command (2,)`` v (m/s), w (rad/s) for the next control period; ``path (N, 2)`` planned
+    positions in the world frame (may be empty); ``solve_time_s`` wall time of the step, data
+    building included; ``max_slack_m`` the largest constraint slack used (0 without constraints).
+    """
+
+    status: PlanStatus
+    command: np.ndarray
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    solve_time_s: float = 0.0
+    max_slack_m: float = 0.0
+    info: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class EpisodeLog:
+    """Everything that happened in one episode; metrics are pure functions of it.
+
+    Physics rate, S samples of ``physics_dt_s``: ``time_s (S,)``, ``robot_pose (S, 3)`` (x, y,
+    heading), ``robot_twist (S, 2)`` measured (v, w), ``ped_positions (S, P, 2)`` for every
+    pedestrian that ever appeared (NaN while absent), ``ped_ids (P,)``.
+    Pedestrian rate, K ticks of 0.4 s: ``tick_time_s (K,)``, ``ped_ticks (K, P, 2)`` (NaN while
+    absent) and, for simulated crowds, ``ped_ticks_without_robot`` — the same seeded crowd run
+    without the robot — else None. ``handed_over_at_s (P,)`` when each pedestrian passed from
+    replay to Social-PEC (NaN: never).
+    Control rate, C steps: ``control_time_s (C,)``, ``plans`` (one PlanResult each) and
+    ``forecasts`` (the observed ``ped_ids (M,)`` and the Forecast the planner got; None when the
+    planner uses none).
+    ``end_reason``: "goal", "timeout" or "error: ...".
+    """
+
+    scenario: str
+    physics_dt_s: float
+    robot_radius_m: float
+    ped_radius_m: float
+    start: np.ndarray
+    goal: np.ndarray
+    goal_tolerance_m: float
+    time_limit_s: float
+    time_s: np.ndarray
+    robot_pose: np.ndarray
+    robot_twist: np.ndarray
+    ped_ids: np.ndarray
+    ped_positions: np.ndarray
+    tick_time_s: np.ndarray
+    ped_ticks: np.ndarray
+    ped_ticks_without_robot: np.ndarray | None
+    handed_over_at_s: np.ndarray
+    control_time_s: np.ndarray
+    plans: list[PlanResult]
+    forecasts: list[tuple[np.ndarray, Forecast] | None]
+    end_reason: str
+    bounds: np.ndarray = field(default_factory=lambda: np.array([[-np.inf, -np.inf], [np.inf, np.inf]]))
