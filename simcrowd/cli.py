@@ -72,6 +72,57 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from simcrowd.metrics import format_metrics
+    from simcrowd.runner import episode_planner, episode_predictor, run_episode
+    from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
+
+    _threads(args.threads)
+    scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    planner = episode_planner(args.planner, scenario)
+    predictor = episode_predictor(args.predictor, scenario)
+    result = run_episode(
+        scenario,
+        planner,
+        predictor,
+        seed=args.seed,
+        data_dir=args.data,
+        record=args.record,
+        n_samples=args.samples,
+    )
+    out = {
+        "scenario": result.scenario,
+        "planner": result.planner,
+        "predictor": result.predictor,
+        "seed": result.seed,
+        "end": result.log.end_reason,
+        "metrics": result.metrics,
+        "timings_s": result.timings_s,
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(
+            f"{result.scenario}  planner={result.planner}  predictor={result.predictor}  seed={result.seed}"
+        )
+        print(format_metrics(result.metrics))
+        if args.record:
+            print(f"recording: {args.record} (open with: rerun {args.record})")
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from simcrowd.scenario import list_scenarios
+
+    rows = list_scenarios(args.tag)
+    width = max((len(s.name) for s in rows), default=4)
+    for s in rows:
+        print(f"{s.name:<{width}}  {','.join(s.tags):<40}  {s.description}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simcrowd", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -127,6 +178,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
+
+    r = sub.add_parser("run", help="run one episode headless, print its metrics, optionally record it")
+    r.add_argument(
+        "scenario",
+        nargs="?",
+        help="shipped scenario name or a .toml file (default: circle-10, no data needed)",
+    )
+    r.add_argument("--planner", default="go-to-goal", help="go-to-goal (default) or stop-and-wait")
+    r.add_argument(
+        "--predictor", default="social-pec", help="social-pec (default), cv, cv-heading, cv-speed, oracle"
+    )
+    r.add_argument("--seed", type=int, default=None, help="episode seed (default: the scenario's)")
+    r.add_argument("--samples", type=int, default=None, help="forecast samples (default: the planner's)")
+    r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
+    r.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    r.add_argument("--json-out", help="also write the JSON result to this file")
+    r.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
+    r.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    r.set_defaults(func=cmd_run)
+
+    sc = sub.add_parser("scenarios", help="the shipped scenarios")
+    scsub = sc.add_subparsers(dest="scenarios_command", required=True)
+    ls = scsub.add_parser("list", help="list shipped scenarios with their tags")
+    ls.add_argument("--tag", help="only scenarios with this tag")
+    ls.set_defaults(func=cmd_scenarios)
     return p
 
 

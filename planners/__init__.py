@@ -1,0 +1,37 @@
+"""Planners by name, all behind :class:`simcrowd.interfaces.Planner`."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+from simcrowd.errors import UnknownNameError
+from simcrowd.interfaces import Planner
+from simcrowd.planners.baselines import GoToGoal, StopAndWait
+from simcrowd.planners.conformance import PlannerConformanceError, check_planner
+from simcrowd.robots.diff_drive import DiffDriveParams
+
+PLANNERS: dict[str, Callable[..., Planner]] = {
+    "go-to-goal": GoToGoal,
+    "stop-and-wait": StopAndWait,
+}
+
+
+def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> Planner:
+    """A registered planner for ``robot`` at ``control_dt_s``, e.g. ``make_planner('stop-and-wait',
+    robot=DIFF_DRIVE, control_dt_s=0.1, stop_distance_m=0.8)``."""
+    if name not in PLANNERS:
+        raise UnknownNameError("planner", name, PLANNERS)
+    factory = PLANNERS[name]
+    if dataclasses.is_dataclass(factory):  # a typo in an option names the closest real one
+        valid = [
+            f.name for f in dataclasses.fields(factory) if f.init and f.name not in ("robot", "control_dt_s")
+        ]
+        for key in overrides:
+            if key not in valid:
+                raise UnknownNameError(f"option of planner {name!r}", key, valid)
+    return factory(robot=robot, control_dt_s=control_dt_s, **overrides)
+
+
+__all__ = ["PLANNERS", "GoToGoal", "PlannerConformanceError", "StopAndWait", "check_planner", "make_planner"]

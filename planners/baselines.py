@@ -1,0 +1,129 @@
+"""Baseline planners: go-to-goal (ignores people) and stop-and-wait (brakes when someone is near
+the path ahead)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from simcrowd.errors import ConfigError
+from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
+from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+
+PATH_DT_S = 0.2  # step of the drawn path
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class GoToGoal:
+    """Turn toward the goal and drive at the speed limit, slowing to stop on it.
+
+    ``heading_gain`` (1/s) turns the heading error into a turn rate; forward speed falls with the
+    cosine of the heading error (no driving away from the goal) and with the distance left, so the
+    robot can stop within ``max_accel`` of the goal. ``horizon_s`` only shapes the reported path.
+    """
+
+    robot: DiffDriveParams
+    control_dt_s: float
+    heading_gain: float = 2.0
+    horizon_s: float = 4.0
+    name: str = "go-to-goal"
+    goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
+
+    def __post_init__(self) -> None:
+        if self.control_dt_s <= 0 or self.heading_gain <= 0 or self.horizon_s <= 0:
+            raise ConfigError(f"{self.name}: control_dt_s, heading_gain and horizon_s must be positive")
+
+    @property
+    def uses_forecast(self) -> bool:
+        return False
+
+    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
+        self.goal = np.asarray(goal, dtype=np.float64)
+
+    def command(self, pose: np.ndarray | tuple[float, float, float]) -> tuple[float, float]:
+        """The (v, w) that heads for the goal from ``pose (3,)``, within the robot's limits."""
+        dx, dy = float(self.goal[0]) - float(pose[0]), float(self.goal[1]) - float(pose[1])
+        dist = math.hypot(dx, dy)
+        err = wrap_angle(math.atan2(dy, dx) - float(pose[2]))
+        stop_speed = math.sqrt(2 * self.robot.max_accel_m_s2 * max(dist - 0.05, 0.0))
+        v = min(self.robot.max_speed_m_s, stop_speed) * max(math.cos(err), 0.0)
+        return clip_command(self.robot, v, self.heading_gain * err)
+
+    def rollout(self, pose: np.ndarray, command: tuple[float, float]) -> np.ndarray:
+        """Positions ``(N, 2)`` the robot would follow re-planning this way, at ``PATH_DT_S`` steps.
+
+        Plain floats and Euler steps: this runs at every control step and only shapes the drawn path.
+        """
+        steps = max(1, round(self.horizon_s / PATH_DT_S))
+        path = np.empty((steps, 2))
+        x, y, th = (float(c) for c in pose)
+        v, w = command
+        for k in range(steps):
+            x, y, th = x + v * math.cos(th) * PATH_DT_S, y + v * math.sin(th) * PATH_DT_S, th + w * PATH_DT_S
+            path[k] = x, y
+            v, w = self.command((x, y, th))
+        return path
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
+        t0 = time.perf_counter()
+        cmd = self.command(observation.pose)
+        path = self.rollout(observation.pose, cmd)
+        return PlanResult(PlanStatus.SOLVED, np.array(cmd), path, time.perf_counter() - t0)
+
+
+@dataclass
+class StopAndWait(GoToGoal):
+    """Go-to-goal that brakes while a pedestrian is within ``stop_distance_m`` (surface to
+    surface) of the path it would drive over the next ``lookahead_s`` — checked against where the
+    forecast puts each pedestrian at the same time (or the present position without a forecast).
+    While waiting it may still turn in place toward the goal."""
+
+    stop_distance_m: float = 0.5
+    lookahead_s: float = 2.0
+    name: str = "stop-and-wait"
+
+    @property
+    def uses_forecast(self) -> bool:
+        return True
+
+    def blocked(self, observation: Observation, forecast: Forecast | None, path: np.ndarray) -> bool:
+        if observation.history.n_peds == 0:
+            return False
+        n = max(1, min(len(path), round(self.lookahead_s / PATH_DT_S)))
+        t = PATH_DT_S * np.arange(1, n + 1)
+        now = observation.history.positions[:, -1]  # (M, 2)
+        if forecast is None:
+            peds = np.repeat(now[:, None], n, axis=1)
+        else:  # the forecast at the path's times, from the present position at t = 0
+            fm = np.concatenate([now[:, None], forecast.mean], axis=1)  # (M, H + 1, 2) from t = 0
+            u = np.clip(t / forecast.dt_s, 0, forecast.horizon)
+            lo = np.minimum(np.floor(u).astype(np.int64), forecast.horizon - 1)
+            f = (u - lo)[None, :, None]
+            peds = (1 - f) * fm[:, lo] + f * fm[:, lo + 1]
+        robot = np.concatenate([observation.pose[None, :2], path[:n]])  # the present too
+        peds = np.concatenate([now[:, None], peds], axis=1)
+        gap = (
+            np.linalg.norm(peds - robot[None], axis=-1)
+            - observation.robot_radius_m
+            - observation.ped_radius_m
+        )
+        return bool((gap < self.stop_distance_m).any())
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
+        t0 = time.perf_counter()
+        v, w = self.command(observation.pose)
+        path = self.rollout(observation.pose, (v, w))
+        if self.blocked(observation, forecast, path):
+            cmd = np.array([0.0, w])
+            path = np.repeat(observation.pose[None, :2], len(path), axis=0)
+            return PlanResult(PlanStatus.SOLVED, cmd, path, time.perf_counter() - t0, info={"waiting": 1.0})
+        return PlanResult(
+            PlanStatus.SOLVED, np.array([v, w]), path, time.perf_counter() - t0, info={"waiting": 0.0}
+        )

@@ -1,0 +1,82 @@
+"""``check_planner``: what every planner must do to run in an episode."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simcrowd.errors import SimCrowdError
+from simcrowd.interfaces import Planner
+from simcrowd.robots.diff_drive import DiffDriveParams
+from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
+
+
+class PlannerConformanceError(SimCrowdError):
+    """A planner breaks the Planner contract; the message says which rule."""
+
+
+def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> Observation:
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-4, 4, (m, 1, 2))
+    vel = rng.normal(0, 0.5, (m, 1, 2))
+    hist = History.full(start + 0.4 * vel * np.arange(8)[None, :, None])
+    return Observation(
+        t,
+        np.array([-5.0, 0.3, 0.1]),
+        np.zeros(2),
+        np.array([5.0, 0.0]),
+        np.arange(m),
+        hist,
+        robot.radius_m,
+        0.3,
+    )
+
+
+def _forecast(obs: Observation, horizon: int = 12) -> Forecast:
+    last = obs.history.positions[:, -1]
+    vel = (last - obs.history.positions[:, -2]) / 0.4
+    steps = np.arange(1, horizon + 1)[None, :, None] * 0.4
+    mean = last[:, None] + vel[:, None] * steps
+    cov = np.eye(2)[None, None] * (0.05 * steps[..., None]) ** 2
+    return Forecast(mean, np.broadcast_to(cov, (*mean.shape, 2)).copy())
+
+
+def check_planner(planner: Planner, robot: DiffDriveParams) -> None:
+    """Raise :class:`PlannerConformanceError` unless ``planner`` keeps the Planner contract.
+
+    A PlanResult with a PlanStatus, a finite command within the robot's limits, a path of shape
+    (N, 2), a non-negative solve time; empty and crowded scenes; the same answers after a reset
+    with the same seed.
+    """
+
+    def fail(msg: str) -> None:
+        raise PlannerConformanceError(f"{planner.name}: {msg}")
+
+    def run() -> list[PlanResult]:
+        planner.reset(goal=np.array([5.0, 0.0]), rng=np.random.default_rng(0))
+        out = []
+        for k, m in enumerate((0, 1, 8, 8)):
+            obs = _observation(m, k, robot, t=0.1 * k)
+            out.append(planner.plan(obs, _forecast(obs) if planner.uses_forecast else None))
+        return out
+
+    first = run()
+    for res in first:
+        if not isinstance(res, PlanResult) or not isinstance(res.status, PlanStatus):
+            fail(f"plan() must return a PlanResult with a PlanStatus, got {type(res).__name__}")
+        cmd = np.asarray(res.command, dtype=np.float64)
+        if cmd.shape != (2,) or not np.isfinite(cmd).all():
+            fail(f"command must be two finite numbers (v, w), got {res.command!r}")
+        if abs(cmd[0]) > robot.max_speed_m_s + 1e-9 or abs(cmd[1]) > robot.max_turn_rate_rad_s + 1e-9:
+            fail(f"command {cmd.tolist()} is beyond the robot's limits")
+        if res.path.ndim != 2 or res.path.shape[1] != 2 or not np.isfinite(res.path).all():
+            fail(f"path must be finite (N, 2), got shape {res.path.shape}")
+        if not res.solve_time_s >= 0:
+            fail(f"solve_time_s must be non-negative, got {res.solve_time_s}")
+    second = run()
+    for a, b in zip(first, second, strict=True):
+        if (
+            a.status != b.status
+            or not np.array_equal(a.command, b.command)
+            or not np.array_equal(a.path, b.path)
+        ):
+            fail("the same observations after reset with the same seed gave different plans")

@@ -1,0 +1,1 @@
+"""Shipped scenario and study files (data only), found by name through simcrowd.scenario."""

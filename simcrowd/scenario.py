@@ -1,0 +1,319 @@
+"""Scenario files: plain frozen dataclasses read from TOML, validated on load, found by name.
+
+A scenario says which robot goes from where to where, how long it may take, what moves the
+pedestrians and at which rates the episode runs. Shipped scenarios live in ``scenarios/`` (the
+package ``simcrowd.scenarios``) and are found by file stem; any other file is loaded by path.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from simcrowd.data import ALL_SCENES
+from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.predictors.registry import WEIGHT_NAMES
+from simcrowd.robots.diff_drive import ROBOTS
+
+SOURCES = ("replay", "social-pec", "hand-over")
+SPAWNS = ("window", "circle", "corridor", "groups")
+SAMPLING = ("sample", "mean")
+DEFAULT_SCENARIO = "circle-10"
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Robot model by name, start and goal (m); ``start_heading_rad`` None faces the goal."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    model: str = "diff-drive"
+    start_heading_rad: float | None = None
+    goal_tolerance_m: float = 0.3
+
+
+@dataclass(frozen=True)
+class SpawnSpec:
+    """Synthetic pedestrians with a straight ``history_steps`` history toward their goal.
+
+    circle: ``count`` on a circle of ``radius_m`` around ``center``, each heading to the opposite
+    point; corridor: ``count`` along a corridor of ``length_m`` x ``width_m`` on the x axis around
+    ``center``, half each way, entering over ``enter_over_s``; groups: ``count`` pedestrians in
+    ``n_groups`` tight groups crossing the robot's path at right angles.
+    """
+
+    kind: str
+    count: int
+    radius_m: float = 6.0
+    length_m: float = 16.0
+    width_m: float = 4.0
+    n_groups: int = 2
+    center: tuple[float, float] = (0.0, 0.0)
+    speed_m_s: float = 1.2
+    speed_std_m_s: float = 0.15
+    jitter_m: float = 0.3
+    enter_over_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class CrowdSpec:
+    """What moves the pedestrians.
+
+    ``source``: "replay" (recorded tracks of ``scene`` from ``start_s``), "social-pec" (the model
+    moves everyone: from a recorded window when ``spawn.kind == "window"`` — recorded pedestrians
+    are replayed for their first 8 steps, then the model takes over — or from a synthetic spawn),
+    or "hand-over" (replay until the robot comes within ``handover_distance_m`` of a pedestrian,
+    which then continues under Social-PEC). ``sampling``: draw each step from Social-PEC's Gaussian
+    with the episode's generator (its standard deviations times ``noise_scale``), or take its mean.
+    ``weights``: the shipped fold to load.
+    """
+
+    source: str
+    radius_m: float = 0.3
+    scene: str | None = None
+    start_s: float = 0.0
+    spawn: SpawnSpec | None = None
+    sampling: str = "sample"
+    noise_scale: float = 1.0
+    weights: str = "all"
+    handover_distance_m: float = 2.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's setup. ``bounds`` ((xmin, ymin), (xmax, ymax)) in metres; None takes the
+    recorded scene's extent (replay) or a box around everything with a margin (synthetic)."""
+
+    name: str
+    robot: RobotSpec
+    crowd: CrowdSpec
+    time_limit_s: float = 60.0
+    physics_dt_s: float | None = None  # None: the robot model's own step
+    control_rate_hz: float = 10.0
+    sensing_radius_m: float = 8.0
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+    seed: int = 0
+    tags: tuple[str, ...] = ()
+    description: str = ""
+    path: Path | None = field(default=None, compare=False)
+
+    @property
+    def uses_data(self) -> bool:
+        """Whether the episode needs the ETH/UCY recordings."""
+        return self.crowd.scene is not None
+
+
+# ---------------------------------------------------------------- validation
+
+
+class _Table:
+    """One TOML table being read: every access names file and key on failure; unread keys are
+    reported with the closest valid name."""
+
+    def __init__(self, data: dict[str, Any], where: str, prefix: str = "") -> None:
+        self.data, self.where, self.prefix = data, where, prefix
+        self.read: set[str] = set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.prefix}{key}"
+
+    def fail(self, key: str, expected: str, found: Any) -> ConfigError:
+        return ConfigError(f"{self.where}: key {self._key(key)!r}: expected {expected}, found {found!r}")
+
+    def get(self, key: str, kind: str, default: Any = ..., *, choices: tuple[str, ...] = ()) -> Any:
+        self.read.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ConfigError(f"{self.where}: missing key {self._key(key)!r} ({kind})")
+            return default
+        v = self.data[key]
+        if kind == "string":
+            if not isinstance(v, str):
+                raise self.fail(key, "a string", v)
+            if choices and v not in choices:
+                raise ConfigError(
+                    f"{self.where}: key {self._key(key)!r}: {UnknownNameError(key, v, choices)}"
+                )
+            return v
+        if kind == "integer":
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise self.fail(key, "an integer", v)
+            return v
+        if kind == "number":
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise self.fail(key, "a finite number", v)
+            return float(v)
+        if kind == "point":
+            ok = isinstance(v, list) and len(v) == 2
+            ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            if not ok or not all(math.isfinite(x) for x in v):
+                raise self.fail(key, "a point [x, y] in metres", v)
+            return (float(v[0]), float(v[1]))
+        if kind == "strings":
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise self.fail(key, "a list of strings", v)
+            return tuple(v)
+        if kind == "table":
+            if not isinstance(v, dict):
+                raise self.fail(key, "a table", v)
+            return _Table(v, self.where, f"{self._key(key)}.")
+        raise AssertionError(kind)
+
+    def positive(self, key: str, default: Any = ...) -> Any:
+        v = self.get(key, "number", default)
+        if v is not None and v <= 0:
+            raise self.fail(key, "a positive number", v)
+        return v
+
+    def done(self) -> None:
+        """Refuse keys nobody read: almost always a typo."""
+        for key in self.data:
+            if key not in self.read:
+                raise ConfigError(
+                    f"{self.where}: {UnknownNameError('key', self._key(key), map(self._key, self.read))}"
+                )
+
+
+def _spawn(t: _Table) -> SpawnSpec:
+    d = {f.name: f.default for f in fields(SpawnSpec)}
+    spec = SpawnSpec(
+        kind=t.get("kind", "string", choices=SPAWNS),
+        count=t.get("count", "integer", 0),
+        radius_m=t.positive("radius_m", d["radius_m"]),
+        length_m=t.positive("length_m", d["length_m"]),
+        width_m=t.positive("width_m", d["width_m"]),
+        n_groups=t.get("n_groups", "integer", d["n_groups"]),
+        center=t.get("center", "point", d["center"]),
+        speed_m_s=t.positive("speed_m_s", d["speed_m_s"]),
+        speed_std_m_s=t.get("speed_std_m_s", "number", d["speed_std_m_s"]),
+        jitter_m=t.get("jitter_m", "number", d["jitter_m"]),
+        enter_over_s=t.get("enter_over_s", "number", d["enter_over_s"]),
+    )
+    t.done()
+    if spec.kind != "window" and spec.count < 1:
+        raise t.fail("count", "a positive integer", spec.count)
+    if spec.kind == "groups" and not 1 <= spec.n_groups <= spec.count:
+        raise t.fail("n_groups", f"between 1 and count ({spec.count})", spec.n_groups)
+    for key in ("speed_std_m_s", "jitter_m", "enter_over_s"):
+        if getattr(spec, key) < 0:
+            raise t.fail(key, "a non-negative number", getattr(spec, key))
+    return spec
+
+
+def _crowd(t: _Table) -> CrowdSpec:
+    d = {f.name: f.default for f in fields(CrowdSpec)}
+    source = t.get("source", "string", choices=SOURCES)
+    scene = t.get("scene", "string", None, choices=ALL_SCENES)
+    spawn_t = t.get("spawn", "table", None)
+    spawn = _spawn(spawn_t) if spawn_t is not None else None
+    spec = CrowdSpec(
+        source=source,
+        radius_m=t.positive("radius_m", d["radius_m"]),
+        scene=scene,
+        start_s=t.get("start_s", "number", d["start_s"]),
+        spawn=spawn,
+        sampling=t.get("sampling", "string", d["sampling"], choices=SAMPLING),
+        noise_scale=t.positive("noise_scale", d["noise_scale"]),
+        weights=t.get("weights", "string", d["weights"], choices=WEIGHT_NAMES),
+        handover_distance_m=t.positive("handover_distance_m", d["handover_distance_m"]),
+    )
+    t.done()
+    needs_scene = source in ("replay", "hand-over") or (spawn is not None and spawn.kind == "window")
+    if needs_scene and scene is None:
+        raise ConfigError(f"{t.where}: key 'pedestrians.scene': {source!r} needs a recorded scene")
+    if source == "social-pec" and spawn is None:
+        raise ConfigError(f"{t.where}: key 'pedestrians.spawn': 'social-pec' needs a spawn table")
+    if source != "social-pec" and spawn is not None:
+        raise ConfigError(f"{t.where}: key 'pedestrians.spawn': only 'social-pec' spawns pedestrians")
+    if spec.start_s < 0:
+        raise t.fail("start_s", "a non-negative number", spec.start_s)
+    return spec
+
+
+def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path | None = None) -> Scenario:
+    """Validate a parsed scenario table; ``where`` names it in errors (usually the file)."""
+    top = _Table(data, where)
+    rob = top.get("robot", "table")
+    robot = RobotSpec(
+        start=rob.get("start", "point"),
+        goal=rob.get("goal", "point"),
+        model=rob.get("model", "string", "diff-drive", choices=tuple(ROBOTS)),
+        start_heading_rad=rob.get("start_heading_rad", "number", None),
+        goal_tolerance_m=rob.positive("goal_tolerance_m", 0.3),
+    )
+    rob.done()
+    crowd = _crowd(top.get("pedestrians", "table"))
+    bounds_raw = top.get("bounds", "table", None)
+    bounds = None
+    if bounds_raw is not None:
+        lo, hi = bounds_raw.get("min", "point"), bounds_raw.get("max", "point")
+        bounds_raw.done()
+        if not (lo[0] < hi[0] and lo[1] < hi[1]):
+            raise top.fail("bounds", "min below max on both axes", f"min={lo}, max={hi}")
+        bounds = (lo, hi)
+    seed = top.get("seed", "integer", 0)
+    if seed < 0:
+        raise top.fail("seed", "a non-negative integer", seed)
+    scenario = Scenario(
+        name=name,
+        robot=robot,
+        crowd=crowd,
+        time_limit_s=top.positive("time_limit_s", 60.0),
+        physics_dt_s=top.positive("physics_dt_s", None),
+        control_rate_hz=top.positive("control_rate_hz", 10.0),
+        sensing_radius_m=top.positive("sensing_radius_m", 8.0),
+        bounds=bounds,
+        seed=seed,
+        tags=top.get("tags", "strings", ()),
+        description=top.get("description", "string", ""),
+        path=path,
+    )
+    top.done()
+    if bounds is not None:
+        for key, p in (("robot.start", robot.start), ("robot.goal", robot.goal)):
+            if not (bounds[0][0] <= p[0] <= bounds[1][0] and bounds[0][1] <= p[1] <= bounds[1][1]):
+                raise ConfigError(f"{where}: key {key!r}: {p} is outside the bounds {bounds}")
+    return scenario
+
+
+def read_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Load and validate one scenario file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: scenario file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    return scenario_from_dict(data, name=path.stem, where=str(path), path=path)
+
+
+def _shipped() -> dict[str, Path]:
+    root = Path(str(resources.files("simcrowd.scenarios")))
+    return {p.stem: p for p in sorted(root.rglob("*.toml")) if "studies" not in p.parts}
+
+
+def scenario_names() -> tuple[str, ...]:
+    return tuple(_shipped())
+
+
+def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """A shipped scenario by name (``simcrowd scenarios list``), or any scenario file by path."""
+    s = str(name_or_path)
+    if s.endswith(".toml") or os.sep in s:
+        return read_scenario(s)
+    shipped = _shipped()
+    if s not in shipped:
+        raise UnknownNameError("scenario", s, shipped)
+    return read_scenario(shipped[s])
+
+
+def list_scenarios(tag: str | None = None) -> list[Scenario]:
+    """Every shipped scenario, or those carrying ``tag``."""
+    out = [read_scenario(p) for p in _shipped().values()]
+    return [s for s in out if tag is None or tag in s.tags]

@@ -1,0 +1,91 @@
+"""The MuJoCo world: the robot on its wheels among kinematic pedestrian cylinders.
+
+Pedestrians are mocap bodies, so physics moves the robot only: it drives by wheel contact and is
+pushed back by any pedestrian it runs into, while the pedestrians follow their own model. The
+world advances many physics steps per call through ``mujoco.rollout`` (one C loop), with the
+wheel commands and pedestrian positions of every step given up front.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from simcrowd.errors import ConfigError
+from simcrowd.robots import diff_drive as dd
+
+PED_HEIGHT_M = 1.7
+PARK_M = 1.0e3  # absent pedestrians wait here, far from everything
+
+
+class World:
+    """The robot and ``n_peds`` pedestrian slots of ``ped_radius_m`` in one compiled model."""
+
+    def __init__(
+        self, robot: dd.DiffDriveParams, *, n_peds: int, ped_radius_m: float, physics_dt_s: float
+    ) -> None:
+        if physics_dt_s <= 0:
+            raise ConfigError(f"physics_dt_s: expected a positive step, found {physics_dt_s}")
+        self.robot, self.n_peds, self.dt_s = robot, n_peds, physics_dt_s
+        spec = dd.scene_spec(robot)
+        spec.option.timestep = physics_dt_s
+        for j in range(n_peds):
+            body = spec.worldbody.add_body(name=f"ped{j}", mocap=True, pos=self._park(j))
+            body.add_geom(
+                name=f"ped{j}",
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[ped_radius_m, PED_HEIGHT_M / 2, 0],
+                pos=[0, 0, PED_HEIGHT_M / 2],
+                contype=dd.PEDESTRIAN_COLLISION_BITS.contype,
+                conaffinity=dd.PEDESTRIAN_COLLISION_BITS.conaffinity,
+                rgba=[0.9, 0.5, 0.2, 1],
+            )
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._nstate = mujoco.mj_stateSize(self.model, self._spec)
+        t_size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        self._qpos = slice(t_size, t_size + self.model.nq)
+        self._qvel = slice(self._qpos.stop, self._qpos.stop + self.model.nv)
+        self._control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+        self._park_xyz = np.array([self._park(j) for j in range(n_peds)]).reshape(n_peds, 3)
+
+    @staticmethod
+    def _park(j: int) -> list[float]:
+        return [PARK_M + 3.0 * j, PARK_M, 0.0]
+
+    def reset(self, pose: np.ndarray) -> None:
+        """Robot at ``pose (3,)`` at rest, time zero, every pedestrian parked."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.mocap_pos[:] = self._park_xyz
+        dd.set_pose(self.model, self.data, pose)
+
+    @property
+    def pose(self) -> np.ndarray:
+        return dd.read_pose(self.model, self.data)
+
+    @property
+    def twist(self) -> np.ndarray:
+        return dd.read_twist(self.model, self.data)
+
+    def advance(self, wheel_ctrl: np.ndarray, ped_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Run ``n`` physics steps with ``wheel_ctrl (n, 2)`` rad/s and pedestrians at ``ped_xy
+        (n, P, 2)`` (NaN: absent) during each step. Returns the robot's ``poses (n, 3)`` and
+        ``twists (n, 2)`` after each step."""
+        n = len(wheel_ctrl)
+        mocap = np.where(np.isnan(ped_xy[..., :1]), self._park_xyz[None, :, :2], ped_xy)
+        mocap = np.concatenate([mocap, np.zeros((n, self.n_peds, 1))], axis=-1).reshape(n, -1)
+        control = np.concatenate([wheel_ctrl, mocap], axis=1)[None]
+        state0 = np.empty(self._nstate)
+        mujoco.mj_getState(self.model, self.data, state0, self._spec)
+        states, _ = rollout.rollout(
+            self.model, self.data, state0[None], control, control_spec=self._control_spec
+        )
+        states = states[0]
+        mujoco.mj_setState(self.model, self.data, states[-1], self._spec)
+        self.data.ctrl[:] = wheel_ctrl[-1]
+        self.data.mocap_pos[:] = mocap[-1].reshape(self.n_peds, 3)
+        mujoco.mj_forward(self.model, self.data)
+        qpos, qvel = states[:, self._qpos], states[:, self._qvel]
+        return dd.poses_from_qpos(self.model, qpos), dd.twists_from_qpos_qvel(self.model, qpos, qvel)

@@ -1,0 +1,145 @@
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simcrowd.cli import main
+from simcrowd.errors import ConfigError, ScenarioError
+from simcrowd.planners import PLANNERS
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import load_scenario, read_scenario, scenario_names
+
+REPLAY_TOML = """
+description = "a standing pedestrian in the robot's way"
+tags = ["test"]
+time_limit_s = {limit}
+
+[robot]
+start = [-4.0, 0.0]
+goal = [4.0, 0.0]
+
+[pedestrians]
+source = "replay"
+scene = "biwi_eth"
+"""
+
+
+@pytest.fixture
+def blocked(tmp_path: Path) -> tuple[Path, Path]:
+    """A data folder whose biwi_eth has one pedestrian standing at the origin for 40 s."""
+    data = tmp_path / "data"
+    (data / "all_data").mkdir(parents=True)
+    rows = [f"{10 * f}\t1\t0.0\t0.0\n" for f in range(100)] + ["0\t2\t-6.0\t-3.0\n", "0\t3\t6.0\t3.0\n"]
+    (data / "all_data" / "biwi_eth.txt").write_text("".join(rows))
+    sc = tmp_path / "blocked.toml"
+    sc.write_text(REPLAY_TOML.format(limit=15.0))
+    return sc, data
+
+
+def run(scenario, planner="go-to-goal", predictor="cv", **kw):
+    return run_episode(
+        scenario, episode_planner(planner, scenario), episode_predictor(predictor, scenario), **kw
+    )
+
+
+def test_the_robot_drives_to_the_goal_on_its_wheels() -> None:
+    sc = load_scenario("circle-5")
+    far = dataclasses.replace(sc.crowd.spawn, center=(0.0, 60.0), radius_m=3.0)
+    sc = dataclasses.replace(sc, crowd=dataclasses.replace(sc.crowd, spawn=far))
+    r = run(sc)
+    m = r.metrics
+    assert r.log.end_reason == "goal" and m["success"] == 1.0 and m["collision"] == 0.0
+    assert m["path_length_ratio"] < 1.02
+    # 13.7 m to the tolerance circle at 1.2 m/s, with a 1 m/s^2 ramp up and the braking curve from
+    # 0.77 m out: 11.8 s for an ideal unicycle; wheels and motors may lag a few tenths.
+    assert 11.8 < m["time_to_goal_s"] < 12.4
+    assert np.abs(np.diff(r.log.robot_pose[:, :2], axis=0)).max() < 1.25 * 0.005 * 1.01  # no teleporting
+
+
+def test_go_to_goal_hits_a_standing_pedestrian_and_stop_and_wait_does_not(blocked) -> None:
+    sc, data = blocked
+    scenario = read_scenario(sc)
+    hit = run(scenario, "go-to-goal", data_dir=data).metrics
+    assert hit["collision"] == 1.0 and hit["min_distance_m"] < 0 and hit["success"] == 0.0
+    wait = run(scenario, "stop-and-wait", data_dir=data)
+    assert wait.metrics["collision"] == 0.0 and wait.log.end_reason == "timeout"
+    assert wait.metrics["min_distance_m"] > 0.3 and wait.metrics["freezing_time_s"] > 5.0
+
+
+def test_oracle_forecasts_are_exact_in_replay(blocked) -> None:
+    sc, data = blocked
+    r = run(read_scenario(sc), "stop-and-wait", "oracle", data_dir=data)
+    assert r.metrics["forecast_points"] > 0 and r.metrics["forecast_ade_m"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
+    sc, data = blocked
+    scenario = read_scenario(sc)
+    inside = dataclasses.replace(scenario, robot=dataclasses.replace(scenario.robot, start=(0.2, 0.0)))
+    with pytest.raises(ScenarioError, match="starts inside pedestrian 1"):
+        run(inside, data_dir=data)
+    outside = dataclasses.replace(scenario, robot=dataclasses.replace(scenario.robot, goal=(40.0, 0.0)))
+    with pytest.raises(ScenarioError, match=r"robot.goal .* outside the scene's bounds"):
+        run(outside, data_dir=data)
+    odd = dataclasses.replace(load_scenario("circle-5"), control_rate_hz=7.0)
+    with pytest.raises(ConfigError, match="whole multiple of the physics step"):
+        run(odd)
+    with pytest.raises(ScenarioError, match="oracle predictor needs replayed"):
+        episode_predictor("oracle", load_scenario("circle-5"))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["circle-1O"], "unknown scenario 'circle-1O'; did you mean 'circle-10'"),
+        (["--planner", "go-to-gaol"], "unknown planner 'go-to-gaol'; did you mean 'go-to-goal'"),
+        (["--predictor", "socialpec"], "unknown predictor 'socialpec'; did you mean 'social-pec'"),
+        (["eth-along-t1", "--data", "/nonexistent"], "data folder not found"),
+    ],
+)
+def test_cli_errors_are_one_line_and_exit_2(args, message, capsys) -> None:
+    assert main(["run", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_cli_reports_a_malformed_data_file(blocked, capsys) -> None:
+    sc, data = blocked
+    with (data / "all_data" / "biwi_eth.txt").open("a") as f:
+        f.write("1000\t1\t0.0\n")
+    assert main(["run", str(sc), "--data", str(data)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "biwi_eth.txt:103: expected 4 columns" in err and "\n" not in err
+
+
+def test_cli_runs_the_default_and_records_it(tmp_path: Path) -> None:
+    out, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
+    cmd = [sys.executable, "-m", "simcrowd.cli", "run", "--predictor", "cv", "--json-out", str(out)]
+    cmd += ["--record", str(rrd)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    result = json.loads(out.read_text())
+    assert result["scenario"] == "circle-10" and "success" in result["metrics"]
+    assert "path_length_ratio" in res.stdout and rrd.stat().st_size > 10_000
+
+
+def short(scenario, seconds: float = 6.0):
+    return dataclasses.replace(scenario, time_limit_s=min(scenario.time_limit_s, seconds))
+
+
+@pytest.mark.parametrize("planner", sorted(PLANNERS))
+def test_every_scenario_is_deterministic(planner: str, real_data: Path) -> None:
+    for name in scenario_names():
+        sc = short(load_scenario(name))
+        predictor = "social-pec" if sc.crowd.source == "social-pec" else "cv"
+        a, b = (run(sc, planner, predictor, data_dir=real_data).metrics for _ in range(2))
+        assert a["duration_s"] > 0
+        wall_clock = [k for k in a if k.startswith("solve_time")]  # the only thing allowed to vary
+        for m in (a, b):
+            for k in wall_clock:
+                m.pop(k)
+        assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True), name

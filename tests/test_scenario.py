@@ -1,0 +1,81 @@
+from pathlib import Path
+
+import pytest
+
+from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.scenario import DEFAULT_SCENARIO, list_scenarios, load_scenario, read_scenario, scenario_names
+
+GOOD = """
+description = "test"
+tags = ["t"]
+time_limit_s = 20.0
+
+[robot]
+start = [-5.0, 0.0]
+goal = [5.0, 0.0]
+
+[pedestrians]
+source = "social-pec"
+
+[pedestrians.spawn]
+kind = "circle"
+count = 4
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+def test_every_shipped_scenario_loads_and_the_default_is_synthetic() -> None:
+    names = scenario_names()
+    assert DEFAULT_SCENARIO in names
+    for s in list_scenarios():
+        assert s.name in names and s.tags and s.description
+    default = load_scenario(DEFAULT_SCENARIO)
+    assert not default.uses_data and default.crowd.source == "social-pec"
+    assert {"circle-5", "circle-10", "circle-20", "corridor"} <= set(names)
+    assert all("circle" in s.tags for s in list_scenarios("circle"))
+
+
+def test_a_good_file_round_trips(tmp_path: Path) -> None:
+    s = read_scenario(write(tmp_path, GOOD))
+    assert s.name == "s" and s.robot.goal == (5.0, 0.0) and s.crowd.spawn is not None
+    assert s.crowd.spawn.count == 4 and s.control_rate_hz == 10.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("count = 4", "count = -1"), r"'pedestrians.spawn.count': expected a positive integer"),
+        (("count = 4", "count = 4.5"), r"'pedestrians.spawn.count': expected an integer"),
+        (('kind = "circle"', 'kind = "circel"'), r"did you mean 'circle'"),
+        (('source = "social-pec"', 'source = "socialpec"'), r"did you mean 'social-pec'"),
+        (("time_limit_s = 20.0", "time_limt_s = 20.0"), r"did you mean 'time_limit_s'"),
+        (("goal = [5.0, 0.0]", 'goal = "far"'), r"'robot.goal': expected a point"),
+        (("goal = [5.0, 0.0]", ""), r"missing key 'robot.goal'"),
+        (("time_limit_s = 20.0", "time_limit_s = -3"), r"'time_limit_s': expected a positive number"),
+        (("[pedestrians.spawn]", "[pedestrians.spawn\n"), r"not valid TOML"),
+        (('source = "social-pec"', 'source = "replay"'), r"needs a recorded scene"),
+    ],
+)
+def test_bad_files_name_the_file_and_key(tmp_path: Path, edit: tuple[str, str], message: str) -> None:
+    p = write(tmp_path, GOOD.replace(*edit))
+    with pytest.raises(ConfigError, match=message) as e:
+        read_scenario(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_goal_outside_explicit_bounds_is_refused(tmp_path: Path) -> None:
+    p = write(tmp_path, GOOD + "\n[bounds]\nmin = [-6.0, -6.0]\nmax = [4.0, 6.0]\n")
+    with pytest.raises(ConfigError, match=r"'robot.goal'.*outside the bounds"):
+        read_scenario(p)
+
+
+def test_unknown_scenario_suggests_the_closest_name() -> None:
+    with pytest.raises(UnknownNameError, match="did you mean 'circle-10'"):
+        load_scenario("circle-1O")
+    with pytest.raises(ConfigError, match="scenario file not found"):
+        load_scenario("nowhere/x.toml")
