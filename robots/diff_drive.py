@@ -180,7 +180,9 @@ def clip_command(params: DiffDriveParams, v: float, w: float) -> tuple[float, fl
     """
     if not (math.isfinite(v) and math.isfinite(w)):
         raise ValueError(f"clip_command: expected finite (v, w), found ({v!r}, {w!r})")
-    peak = float(np.max(np.abs(wheel_speeds(params, v, w))))
+    # Plain floats: planners call this in their inner loops.
+    half = 0.5 * w * params.wheel_base_m
+    peak = max(abs(v - half), abs(v + half)) / params.wheel_radius_m
     scale = min(1.0, params.max_wheel_speed_rad_s / peak) if peak > 0 else 1.0
     return v * scale, w * scale
 

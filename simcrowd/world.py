@@ -45,9 +45,6 @@ class World:
         self.data = mujoco.MjData(self.model)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._nstate = mujoco.mj_stateSize(self.model, self._spec)
-        t_size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
-        self._qpos = slice(t_size, t_size + self.model.nq)
-        self._qvel = slice(self._qpos.stop, self._qpos.stop + self.model.nv)
         self._control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
         self._park_xyz = np.array([self._park(j) for j in range(n_peds)]).reshape(n_peds, 3)
 
@@ -60,14 +57,22 @@ class World:
         mujoco.mj_resetData(self.model, self.data)
         self.data.mocap_pos[:] = self._park_xyz
         dd.set_pose(self.model, self.data, pose)
+        self._state = np.empty(self._nstate)
+        mujoco.mj_getState(self.model, self.data, self._state, self._spec)
+
+    def sync(self) -> mujoco.MjData:
+        """``self.data`` brought to the latest state (rollouts leave it as scratch), for reading."""
+        mujoco.mj_setState(self.model, self.data, self._state, self._spec)
+        mujoco.mj_forward(self.model, self.data)
+        return self.data
 
     @property
     def pose(self) -> np.ndarray:
-        return dd.read_pose(self.model, self.data)
+        return dd.read_pose(self.model, self.sync())
 
     @property
     def twist(self) -> np.ndarray:
-        return dd.read_twist(self.model, self.data)
+        return dd.read_twist(self.model, self.sync())
 
     def advance(self, wheel_ctrl: np.ndarray, ped_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Run ``n`` physics steps with ``wheel_ctrl (n, 2)`` rad/s and pedestrians at ``ped_xy
@@ -77,15 +82,11 @@ class World:
         mocap = np.where(np.isnan(ped_xy[..., :1]), self._park_xyz[None, :, :2], ped_xy)
         mocap = np.concatenate([mocap, np.zeros((n, self.n_peds, 1))], axis=-1).reshape(n, -1)
         control = np.concatenate([wheel_ctrl, mocap], axis=1)[None]
-        state0 = np.empty(self._nstate)
-        mujoco.mj_getState(self.model, self.data, state0, self._spec)
         states, _ = rollout.rollout(
-            self.model, self.data, state0[None], control, control_spec=self._control_spec
+            self.model, self.data, self._state[None], control, control_spec=self._control_spec
         )
         states = states[0]
-        mujoco.mj_setState(self.model, self.data, states[-1], self._spec)
-        self.data.ctrl[:] = wheel_ctrl[-1]
-        self.data.mocap_pos[:] = mocap[-1].reshape(self.n_peds, 3)
-        mujoco.mj_forward(self.model, self.data)
-        qpos, qvel = states[:, self._qpos], states[:, self._qvel]
-        return dd.poses_from_qpos(self.model, qpos), dd.twists_from_qpos_qvel(self.model, qpos, qvel)
+        self._state = states[-1].copy()  # the next call starts here; self.data is only scratch
+        return dd.poses_from_state(self.model, states, self._spec), dd.twists_from_state(
+            self.model, states, self._spec
+        )

@@ -363,7 +363,7 @@ def rollout(
         out = net(target, context, owner)
         mu, cov, chol = params_cov(out, cfg.min_sigma_m)
         cov, chol = cov * cfg.sample_scale**2, chol * cfg.sample_scale
-        if h == 0:  # every sample starts from the same history: predict once, then branch
+        if h == 0 and k > 1:  # every sample starts from the same history: predict once, then branch
             mu, cov, chol, origin, rot = (
                 x.repeat(k, *[1] * (x.dim() - 1)) for x in (mu, cov, chol, origin, rot)
             )

@@ -1,0 +1,72 @@
+"""How much faster than real time one episode runs, and where the time goes.
+
+The issue's case: a 60 s episode with 20 Social-PEC pedestrians (walking counter-flows along an
+80 m corridor, so all 20 are there throughout) and the go-to-goal planner, on one core. Prints the
+median over repeats of the wall time, the real-time factor, and the split between physics,
+pedestrians (crowd ticks and interpolation), prediction, planning, the robot-free counterfactual
+crowd and the metrics. Extra rows put a forecasting planner in the loop for comparison.
+
+    python bench/episode_speed.py --repeats 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from simcrowd.metrics import episode_metrics
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
+
+
+def bench_scenario(n_peds: int) -> Scenario:
+    spawn = SpawnSpec(kind="corridor", count=n_peds, length_m=80.0, width_m=5.0)
+    crowd = CrowdSpec(source="social-pec", spawn=spawn, sampling="sample", noise_scale=0.25)
+    robot = RobotSpec(start=(-36.0, 0.0), goal=(38.0, 0.0))
+    return Scenario(
+        "bench-corridor", robot, crowd, time_limit_s=60.0, bounds=((-42.0, -4.0), (42.0, 4.0)), seed=0
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--peds", type=int, default=20)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    sc = bench_scenario(args.peds)
+    cases = [
+        ("go-to-goal", "cv", True),
+        ("go-to-goal", "cv", False),
+        ("stop-and-wait", "cv", True),
+        ("stop-and-wait", "social-pec", True),
+    ]
+    print(f"60 s episode, {args.peds} Social-PEC pedestrians, 1 thread, median of {args.repeats}")
+    head = f"{'planner':<14} {'predictor':<11} {'cf':<3} {'wall s':>7} {'x real':>7}"
+    parts = ("physics", "pedestrians", "prediction", "planning", "counterfactual", "metrics", "other")
+    print(head + "".join(f" {p[:11]:>11}" for p in parts))
+    for planner, predictor, cf in cases:
+        runs = []
+        for _ in range(args.repeats + 1):  # the first warms caches and loads weights
+            pl, pr = episode_planner(planner, sc), episode_predictor(predictor, sc)
+            t0 = time.perf_counter()
+            res = run_episode(sc, pl, pr, counterfactual=cf)
+            wall = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            episode_metrics(res.log)
+            split = dict(res.timings_s, metrics=time.perf_counter() - t1)
+            split["other"] = wall - sum(split.values())
+            runs.append((wall, split, res.log.time_s[-1]))
+        runs = runs[1:]
+        wall = statistics.median(r[0] for r in runs)
+        sim = runs[0][2]
+        split = {p: statistics.median(r[1].get(p, 0.0) for r in runs) for p in parts}
+        row = f"{planner:<14} {predictor:<11} {'yes' if cf else 'no':<3} {wall:7.3f} {sim / wall:7.1f}"
+        print(row + "".join(f" {split[p]:11.3f}" for p in parts), f"(simulated {sim:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()
