@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -72,6 +73,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _json_safe(x: object) -> object:
+    """Strict JSON: NaN and infinities (a metric with no data, no pedestrian ever near) become null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    return x
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.metrics import format_metrics
     from simcrowd.runner import episode_planner, episode_predictor, run_episode
@@ -89,6 +99,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         data_dir=args.data,
         record=args.record,
         n_samples=args.samples,
+        progress=not args.quiet,
     )
     out = {
         "scenario": result.scenario,
@@ -96,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         "predictor": result.predictor,
         "seed": result.seed,
         "end": result.log.end_reason,
-        "metrics": result.metrics,
+        "metrics": _json_safe(result.metrics),
         "timings_s": result.timings_s,
     }
     if args.json:
@@ -108,8 +119,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(format_metrics(result.metrics))
         if args.record:
             print(f"recording: {args.record} (open with: rerun {args.record})")
-    if args.json_out:
-        Path(args.json_out).write_text(json.dumps(out, indent=2) + "\n")
+    json_out = Path(
+        args.json_out or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}.json"
+    )
+    json_out.parent.mkdir(parents=True, exist_ok=True)
+    json_out.write_text(json.dumps(out, indent=2) + "\n")
+    if not args.json:
+        print(f"metrics: {json_out}")
     return 0
 
 
@@ -193,7 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--samples", type=int, default=None, help="forecast samples (default: the planner's)")
     r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
     r.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    r.add_argument("--json-out", help="also write the JSON result to this file")
+    r.add_argument(
+        "--json-out",
+        help="where to write the JSON result (default runs/SCENARIO_PLANNER_PREDICTOR_sSEED.json)",
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     r.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     r.set_defaults(func=cmd_run)

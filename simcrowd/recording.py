@@ -87,13 +87,14 @@ _PLAN_LEVELS = {
 _FLOOR_Z = -0.02  # floor top below z = 0 so lines drawn at z = 0 do not flicker into it
 
 
-def recording_id(scenario: str) -> str:
-    """The recording id of an episode of ``scenario``: a UUID derived from the name alone.
+def recording_id(scenario: str, planner: str = "", predictor: str = "", seed: int = 0) -> str:
+    """The recording id of an episode: a UUID derived from scenario, planner, predictor and seed.
 
-    The same episode gives the same id. Note the viewer merges files that share a recording id, so
-    two episodes of one scenario opened together show as one recording.
+    The same episode gives the same id (the viewer merges files that share one); different
+    planners, predictors or seeds on one scenario stay separate recordings.
     """
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"simcrowd/episode/{scenario}"))
+    key = f"simcrowd/episode/{scenario}" + (f"/{planner}/{predictor}/{seed}" if planner or predictor else "")
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, key))
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,9 @@ def write_recording(
 
     import rerun as rr  # lazily: importing rerun is slow and only recording needs it
 
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(log.scenario))
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=recording_id(log.scenario, log.planner, log.predictor, log.seed)
+    )
     if not rr.is_enabled(rec):
         raise ConfigError("write_recording: rerun logging is disabled (the RERUN environment variable)")
     rec.set_log_time_enabled(False)  # sim_time is the only timeline
@@ -501,6 +504,8 @@ def _episode_markdown(log: EpisodeLog, derived_bounds: bool) -> str:
     handed = int(np.isfinite(np.asarray(log.handed_over_at_s, dtype=np.float64)).sum())
     return (
         f"# {_md_cell(log.scenario)}\n\n"
+        f"- planner **{_md_cell(log.planner or '?')}**, predictor **{_md_cell(log.predictor or '?')}**, "
+        f"seed {log.seed}\n"
         f"- end: **{_md_cell(log.end_reason)}**\n"
         f"- simulated {duration:.2f} s of a {log.time_limit_s:g} s limit; physics dt {log.physics_dt_s:g} s\n"
         f"- control steps: {len(log.control_time_s)} ({len(log.plans)} plans)\n"

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from simcrowd.data import DT_S, FOLD_SCENES, OBS_LEN, PRED_LEN, Scene, load_scene, resolve_data_dir
 from simcrowd.errors import ConfigError, ScenarioError, UnknownNameError
@@ -182,11 +183,12 @@ def run_episode(
     record: str | os.PathLike[str] | None = None,
     n_samples: int | None = None,
     counterfactual: bool = True,
+    progress: bool = False,
 ) -> EpisodeResult:
     """Run one episode headless and measure it; ``record`` also writes a rerun file (kept, with
     whatever was logged, when the episode fails midway). ``n_samples``: forecast samples (default:
     the planner's ``n_samples`` attribute, else 0). ``counterfactual``: also run a simulated crowd
-    without the robot, for the disturbance metrics."""
+    without the robot, for the disturbance metrics. ``progress``: a bar over simulated time."""
     seed = scenario.seed if seed is None else seed
     if record is not None and not Path(record).parent.is_dir():
         raise ConfigError(f"{record}: the folder to record into does not exist")
@@ -216,6 +218,13 @@ def run_episode(
     target = np.zeros(2)
     end_reason = "timeout"
     s = 0
+    bar = tqdm(
+        total=round(scenario.time_limit_s, 1),
+        unit="sim s",
+        disable=not progress,
+        leave=False,
+        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+    )
     try:
         while True:
             t = s * dt
@@ -254,6 +263,7 @@ def run_episode(
                 plans.append(plan)
                 forecasts.append(None if forecast is None else (crowd.ids[seen], forecast))
                 control_t.append(t)
+                bar.update(round(t, 1) - bar.n)
             n = min(ctrl_n - s % ctrl_n, tick_n - s % tick_n)
             t0 = time.perf_counter()
             xy = crowd.at_times((s + 1 + np.arange(n)) * dt)
@@ -274,6 +284,8 @@ def run_episode(
         log = _make_log(
             scenario, robot, crowd, bounds, dt, poses, twists, peds, control_t, plans, forecasts, end_reason
         )
+        log.planner, log.predictor, log.seed = planner.name, predictor.name, seed
+        bar.close()
         if record is not None:
             from simcrowd.recording import write_recording
 

@@ -163,7 +163,9 @@ class EpisodeLog:
     Control rate, C steps: ``control_time_s (C,)``, ``plans`` (one PlanResult each) and
     ``forecasts`` (the observed ``ped_ids (M,)`` and the Forecast the planner got; None when the
     planner uses none).
-    ``end_reason``: "goal", "timeout" or "error: ...".
+    ``end_reason``: "goal", "timeout" or "error: ...". Conventions: ``forecasts[c]`` is issued at
+    ``control_time_s[c]`` and its step h is at ``+ h * dt_s``; ``time_limit_s`` counts from
+    ``time_s[0]``; ``plans``, ``forecasts`` and ``control_time_s`` have one entry per control step.
     """
 
     scenario: str
@@ -188,3 +190,6 @@ class EpisodeLog:
     forecasts: list[tuple[np.ndarray, Forecast] | None]
     end_reason: str
     bounds: np.ndarray = field(default_factory=lambda: np.array([[-np.inf, -np.inf], [np.inf, np.inf]]))
+    planner: str = ""
+    predictor: str = ""
+    seed: int = 0
