@@ -270,6 +270,13 @@ def recorded_crowd(
     if k0 >= len(scene.frames):
         span = (len(scene.frames) - 1) * DT_S
         raise ScenarioError(f"{scene.name}: start_s {start_s:g} is past the recording's end ({span:.1f} s)")
+    need = k0 + n_ticks - PRED_LEN - 2  # the time limit; forecast ticks past the end may be empty
+    if need >= len(scene.frames):
+        span = (len(scene.frames) - 1) * DT_S
+        raise ScenarioError(
+            f"{scene.name}: the recording ends at {span:.1f} s, before start_s + time_limit_s "
+            f"({need * DT_S:.1f} s)"
+        )
     rows = np.arange(k0 - PRE, k0 + n_ticks)
     valid = (rows >= 0) & (rows < len(scene.frames))
     pres = np.zeros((len(rows), len(scene.ped_ids)), bool)

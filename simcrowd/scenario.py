@@ -70,7 +70,8 @@ class CrowdSpec:
     or "hand-over" (replay until the robot comes within ``handover_distance_m`` of a pedestrian,
     which then continues under Social-PEC). ``sampling``: draw each step from Social-PEC's Gaussian
     with the episode's generator (its standard deviations times ``noise_scale``), or take its mean.
-    ``weights``: the shipped fold to load.
+    ``weights``: the shipped fold to load. ``start_s`` counts 0.4 s per recorded frame, as the
+    usual ETH/UCY loaders index time (ETH and Hotel drop frames, so it can differ from their clock).
     """
 
     source: str

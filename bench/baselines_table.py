@@ -1,0 +1,72 @@
+"""The baseline planners over every shipped scenario: a markdown table for the README.
+
+Runs each shipped scenario (or those with ``--tag``) x planner x seed and prints, per scenario
+group (a replayed scene, the hand-over variants, each synthetic crowd), the success, collision and
+timeout rates, mean path-length ratio and time to goal over successes, the minimum surface distance
+and the discomfort fraction.
+
+    python bench/baselines_table.py --data ../shared/data/eth_ucy --seeds 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import Scenario, list_scenarios
+
+
+def group(s: Scenario) -> str:
+    if s.crowd.source == "hand-over":
+        return f"{s.name.split('-')[0]} hand-over"
+    if s.crowd.source == "replay":
+        return f"{s.name.split('-')[0]} replay"
+    return s.name
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", help="ETH/UCY folder (default $SIMCROWD_DATA)")
+    ap.add_argument("--tag", help="only scenarios with this tag")
+    ap.add_argument("--planner", action="append", help="planners (default go-to-goal, stop-and-wait)")
+    ap.add_argument("--predictor", default="cv", help="predictor for planners that use one (default cv)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    planners = args.planner or ["go-to-goal", "stop-and-wait"]
+    scenarios = list_scenarios(args.tag)
+    rows: dict[tuple[str, str], list[dict[str, float]]] = collections.defaultdict(list)
+    jobs = [(s, p, seed) for s in scenarios for p in planners for seed in args.seeds]
+    for sc, planner, seed in tqdm(jobs, unit="episode"):
+        pl, pr = episode_planner(planner, sc), episode_predictor(args.predictor, sc)
+        res = run_episode(sc, pl, pr, seed=seed, data_dir=args.data, counterfactual=False)
+        rows[(group(sc), planner)].append(res.metrics)
+
+    def mean(ms: list[dict[str, float]], key: str) -> float:
+        v = np.array([m[key] for m in ms], dtype=np.float64)
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if len(v) else math.nan
+
+    print(f"predictor for forecasting planners: {args.predictor}; seeds {args.seeds}\n")
+    print(
+        "| scenarios | planner | episodes | success | collision | timeout | path ratio | time to goal s "
+        "| min dist m | discomfort |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for (g, planner), ms in sorted(rows.items()):
+        print(
+            f"| {g} | {planner} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
+            f"| {mean(ms, 'timeout'):.2f} | {mean(ms, 'path_length_ratio'):.2f} "
+            f"| {mean(ms, 'time_to_goal_s'):.1f} "
+            f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {mean(ms, 'discomfort_frac'):.3f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
