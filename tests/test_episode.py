@@ -143,3 +143,38 @@ def test_every_scenario_is_deterministic(planner: str, real_data: Path) -> None:
             for k in wall_clock:
                 m.pop(k)
         assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True), name
+
+
+def test_a_recorded_episode_has_one_frame_per_control_step(tmp_path: Path) -> None:
+    from test_recording import read_rrd
+
+    sc = short(load_scenario("circle-5"), 4.0)
+    path = tmp_path / "ep.rrd"
+    res = run(sc, "stop-and-wait", "social-pec", record=path)
+    _, rows = read_rrd(path)
+    robot_times = {t for t, _ in rows["/world/robot"] if t is not None}
+    assert len(robot_times) == len(res.log.control_time_s) == 40
+    for entity in (
+        "/world/peds",
+        "/world/forecast/mean",
+        "/world/forecast/sigma2",
+        "/world/plan",
+        "/episode/metrics",
+    ):
+        assert entity in rows, entity
+    assert any(e.startswith("/metrics/closest_distance_m") for e in rows)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("start = [-4.0, 0.0]", "start = [0.1, 0.0]"), "the robot starts inside pedestrian 1"),
+        (("goal = [4.0, 0.0]", "goal = [30.0, 0.0]"), "robot.goal (30.0, 0.0) is outside the scene's bounds"),
+    ],
+)
+def test_cli_refuses_inconsistent_scenarios(blocked, edit, message, capsys) -> None:
+    sc, data = blocked
+    sc.write_text(sc.read_text().replace(*edit))
+    assert main(["run", str(sc), "--data", str(data), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
