@@ -119,6 +119,9 @@ def _bounds(scenario: Scenario, scene: Scene | None, crowd_extent: np.ndarray) -
 def _load_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None) -> Scene | None:
     if scenario.crowd.scene is None:
         return None
+    if scenario.crowd.scene.endswith(".txt"):  # a file of its own, beside the scenario or absolute
+        base = scenario.path.parent if scenario.path is not None else Path.cwd()
+        return load_scene(base / scenario.crowd.scene)
     root = resolve_data_dir(data_dir)
     return load_scene(root / "all_data" / f"{scenario.crowd.scene}.txt")
 

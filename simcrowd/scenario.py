@@ -64,7 +64,8 @@ class SpawnSpec:
 class CrowdSpec:
     """What moves the pedestrians.
 
-    ``source``: "replay" (recorded tracks of ``scene`` from ``start_s``), "social-pec" (the model
+    ``source``: "replay" (recorded tracks of ``scene`` from ``start_s``; a scene name of the ETH/UCY
+    folder, or any scene file's path ending in .txt, relative to the scenario file), "social-pec" (the model
     moves everyone: from a recorded window when ``spawn.kind == "window"`` — recorded pedestrians
     are replayed for their first 8 steps, then the model takes over — or from a synthetic spawn),
     or "hand-over" (replay until the robot comes within ``handover_distance_m`` of a pedestrian,
@@ -209,7 +210,12 @@ def _spawn(t: _Table) -> SpawnSpec:
 def _crowd(t: _Table) -> CrowdSpec:
     d = {f.name: f.default for f in fields(CrowdSpec)}
     source = t.get("source", "string", choices=SOURCES)
-    scene = t.get("scene", "string", None, choices=ALL_SCENES)
+    scene = t.get("scene", "string", None)
+    if scene is not None and not scene.endswith(".txt") and scene not in ALL_SCENES:
+        raise ConfigError(
+            f"{t.where}: key 'pedestrians.scene': {UnknownNameError('scene', scene, ALL_SCENES)}, "
+            "or a path to a scene file ending in .txt"
+        )
     spawn_t = t.get("spawn", "table", None)
     spawn = _spawn(spawn_t) if spawn_t is not None else None
     spec = CrowdSpec(

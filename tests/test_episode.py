@@ -178,3 +178,11 @@ def test_cli_refuses_inconsistent_scenarios(blocked, edit, message, capsys) -> N
     assert main(["run", str(sc), "--data", str(data), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
+    sc, data = blocked
+    (tmp_path / "mine.txt").write_text((data / "all_data" / "biwi_eth.txt").read_text())
+    sc.write_text(sc.read_text().replace('scene = "biwi_eth"', 'scene = "mine.txt"'))
+    r = run(read_scenario(sc), "stop-and-wait")
+    assert r.metrics["collision"] == 0.0 and len(r.log.ped_ids) == 3
