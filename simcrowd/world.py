@@ -46,6 +46,7 @@ class World:
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._nstate = mujoco.mj_stateSize(self.model, self._spec)
         self._control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+        self._rollout = rollout.Rollout(nthread=0)  # runs on the calling thread: one episode per core
         self._park_xyz = np.array([self._park(j) for j in range(n_peds)]).reshape(n_peds, 3)
 
     @staticmethod
@@ -82,9 +83,13 @@ class World:
         mocap = np.where(np.isnan(ped_xy[..., :1]), self._park_xyz[None, :, :2], ped_xy)
         mocap = np.concatenate([mocap, np.zeros((n, self.n_peds, 1))], axis=-1).reshape(n, -1)
         control = np.concatenate([wheel_ctrl, mocap], axis=1)[None]
-        states, _ = rollout.rollout(
-            self.model, self.data, self._state[None], control, control_spec=self._control_spec
-        )
+        states = np.empty((1, n, self._nstate))
+        # Checks skipped: every shape here is built by this class (the checks cost 15 % of a call).
+        self._rollout.rollout(
+            [self.model], [self.data], self._state[None], np.ascontiguousarray(control),
+            control_spec=int(self._control_spec), skip_checks=True, nstep=n, state=states,
+            sensordata=np.empty((1, n, self.model.nsensordata)), chunk_size=1,
+        )  # fmt: skip
         states = states[0]
         self._state = states[-1].copy()  # the next call starts here; self.data is only scratch
         return dd.poses_from_state(self.model, states, self._spec), dd.twists_from_state(
