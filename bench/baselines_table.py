@@ -58,13 +58,14 @@ def main() -> None:
         "| scenarios | planner | episodes | success | collision | timeout | path ratio | time to goal s "
         "| min dist m | discomfort |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (g, planner), ms in sorted(rows.items()):
         print(
             f"| {g} | {planner} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
             f"| {mean(ms, 'timeout'):.2f} | {mean(ms, 'path_length_ratio'):.2f} "
             f"| {mean(ms, 'time_to_goal_s'):.1f} "
-            f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {mean(ms, 'discomfort_frac'):.3f} |"
+            f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {mean(ms, 'discomfort_frac'):.3f} "
+            f"| {mean(ms, 'collision_count'):.1f} ({mean(ms, 'collision_at_rest_count'):.1f}) |"
         )
 
 

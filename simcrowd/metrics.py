@@ -51,6 +51,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
         "success",
         "collision",
         "collision_count",
+        "collision_at_rest_count",
         "timeout",
         "error",
         "time_to_goal_s",
@@ -412,12 +413,28 @@ def outcome_metrics(log: EpisodeLog) -> dict[str, float]:
 
     ``collision``: any surface distance < 0, checked over the swept segment between samples;
     ``collision_count``: distinct contact events summed over pedestrians (see ``collision_events``);
-    ``timeout``: the goal was not reached in time and the log ran to the time limit (or says
-    "timeout"); ``error``: the episode ended on an error; ``time_to_goal_s``: elapsed time of the
-    first sample within tolerance, NaN unless ``success``; ``duration_s``: elapsed time of the log.
+    ``collision_at_rest_count``: those that began with the robot below 0.05 m/s (a replayed
+    pedestrian, who cannot see the robot, walking into it); ``timeout``: the goal was not reached in
+    time and the log ran to the time limit (or says "timeout"); ``error``: the episode ended on an
+    error; ``time_to_goal_s``: elapsed time of the first sample within tolerance, NaN unless
+    ``success``; ``duration_s``: elapsed time of the log.
     """
     log = check_log(log)
     return _outcome(log, _geometry(log))
+
+
+AT_REST_M_S = 0.05  # a contact that begins below this robot speed: someone walked into it
+
+
+def _at_rest_events(log: EpisodeLog, g: _Geometry) -> int:
+    """Contact events whose first swept segment starts with the robot (nearly) standing still."""
+    if len(g.d) < 2:
+        return 0
+    contact = g.swept < 0
+    begins = contact.copy()
+    begins[1:] &= ~(contact[:-1] & (g.d[1:-1] < 0))  # not the continuation of the previous segment
+    still = np.abs(log.robot_twist[: len(begins), 0]) < AT_REST_M_S
+    return int((begins & still[:, None]).sum())
 
 
 def _outcome(log: EpisodeLog, g: _Geometry) -> dict[str, float]:
@@ -430,6 +447,7 @@ def _outcome(log: EpisodeLog, g: _Geometry) -> dict[str, float]:
         "success": float(success),
         "collision": float(count > 0),
         "collision_count": float(count),
+        "collision_at_rest_count": float(_at_rest_events(log, g)),
         "timeout": float(not reached and ran_out),
         "error": float(log.end_reason.startswith("error")),
         "time_to_goal_s": float(elapsed[g.goal_idx]) if success and g.goal_idx is not None else _NAN,

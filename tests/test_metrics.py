@@ -119,6 +119,15 @@ def test_head_on_collision() -> None:
     assert m["ttc_below_2s_frac"] == pytest.approx(255 / 1001, abs=2 / 1001)
 
 
+def test_a_pedestrian_walking_into_a_standing_robot_is_a_collision_at_rest() -> None:
+    robot = np.zeros((1001, 2))
+    ped = line((5, 0), (-5, 0), 1000)[:, None]
+    m = episode_metrics(make_log(robot, ped, goal=(10, 0)))
+    assert m["collision_count"] == 1.0 and m["collision_at_rest_count"] == 1.0
+    moving = episode_metrics(make_log(line((0, 0), (10, 0), 1000), line((10, 0), (0, 0), 1000)[:, None]))
+    assert moving["collision_count"] == 1.0 and moving["collision_at_rest_count"] == 0.0
+
+
 def test_one_pedestrian_touched_twice_counts_two_events() -> None:
     robot = np.concatenate([line((0, 0), (10, 0), 1000), line((10, 0), (0, 0), 1000)[1:]])
     ped = np.tile([[[5.0, 0.0]]], (len(robot), 1, 1))
