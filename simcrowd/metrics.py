@@ -413,8 +413,8 @@ def outcome_metrics(log: EpisodeLog) -> dict[str, float]:
 
     ``collision``: any surface distance < 0, checked over the swept segment between samples;
     ``collision_count``: distinct contact events summed over pedestrians (see ``collision_events``);
-    ``collision_at_rest_count``: those that began with the robot below 0.05 m/s (a replayed
-    pedestrian, who cannot see the robot, walking into it); ``timeout``: the goal was not reached in
+    ``collision_at_rest_count``: those that began while the planner commanded under 0.05 m/s (a
+    replayed pedestrian, who cannot see the robot, walking into it); ``timeout``: the goal was not reached in
     time and the log ran to the time limit (or says "timeout"); ``error``: the episode ended on an
     error; ``time_to_goal_s``: elapsed time of the first sample within tolerance, NaN unless
     ``success``; ``duration_s``: elapsed time of the log.
@@ -423,18 +423,26 @@ def outcome_metrics(log: EpisodeLog) -> dict[str, float]:
     return _outcome(log, _geometry(log))
 
 
-AT_REST_M_S = 0.05  # a contact that begins below this robot speed: someone walked into it
+AT_REST_M_S = 0.05  # a contact that begins below this commanded speed: someone walked into it
 
 
 def _at_rest_events(log: EpisodeLog, g: _Geometry) -> int:
-    """Contact events whose first swept segment starts with the robot (nearly) standing still."""
+    """Contact events that began while the robot was told to stand (|commanded v| below 0.05 m/s
+    in the control step covering the start; the measured speed when there are no plans, since a
+    pushed robot moves without driving)."""
     if len(g.d) < 2:
         return 0
     contact = g.swept < 0
     begins = contact.copy()
     begins[1:] &= ~(contact[:-1] & (g.d[1:-1] < 0))  # not the continuation of the previous segment
-    still = np.abs(log.robot_twist[: len(begins), 0]) < AT_REST_M_S
-    return int((begins & still[:, None]).sum())
+    n = len(begins)
+    if log.plans:
+        cmd = np.array([abs(float(p.command[0])) for p in log.plans])
+        step = np.searchsorted(log.control_time_s[: len(cmd)], log.time_s[:n], side="right") - 1
+        speed = np.where(step >= 0, cmd[np.clip(step, 0, len(cmd) - 1)], 0.0)
+    else:
+        speed = np.abs(log.robot_twist[:n, 0])
+    return int((begins & (speed < AT_REST_M_S)[:, None]).sum())
 
 
 def _outcome(log: EpisodeLog, g: _Geometry) -> dict[str, float]:

@@ -122,9 +122,11 @@ def test_head_on_collision() -> None:
 def test_a_pedestrian_walking_into_a_standing_robot_is_a_collision_at_rest() -> None:
     robot = np.zeros((1001, 2))
     ped = line((5, 0), (-5, 0), 1000)[:, None]
-    m = episode_metrics(make_log(robot, ped, goal=(10, 0)))
+    m = episode_metrics(make_log(robot, ped, goal=(10, 0)))  # commands v = 0 throughout
     assert m["collision_count"] == 1.0 and m["collision_at_rest_count"] == 1.0
-    moving = episode_metrics(make_log(line((0, 0), (10, 0), 1000), line((10, 0), (0, 0), 1000)[:, None]))
+    drive = [PlanResult(PlanStatus.SOLVED, np.array([1.0, 0.0]))] * 101
+    path, other = line((0, 0), (10, 0), 1000), line((10, 0), (0, 0), 1000)[:, None]
+    moving = episode_metrics(make_log(path, other, plans=drive))
     assert moving["collision_count"] == 1.0 and moving["collision_at_rest_count"] == 0.0
 
 
