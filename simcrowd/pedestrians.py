@@ -257,7 +257,9 @@ def synthetic_crowd(
         e = int(min(enter[j], n_ticks - 1))
         pos[e : e + OBS_LEN, j] = hist[:, j]
         known[e : e + OBS_LEN, j] = True
-        visible[e + PRE, j] = True
+        # Present from the start: its history before tick 0 was seen, as a recording's would be.
+        # A later entry's history lies inside the episode, before it is in the world: not seen.
+        visible[e if e == 0 else e + PRE : e + OBS_LEN, j] = True
     return pos, visible, known, goal
 
 
