@@ -56,7 +56,7 @@ def main() -> None:
     print(f"predictor for forecasting planners: {args.predictor}; seeds {args.seeds}\n")
     print(
         "| scenarios | planner | episodes | success | collision | timeout | path ratio | time to goal s "
-        "| min dist m | discomfort |"
+        "| min dist m | discomfort | collisions per episode (at rest) |"
     )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (g, planner), ms in sorted(rows.items()):
