@@ -107,13 +107,9 @@ class StopAndWait(GoToGoal):
             lo = np.minimum(np.floor(u).astype(np.int64), forecast.horizon - 1)
             f = (u - lo)[None, :, None]
             peds = (1 - f) * fm[:, lo] + f * fm[:, lo + 1]
-        robot = np.concatenate([observation.pose[None, :2], path[:n]])  # the present too
-        peds = np.concatenate([now[:, None], peds], axis=1)
-        gap = (
-            np.linalg.norm(peds - robot[None], axis=-1)
-            - observation.robot_radius_m
-            - observation.ped_radius_m
-        )
+        # The path ahead only: someone close behind, or beside and walking away, is no reason to stop.
+        r = observation.robot_radius_m + observation.ped_radius_m
+        gap = np.linalg.norm(peds - path[None, :n], axis=-1) - r
         return bool((gap < self.stop_distance_m).any())
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import numpy as np
 
 from simcrowd.errors import SimCrowdError
@@ -14,21 +16,29 @@ class PlannerConformanceError(SimCrowdError):
     """A planner breaks the Planner contract; the message says which rule."""
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
 def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> Observation:
+    """M pedestrians walking near the robot; the first appeared three steps ago (masked, zeros
+    before, as the runner hands them out). Arrays are read-only, as in episodes."""
     rng = np.random.default_rng(seed)
     start = rng.uniform(-4, 4, (m, 1, 2))
     vel = rng.normal(0, 0.5, (m, 1, 2))
-    hist = History.full(start + 0.4 * vel * np.arange(8)[None, :, None])
-    return Observation(
-        t,
-        np.array([-5.0, 0.3, 0.1]),
-        np.zeros(2),
-        np.array([5.0, 0.0]),
-        np.arange(m),
-        hist,
-        robot.radius_m,
-        0.3,
+    pos = start + 0.4 * vel * np.arange(8)[None, :, None]
+    mask = np.ones((m, 8), bool)
+    if m:
+        mask[0, :5] = False
+    hist = History(_frozen(np.where(mask[..., None], pos, 0.0)), mask)
+    pose, twist, goal = (
+        _frozen(np.array([-5.0, 0.3, 0.1])),
+        _frozen(np.zeros(2)),
+        _frozen(np.array([5.0, 0.0])),
     )
+    return Observation(t, pose, twist, goal, np.arange(m), hist, robot.radius_m, 0.3)
 
 
 def _forecast(obs: Observation, horizon: int = 12) -> Forecast:
@@ -44,11 +54,12 @@ def check_planner(planner: Planner, robot: DiffDriveParams) -> None:
     """Raise :class:`PlannerConformanceError` unless ``planner`` keeps the Planner contract.
 
     A PlanResult with a PlanStatus, a finite command within the robot's limits, a path of shape
-    (N, 2), a non-negative solve time; empty and crowded scenes; the same answers after a reset
-    with the same seed.
+    (N, 2), a non-negative solve time; no exception and no change to the observation; empty and
+    crowded scenes, a pedestrian seen for three steps only; the same answers after a reset with the
+    same seed.
     """
 
-    def fail(msg: str) -> None:
+    def fail(msg: str) -> NoReturn:
         raise PlannerConformanceError(f"{planner.name}: {msg}")
 
     def run() -> list[PlanResult]:
@@ -56,27 +67,38 @@ def check_planner(planner: Planner, robot: DiffDriveParams) -> None:
         out = []
         for k, m in enumerate((0, 1, 8, 8)):
             obs = _observation(m, k, robot, t=0.1 * k)
-            out.append(planner.plan(obs, _forecast(obs) if planner.uses_forecast else None))
+            try:
+                out.append(planner.plan(obs, _forecast(obs) if planner.uses_forecast else None))
+            except ValueError as e:
+                if "read-only" in str(e):
+                    fail("plan() changed its observation (the runner logs and checks it)")
+                fail(f"plan() raised {e!r}; a failed solve must come back as a PlanStatus")
+            except Exception as e:
+                fail(f"plan() raised {e!r}; a failed solve must come back as a PlanStatus")
         return out
 
     first = run()
     for res in first:
         if not isinstance(res, PlanResult) or not isinstance(res.status, PlanStatus):
             fail(f"plan() must return a PlanResult with a PlanStatus, got {type(res).__name__}")
-        cmd = np.asarray(res.command, dtype=np.float64)
+        try:
+            cmd = np.asarray(res.command, dtype=np.float64)
+            path = np.asarray(res.path, dtype=np.float64)
+            solve = float(res.solve_time_s)
+        except (TypeError, ValueError):
+            fail(f"command, path and solve_time_s must be numbers, got {res.command!r}, {res.solve_time_s!r}")
         if cmd.shape != (2,) or not np.isfinite(cmd).all():
             fail(f"command must be two finite numbers (v, w), got {res.command!r}")
         if abs(cmd[0]) > robot.max_speed_m_s + 1e-9 or abs(cmd[1]) > robot.max_turn_rate_rad_s + 1e-9:
             fail(f"command {cmd.tolist()} is beyond the robot's limits")
-        if res.path.ndim != 2 or res.path.shape[1] != 2 or not np.isfinite(res.path).all():
-            fail(f"path must be finite (N, 2), got shape {res.path.shape}")
-        if not res.solve_time_s >= 0:
+        if path.ndim != 2 or path.shape[1] != 2 or not np.isfinite(path).all():
+            fail(f"path must be finite (N, 2), got shape {path.shape}")
+        if not solve >= 0:
             fail(f"solve_time_s must be non-negative, got {res.solve_time_s}")
     second = run()
     for a, b in zip(first, second, strict=True):
-        if (
-            a.status != b.status
-            or not np.array_equal(a.command, b.command)
-            or not np.array_equal(a.path, b.path)
-        ):
+        same = (
+            a.status == b.status and np.array_equal(a.command, b.command) and np.array_equal(a.path, b.path)
+        )
+        if not same:
             fail("the same observations after reset with the same seed gave different plans")

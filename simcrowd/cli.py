@@ -7,10 +7,38 @@ import json
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
-from simcrowd.errors import SimCrowdError
+from simcrowd.errors import ConfigError, SimCrowdError
+
+
+def _count(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer in [lo, hi], refused by argparse (exit 2, one line) otherwise."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, found {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected {lo} to {hi if hi is not None else 'any'}, found {v}")
+        return v
+
+    return parse
+
+
+def _output(path: str | None, what: str) -> Path | None:
+    """Check an output path before the work that fills it: its folder exists, it is not a folder."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{p}: {what} must be a file name, found a folder")
+    if not p.parent.is_dir():
+        raise ConfigError(f"{p}: the folder for the {what} does not exist")
+    return p
 
 
 def _threads(n: int) -> None:
@@ -89,6 +117,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
 
     _threads(args.threads)
+    _output(args.record, "recording")
+    _output(args.json_out, "JSON result")
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     planner = episode_planner(args.planner, scenario)
     predictor = episode_predictor(args.predictor, scenario)
@@ -140,16 +170,23 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line, like every other error (``--help`` still shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="simcrowd", description=__doc__)
+    p = _Parser(prog="simcrowd", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     pred = sub.add_parser("predict", help="train and evaluate trajectory predictors on ETH/UCY")
     psub = pred.add_subparsers(dest="predict_command", required=True)
 
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--data", help="ETH/UCY folder (default: $SIMCROWD_DATA)")
-    common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    common.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    common.add_argument("--seed", type=_count(0), default=0, help="random seed (default 0)")
+    common.add_argument("--threads", type=_count(1, 256), default=1, help="torch threads (default 1)")
     common.add_argument("--quiet", action="store_true", help="no progress bar")
 
     t = psub.add_parser("train", parents=[common], help="train Social-PEC on one leave-one-out fold")
@@ -206,8 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--predictor", default="social-pec", help="social-pec (default), cv, cv-heading, cv-speed, oracle"
     )
-    r.add_argument("--seed", type=int, default=None, help="episode seed (default: the scenario's)")
-    r.add_argument("--samples", type=int, default=None, help="forecast samples (default: the planner's)")
+    r.add_argument("--seed", type=_count(0), default=None, help="episode seed (default: the scenario's)")
+    r.add_argument(
+        "--samples", type=_count(0, 1000), default=None, help="forecast samples (default: the planner's)"
+    )
     r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
     r.add_argument("--json", action="store_true", help="print JSON instead of a table")
     r.add_argument(
@@ -216,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
-    r.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    r.add_argument("--threads", type=_count(1, 256), default=1, help="torch threads (default 1)")
     r.set_defaults(func=cmd_run)
 
     sc = sub.add_parser("scenarios", help="the shipped scenarios")
@@ -234,12 +273,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimCrowdError as e:
         print(f"simcrowd: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("simcrowd: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # output piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # a file that cannot be written or read: say which, no traceback
+        print(f"simcrowd: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("simcrowd: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ pedestrians present in all of its frames, and only windows with at least ``min_p
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from dataclasses import dataclass
@@ -60,7 +61,13 @@ def read_scene_file(path: str | os.PathLike[str]) -> np.ndarray:
         raise DataError(f"{path}: scene file not found")
     rows: list[list[float]] = []
     seen: dict[tuple[float, float], int] = {}
-    with path.open() as f:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DataError(
+            f"{path}: not UTF-8 text (byte {e.start}); expected rows of frame, ped_id, x, y"
+        ) from None
+    with io.StringIO(text) as f:
         for lineno, line in enumerate(f, 1):
             if not line.strip():
                 continue

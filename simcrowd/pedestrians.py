@@ -26,6 +26,7 @@ PRE = OBS_LEN - 1  # ticks of history before the episode's first tick
 GOAL_REACHED_M = 1.0  # a simulated pedestrian leaves when this close to its goal
 OVERSTAY_TICKS = 25  # a handed-over pedestrian leaves at most 10 s after its recorded exit
 NEVER = np.iinfo(np.int64).max
+GROUP_SPACING_M = 0.8  # centre to centre within a crossing group
 
 
 @dataclass
@@ -223,7 +224,9 @@ def spawn_pedestrians(
             frac = (g + 1) / (spec.n_groups + 1)
             side = np.where(g % 2 == 0, 1.0, -1.0)
             member = np.arange(n) // spec.n_groups
-            offset = 0.7 * (member[:, None] * along[None] * np.where(member % 2 == 0, 1, -1)[:, None] / 2)
+            # Members alternate ahead of and behind the group's centre line, a shoulder apart.
+            slot = np.ceil(member / 2) * np.where(member % 2 == 0, 1.0, -1.0)
+            offset = GROUP_SPACING_M * slot[:, None] * along[None]
             cross = robot_start + frac[:, None] * path
             start = cross + side[:, None] * spec.radius_m * normal + offset
             start += spec.jitter_m * 0.3 * rng.standard_normal((n, 2))
@@ -233,7 +236,8 @@ def spawn_pedestrians(
         if (gap >= clearance_m).all():
             return start, goal, speed, enter
     raise ScenarioError(
-        f"could not place {n} pedestrians ({spec.kind}) clear of the robot's start by {clearance_m:.2f} m"
+        f"could not place {n} pedestrians ({spec.kind}) clear of the robot's start by {clearance_m:.2f} m "
+        "(change pedestrians.spawn.count, radius_m or center, or robot.start)"
     )
 
 
@@ -323,7 +327,10 @@ def build_crowd(
         end = np.full(n, NEVER // 2, np.int64)
     else:
         assert scene is not None  # validation makes recorded sources name a scene
-        ids, pos, visible, goal, end = recorded_crowd(scene, start_s=spec.start_s, n_ticks=n_ticks)
+        try:
+            ids, pos, visible, goal, end = recorded_crowd(scene, start_s=spec.start_s, n_ticks=n_ticks)
+        except ScenarioError as e:  # name the scenario and the keys to change
+            raise ScenarioError(f"{scenario.name}: {e} (pedestrians.start_s, time_limit_s)") from None
         known = visible.copy()
         if spec.source == "social-pec":  # replay each pedestrian's first 8 ticks, then the model
             first = visible.argmax(axis=0) - PRE
@@ -345,6 +352,7 @@ def build_crowd(
         net,
         spec.noise_scale if spec.sampling == "sample" else 0.0,
         handover,
+        handed_over_at=np.full(len(ids), np.nan),
     )
 
 

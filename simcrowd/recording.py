@@ -150,7 +150,10 @@ def write_recording(
     if not rr.is_enabled(rec):
         raise ConfigError("write_recording: rerun logging is disabled (the RERUN environment variable)")
     rec.set_log_time_enabled(False)  # sim_time is the only timeline
-    rec.save(path)
+    try:
+        rec.save(path)
+    except Exception as e:  # rerun reports an unwritable file as a RuntimeError
+        raise ConfigError(f"{path}: cannot write the recording ({e})") from None
     try:
         rec.send_recording_name(log.scenario)
         _log_static(rec, log, metrics)

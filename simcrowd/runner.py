@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from simcrowd.data import DT_S, FOLD_SCENES, OBS_LEN, PRED_LEN, Scene, load_scene, resolve_data_dir
@@ -34,7 +33,6 @@ from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResul
 from simcrowd.world import World
 
 EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
-STEP_TOL = 1e-6
 
 
 @dataclass
@@ -57,7 +55,6 @@ def episode_seed(scenario: Scenario, seed: int) -> np.random.SeedSequence:
 
 @functools.lru_cache(maxsize=8)
 def _social_pec(fold: str) -> SocialPEC:
-    torch.set_num_threads(1)  # one episode per core: batch runs parallelise over episodes
     return SocialPEC.load(fold=fold)
 
 
@@ -97,7 +94,7 @@ def episode_planner(name: str, scenario: Scenario, **overrides: object) -> Plann
 
 def _steps(period_s: float, dt_s: float, what: str) -> int:
     n = round(period_s / dt_s)
-    if n < 1 or abs(n * dt_s - period_s) > STEP_TOL:
+    if n < 1 or abs(n * dt_s - period_s) > 1e-9 * period_s:  # near-exact: ticks must land on steps
         raise ConfigError(
             f"{what} ({period_s:g} s) must be a whole multiple of the physics step ({dt_s:g} s)"
         )
@@ -146,7 +143,7 @@ def prepare(
         bounds=np.array([[-np.inf] * 2, [np.inf] * 2]),
         robot_radius_m=robot.radius_m,
     )
-    extent = crowd.pos[np.isfinite(crowd.pos[..., 0])]
+    extent = np.concatenate([crowd.pos[crowd.visible], crowd.goal])  # where they are and are going
     bounds = _bounds(scenario, scene, extent)
     crowd.bounds = bounds
     for key, p in (("robot.start", scenario.robot.start), ("robot.goal", scenario.robot.goal)):
@@ -164,6 +161,13 @@ def prepare(
             f"(overlap {-gap[j]:.2f} m at t = 0)"
         )
     return robot, crowd, bounds, gens
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: a planner must not change what the runner logs and checks."""
+    a = np.array(a, dtype=np.float64)
+    a.flags.writeable = False
+    return a
 
 
 def _observe(crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float) -> tuple[np.ndarray, History]:
@@ -200,7 +204,7 @@ def run_episode(
     dt = scenario.physics_dt_s or robot.timestep_s
     ctrl_n = _steps(1.0 / scenario.control_rate_hz, dt, "the control period")
     tick_n = _steps(DT_S, dt, "the pedestrian tick (0.4 s)")
-    limit_n = math.ceil(scenario.time_limit_s / dt - STEP_TOL)
+    limit_n = math.ceil(scenario.time_limit_s / dt - 1e-9)
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
     goal = np.asarray(scenario.robot.goal, dtype=np.float64)
     start = np.asarray(scenario.robot.start, dtype=np.float64)
@@ -220,6 +224,14 @@ def run_episode(
     wheels = np.zeros(2)
     target = np.zeros(2)
     end_reason = "timeout"
+
+    def _log() -> EpisodeLog:
+        log = _make_log(
+            scenario, robot, crowd, bounds, dt, poses, twists, peds, control_t, plans, forecasts, end_reason
+        )
+        log.planner, log.predictor, log.seed = planner.name, predictor.name, seed
+        return log
+
     s = 0
     bar = tqdm(
         total=round(scenario.time_limit_s, 1),
@@ -232,6 +244,11 @@ def run_episode(
         while True:
             t = s * dt
             pose = poses[-1][-1]
+            if s % ctrl_n == 0 and np.linalg.norm(pose[:2] - goal) <= scenario.robot.goal_tolerance_m:
+                end_reason = "goal"
+                break
+            if s >= limit_n:
+                break
             if s % tick_n == 0:
                 t0 = time.perf_counter()
                 if s:
@@ -240,16 +257,12 @@ def run_episode(
                 crowd.step(track)
                 timings["pedestrians"] += time.perf_counter() - t0
             if s % ctrl_n == 0:
-                if np.linalg.norm(pose[:2] - goal) <= scenario.robot.goal_tolerance_m:
-                    end_reason = "goal"
-                    break
-                if s >= limit_n:
-                    break
                 t0 = time.perf_counter()
                 seen, hist = _observe(crowd, t, pose, scenario.sensing_radius_m)
                 obs = Observation(
-                    t, pose, twists[-1][-1], goal, crowd.ids[seen], hist, robot.radius_m, crowd.radius_m
-                )
+                    t, _frozen(pose), _frozen(twists[-1][-1]), _frozen(goal), crowd.ids[seen], hist,
+                    robot.radius_m, crowd.radius_m,
+                )  # fmt: skip
                 timings["pedestrians"] += time.perf_counter() - t0
                 forecast = None
                 if planner.uses_forecast:
@@ -267,7 +280,7 @@ def run_episode(
                 forecasts.append(None if forecast is None else (crowd.ids[seen], forecast))
                 control_t.append(t)
                 bar.update(round(t, 1) - bar.n)
-            n = min(ctrl_n - s % ctrl_n, tick_n - s % tick_n)
+            n = min(ctrl_n - s % ctrl_n, tick_n - s % tick_n, limit_n - s)
             t0 = time.perf_counter()
             xy = crowd.at_times((s + 1 + np.arange(n)) * dt)
             timings["pedestrians"] += time.perf_counter() - t0
@@ -280,15 +293,10 @@ def run_episode(
             twists.append(tw)
             peds.append(xy)
             s += n
-    except Exception as e:
-        end_reason = f"error: {e}"
-        raise
-    finally:
-        log = _make_log(
-            scenario, robot, crowd, bounds, dt, poses, twists, peds, control_t, plans, forecasts, end_reason
-        )
-        log.planner, log.predictor, log.seed = planner.name, predictor.name, seed
+    except BaseException as e:  # Ctrl-C included: what was logged is still recorded
         bar.close()
+        log = _log()
+        log.end_reason = f"error: {e}" if str(e) else f"error: {type(e).__name__}"
         if record is not None:
             from simcrowd.recording import write_recording
 
@@ -297,6 +305,9 @@ def run_episode(
             except Exception:  # a log too short for series is still worth recording
                 series = None
             write_recording(log, record, series=series)
+        raise
+    bar.close()
+    log = _log()
     t0 = time.perf_counter()
     if counterfactual and crowd.net is not None:
         for _ in range(crowd.tick):
@@ -304,7 +315,7 @@ def run_episode(
         log.ped_ticks_without_robot = base_crowd.ticks()
     timings["counterfactual"] = time.perf_counter() - t0
     metrics = episode_metrics(log)
-    if record is not None:  # again, now with the metrics as text beside the replay
+    if record is not None:
         from simcrowd.recording import write_recording
 
         write_recording(log, record, series=metric_series(log), metrics=metrics)

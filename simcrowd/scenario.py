@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from simcrowd.data import ALL_SCENES
+from simcrowd.data import ALL_SCENES, DT_S
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.predictors.registry import WEIGHT_NAMES
 from simcrowd.robots.diff_drive import ROBOTS
@@ -24,6 +24,8 @@ SOURCES = ("replay", "social-pec", "hand-over")
 SPAWNS = ("window", "circle", "corridor", "groups")
 SAMPLING = ("sample", "mean")
 DEFAULT_SCENARIO = "circle-10"
+MAX_PEDS = 500  # spawned pedestrians: beyond this one episode's MuJoCo model and crowd get unwieldy
+MAX_TIME_LIMIT_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -70,7 +72,8 @@ class CrowdSpec:
     are replayed for their first 8 steps, then the model takes over — or from a synthetic spawn),
     or "hand-over" (replay until the robot comes within ``handover_distance_m`` of a pedestrian,
     which then continues under Social-PEC). ``sampling``: draw each step from Social-PEC's Gaussian
-    with the episode's generator (its standard deviations times ``noise_scale``), or take its mean.
+    with the episode's generator (its standard deviations times the checkpoint's calibrated
+    ``sample_scale`` times ``noise_scale``), or take its mean.
     ``weights``: the shipped fold to load. ``start_s`` counts 0.4 s per recorded frame, as the
     usual ETH/UCY loaders index time (ETH and Hotel drop frames, so it can differ from their clock).
     """
@@ -166,6 +169,13 @@ class _Table:
             return _Table(v, self.where, f"{self._key(key)}.")
         raise AssertionError(kind)
 
+    def between(self, key: str, lo: float, hi: float, default: Any = ...) -> Any:
+        """A number in ``[lo, hi]`` (a positive one when ``lo`` is 0: the bound is then open)."""
+        v = self.get(key, "number", default)
+        if v is not None and not ((v > 0 if lo == 0 else v >= lo) and v <= hi):
+            raise self.fail(key, f"a number in {'(' if lo == 0 else '['}{lo:g}, {hi:g}]", v)
+        return v
+
     def positive(self, key: str, default: Any = ...) -> Any:
         v = self.get(key, "number", default)
         if v is not None and v <= 0:
@@ -191,14 +201,19 @@ def _spawn(t: _Table) -> SpawnSpec:
         width_m=t.positive("width_m", d["width_m"]),
         n_groups=t.get("n_groups", "integer", d["n_groups"]),
         center=t.get("center", "point", d["center"]),
-        speed_m_s=t.positive("speed_m_s", d["speed_m_s"]),
+        speed_m_s=t.between("speed_m_s", 0.3, 2.5, d["speed_m_s"]),
         speed_std_m_s=t.get("speed_std_m_s", "number", d["speed_std_m_s"]),
         jitter_m=t.get("jitter_m", "number", d["jitter_m"]),
         enter_over_s=t.get("enter_over_s", "number", d["enter_over_s"]),
     )
     t.done()
-    if spec.kind != "window" and spec.count < 1:
-        raise t.fail("count", "a positive integer", spec.count)
+    if spec.kind == "window" and set(t.data) != {"kind"}:
+        extra = sorted(set(t.data) - {"kind"})
+        raise ConfigError(
+            f"{t.where}: key {t._key(extra[0])!r}: a window spawn takes its pedestrians from the scene"
+        )
+    if spec.kind != "window" and not 1 <= spec.count <= MAX_PEDS:
+        raise t.fail("count", f"an integer from 1 to {MAX_PEDS}", spec.count)
     if spec.kind == "groups" and not 1 <= spec.n_groups <= spec.count:
         raise t.fail("n_groups", f"between 1 and count ({spec.count})", spec.n_groups)
     for key in ("speed_std_m_s", "jitter_m", "enter_over_s"):
@@ -220,7 +235,7 @@ def _crowd(t: _Table) -> CrowdSpec:
     spawn = _spawn(spawn_t) if spawn_t is not None else None
     spec = CrowdSpec(
         source=source,
-        radius_m=t.positive("radius_m", d["radius_m"]),
+        radius_m=t.between("radius_m", 0.05, 1.0, d["radius_m"]),
         scene=scene,
         start_s=t.get("start_s", "number", d["start_s"]),
         spawn=spawn,
@@ -237,6 +252,10 @@ def _crowd(t: _Table) -> CrowdSpec:
         raise ConfigError(f"{t.where}: key 'pedestrians.spawn': 'social-pec' needs a spawn table")
     if source != "social-pec" and spawn is not None:
         raise ConfigError(f"{t.where}: key 'pedestrians.spawn': only 'social-pec' spawns pedestrians")
+    if scene is not None and not needs_scene:
+        raise ConfigError(f"{t.where}: key 'pedestrians.scene': a synthetic spawn uses no recorded scene")
+    if "handover_distance_m" in t.data and source != "hand-over":
+        raise ConfigError(f"{t.where}: key 'pedestrians.handover_distance_m': only for source = 'hand-over'")
     if spec.start_s < 0:
         raise t.fail("start_s", "a non-negative number", spec.start_s)
     return spec
@@ -270,10 +289,10 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         name=name,
         robot=robot,
         crowd=crowd,
-        time_limit_s=top.positive("time_limit_s", 60.0),
-        physics_dt_s=top.positive("physics_dt_s", None),
-        control_rate_hz=top.positive("control_rate_hz", 10.0),
-        sensing_radius_m=top.positive("sensing_radius_m", 8.0),
+        time_limit_s=top.between("time_limit_s", 0, MAX_TIME_LIMIT_S, 60.0),
+        physics_dt_s=top.between("physics_dt_s", 1e-4, 0.02, None),
+        control_rate_hz=top.between("control_rate_hz", 1.0, 50.0, 10.0),
+        sensing_radius_m=top.between("sensing_radius_m", 0, 100.0, 8.0),
         bounds=bounds,
         seed=seed,
         tags=top.get("tags", "strings", ()),
@@ -281,6 +300,21 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         path=path,
     )
     top.done()
+    gap = math.dist(robot.start, robot.goal)
+    if gap <= robot.goal_tolerance_m:
+        raise ConfigError(
+            f"{where}: key 'robot.goal': {gap:.2f} m from the start, within goal_tolerance_m "
+            f"({robot.goal_tolerance_m:g}): the episode would succeed before it began"
+        )
+    dt = scenario.physics_dt_s or ROBOTS[robot.model].timestep_s
+    for key, period in (("control_rate_hz", 1.0 / scenario.control_rate_hz), ("(pedestrian tick)", DT_S)):
+        n = round(period / dt)
+        if abs(n * dt - period) > 1e-9 * period:
+            what = "the control period" if key == "control_rate_hz" else "the 0.4 s pedestrian tick"
+            raise ConfigError(
+                f"{where}: key {key if key.startswith('(') else repr(key)}: {what} ({period:g} s) must be a "
+                f"whole number of physics steps (physics_dt_s = {dt:g} s)"
+            )
     if bounds is not None:
         for key, p in (("robot.start", robot.start), ("robot.goal", robot.goal)):
             if not (bounds[0][0] <= p[0] <= bounds[1][0] and bounds[0][1] <= p[1] <= bounds[1][1]):
@@ -294,9 +328,11 @@ def read_scenario(path: str | os.PathLike[str]) -> Scenario:
     if not path.is_file():
         raise ConfigError(f"{path}: scenario file not found")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
     return scenario_from_dict(data, name=path.stem, where=str(path), path=path)
 
 

@@ -16,7 +16,7 @@ from simcrowd.errors import ConfigError
 from simcrowd.robots import diff_drive as dd
 
 PED_HEIGHT_M = 1.7
-PARK_M = 1.0e3  # absent pedestrians wait here, far from everything
+PARK_Z_M = -100.0  # absent pedestrians wait under the floor, out of every scene's reach
 
 
 class World:
@@ -51,7 +51,7 @@ class World:
 
     @staticmethod
     def _park(j: int) -> list[float]:
-        return [PARK_M + 3.0 * j, PARK_M, 0.0]
+        return [3.0 * j, 0.0, PARK_Z_M]
 
     def reset(self, pose: np.ndarray) -> None:
         """Robot at ``pose (3,)`` at rest, time zero, every pedestrian parked."""
@@ -60,6 +60,7 @@ class World:
         dd.set_pose(self.model, self.data, pose)
         self._state = np.empty(self._nstate)
         mujoco.mj_getState(self.model, self.data, self._state, self._spec)
+        self._warmstart = np.zeros(self.model.nv)
 
     def sync(self) -> mujoco.MjData:
         """``self.data`` brought to the latest state (rollouts leave it as scratch), for reading."""
@@ -80,18 +81,22 @@ class World:
         (n, P, 2)`` (NaN: absent) during each step. Returns the robot's ``poses (n, 3)`` and
         ``twists (n, 2)`` after each step."""
         n = len(wheel_ctrl)
-        mocap = np.where(np.isnan(ped_xy[..., :1]), self._park_xyz[None, :, :2], ped_xy)
-        mocap = np.concatenate([mocap, np.zeros((n, self.n_peds, 1))], axis=-1).reshape(n, -1)
+        absent = np.isnan(ped_xy[..., :1])
+        mocap = np.concatenate([np.where(absent, self._park_xyz[None, :, :2], ped_xy), PARK_Z_M * absent], -1)
+        mocap = mocap.reshape(n, -1)
         control = np.concatenate([wheel_ctrl, mocap], axis=1)[None]
         states = np.empty((1, n, self._nstate))
         # Checks skipped: every shape here is built by this class (the checks cost 15 % of a call).
+        # The solver's warm start carries over, so results do not depend on how steps are chunked.
         self._rollout.rollout(
             [self.model], [self.data], self._state[None], np.ascontiguousarray(control),
+            initial_warmstart=self._warmstart[None],
             control_spec=int(self._control_spec), skip_checks=True, nstep=n, state=states,
             sensordata=np.empty((1, n, self.model.nsensordata)), chunk_size=1,
         )  # fmt: skip
         states = states[0]
         self._state = states[-1].copy()  # the next call starts here; self.data is only scratch
+        self._warmstart = self.data.qacc_warmstart.copy()
         return dd.poses_from_state(self.model, states, self._spec), dd.twists_from_state(
             self.model, states, self._spec
         )

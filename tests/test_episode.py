@@ -99,10 +99,19 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
         (["--planner", "go-to-gaol"], "unknown planner 'go-to-gaol'; did you mean 'go-to-goal'"),
         (["--predictor", "socialpec"], "unknown predictor 'socialpec'; did you mean 'social-pec'"),
         (["eth-along-t1", "--data", "/nonexistent"], "data folder not found"),
+        (["--seed", "-1"], "argument --seed: expected 0 to any, found -1"),
+        (["--threads", "0"], "argument --threads: expected 1 to 256, found 0"),
+        (["--samples", "x"], "argument --samples: expected an integer, found 'x'"),
+        (["--json-out", "/"], "JSON result must be a file name, found a folder"),
+        (["--record", "/nonexistent/r.rrd"], "the folder for the recording does not exist"),
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(args, message, capsys) -> None:
-    assert main(["run", *args]) == 2
+    try:
+        code = main(["run", *args])
+    except SystemExit as e:  # argparse refuses before the command runs
+        code = e.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
 

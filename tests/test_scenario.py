@@ -49,14 +49,44 @@ def test_a_good_file_round_trips(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (("count = 4", "count = -1"), r"'pedestrians.spawn.count': expected a positive integer"),
+        (("count = 4", "count = -1"), r"'pedestrians.spawn.count': expected an integer from 1 to 500"),
+        (("count = 4", "count = 2000"), r"'pedestrians.spawn.count': expected an integer from 1 to 500"),
+        (
+            ("count = 4", "count = 4\nspeed_m_s = 100"),
+            r"'pedestrians.spawn.speed_m_s': expected a number in \[0.3, 2.5\]",
+        ),
         (("count = 4", "count = 4.5"), r"'pedestrians.spawn.count': expected an integer"),
         (('kind = "circle"', 'kind = "circel"'), r"did you mean 'circle'"),
         (('source = "social-pec"', 'source = "socialpec"'), r"did you mean 'social-pec'"),
         (("time_limit_s = 20.0", "time_limt_s = 20.0"), r"did you mean 'time_limit_s'"),
         (("goal = [5.0, 0.0]", 'goal = "far"'), r"'robot.goal': expected a point"),
         (("goal = [5.0, 0.0]", ""), r"missing key 'robot.goal'"),
-        (("time_limit_s = 20.0", "time_limit_s = -3"), r"'time_limit_s': expected a positive number"),
+        (("time_limit_s = 20.0", "time_limit_s = -3"), r"'time_limit_s': expected a number in \(0, 3600\]"),
+        (("time_limit_s = 20.0", "time_limit_s = 1e9"), r"'time_limit_s': expected a number in \(0, 3600\]"),
+        (
+            ("time_limit_s = 20.0", "physics_dt_s = 0.1"),
+            r"'physics_dt_s': expected a number in \[0.0001, 0.02\]",
+        ),
+        (
+            ("time_limit_s = 20.0", "control_rate_hz = 7.0"),
+            r"'control_rate_hz': the control period .* whole number",
+        ),
+        (
+            ("time_limit_s = 20.0", "physics_dt_s = 0.017857142857142856\ncontrol_rate_hz = 8.0"),
+            r"the 0.4 s pedestrian tick .* whole number",
+        ),
+        (
+            ("goal = [5.0, 0.0]", "goal = [-5.0, 0.2]"),
+            r"'robot.goal': 0.20 m from the start, within goal_tolerance_m",
+        ),
+        (
+            ('source = "social-pec"', 'source = "social-pec"\nscene = "biwi_eth"'),
+            r"synthetic spawn uses no recorded scene",
+        ),
+        (
+            ('source = "social-pec"', 'source = "social-pec"\nhandover_distance_m = 1.0'),
+            r"only for source = 'hand-over'",
+        ),
         (("[pedestrians.spawn]", "[pedestrians.spawn\n"), r"not valid TOML"),
         (('source = "social-pec"', 'source = "replay"'), r"needs a recorded scene"),
     ],
@@ -66,6 +96,13 @@ def test_bad_files_name_the_file_and_key(tmp_path: Path, edit: tuple[str, str], 
     with pytest.raises(ConfigError, match=message) as e:
         read_scenario(p)
     assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_file_that_is_not_text_is_refused(tmp_path: Path) -> None:
+    p = tmp_path / "s.toml"
+    p.write_bytes(b"\xff\xfe" + GOOD.encode())
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        read_scenario(p)
 
 
 def test_goal_outside_explicit_bounds_is_refused(tmp_path: Path) -> None:
