@@ -46,7 +46,8 @@ class SpawnSpec:
     circle: ``count`` on a circle of ``radius_m`` around ``center``, each heading to the opposite
     point; corridor: ``count`` along a corridor of ``length_m`` x ``width_m`` on the x axis around
     ``center``, half each way, entering over ``enter_over_s``; groups: ``count`` pedestrians in
-    ``n_groups`` tight groups crossing the robot's path at right angles.
+    ``n_groups`` tight groups crossing the robot's path at right angles. Speeds are drawn from
+    N(``speed_m_s``, ``speed_std_m_s``) and clipped to 0.4-2.0 m/s.
     """
 
     kind: str
