@@ -41,7 +41,7 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class SpawnSpec:
-    """Synthetic pedestrians with a straight ``history_steps`` history toward their goal.
+    """Synthetic pedestrians with a straight 8-step history toward their goal.
 
     circle: ``count`` on a circle of ``radius_m`` around ``center``, each heading to the opposite
     point; corridor: ``count`` along a corridor of ``length_m`` x ``width_m`` on the x axis around
