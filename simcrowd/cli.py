@@ -30,14 +30,16 @@ def _count(lo: int, hi: int | None = None) -> Callable[[str], int]:
 
 
 def _output(path: str | None, what: str) -> Path | None:
-    """Check an output path before the work that fills it: its folder exists, it is not a folder."""
+    """Check an output path before the work that fills it: not a folder, its folder made if missing."""
     if path is None:
         return None
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"{p}: {what} must be a file name, found a folder")
-    if not p.parent.is_dir():
-        raise ConfigError(f"{p}: the folder for the {what} does not exist")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot make the folder for the {what} ({e.strerror})") from None
     return p
 
 

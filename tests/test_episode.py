@@ -103,7 +103,7 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
         (["--threads", "0"], "argument --threads: expected 1 to 256, found 0"),
         (["--samples", "x"], "argument --samples: expected an integer, found 'x'"),
         (["--json-out", "/"], "JSON result must be a file name, found a folder"),
-        (["--record", "/nonexistent/r.rrd"], "the folder for the recording does not exist"),
+        (["--record", "/dev/null/r.rrd"], "cannot make the folder for the recording"),
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(args, message, capsys) -> None:
