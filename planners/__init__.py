@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -10,12 +11,16 @@ from simcrowd.errors import UnknownNameError
 from simcrowd.interfaces import Planner
 from simcrowd.planners.baselines import GoToGoal, StopAndWait
 from simcrowd.planners.conformance import PlannerConformanceError, check_planner
+from simcrowd.planners.mpc import MPC, MPC_OPTIONS, make_mpc
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "go-to-goal": GoToGoal,
     "stop-and-wait": StopAndWait,
+    "mpc": make_mpc,
+    "mpc-mean": functools.partial(make_mpc, mean_only=True),
 }
+OPTIONS: dict[str, tuple[str, ...]] = {"mpc": MPC_OPTIONS, "mpc-mean": MPC_OPTIONS}
 
 
 def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> Planner:
@@ -24,14 +29,24 @@ def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **ov
     if name not in PLANNERS:
         raise UnknownNameError("planner", name, PLANNERS)
     factory = PLANNERS[name]
-    if dataclasses.is_dataclass(factory):  # a typo in an option names the closest real one
+    valid: list[str] = list(OPTIONS.get(name, ()))
+    if dataclasses.is_dataclass(factory):
         valid = [
             f.name for f in dataclasses.fields(factory) if f.init and f.name not in ("robot", "control_dt_s")
         ]
-        for key in overrides:
-            if key not in valid:
-                raise UnknownNameError(f"option of planner {name!r}", key, valid)
+    for key in overrides:  # a typo in an option names the closest real one
+        if key not in valid:
+            raise UnknownNameError(f"option of planner {name!r}", key, valid)
     return factory(robot=robot, control_dt_s=control_dt_s, **overrides)
 
 
-__all__ = ["PLANNERS", "GoToGoal", "PlannerConformanceError", "StopAndWait", "check_planner", "make_planner"]
+__all__ = [
+    "MPC",
+    "PLANNERS",
+    "GoToGoal",
+    "PlannerConformanceError",
+    "StopAndWait",
+    "check_planner",
+    "make_mpc",
+    "make_planner",
+]

@@ -1,0 +1,404 @@
+"""Chance-constrained MPC by real-time iteration: one QP per control step, solved by OSQP.
+
+The problem is built once with a fixed sparsity pattern (a fixed number of pedestrian slots);
+each step only its values change: the dynamics linearised by casadi around the previous plan
+shifted by one control period and re-simulated from the measured state, the linearised Gaussian
+chance constraints of Zhu & Alonso-Mora (RA-L 2019), the reference and the bounds. OSQP is warm
+started from the shifted primal and the previous dual solution.
+
+Variables, in this order: states ``z_k = (x, y, theta, v, w)`` for k = 0..N, inputs ``u_k = (a,
+alpha)`` for k = 0..N-1, slacks ``s_jk`` for slot j and k = 1..N. ``build_problem`` makes the QP
+data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from simcrowd.planners.mpc_model import (
+    NU,
+    NZ,
+    Limits,
+    MPCConfig,
+    linearised_model,
+    obstacles,
+    reference,
+    rollout_model,
+    row_kappa,
+)
+from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
+from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+
+INF = np.inf
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED.value, osqp.SolverStatus.OSQP_SOLVED_INACCURATE.value)
+
+
+class Layout:
+    """Where each variable and constraint row lives, and the fixed sparsity of P and A.
+
+    A's entries are kept in a fixed COO order; ``to_csc`` maps that order to CSC data (explicit
+    zeros kept), so a step only writes new values and hands OSQP the same pattern.
+    """
+
+    def __init__(self, cfg: MPCConfig, lim: Limits) -> None:
+        n, m = cfg.horizon, cfg.max_peds
+        self.n, self.m = n, m
+        self.iz = np.arange(NZ * (n + 1)).reshape(n + 1, NZ)
+        self.iu = NZ * (n + 1) + np.arange(NU * n).reshape(n, NU)
+        self.islack = NZ * (n + 1) + NU * n + np.arange(m * n).reshape(n, m)  # [k - 1, j]
+        self.nvar = NZ * (n + 1) + NU * n + m * n
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        vals: list[np.ndarray] = []
+        r = 0
+
+        def add(rr: np.ndarray, cc: np.ndarray, vv: np.ndarray) -> int:
+            """Append entries; return the COO index of the first."""
+            start = sum(len(x) for x in rows)
+            rows.append(np.asarray(rr).ravel())
+            cols.append(np.asarray(cc).ravel())
+            vals.append(np.asarray(vv, dtype=np.float64).ravel())
+            return start
+
+        # Initial state: z_0 = z_now.
+        self.r_init = r
+        add(r + np.arange(NZ), self.iz[0], np.ones(NZ))
+        r += NZ
+        # Dynamics: z_{k+1} - A_k z_k - B_k u_k = c_k, A_k (5x5) and B_k (5x2) dense.
+        self.r_dyn = r
+        k_rows = r + NZ * np.arange(n)[:, None] + np.arange(NZ)[None]  # (n, 5)
+        add(k_rows, self.iz[1:], np.ones((n, NZ)))
+        ar = np.broadcast_to(k_rows[:, :, None], (n, NZ, NZ))
+        ac = np.broadcast_to(self.iz[:-1][:, None, :], (n, NZ, NZ))
+        self.a_idx = add(ar, ac, np.zeros((n, NZ, NZ)))  # [k, row i, col j] = -A_k[i, j]
+        br = np.broadcast_to(k_rows[:, :, None], (n, NZ, NU))
+        bc = np.broadcast_to(self.iu[:, None, :], (n, NZ, NU))
+        self.b_idx = add(br, bc, np.zeros((n, NZ, NU)))
+        r += NZ * n
+        # Wheel speeds: v_k -/+ half_base w_k within the wheel limit; then v, w; then inputs.
+        self.r_wheel = r
+        wr = r + 2 * np.arange(n)[:, None] + np.arange(2)[None]  # (n, 2)
+        hb = lim.half_base
+        add(wr, np.repeat(self.iz[1:, 3:4], 2, axis=1), np.ones((n, 2)))
+        add(wr, np.repeat(self.iz[1:, 4:5], 2, axis=1), np.broadcast_to([-hb, hb], (n, 2)))
+        r += 2 * n
+        self.r_vw = r
+        add(r + np.arange(2 * n), self.iz[1:, 3:5], np.ones(2 * n))
+        r += 2 * n
+        self.r_u = r
+        add(r + np.arange(NU * n), self.iu, np.ones(NU * n))
+        r += NU * n
+        # Trust region on positions around the linearisation point.
+        self.r_trust = r
+        add(r + np.arange(2 * n), self.iz[1:, 0:2], np.ones(2 * n))
+        r += 2 * n
+        # Chance constraints: a_x x_k + a_y y_k + s_jk >= b_jk.
+        self.r_cc = r
+        cr = r + m * np.arange(n)[:, None] + np.arange(m)[None]  # (n, m)
+        self.cx_idx = add(cr, np.broadcast_to(self.iz[1:, 0:1], (n, m)), np.zeros((n, m)))
+        self.cy_idx = add(cr, np.broadcast_to(self.iz[1:, 1:2], (n, m)), np.zeros((n, m)))
+        add(cr, self.islack, np.ones((n, m)))
+        r += m * n
+        self.r_slack = r
+        add(r + np.arange(m * n), self.islack, np.ones(m * n))
+        r += m * n
+        self.nrow = r
+        self.rows, self.cols = np.concatenate(rows), np.concatenate(cols)
+        self.coo_vals = np.concatenate(vals)
+        self.order = np.lexsort((self.rows, self.cols))  # CSC: by column, then row
+        # The entries that change between steps (dynamics Jacobians, chance-constraint normals),
+        # as positions in CSC data: OSQP is handed only those.
+        dyn = np.zeros(len(self.rows), bool)
+        dyn[self.a_idx : self.a_idx + n * NZ * NZ] = True
+        dyn[self.b_idx : self.b_idx + n * NZ * NU] = True
+        dyn[self.cx_idx : self.cx_idx + 2 * n * m] = True  # cx then cy, adjacent
+        self.dyn_csc = np.flatnonzero(dyn[self.order]).astype(np.int64)
+        counts = np.bincount(self.cols, minlength=self.nvar)
+        self.indptr = np.concatenate([[0], np.cumsum(counts)])
+
+    def to_csc(self, csc_data: np.ndarray) -> sp.csc_matrix:
+        """A from its values in CSC order (explicit zeros kept: the pattern never changes)."""
+        return sp.csc_matrix((csc_data, self.rows[self.order], self.indptr), shape=(self.nrow, self.nvar))
+
+
+@dataclass
+class Problem:
+    """One step's QP: minimise 1/2 x'Px + q'x subject to lower <= Ax <= upper."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A_data: np.ndarray  # A's values in the layout's fixed CSC order (``Layout.to_csc`` makes A)
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+def cost_matrix(lay: Layout, cfg: MPCConfig) -> sp.csc_matrix:
+    """The constant, upper-triangular P (the weights never change between steps)."""
+    n = cfg.horizon
+    diag = np.zeros(lay.nvar)
+    pos_w = np.full(n, 2 * cfg.w_ref)
+    pos_w[-1] += 2 * cfg.w_terminal
+    diag[lay.iz[1:, 0]] = pos_w
+    diag[lay.iz[1:, 1]] = pos_w
+    du = np.full(n, 4 * cfg.w_du)
+    du[-1] = 2 * cfg.w_du  # the last input has one neighbour
+    diag[lay.iu] = (2 * cfg.w_u + du)[:, None]
+    diag[lay.islack] = 2 * cfg.w_slack2
+    diag += 1e-6  # strictly convex in every variable, so OSQP's solution is unique
+    off_r = lay.iu[:-1].ravel()
+    off_c = lay.iu[1:].ravel()
+    upper = sp.coo_matrix((np.full(len(off_r), -2 * cfg.w_du), (off_r, off_c)), shape=(lay.nvar, lay.nvar))
+    return (sp.diags(diag) + upper).tocsc()
+
+
+def build_problem(
+    lay: Layout,
+    cfg: MPCConfig,
+    lim: Limits,
+    *,
+    z_now: np.ndarray,
+    u_prev: np.ndarray,
+    z_bar: np.ndarray,
+    u_bar: np.ndarray,
+    ref: np.ndarray,
+    mu: np.ndarray,
+    cov: np.ndarray,
+    active: np.ndarray,
+    radius_m: float,
+    kappa_row: float,
+    P: sp.csc_matrix,
+) -> Problem:
+    """The QP linearised at ``z_bar (N+1, 5)``, ``u_bar (N, 2)``.
+
+    ``ref (N, 2)`` reference positions; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``, ``active (S,)`` the
+    pedestrian slots at the MPC's steps; ``radius_m`` the combined radius, ``kappa_row`` the back-off
+    in standard deviations. Numpy and scipy only: testable without OSQP.
+    """
+    n, m = cfg.horizon, cfg.max_peds
+    fz, a_jac, b_jac = linearised_model(cfg.dt_s, n)(z_bar[:-1].T, u_bar.T)
+    fz = np.asarray(fz).T  # (n, 5)
+    a_k = np.asarray(a_jac).reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
+    b_k = np.asarray(b_jac).reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
+    c_k = fz - np.einsum("kij,kj->ki", a_k, z_bar[:-1]) - np.einsum("kij,kj->ki", b_k, u_bar)
+    vals = lay.coo_vals.copy()
+    vals[lay.a_idx : lay.a_idx + a_k.size] = -a_k.ravel()
+    vals[lay.b_idx : lay.b_idx + b_k.size] = -b_k.ravel()
+    lo, hi = np.full(lay.nrow, -INF), np.full(lay.nrow, INF)
+    lo[lay.r_init : lay.r_init + NZ] = hi[lay.r_init : lay.r_init + NZ] = z_now
+    lo[lay.r_dyn : lay.r_dyn + NZ * n] = hi[lay.r_dyn : lay.r_dyn + NZ * n] = c_k.ravel()
+    lo[lay.r_wheel : lay.r_wheel + 2 * n], hi[lay.r_wheel : lay.r_wheel + 2 * n] = -lim.v_wheel, lim.v_wheel
+    vw_lo = np.tile([lim.v_min, -lim.w_max], n)
+    vw_hi = np.tile([lim.v_max, lim.w_max], n)
+    lo[lay.r_vw : lay.r_vw + 2 * n], hi[lay.r_vw : lay.r_vw + 2 * n] = vw_lo, vw_hi
+    lo[lay.r_u : lay.r_u + 2 * n] = np.tile([-lim.a_max, -lim.alpha_max], n)
+    hi[lay.r_u : lay.r_u + 2 * n] = np.tile([lim.a_max, lim.alpha_max], n)
+    p_bar = z_bar[1:, :2]
+    lo[lay.r_trust : lay.r_trust + 2 * n] = (p_bar - cfg.trust_m).ravel()
+    hi[lay.r_trust : lay.r_trust + 2 * n] = (p_bar + cfg.trust_m).ravel()
+    # Chance constraints, rows [k, j]: the normal from each slot's mean toward the plan's position.
+    d = p_bar[None] - mu  # (m, n, 2)
+    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    a = np.where(dist > 1e-6, d / np.maximum(dist, 1e-6), np.array([1.0, 0.0]))
+    a = np.where(active[:, None, None], a, 0.0)
+    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov, a), 0.0))
+    b = np.einsum("mki,mki->mk", a, mu) + radius_m + kappa_row * sig
+    vals[lay.cx_idx : lay.cx_idx + n * m] = a[..., 0].T.ravel()
+    vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
+    lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
+    lo[lay.r_slack : lay.r_slack + n * m] = 0.0
+    q = np.zeros(lay.nvar)
+    pos_w = np.full(n, 2 * cfg.w_ref)
+    pos_w[-1] += 2 * cfg.w_terminal
+    q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
+    q[lay.iz[1:, 1]] = -pos_w * ref[:, 1]
+    q[lay.iu[0]] = -2 * cfg.w_du * u_prev
+    q[lay.islack] = cfg.w_slack1
+    return Problem(P, q, vals[lay.order], lo, hi)
+
+
+def simulate(z0: np.ndarray, u: np.ndarray, dt_s: float) -> np.ndarray:
+    """States ``(N+1, 5)`` from ``z0`` under inputs ``u (N, 2)`` (the casadi model, rolled out)."""
+    z = np.asarray(rollout_model(dt_s, len(u))(z0, u.T)).T
+    return np.vstack([np.asarray(z0, dtype=np.float64)[None], z])
+
+
+def true_constraint_min(
+    path: np.ndarray, mu: np.ndarray, cov: np.ndarray, active: np.ndarray, radius_m: float, kappa_row: float
+) -> float:
+    """The smallest value of the exact (nonlinear) chance constraint over the active rows:
+    ``||p - mu|| - r - kappa sqrt(a' Sigma a)`` with ``a`` along ``p - mu``; negative = violated."""
+    if not active.any():
+        return INF
+    d = path[None] - mu[active]
+    dist = np.linalg.norm(d, axis=-1)
+    a = d / np.maximum(dist[..., None], 1e-9)
+    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov[active], a), 0.0))
+    return float((dist - radius_m - kappa_row * sig).min())
+
+
+@dataclass
+class MPC:
+    """The chance-constrained MPC behind the Planner interface (see the module docstring).
+
+    ``n_samples``: forecast samples asked of the predictor (0: its deterministic forecast, e.g.
+    Social-PEC's mean rollout with accumulated covariance; K: moment-matched Gaussians of K samples).
+    """
+
+    robot: DiffDriveParams
+    control_dt_s: float
+    config: MPCConfig = field(default_factory=MPCConfig)
+    name: str = "mpc"
+    n_samples: int = 0
+    osqp_settings: dict[str, float] = field(
+        default_factory=lambda: {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 4000, "polishing": False}
+    )
+
+    def __post_init__(self) -> None:
+        self.lim = Limits.of(self.robot, self.config)
+        self.lay = Layout(self.config, self.lim)
+        self.P = cost_matrix(self.lay, self.config)
+        self._solver: osqp.OSQP | None = None
+        self.reset(goal=np.zeros(2), rng=np.random.default_rng(0))
+
+    @property
+    def uses_forecast(self) -> bool:
+        return True
+
+    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self._u_plan: np.ndarray | None = None  # the last plan's inputs (N, 2)
+        self._z_plan: np.ndarray | None = None  # and states (N + 1, 5)
+        self._u_prev = np.zeros(NU)
+        self._y: np.ndarray | None = None
+        self._failures = 0
+        self._solver = None  # a fresh solver: no warm start leaks between episodes
+
+    def _shifted(self) -> np.ndarray:
+        """The previous plan's inputs one control period on, the last held (N, 2)."""
+        n, cfg = self.config.horizon, self.config
+        if self._u_plan is None:
+            return np.zeros((n, NU))
+        t = cfg.dt_s * np.arange(n) + self.control_dt_s
+        idx = np.minimum((t / cfg.dt_s).astype(np.int64), n - 1)  # inputs are piecewise constant
+        return self._u_plan[idx]
+
+    def _shifted_states(self, z_now: np.ndarray) -> np.ndarray:
+        """The previous plan's states one control period on (linear in time, the last held),
+        starting from ``z_now``: ``(N + 1, 5)``."""
+        assert self._z_plan is not None
+        n, dt = self.config.horizon, self.config.dt_s
+        u = np.clip((dt * np.arange(n + 1) + self.control_dt_s) / dt, 0, n)
+        lo = np.minimum(u.astype(np.int64), n - 1)
+        f = (u - lo)[:, None]
+        z = (1 - f) * self._z_plan[lo] + f * self._z_plan[lo + 1]
+        z[0] = z_now
+        return z
+
+    def _solve(self, prob: Problem, x0: np.ndarray) -> tuple[int, np.ndarray | None, np.ndarray | None, int]:
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(
+                P=prob.P, q=prob.q, A=self.lay.to_csc(prob.A_data), l=prob.lower, u=prob.upper,
+                verbose=False, warm_starting=True, **self.osqp_settings,
+            )  # fmt: skip
+        else:
+            self._solver.update(
+                q=prob.q,
+                l=prob.lower,
+                u=prob.upper,
+                Ax=prob.A_data[self.lay.dyn_csc],
+                Ax_idx=self.lay.dyn_csc,
+            )
+        self._solver.warm_start(x=x0, y=self._y)
+        res = self._solver.solve(raise_error=False)
+        ok = res.info.status_val in _SOLVED and res.x is not None and np.isfinite(res.x).all()
+        return res.info.status_val, (res.x if ok else None), (res.y if ok else None), res.info.iter
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
+        t0 = time.perf_counter()
+        cfg, lim, lay = self.config, self.lim, self.lay
+        pose, twist = observation.pose, observation.twist
+        z_now = np.array([pose[0], pose[1], pose[2], np.clip(twist[0], lim.v_min, lim.v_max),
+                          np.clip(twist[1], -lim.w_max, lim.w_max)])  # fmt: skip
+        robot_xy = z_now[:2]
+        if forecast is not None and observation.history.n_peds:
+            now = observation.history.positions[:, -1]
+            mu, cov, active = obstacles(now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg)
+        else:
+            mu, cov, active = obstacles(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 2, 2)), 1.0,
+                                        robot_xy, cfg)  # fmt: skip
+        radius = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m
+        kap = row_kappa(cfg, int(active.sum()))
+        ref = reference(robot_xy, self.goal, cfg, lim.v_max)
+        u_bar = self._shifted()
+        # Linearise around the previous plan one control period on, from the measured state; the
+        # first time (or after braking), around the rest state rolled out.
+        z_bar = simulate(z_now, u_bar, cfg.dt_s) if self._z_plan is None else self._shifted_states(z_now)
+        status, x, iters = 0, None, 0
+        for _ in range(cfg.sqp_iterations):
+            prob = build_problem(
+                lay, cfg, lim, z_now=z_now, u_prev=self._u_prev, z_bar=z_bar, u_bar=u_bar, ref=ref, mu=mu,
+                cov=cov, active=active, radius_m=radius, kappa_row=kap, P=self.P,
+            )  # fmt: skip
+            x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
+            status, x, y, it = self._solve(prob, x0)
+            iters += it
+            if x is None:
+                break
+            self._y = y
+            z_bar, u_bar = x[lay.iz], x[lay.iu]
+        info = {"cc_delta": cfg.delta, "cc_radius_m": radius, "path_dt_s": cfg.dt_s,
+                "iterations": float(iters), "osqp_status": float(status)}  # fmt: skip
+        if x is None:
+            return self._fallback(z_now, t0, info)
+        self._failures = 0
+        z, u, s = x[lay.iz], x[lay.iu], x[lay.islack]
+        self._u_plan, self._u_prev, self._z_plan = u.copy(), u[0].copy(), z.copy()
+        v, w = clip_command(
+            self.robot, z[0, 3] + u[0, 0] * self.control_dt_s, z[0, 4] + u[0, 1] * self.control_dt_s
+        )
+        info["true_constraint_min_m"] = true_constraint_min(z[1:, :2], mu, cov, active, radius, kap)
+        info["n_peds"] = float(active.sum())
+        st = PlanStatus.SOLVED if status == _SOLVED[0] else PlanStatus.INACCURATE
+        return PlanResult(st, np.array([v, max(min(w, lim.w_max), -lim.w_max)]), z[1:, :2].copy(),
+                          time.perf_counter() - t0, float(max(s.max(initial=0.0), 0.0)), info)  # fmt: skip
+
+    def _fallback(self, z_now: np.ndarray, t0: float, info: dict[str, float]) -> PlanResult:
+        """Follow the shifted previous plan for a few steps, then brake at full deceleration."""
+        self._failures += 1
+        self._y = None
+        if self._u_plan is not None and self._failures <= self.config.fallback_steps:
+            u = self._shifted()
+            z = simulate(z_now, u, self.config.dt_s)
+            self._u_plan, self._u_prev, self._z_plan = u, u[0].copy(), z
+            v, w = clip_command(
+                self.robot, z[0, 3] + u[0, 0] * self.control_dt_s, z[0, 4] + u[0, 1] * self.control_dt_s
+            )
+            elapsed = time.perf_counter() - t0
+            return PlanResult(PlanStatus.FALLBACK_PREVIOUS, np.array([v, w]), z[1:, :2], elapsed, 0.0, info)
+        self._u_plan = self._z_plan = None
+        v = math.copysign(max(abs(z_now[3]) - self.lim.a_max * self.control_dt_s, 0.0), z_now[3])
+        cmd = np.array([v, 0.0])
+        path = np.repeat(z_now[None, :2], self.config.horizon, axis=0)
+        return PlanResult(PlanStatus.FALLBACK_BRAKE, cmd, path, time.perf_counter() - t0, 0.0, info)
+
+
+MPC_OPTIONS = (*(f.name for f in fields(MPCConfig)), "n_samples", "name")
+
+
+def make_mpc(
+    robot: DiffDriveParams, control_dt_s: float, *, mean_only: bool = False, **options: object
+) -> MPC:
+    """An MPC with ``MPCConfig`` fields and ``n_samples`` / ``name`` given as plain options."""
+    cfg_kw = {k: v for k, v in options.items() if k in {f.name for f in fields(MPCConfig)}}
+    if mean_only:
+        cfg_kw["delta"] = 0.0
+    rest = {k: v for k, v in options.items() if k not in cfg_kw}
+    rest.setdefault("name", "mpc-mean" if mean_only else "mpc")
+    return MPC(robot=robot, control_dt_s=control_dt_s, config=MPCConfig(**cfg_kw), **rest)  # type: ignore[arg-type]

@@ -1,0 +1,209 @@
+"""The MPC's robot model and problem settings, written once in casadi.
+
+State ``z = (x, y, theta, v, w)`` (m, m, rad, m/s, rad/s), input ``u = (a, alpha)`` (m/s^2,
+rad/s^2): the unicycle of ``robots/`` with its speeds as states, so the plans are smooth in speed
+and the accelerations are what the cost penalises. One RK4 step of ``dt_s`` gives the discrete
+model; casadi differentiates it for the linearisation (and the IPOPT reference uses it whole).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from simcrowd.errors import ConfigError
+from simcrowd.robots.diff_drive import DiffDriveParams
+
+NZ, NU = 5, 2
+RISK_ALLOCATIONS = ("per-row", "union")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """The problem: horizon, weights, risk and limits (robot limits come from the robot model).
+
+    ``delta``: the chance-constraint risk per row (``risk = "per-row"``) or per step shared over the
+    pedestrians by the union bound (``"union"``); ``delta = 0`` is the mean-only baseline (no
+    back-off). ``margin_m`` is added to the combined radius. ``trust_m`` bounds each position's
+    change from the linearisation point. Weights: ``w_ref`` tracking of the reference (the straight
+    line to the goal at ``v_ref``), ``w_terminal`` the last step, ``w_u`` accelerations, ``w_du``
+    their change between steps, ``w_slack1`` / ``w_slack2`` the L1 / L2 slack penalty.
+    """
+
+    horizon: int = 20
+    dt_s: float = 0.2
+    max_peds: int = 10
+    delta: float = 0.05
+    risk: str = "per-row"
+    margin_m: float = 0.1
+    v_min_m_s: float = 0.0
+    trust_m: float = 1.0
+    w_ref: float = 1.0
+    w_terminal: float = 5.0
+    w_u: float = 0.1
+    w_du: float = 1.0
+    w_slack1: float = 200.0
+    w_slack2: float = 2000.0
+    sqp_iterations: int = 1
+    fallback_steps: int = 3
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.horizon <= 200:
+            raise ConfigError(f"mpc: horizon: expected 1 to 200 steps, found {self.horizon}")
+        if not 0 < self.dt_s <= 1.0:
+            raise ConfigError(f"mpc: dt_s: expected a step in (0, 1] s, found {self.dt_s}")
+        if not 0 <= self.max_peds <= 100:
+            raise ConfigError(f"mpc: max_peds: expected 0 to 100 slots, found {self.max_peds}")
+        if not 0 <= self.delta < 0.5:
+            raise ConfigError(f"mpc: delta: expected a risk in [0, 0.5), found {self.delta}")
+        if self.risk not in RISK_ALLOCATIONS:
+            raise ConfigError(
+                f"mpc: risk: expected one of {', '.join(RISK_ALLOCATIONS)}, found {self.risk!r}"
+            )
+        if self.sqp_iterations < 1 or self.fallback_steps < 0:
+            raise ConfigError("mpc: sqp_iterations must be at least 1 and fallback_steps at least 0")
+        for name in ("margin_m", "trust_m", "w_ref", "w_terminal", "w_u", "w_du", "w_slack1", "w_slack2"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"mpc: {name}: expected a non-negative number, found {getattr(self, name)}")
+
+
+@lru_cache(maxsize=1024)
+def kappa(delta: float) -> float:
+    """``Phi^-1(1 - delta) = sqrt(2) erfinv(1 - 2 delta)``: the back-off in standard deviations
+    (0 for ``delta = 0``, the mean-only convention here, not an infinite one)."""
+    if delta <= 0:
+        return 0.0
+    from scipy.special import erfinv
+
+    return float(math.sqrt(2.0) * erfinv(1.0 - 2.0 * delta))
+
+
+def _continuous(z: ca.SX, u: ca.SX) -> ca.SX:
+    return ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[4], u[0], u[1])
+
+
+@lru_cache(maxsize=16)
+def discrete_model(dt_s: float) -> ca.Function:
+    """``F(z, u) -> z_next``: one RK4 step of ``dt_s``."""
+    z, u = ca.SX.sym("z", NZ), ca.SX.sym("u", NU)
+    k1 = _continuous(z, u)
+    k2 = _continuous(z + dt_s / 2 * k1, u)
+    k3 = _continuous(z + dt_s / 2 * k2, u)
+    k4 = _continuous(z + dt_s * k3, u)
+    return ca.Function("F", [z, u], [z + dt_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], ["z", "u"], ["z_next"])
+
+
+@lru_cache(maxsize=16)
+def linearised_model(dt_s: float, horizon: int) -> ca.Function:
+    """``L(Z, U) -> (Fz, A, B)`` over a whole horizon at once: ``Z (5, N)``, ``U (2, N)`` the
+    linearisation points; ``Fz (5, N)`` the next states, ``A (5, 5N)`` and ``B (5, 2N)`` the
+    Jacobians side by side (one casadi call per control step)."""
+    f = discrete_model(dt_s)
+    z, u = ca.SX.sym("z", NZ), ca.SX.sym("u", NU)
+    zn = f(z, u)
+    one = ca.Function("L1", [z, u], [zn, ca.jacobian(zn, z), ca.jacobian(zn, u)])
+    return one.map(horizon)
+
+
+@lru_cache(maxsize=16)
+def rollout_model(dt_s: float, horizon: int) -> ca.Function:
+    """``R(z0, U) -> Z``: ``U (2, N)`` applied from ``z0 (5,)``; ``Z (5, N)`` the states after each
+    step (one casadi call instead of N)."""
+    return discrete_model(dt_s).mapaccum(horizon)
+
+
+def step_numpy(z: np.ndarray, u: np.ndarray, dt_s: float) -> np.ndarray:
+    """The same RK4 step in numpy (the test reference for the casadi model)."""
+
+    def fc(z: np.ndarray) -> np.ndarray:
+        return np.array([z[3] * np.cos(z[2]), z[3] * np.sin(z[2]), z[4], u[0], u[1]])
+
+    k1 = fc(z)
+    k2 = fc(z + dt_s / 2 * k1)
+    k3 = fc(z + dt_s / 2 * k2)
+    k4 = fc(z + dt_s * k3)
+    return z + dt_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The robot's limits as the MPC sees them: wheel-speed (so |v| + |w| b / 2 <= v_wheel),
+    forward speed, and accelerations."""
+
+    v_wheel: float
+    half_base: float
+    v_min: float
+    v_max: float
+    w_max: float
+    a_max: float
+    alpha_max: float
+
+    @classmethod
+    def of(cls, robot: DiffDriveParams, cfg: MPCConfig) -> Limits:
+        return cls(
+            v_wheel=robot.max_speed_m_s,
+            half_base=robot.wheel_base_m / 2,
+            v_min=cfg.v_min_m_s,
+            v_max=robot.max_speed_m_s,
+            w_max=robot.max_turn_rate_rad_s,
+            a_max=robot.max_accel_m_s2,
+            alpha_max=robot.max_turn_accel_rad_s2,
+        )
+
+
+def obstacles(
+    history_now: np.ndarray,
+    forecast_mean: np.ndarray,
+    forecast_cov: np.ndarray,
+    forecast_dt_s: float,
+    robot_xy: np.ndarray,
+    cfg: MPCConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pedestrians as the MPC's fixed slots, at its own steps.
+
+    ``history_now (M, 2)`` present positions, ``forecast_mean (M, H, 2)`` / ``forecast_cov (M, H, 2,
+    2)`` at ``forecast_dt_s`` steps. The ``cfg.max_peds`` nearest fill the slots; each is
+    interpolated linearly (mean and covariance, from the present with zero covariance) to the
+    MPC's steps ``k * dt_s``, k = 1..N, held at the forecast's last step beyond it. Returns ``mu
+    (S, N, 2)``, ``cov (S, N, 2, 2)`` and ``active (S,)`` with S = ``cfg.max_peds``; unused slots
+    are inactive (and far away).
+    """
+    s, n = cfg.max_peds, cfg.horizon
+    mu = np.full((s, n, 2), 1e3)
+    cov = np.zeros((s, n, 2, 2))
+    active = np.zeros(s, bool)
+    m = len(history_now)
+    if m == 0 or s == 0:
+        return mu, cov, active
+    near = np.argsort(np.linalg.norm(history_now - robot_xy, axis=1), kind="stable")[:s]
+    h = forecast_mean.shape[1]
+    means = np.concatenate([history_now[near, None], forecast_mean[near]], axis=1)  # (s', H + 1, 2)
+    covs = np.concatenate([np.zeros((len(near), 1, 2, 2)), forecast_cov[near]], axis=1)
+    u = np.clip(cfg.dt_s * np.arange(1, n + 1) / forecast_dt_s, 0, h)
+    lo = np.minimum(np.floor(u).astype(np.int64), h - 1)
+    f = (u - lo)[None, :, None]
+    mu[: len(near)] = (1 - f) * means[:, lo] + f * means[:, lo + 1]
+    cov[: len(near)] = (1 - f[..., None]) * covs[:, lo] + f[..., None] * covs[:, lo + 1]
+    active[: len(near)] = True
+    return mu, cov, active
+
+
+def reference(robot_xy: np.ndarray, goal: np.ndarray, cfg: MPCConfig, v_ref: float) -> np.ndarray:
+    """``(N, 2)`` the straight line to the goal at ``v_ref``, stopping on it."""
+    d = goal - robot_xy
+    dist = float(np.hypot(*d))
+    unit = d / dist if dist > 1e-9 else np.zeros(2)
+    along = np.minimum(v_ref * cfg.dt_s * np.arange(1, cfg.horizon + 1), dist)
+    return robot_xy + along[:, None] * unit
+
+
+def row_kappa(cfg: MPCConfig, n_active: int) -> float:
+    """The back-off per chance-constraint row: delta per row, or delta / (active pedestrians) per
+    row when the step's risk is shared over the pedestrians (union bound)."""
+    if cfg.risk == "union" and n_active > 0:
+        return kappa(cfg.delta / n_active)
+    return kappa(cfg.delta)

@@ -1,0 +1,162 @@
+import numpy as np
+import pytest
+
+from simcrowd.planners.mpc import Layout, build_problem, cost_matrix, make_mpc, simulate
+from simcrowd.planners.mpc_model import (
+    Limits,
+    MPCConfig,
+    discrete_model,
+    kappa,
+    linearised_model,
+    obstacles,
+    step_numpy,
+)
+from simcrowd.robots import DIFF_DRIVE
+from simcrowd.robots.diff_drive import unicycle_step
+from simcrowd.types import Forecast, History, Observation, PlanStatus
+
+
+def test_casadi_model_matches_numpy_and_its_jacobians_finite_differences() -> None:
+    rng = np.random.default_rng(0)
+    f = discrete_model(0.2)
+    lin = linearised_model(0.2, 1)
+    for _ in range(20):
+        z, u = rng.normal(size=5), rng.normal(size=2)
+        np.testing.assert_allclose(np.asarray(f(z, u)).ravel(), step_numpy(z, u, 0.2), atol=1e-12)
+        _, a, b = (np.asarray(x) for x in lin(z, u))
+        eps = 1e-6
+
+        def fd(g):
+            return np.column_stack(
+                [(g(eps * e) - g(-eps * e)) / (2 * eps) for e in np.eye(5 if g is ga else 2)]
+            )
+
+        def ga(d):
+            return step_numpy(z + d, u, 0.2)
+
+        def gb(d):
+            return step_numpy(z, u + d, 0.2)
+
+        fd_a, fd_b = fd(ga), fd(gb)
+        np.testing.assert_allclose(a, fd_a, atol=1e-7)
+        np.testing.assert_allclose(b, fd_b, atol=1e-7)
+
+
+def test_the_model_agrees_with_the_robots_unicycle() -> None:
+    z = np.array([1.0, -2.0, 0.3, 0.8, 0.5])
+    zn = step_numpy(z, np.zeros(2), 0.2)  # constant speeds: an arc
+    np.testing.assert_allclose(zn[:3], unicycle_step(z[:3], 0.8, 0.5, 0.2), atol=1e-6)
+
+
+def test_kappa_is_the_gaussian_quantile() -> None:
+    assert kappa(0.05) == pytest.approx(1.6448536, abs=1e-6)
+    assert kappa(0.01) == pytest.approx(2.3263479, abs=1e-6)
+    assert kappa(0.0) == 0.0
+
+
+def one_ped(pos, sigma: float, now=(0.0, 0.0, 0.0), vel=(0.0, 0.0)) -> tuple[Observation, Forecast]:
+    p = np.asarray(pos, dtype=np.float64)
+    v = np.asarray(vel, dtype=np.float64)
+    hist = History.full((p + 0.4 * v * np.arange(-7, 1)[:, None])[None])
+    t = 0.4 * np.arange(1, 13)
+    mean = (p + v * t[:, None])[None]
+    cov = np.broadcast_to(np.eye(2) * sigma**2, (1, 12, 2, 2)).copy()
+    obs = Observation(
+        0.0, np.asarray(now, float), np.zeros(2), np.array([8.0, 0.0]), np.array([1]), hist, 0.3, 0.3
+    )
+    return obs, Forecast(mean, cov)
+
+
+def test_the_problem_has_a_fixed_pattern_and_consistent_rows() -> None:
+    cfg = MPCConfig()
+    lim = Limits.of(DIFF_DRIVE, cfg)
+    lay = Layout(cfg, lim)
+    p_mat = cost_matrix(lay, cfg)
+    obs, fc = one_ped((3.0, 0.2), 0.3)
+    mu, cov, active = obstacles(obs.history.positions[:, -1], fc.mean, fc.cov, fc.dt_s, np.zeros(2), cfg)
+    rng = np.random.default_rng(1)
+    z0 = np.array([0.0, 0.0, 0.1, 0.5, 0.0])
+    probs = []
+    for _ in range(3):
+        u_bar = rng.normal(0, 0.3, (cfg.horizon, 2))
+        z_bar = simulate(z0, u_bar, cfg.dt_s)
+        prob = build_problem(
+            lay, cfg, lim, z_now=z0, u_prev=np.zeros(2), z_bar=z_bar, u_bar=u_bar,
+            ref=np.zeros((cfg.horizon, 2)), mu=mu, cov=cov, active=active, radius_m=0.7,
+            kappa_row=kappa(0.05), P=p_mat,
+        )  # fmt: skip
+        probs.append(prob)
+        x = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
+        ax = lay.to_csc(prob.A_data) @ x
+        dyn = slice(lay.r_dyn, lay.r_dyn + 5 * cfg.horizon)
+        np.testing.assert_allclose(ax[dyn], prob.lower[dyn], atol=1e-9)  # z_bar is a rollout: exact
+        # The first slot's chance rows: a' p - (a' mu + r + kappa sigma) is the linearised margin.
+        cc = lay.r_cc + cfg.max_peds * np.arange(cfg.horizon)
+        d = z_bar[1:, :2] - mu[0]
+        a = d / np.linalg.norm(d, axis=1, keepdims=True)
+        sigma = np.sqrt(np.einsum("ki,kij,kj->k", a, cov[0], a))  # grows from 0 at the present
+        assert sigma[0] == pytest.approx(0.3 * np.sqrt(0.5)) and sigma[-1] == pytest.approx(0.3)
+        expected = np.einsum("ki,ki->k", a, mu[0]) + 0.7 + kappa(0.05) * sigma
+        np.testing.assert_allclose(prob.lower[cc], expected, atol=1e-9)
+        assert np.isneginf(prob.lower[cc + 1]).all()  # inactive slots constrain nothing
+    assert len({len(p.A_data) for p in probs}) == 1 and probs[0].A_data.shape == lay.rows.shape
+
+
+def closed_loop(planner, obs, fc, steps: int):
+    pose = obs.pose.copy()
+    out = []
+    for k in range(steps):
+        o = Observation(0.1 * k, pose, np.zeros(2) if not out else out[-1].command, obs.goal, obs.ped_ids,
+                        obs.history, 0.3, 0.3)  # fmt: skip
+        res = planner.plan(o, fc)
+        out.append(res)
+        pose = unicycle_step(pose, res.command[0], res.command[1], 0.1)
+    return out, pose
+
+
+@pytest.mark.parametrize("delta", [0.01, 0.05, 0.2])
+def test_monte_carlo_collision_probability_is_at_most_delta(delta: float) -> None:
+    """A pedestrian standing 0.15 m off the line to the goal with sigma = 0.3 m: for every plan and
+    every planned position, the fraction of 20000 sampled pedestrian positions within the combined
+    radius is at most delta plus three standard errors."""
+    obs, fc = one_ped((3.0, 0.15), 0.3)
+    p = make_mpc(DIFF_DRIVE, 0.1, delta=delta, margin_m=0.0)
+    p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+    plans, pose = closed_loop(p, obs, fc, 80)
+    samples = np.random.default_rng(1).multivariate_normal([3.0, 0.15], 0.09 * np.eye(2), 20000)
+    bound = delta + 3 * np.sqrt(delta * (1 - delta) / len(samples))
+    worst = 0.0
+    for res in plans:
+        assert res.status == PlanStatus.SOLVED and res.max_slack_m < 1e-3
+        hit = np.linalg.norm(samples[None] - res.path[:, None], axis=-1) < 0.6  # (N, samples)
+        worst = max(worst, hit.mean(axis=1).max())
+    assert worst <= bound
+    assert pose[0] > 5.0  # and it got past
+
+
+def test_more_risk_passes_closer_and_mean_only_at_the_radius() -> None:
+    obs, fc = one_ped((3.0, 0.15), 0.3)
+    gaps = []
+    for delta in (0.01, 0.2, 0.0):
+        p = make_mpc(DIFF_DRIVE, 0.1, delta=delta, margin_m=0.0)
+        p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+        plans, _ = closed_loop(p, obs, fc, 80)
+        gaps.append(min(np.linalg.norm(r.path - [3.0, 0.15], axis=1).min() for r in plans))
+    assert gaps[0] > gaps[1] > gaps[2]
+    assert gaps[2] == pytest.approx(0.6, abs=0.05)  # delta = 0: the bare combined radius
+
+
+def test_a_failing_solver_falls_back_then_brakes() -> None:
+    obs, fc = one_ped((3.0, 0.0), 0.3)
+    p = make_mpc(DIFF_DRIVE, 0.1, fallback_steps=2)
+    p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+    closed_loop(p, obs, fc, 5)  # a plan to fall back on
+    p.osqp_settings["max_iter"] = 1
+    p._solver = None  # rebuilt with the new settings
+    plans, _ = closed_loop(p, obs, fc, 4)
+    assert [r.status for r in plans] == [
+        PlanStatus.FALLBACK_PREVIOUS,
+        PlanStatus.FALLBACK_PREVIOUS,
+        PlanStatus.FALLBACK_BRAKE,
+        PlanStatus.FALLBACK_BRAKE,
+    ]
