@@ -26,18 +26,10 @@ def test_casadi_model_matches_numpy_and_its_jacobians_finite_differences() -> No
         _, a, b = (np.asarray(x) for x in lin(z, u))
         eps = 1e-6
 
-        def fd(g):
-            return np.column_stack(
-                [(g(eps * e) - g(-eps * e)) / (2 * eps) for e in np.eye(5 if g is ga else 2)]
-            )
-
-        def ga(d):
-            return step_numpy(z + d, u, 0.2)
-
-        def gb(d):
-            return step_numpy(z, u + d, 0.2)
-
-        fd_a, fd_b = fd(ga), fd(gb)
+        fd_a = np.column_stack([(step_numpy(z + d, u, 0.2) - step_numpy(z - d, u, 0.2)) / (2 * eps)
+                                for d in eps * np.eye(5)])  # fmt: skip
+        fd_b = np.column_stack([(step_numpy(z, u + d, 0.2) - step_numpy(z, u - d, 0.2)) / (2 * eps)
+                                for d in eps * np.eye(2)])  # fmt: skip
         np.testing.assert_allclose(a, fd_a, atol=1e-7)
         np.testing.assert_allclose(b, fd_b, atol=1e-7)
 
