@@ -353,8 +353,14 @@ class MPC:
                 break
             self._y = y
             z_bar, u_bar = x[lay.iz], x[lay.iu]
-        info = {"cc_delta": cfg.delta, "cc_radius_m": radius, "path_dt_s": cfg.dt_s,
-                "iterations": float(iters), "osqp_status": float(status)}  # fmt: skip
+        info = {
+            "cc_delta": cfg.delta,
+            "cc_radius_m": radius,
+            "path_dt_s": cfg.dt_s,
+            "cc_slots": float(cfg.max_peds),
+            "iterations": float(iters),
+            "osqp_status": float(status),
+        }
         if x is None:
             return self._fallback(z_now, t0, info)
         self._failures = 0

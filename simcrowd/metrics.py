@@ -759,6 +759,52 @@ def _forecast(log: EpisodeLog) -> dict[str, float]:
     return out
 
 
+def _chance(log: EpisodeLog) -> dict[str, float]:
+    """Empirical chance-constraint violation rate in the loop, beside the nominal delta.
+
+    For every control step whose plan reports ``cc_delta`` (with ``cc_radius_m``, ``path_dt_s`` and
+    ``cc_slots``), every planned position k and every pedestrian the planner constrained (the
+    ``cc_slots`` observed ones nearest the robot, as the MPC fills its slots): a violation when the
+    pedestrian's actual position at that time is within ``cc_radius_m`` of the planned position.
+    Rows whose time falls outside the log or whose pedestrian is absent are not counted.
+    """
+    out = {"cc_violation_rate": _NAN, "cc_nominal_delta": _NAN}
+    order = np.argsort(log.ped_ids, kind="stable")
+    sorted_ids = log.ped_ids[order]
+    rows = hits = 0
+    deltas = []
+    for c, plan in enumerate(log.plans[: len(log.control_time_s)]):
+        info = plan.info
+        entry = log.forecasts[c] if c < len(log.forecasts) else None
+        if "cc_delta" not in info or entry is None or len(plan.path) == 0 or len(entry[0]) == 0:
+            continue
+        deltas.append(info["cc_delta"])
+        ids = np.asarray(entry[0]).reshape(-1)
+        cols = order[np.clip(np.searchsorted(sorted_ids, ids), 0, len(sorted_ids) - 1)]
+        t_c = log.control_time_s[c]
+        i0, _, _ = _interp_weights(log, np.array([t_c]))
+        now = log.ped_positions[i0[0], cols]
+        slots = int(info.get("cc_slots", len(ids)))
+        near = np.argsort(np.linalg.norm(now - log.robot_pose[i0[0], :2], axis=1), kind="stable")[:slots]
+        cols = cols[near]
+        times = t_c + info.get("path_dt_s", 0.0) * np.arange(1, len(plan.path) + 1)
+        i, f, inside = _interp_weights(log, times)
+        a, b = (
+            log.ped_positions[i][:, cols],
+            log.ped_positions[np.minimum(i + 1, len(log.time_s) - 1)][:, cols],
+        )
+        actual = a + f[:, None, None] * (b - a) if f.any() else a  # (N, M, 2)
+        gap = np.linalg.norm(actual - np.asarray(plan.path)[:, None, :2], axis=-1)
+        ok = inside[:, None] & np.isfinite(gap)
+        rows += int(ok.sum())
+        hits += int((ok & (gap < info["cc_radius_m"])).sum())
+    if deltas:
+        out["cc_nominal_delta"] = float(np.mean(deltas))
+    if rows:
+        out["cc_violation_rate"] = hits / rows
+    return out
+
+
 def _norms(v: np.ndarray) -> np.ndarray:
     """Euclidean norms of the rows of ``v (N, 2)``; faster than np.linalg.norm or np.hypot."""
     sq = v * v
@@ -807,6 +853,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
     out.update(_crowd(log))
     out.update(_planner(log))
     out.update(_forecast(log))
+    out.update(_chance(log))
     return {k: float(out[k]) for k in METRICS}
 
 

@@ -468,6 +468,26 @@ def test_forecast_of_an_unknown_pedestrian_is_refused() -> None:
 # -- edge cases ----------------------------------------------------------------------------------
 
 
+def test_chance_constraint_violation_rate_counts_planned_positions_near_the_truth() -> None:
+    # A pedestrian standing at (5, 0); each control step plans 4 positions 0.5 s apart along y = 0.3
+    # from x = 4.4 on: the first two are within 0.65 m of it (violations), the other two are not.
+    s = 201
+    robot = np.zeros((s, 2))
+    ped = np.tile([[[5.0, 0.0]]], (s, 1, 1))
+    path = np.array([[4.8, 0.3], [5.2, 0.3], [6.0, 0.3], [7.0, 0.3]])
+    info = {"cc_delta": 0.05, "cc_radius_m": 0.65, "path_dt_s": 0.5, "cc_slots": 10.0}
+    plans = [PlanResult(PlanStatus.SOLVED, np.zeros(2), path, info=info)] * 21
+    fc = Forecast(np.zeros((1, 12, 2)), np.zeros((1, 12, 2, 2)))
+    log = make_log(robot, ped, plans=plans, forecasts=[(np.array([100]), fc)] * 21, goal=(9, 0))
+    m = episode_metrics(log)
+    assert m["cc_nominal_delta"] == pytest.approx(0.05)
+    # Steps late in the log lose the rows past its end: count the rows that fit exactly.
+    t_c = 0.1 * np.arange(21)
+    fits = (t_c[:, None] + 0.5 * np.arange(1, 5)[None]) <= 2.0 + 1e-9  # (21, 4)
+    hits = fits[:, :2].sum()
+    assert m["cc_violation_rate"] == pytest.approx(hits / fits.sum())
+
+
 def test_no_pedestrians() -> None:
     log = make_log(line((0, 0), (5, 0), 500))
     m = episode_metrics(log)
