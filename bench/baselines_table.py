@@ -1,4 +1,4 @@
-"""The baseline planners over every shipped scenario: a markdown table for the README.
+"""Planners over the shipped scenarios: a markdown table for the README.
 
 Runs each shipped scenario (or those with ``--tag``) x planner x seed and prints, per scenario
 group (a replayed scene, the hand-over variants, each synthetic crowd), the success, collision and
@@ -56,16 +56,21 @@ def main() -> None:
     print(f"predictor for forecasting planners: {args.predictor}; seeds {args.seeds}\n")
     print(
         "| scenarios | planner | episodes | success | collision | timeout | path ratio | time to goal s "
-        "| min dist m | discomfort | collisions per episode (at rest) |"
+        "| min dist m | discomfort | collisions per episode (at rest) | solve p50 / p99 ms "
+        "| cc violations (nominal) |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for (g, planner), ms in sorted(rows.items()):
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for planner in planners:  # every scenario of the run together
+        rows[("all", planner)] = [m for (g, p), ms in rows.items() if p == planner and g != "all" for m in ms]
+    for (g, planner), ms in sorted(rows.items(), key=lambda kv: (kv[0][0] == "all", kv[0])):
         print(
             f"| {g} | {planner} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
             f"| {mean(ms, 'timeout'):.2f} | {mean(ms, 'path_length_ratio'):.2f} "
             f"| {mean(ms, 'time_to_goal_s'):.1f} "
             f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {mean(ms, 'discomfort_frac'):.3f} "
-            f"| {mean(ms, 'collision_count'):.1f} ({mean(ms, 'collision_at_rest_count'):.1f}) |"
+            f"| {mean(ms, 'collision_count'):.1f} ({mean(ms, 'collision_at_rest_count'):.1f}) "
+            f"| {mean(ms, 'solve_time_p50_ms'):.2f} / {mean(ms, 'solve_time_p99_ms'):.2f} "
+            f"| {mean(ms, 'cc_violation_rate'):.4f} ({mean(ms, 'cc_nominal_delta'):.2f}) |"
         )
 
 
