@@ -12,6 +12,7 @@ from simcrowd.interfaces import Planner
 from simcrowd.planners.baselines import GoToGoal, StopAndWait
 from simcrowd.planners.conformance import PlannerConformanceError, check_planner
 from simcrowd.planners.mpc import MPC, MPC_OPTIONS, make_mpc
+from simcrowd.planners.mpc_ipopt import IpoptMPC
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
@@ -19,6 +20,7 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "stop-and-wait": StopAndWait,
     "mpc": make_mpc,
     "mpc-mean": functools.partial(make_mpc, mean_only=True),
+    "mpc-ipopt": IpoptMPC,
 }
 OPTIONS: dict[str, tuple[str, ...]] = {"mpc": MPC_OPTIONS, "mpc-mean": MPC_OPTIONS}
 
@@ -44,6 +46,7 @@ __all__ = [
     "MPC",
     "PLANNERS",
     "GoToGoal",
+    "IpoptMPC",
     "PlannerConformanceError",
     "StopAndWait",
     "check_planner",
