@@ -142,8 +142,9 @@ def short(scenario, seconds: float = 6.0):
 
 @pytest.mark.parametrize("planner", sorted(PLANNERS))
 def test_every_scenario_is_deterministic(planner: str, real_data: Path) -> None:
+    seconds = 6.0 if planner in ("go-to-goal", "stop-and-wait") else 2.0  # optimisers cost more a step
     for name in scenario_names():
-        sc = short(load_scenario(name))
+        sc = short(load_scenario(name), seconds)
         predictor = "social-pec" if sc.crowd.source == "social-pec" else "cv"
         a, b = (run(sc, planner, predictor, data_dir=real_data).metrics for _ in range(2))
         assert a["duration_s"] > 0
