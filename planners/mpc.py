@@ -37,6 +37,8 @@ from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 INF = np.inf
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED.value, osqp.SolverStatus.OSQP_SOLVED_INACCURATE.value)
+_MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED.value
+ACCEPT_PRIMAL_RESIDUAL = 0.05  # m (or m/s): a plan this close to feasible is used, marked inaccurate
 
 
 class Layout:
@@ -256,7 +258,7 @@ class MPC:
     name: str = "mpc"
     n_samples: int = 0
     osqp_settings: dict[str, float] = field(
-        default_factory=lambda: {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 4000, "polishing": False}
+        default_factory=lambda: {"eps_abs": 1e-2, "eps_rel": 1e-2, "max_iter": 400, "polishing": False}
     )
 
     def __post_init__(self) -> None:
@@ -317,8 +319,13 @@ class MPC:
             )
         self._solver.warm_start(x=x0, y=self._y)
         res = self._solver.solve(raise_error=False)
-        ok = res.info.status_val in _SOLVED and res.x is not None and np.isfinite(res.x).all()
-        return res.info.status_val, (res.x if ok else None), (res.y if ok else None), res.info.iter
+        status = res.info.status_val
+        # Out of iterations but nearly primal feasible: a usable, inaccurate plan (this bounds the
+        # worst-case solve time; the true constraint is checked on the plan either way).
+        if status == _MAX_ITER and res.info.prim_res <= ACCEPT_PRIMAL_RESIDUAL:
+            status = _SOLVED[1]
+        ok = status in _SOLVED and res.x is not None and np.isfinite(res.x).all()
+        return status, (res.x if ok else None), (res.y if ok else None), res.info.iter
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
