@@ -113,6 +113,26 @@ def _json_safe(x: object) -> object:
     return x
 
 
+def _options(pairs: list[str] | None) -> dict[str, object]:
+    """``KEY=VALUE`` planner options; values read as int, float, true/false, else kept as text."""
+    out: dict[str, object] = {}
+    for pair in pairs or []:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--option {pair!r}: expected KEY=VALUE, e.g. delta=0.01")
+        value: object = text
+        for parse in (int, float):
+            try:
+                value = parse(text)
+                break
+            except ValueError:
+                pass
+        if text in ("true", "false"):
+            value = text == "true"
+        out[key] = value
+    return out
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.metrics import format_metrics
     from simcrowd.runner import episode_planner, episode_predictor, run_episode
@@ -122,7 +142,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     _output(args.record, "recording")
     _output(args.json_out, "JSON result")
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
-    planner = episode_planner(args.planner, scenario)
+    planner = episode_planner(args.planner, scenario, **_options(args.option))
     predictor = episode_predictor(args.predictor, scenario)
     result = run_episode(
         scenario,
@@ -241,7 +261,15 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         help="shipped scenario name or a .toml file (default: circle-10, no data needed)",
     )
-    r.add_argument("--planner", default="go-to-goal", help="go-to-goal (default) or stop-and-wait")
+    r.add_argument(
+        "--planner",
+        default="go-to-goal",
+        help="go-to-goal (default), stop-and-wait, mpc, mpc-mean, mpc-ipopt",
+    )
+    r.add_argument(
+        "--option", action="append", metavar="KEY=VALUE",
+        help="a planner option, repeatable (e.g. --option delta=0.01 --option horizon=30)",
+    )  # fmt: skip
     r.add_argument(
         "--predictor", default="social-pec", help="social-pec (default), cv, cv-heading, cv-speed, oracle"
     )

@@ -104,6 +104,12 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
         (["--samples", "x"], "argument --samples: expected an integer, found 'x'"),
         (["--json-out", "/"], "JSON result must be a file name, found a folder"),
         (["--record", "/dev/null/r.rrd"], "cannot make the folder for the recording"),
+        (
+            ["--planner", "mpc", "--option", "delat=0.1"],
+            "unknown option of planner 'mpc' 'delat'; did you mean 'delta'",
+        ),
+        (["--planner", "mpc", "--option", "delta=0.7"], "mpc: delta: expected a risk in [0, 0.5), found 0.7"),
+        (["--planner", "mpc", "--option", "delta"], "expected KEY=VALUE"),
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(args, message, capsys) -> None:
