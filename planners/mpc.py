@@ -111,6 +111,7 @@ class Layout:
         add(r + np.arange(m * n), self.islack, np.ones(m * n))
         r += m * n
         self.nrow = r
+        self._static: tuple[Limits, np.ndarray, np.ndarray] | None = None
         self.rows, self.cols = np.concatenate(rows), np.concatenate(cols)
         self.coo_vals = np.concatenate(vals)
         self.order = np.lexsort((self.rows, self.cols))  # CSC: by column, then row
@@ -123,6 +124,22 @@ class Layout:
         self.dyn_csc = np.flatnonzero(dyn[self.order]).astype(np.int64)
         counts = np.bincount(self.cols, minlength=self.nvar)
         self.indptr = np.concatenate([[0], np.cumsum(counts)])
+
+    def static_bounds(self, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh ``(lower, upper)`` with the rows that never change (limits, slack >= 0) filled."""
+        if self._static is None or self._static[0] != lim:
+            n, lo, hi = self.n, np.full(self.nrow, -INF), np.full(self.nrow, INF)
+            lo[self.r_wheel : self.r_wheel + 2 * n], hi[self.r_wheel : self.r_wheel + 2 * n] = (
+                -lim.v_wheel,
+                lim.v_wheel,
+            )
+            lo[self.r_vw : self.r_vw + 2 * n] = np.tile([lim.v_min, -lim.w_max], n)
+            hi[self.r_vw : self.r_vw + 2 * n] = np.tile([lim.v_max, lim.w_max], n)
+            lo[self.r_u : self.r_u + 2 * n] = np.tile([-lim.a_max, -lim.alpha_max], n)
+            hi[self.r_u : self.r_u + 2 * n] = np.tile([lim.a_max, lim.alpha_max], n)
+            lo[self.r_slack : self.r_slack + self.m * n] = 0.0
+            self._static = (lim, lo, hi)
+        return self._static[1].copy(), self._static[2].copy()
 
     def to_csc(self, csc_data: np.ndarray) -> sp.csc_matrix:
         """A from its values in CSC order (explicit zeros kept: the pattern never changes)."""
@@ -191,15 +208,9 @@ def build_problem(
     vals = lay.coo_vals.copy()
     vals[lay.a_idx : lay.a_idx + a_k.size] = -a_k.ravel()
     vals[lay.b_idx : lay.b_idx + b_k.size] = -b_k.ravel()
-    lo, hi = np.full(lay.nrow, -INF), np.full(lay.nrow, INF)
+    lo, hi = lay.static_bounds(lim)
     lo[lay.r_init : lay.r_init + NZ] = hi[lay.r_init : lay.r_init + NZ] = z_now
     lo[lay.r_dyn : lay.r_dyn + NZ * n] = hi[lay.r_dyn : lay.r_dyn + NZ * n] = c_k.ravel()
-    lo[lay.r_wheel : lay.r_wheel + 2 * n], hi[lay.r_wheel : lay.r_wheel + 2 * n] = -lim.v_wheel, lim.v_wheel
-    vw_lo = np.tile([lim.v_min, -lim.w_max], n)
-    vw_hi = np.tile([lim.v_max, lim.w_max], n)
-    lo[lay.r_vw : lay.r_vw + 2 * n], hi[lay.r_vw : lay.r_vw + 2 * n] = vw_lo, vw_hi
-    lo[lay.r_u : lay.r_u + 2 * n] = np.tile([-lim.a_max, -lim.alpha_max], n)
-    hi[lay.r_u : lay.r_u + 2 * n] = np.tile([lim.a_max, lim.alpha_max], n)
     p_bar = z_bar[1:, :2]
     lo[lay.r_trust : lay.r_trust + 2 * n] = (p_bar - cfg.trust_m).ravel()
     hi[lay.r_trust : lay.r_trust + 2 * n] = (p_bar + cfg.trust_m).ravel()
@@ -213,7 +224,6 @@ def build_problem(
     vals[lay.cx_idx : lay.cx_idx + n * m] = a[..., 0].T.ravel()
     vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
     lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
-    lo[lay.r_slack : lay.r_slack + n * m] = 0.0
     q = np.zeros(lay.nvar)
     pos_w = np.full(n, 2 * cfg.w_ref)
     pos_w[-1] += 2 * cfg.w_terminal
