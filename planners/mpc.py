@@ -49,7 +49,7 @@ class Layout:
     """
 
     def __init__(self, cfg: MPCConfig, lim: Limits) -> None:
-        n, m = cfg.horizon, cfg.max_peds
+        n, m = cfg.horizon, cfg.slots
         self.n, self.m = n, m
         self.iz = np.arange(NZ * (n + 1)).reshape(n + 1, NZ)
         self.iu = NZ * (n + 1) + np.arange(NU * n).reshape(n, NU)
@@ -199,7 +199,7 @@ def build_problem(
     pedestrian slots at the MPC's steps; ``radius_m`` the combined radius, ``kappa_row`` the back-off
     in standard deviations. Numpy and scipy only: testable without OSQP.
     """
-    n, m = cfg.horizon, cfg.max_peds
+    n, m = cfg.horizon, cfg.slots
     fz, a_jac, b_jac = linearised_model(cfg.dt_s, n)(z_bar[:-1].T, u_bar.T)
     fz = np.asarray(fz).T  # (n, 5)
     a_k = np.asarray(a_jac).reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
@@ -346,7 +346,11 @@ class MPC:
         robot_xy = z_now[:2]
         if forecast is not None and observation.history.n_peds:
             now = observation.history.positions[:, -1]
-            mu, cov, active = obstacles(now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg)
+            if cfg.modes > 1 and forecast.samples is not None:  # a mixture: one row per mode
+                mean_k, cov_k, weight = forecast.modes(cfg.modes)
+                mu, cov, active = obstacles(now, mean_k, cov_k, forecast.dt_s, robot_xy, cfg, weight)
+            else:
+                mu, cov, active = obstacles(now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg)
         else:
             mu, cov, active = obstacles(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 2, 2)), 1.0,
                                         robot_xy, cfg)  # fmt: skip
@@ -375,6 +379,7 @@ class MPC:
             "cc_radius_m": radius,
             "path_dt_s": cfg.dt_s,
             "cc_slots": float(cfg.max_peds),
+            "modes": float(cfg.modes),
             "iterations": float(iters),
             "osqp_status": float(status),
         }

@@ -88,7 +88,7 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
     Inactive slots keep their rows, with ``lbg = -inf`` and the slack fixed at 0 by its bounds, so
     the structure never changes.
     """
-    n, m = cfg.horizon, cfg.max_peds
+    n, m = cfg.horizon, cfg.slots
     f = discrete_model(cfg.dt_s)
     z = ca.SX.sym("Z", NZ, n + 1)
     u = ca.SX.sym("U", NU, n)
@@ -230,7 +230,7 @@ class IpoptMPC:
 
     def _bounds(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``lbx, ubx, lbg, ubg``; inactive slots get a free row and a slack fixed at 0."""
-        lim, n, m = self._lim, self.config.horizon, self.config.max_peds
+        lim, n, m = self._lim, self.config.horizon, self.config.slots
         inf = np.inf
         lz, uz = np.full((NZ, n + 1), -inf), np.full((NZ, n + 1), inf)
         lz[3, 1:], uz[3, 1:] = lim.v_min, lim.v_max
@@ -269,7 +269,7 @@ class IpoptMPC:
     def _initial_guess(self, z0: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
         """``x0`` and, when there is a previous solution, its multipliers ``(lam_x0, lam_g0)``, all
         shifted by the control steps since it; else the zero-input rollout from ``z0``."""
-        n, m = self.config.horizon, self.config.max_peds
+        n, m = self.config.horizon, self.config.slots
         prev = self._prev
         if prev is None:
             z, u = self._cold_guess(z0)
@@ -309,7 +309,7 @@ class IpoptMPC:
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
-        cfg, lim, n, m = self.config, self._lim, self.config.horizon, self.config.max_peds
+        cfg, lim, n, m = self.config, self._lim, self.config.horizon, self.config.slots
         z0 = self._state(observation)
         robot_xy = z0[:2]
         r = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m

@@ -50,6 +50,12 @@ class MPCConfig:
     w_slack2: float = 2000.0
     sqp_iterations: int = 1
     fallback_steps: int = 3
+    modes: int = 1
+
+    @property
+    def slots(self) -> int:
+        """Chance-constraint slots per step: one per pedestrian and mixture mode."""
+        return self.max_peds * self.modes
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= 200:
@@ -64,6 +70,8 @@ class MPCConfig:
             raise ConfigError(
                 f"mpc: risk: expected one of {', '.join(RISK_ALLOCATIONS)}, found {self.risk!r}"
             )
+        if not 1 <= self.modes <= 5:
+            raise ConfigError(f"mpc: modes: expected 1 to 5 mixture modes per pedestrian, found {self.modes}")
         if self.sqp_iterations < 1 or self.fallback_steps < 0:
             raise ConfigError("mpc: sqp_iterations must be at least 1 and fallback_steps at least 0")
         for name in ("margin_m", "trust_m", "w_ref", "w_terminal", "w_u", "w_du", "w_slack1", "w_slack2"):
@@ -162,33 +170,46 @@ def obstacles(
     forecast_dt_s: float,
     robot_xy: np.ndarray,
     cfg: MPCConfig,
+    weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pedestrians as the MPC's fixed slots, at its own steps.
 
     ``history_now (M, 2)`` present positions, ``forecast_mean (M, H, 2)`` / ``forecast_cov (M, H, 2,
-    2)`` at ``forecast_dt_s`` steps. The ``cfg.max_peds`` nearest fill the slots; each is
+    2)`` at ``forecast_dt_s`` steps, or a mixture: ``(M, K, H, 2)``, ``(M, K, H, 2, 2)`` and
+    ``weight (M, K)``, one slot per mode. The ``cfg.max_peds`` nearest fill the slots; each is
     interpolated linearly (mean and covariance, from the present with zero covariance) to the
     MPC's steps ``k * dt_s``, k = 1..N, held at the forecast's last step beyond it. Returns ``mu
-    (S, N, 2)``, ``cov (S, N, 2, 2)`` and ``active (S,)`` with S = ``cfg.max_peds``; unused slots
+    (S, N, 2)``, ``cov (S, N, 2, 2)`` and ``active (S,)`` with S = ``cfg.slots``; unused slots
     are inactive (and far away).
     """
-    s, n = cfg.max_peds, cfg.horizon
+    s, n = cfg.slots, cfg.horizon
     mu = np.full((s, n, 2), 1e3)
     cov = np.zeros((s, n, 2, 2))
     active = np.zeros(s, bool)
     m = len(history_now)
     if m == 0 or s == 0:
         return mu, cov, active
-    near = np.argsort(np.linalg.norm(history_now - robot_xy, axis=1), kind="stable")[:s]
-    h = forecast_mean.shape[1]
-    means = np.concatenate([history_now[near, None], forecast_mean[near]], axis=1)  # (s', H + 1, 2)
-    covs = np.concatenate([np.zeros((len(near), 1, 2, 2)), forecast_cov[near]], axis=1)
+    if forecast_mean.ndim == 3:  # one Gaussian per pedestrian: a mixture of one mode
+        forecast_mean, forecast_cov = forecast_mean[:, None], forecast_cov[:, None]
+        weight = np.ones((m, 1))
+    k = forecast_mean.shape[1]
+    if weight is None:
+        weight = np.full((m, k), 1.0 / k)
+    near = np.argsort(np.linalg.norm(history_now - robot_xy, axis=1), kind="stable")[: cfg.max_peds]
+    h = forecast_mean.shape[2]
+    # Slots are (pedestrian, mode) pairs, the pedestrian's modes side by side.
+    fm = forecast_mean[near, :k].reshape(-1, h, 2)
+    fc = forecast_cov[near, :k].reshape(-1, h, 2, 2)
+    now = np.repeat(history_now[near], k, axis=0)
+    means = np.concatenate([now[:, None], fm], axis=1)  # (s', H + 1, 2)
+    covs = np.concatenate([np.zeros((len(fm), 1, 2, 2)), fc], axis=1)
     u = np.clip(cfg.dt_s * np.arange(1, n + 1) / forecast_dt_s, 0, h)
     lo = np.minimum(np.floor(u).astype(np.int64), h - 1)
     f = (u - lo)[None, :, None]
-    mu[: len(near)] = (1 - f) * means[:, lo] + f * means[:, lo + 1]
-    cov[: len(near)] = (1 - f[..., None]) * covs[:, lo] + f[..., None] * covs[:, lo + 1]
-    active[: len(near)] = True
+    used = len(fm)
+    mu[:used] = (1 - f) * means[:, lo] + f * means[:, lo + 1]
+    cov[:used] = (1 - f[..., None]) * covs[:, lo] + f[..., None] * covs[:, lo + 1]
+    active[:used] = weight[near, :k].reshape(-1) > 0  # an empty mode constrains nothing
     return mu, cov, active
 
 
@@ -203,7 +224,10 @@ def reference(robot_xy: np.ndarray, goal: np.ndarray, cfg: MPCConfig, v_ref: flo
 
 def row_kappa(cfg: MPCConfig, n_active: int) -> float:
     """The back-off per chance-constraint row: delta per row, or delta / (active pedestrians) per
-    row when the step's risk is shared over the pedestrians (union bound)."""
+    row when the step's risk is shared over the pedestrians (union bound); with a K-mode mixture
+    each mode's row gets delta / K, so a pedestrian's mode risks sum to its delta."""
+    delta = cfg.delta / cfg.modes
     if cfg.risk == "union" and n_active > 0:
-        return kappa(cfg.delta / n_active)
-    return kappa(cfg.delta)
+        peds = max(n_active // cfg.modes, 1)
+        return kappa(delta / peds)
+    return kappa(delta)

@@ -87,6 +87,40 @@ class Forecast:
         cov = np.einsum("mkhi,mkhj->mhij", d, d) / max(samples.shape[1] - 1, 1)
         return cls(mean, cov, samples, dt_s)
 
+    def modes(self, k: int, iterations: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A K-mode Gaussian mixture of the samples: ``mean (M, K, H, 2)``, ``cov (M, K, H, 2, 2)``,
+        ``weight (M, K)``.
+
+        Each pedestrian's samples are clustered by their whole paths (k-means, deterministic
+        farthest-point start), each cluster moment-matched. Without samples, or for K = 1, the
+        single Gaussian with weight 1 in every mode slot (empty modes weigh 0).
+        """
+        m, h = self.mean.shape[:2]
+        if self.samples is None or k <= 1 or self.samples.shape[1] < 2:
+            mean = np.repeat(self.mean[:, None], max(k, 1), axis=1)
+            cov = np.repeat(self.cov[:, None], max(k, 1), axis=1)
+            weight = np.zeros((m, max(k, 1)))
+            weight[:, 0] = 1.0
+            return mean, cov, weight
+        x = self.samples.reshape(m, self.samples.shape[1], h * 2)  # (M, S, D)
+        centres = [x[:, 0]]
+        for _ in range(1, k):  # farthest point from the centres so far
+            d = np.min([((x - c[:, None]) ** 2).sum(-1) for c in centres], axis=0)  # (M, S)
+            centres.append(x[np.arange(m), d.argmax(axis=1)])
+        c = np.stack(centres, axis=1)  # (M, K, D)
+        for _ in range(iterations):
+            label = ((x[:, :, None] - c[:, None]) ** 2).sum(-1).argmin(axis=2)  # (M, S)
+            one = label[..., None] == np.arange(k)  # (M, S, K)
+            count = one.sum(axis=1)  # (M, K)
+            c = np.where(
+                count[..., None] > 0, np.einsum("msk,msd->mkd", one, x) / np.maximum(count, 1)[..., None], c
+            )
+        w = one / np.maximum(count, 1)[:, None, :]  # (M, S, K) per-cluster averaging weights
+        mean = np.einsum("msk,msd->mkd", w, x).reshape(m, k, h, 2)
+        d = self.samples[:, :, None] - mean[:, None]  # (M, S, K, H, 2)
+        cov = np.einsum("msk,mskhi,mskhj->mkhij", one, d, d) / np.maximum(count - 1, 1)[..., None, None, None]
+        return mean, cov, count / self.samples.shape[1]
+
 
 @dataclass(frozen=True)
 class Observation:

@@ -152,3 +152,30 @@ def test_a_failing_solver_falls_back_then_brakes() -> None:
         PlanStatus.FALLBACK_BRAKE,
         PlanStatus.FALLBACK_BRAKE,
     ]
+
+
+def test_a_two_mode_mixture_gets_one_row_per_mode_and_keeps_the_mixture_risk() -> None:
+    """A pedestrian 3 m ahead who will step 1 m left (70 %) or right (30 %): the forecast's samples
+    make a two-mode mixture; with ``modes = 2`` each mode is its own obstacle at delta / 2, and the
+    planned positions' collision probability under the true mixture stays below delta."""
+    rng = np.random.default_rng(0)
+    t = 0.4 * np.arange(1, 13)
+    side = np.where(np.arange(200) < 140, 1.0, -1.0)
+    lateral = side[:, None] * np.minimum(t, 1.0)[None]  # (S, 12): reach the side in 1 s
+    samples = np.stack([np.full((200, 12), 3.0), lateral], axis=-1) + rng.normal(0, 0.1, (200, 12, 2))
+    fc = Forecast.from_samples(samples[None])
+    obs, _ = one_ped((3.0, 0.0), 0.1)
+    p = make_mpc(DIFF_DRIVE, 0.1, delta=0.05, modes=2, margin_m=0.0, n_samples=200)
+    p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+    plans, pose = closed_loop(p, obs, fc, 80)
+    assert all(r.status == PlanStatus.SOLVED and r.info["modes"] == 2.0 for r in plans)
+    # The mixture, sampled: 70 % around (3, 1), 30 % around (3, -1) once the step is made.
+    truth = np.where(rng.random(20000)[:, None] < 0.7, [3.0, 1.0], [3.0, -1.0]) + rng.normal(
+        0, 0.1, (20000, 2)
+    )
+    late = [r.path[5:] for r in plans]  # planned positions 1.2 s ahead and later: the step is made
+    worst = max(
+        (np.linalg.norm(truth[None] - path[:, None], axis=-1) < 0.6).mean(axis=1).max() for path in late
+    )
+    assert worst <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 20000)
+    assert pose[0] > 1.0  # it approaches (the forecast never lets the pedestrian step aside)
