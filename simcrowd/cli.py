@@ -182,6 +182,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_batch(args: argparse.Namespace) -> int:
+    from simcrowd.batch import load_study, run_batch
+
+    _threads(1)
+    study = load_study(args.study)
+    out = args.out or str(Path("runs") / "studies" / study.name)
+    summary = run_batch(
+        study, out, workers=args.workers, data_dir=args.data, progress=not args.quiet,
+        episode_timeout_s=args.timeout,
+    )  # fmt: skip
+    print(json.dumps(summary, indent=2))
+    return 1 if summary["failed"] else 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from simcrowd.scenario import list_scenarios
 
@@ -287,6 +301,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     r.add_argument("--threads", type=_count(1, 256), default=1, help="torch threads (default 1)")
     r.set_defaults(func=cmd_run)
+
+    b = sub.add_parser("batch", help="run a study's episodes into OUT/results.sqlite (resumable)")
+    b.add_argument("study", help="a study file (.toml), e.g. scenarios/studies/risk-sweep.toml")
+    b.add_argument("--out", help="output folder (default runs/studies/STUDY)")
+    b.add_argument("--workers", type=_count(1, 256), default=1, help="worker processes (default 1)")
+    b.add_argument("--timeout", type=float, default=None, help="per-episode wall-clock limit in seconds")
+    b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_batch)
 
     sc = sub.add_parser("scenarios", help="the shipped scenarios")
     scsub = sc.add_subparsers(dest="scenarios_command", required=True)

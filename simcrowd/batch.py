@@ -1,0 +1,592 @@
+"""Batch runs of studies: scenarios x planners (with option grids) x predictors x seeds.
+
+A study file (TOML, validated on load like scenario files) expands to :class:`Episode` s, each with
+a stable key from its full configuration, the scenario file's content and the code version.
+:func:`run_batch` runs the episodes not yet done in a folder's ``results.sqlite`` (one row per key,
+written by the parent process only, one transaction per episode), so re-running the same study
+resumes where a killed batch stopped and runs nothing twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import functools
+import hashlib
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import sqlite3
+import subprocess
+import sys
+import time
+import tomllib
+import traceback
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from simcrowd.errors import ConfigError, SimCrowdError, UnknownNameError
+from simcrowd.planners import OPTIONS, PLANNERS
+from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import MAX_TIME_LIMIT_S, Scenario, _shipped, _Table, list_scenarios, load_scenario
+
+DB_NAME = "results.sqlite"
+LOCK_NAME = ".lock"
+MAX_EPISODES = 1_000_000  # a grid typo (an extra zero in a count) should fail fast, not fill a disk
+
+OptionValue = bool | int | float | str
+
+
+# ---------------------------------------------------------------- study files
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """A planner by name and a grid: option -> the values to sweep (expanded as a cartesian product)."""
+
+    name: str
+    grid: tuple[tuple[str, tuple[OptionValue, ...]], ...] = ()
+
+    def option_sets(self) -> Iterator[tuple[tuple[str, OptionValue], ...]]:
+        keys = [k for k, _ in self.grid]
+        for values in itertools.product(*(v for _, v in self.grid)):
+            yield tuple(sorted(zip(keys, values, strict=True)))
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed, validated study file. ``time_limit_s`` (s) overrides every scenario's when set."""
+
+    name: str
+    scenarios: tuple[str, ...]
+    planners: tuple[PlannerSpec, ...]
+    predictors: tuple[str, ...]
+    seeds: tuple[int, ...]
+    time_limit_s: float | None = None
+    description: str = ""
+    path: Path | None = None
+
+
+def planner_options(name: str) -> tuple[str, ...]:
+    """The option names ``episode_planner(name, ...)`` accepts (as :func:`make_planner` checks them)."""
+    factory = PLANNERS[name]
+    if dataclasses.is_dataclass(factory):
+        return tuple(
+            f.name for f in dataclasses.fields(factory) if f.init and f.name not in ("robot", "control_dt_s")
+        )
+    return tuple(OPTIONS.get(name, ()))
+
+
+def _scalar(v: Any) -> bool:
+    if isinstance(v, float):
+        return math.isfinite(v)
+    return isinstance(v, bool | int | str)
+
+
+def _planner(t: _Table) -> PlannerSpec:
+    name = t.get("name", "string", choices=tuple(PLANNERS))
+    grid_t = t.get("grid", "table", None)
+    grid: list[tuple[str, tuple[OptionValue, ...]]] = []
+    if grid_t is not None:
+        valid = planner_options(name)
+        for opt, values in grid_t.data.items():
+            grid_t.read.add(opt)
+            if opt not in valid:
+                raise ConfigError(
+                    f"{t.where}: key {grid_t._key(opt)!r}: "
+                    f"{UnknownNameError(f'option of planner {name!r}', opt, valid)}"
+                )
+            if not isinstance(values, list) or not values:
+                raise grid_t.fail(opt, "a non-empty list of values", values)
+            if not all(_scalar(v) for v in values):
+                raise grid_t.fail(opt, "a list of numbers, booleans or strings", values)
+            if len({json.dumps(v) for v in values}) != len(values):
+                raise grid_t.fail(opt, "a list without repeated values", values)
+            grid.append((opt, tuple(values)))
+    t.done()
+    return PlannerSpec(name, tuple(sorted(grid)))
+
+
+def _seeds(top: _Table) -> tuple[int, ...]:
+    top.read.add("seeds")
+    raw = top.data.get("seeds", [0])
+    if isinstance(raw, dict):
+        t = _Table(raw, top.where, "seeds.")
+        n = t.get("count", "integer")
+        t.done()
+        if not 1 <= n <= MAX_EPISODES:
+            raise t.fail("count", f"an integer from 1 to {MAX_EPISODES}", n)
+        return tuple(range(n))
+    ok = isinstance(raw, list) and raw and all(isinstance(s, int) and not isinstance(s, bool) for s in raw)
+    if not ok or min(raw) < 0 or len(set(raw)) != len(raw):
+        raise top.fail("seeds", "a non-empty list of distinct non-negative integers, or {count = N}", raw)
+    return tuple(raw)
+
+
+def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path | None = None) -> Study:
+    """Validate a parsed study table; ``where`` names it in errors (usually the file). Every scenario
+    is loaded, so a broken scenario file is refused here too, before any episode runs."""
+    top = _Table(data, where)
+    names = list(top.get("scenarios", "strings", ()))
+    tags = top.get("tags", "strings", ())
+    base = path.parent if path is not None else Path.cwd()
+    scenarios: dict[str, Scenario] = {}
+    for i, s in enumerate(names):
+        if s.endswith(".toml") and not os.path.isabs(s):  # a file beside the study
+            s = names[i] = str((base / s).resolve())
+        try:
+            scenarios[s] = load_scenario(s)
+        except SimCrowdError as e:
+            raise ConfigError(f"{where}: key 'scenarios': {e}") from None
+    if tags:
+        shipped = list_scenarios()
+        known = {tag for sc in shipped for tag in sc.tags}
+        for tag in tags:
+            if tag not in known:
+                raise ConfigError(f"{where}: key 'tags': {UnknownNameError('scenario tag', tag, known)}")
+            scenarios.update((sc.name, sc) for sc in shipped if tag in sc.tags)
+    if not scenarios:
+        raise ConfigError(
+            f"{where}: no scenarios: give 'scenarios = [...]' (names or files) or 'tags = [...]'"
+        )
+
+    top.read.add("planners")
+    raw = data.get("planners")
+    if not isinstance(raw, list) or not raw or not all(isinstance(p, dict) for p in raw):
+        raise top.fail("planners", "one or more [[planners]] tables", raw)
+    planners = tuple(_planner(_Table(p, where, f"planners[{i}].")) for i, p in enumerate(raw))
+    if len(set(planners)) != len(planners):
+        raise top.fail("planners", "distinct [[planners]] tables", [p.name for p in planners])
+
+    predictors = top.get("predictors", "strings")
+    for p in predictors:
+        if p not in EPISODE_PREDICTORS:
+            raise ConfigError(
+                f"{where}: key 'predictors': {UnknownNameError('predictor', p, EPISODE_PREDICTORS)}"
+            )
+    if not predictors or len(set(predictors)) != len(predictors):
+        raise top.fail("predictors", "a non-empty list of distinct predictor names", list(predictors))
+    if "oracle" in predictors:  # the oracle needs a recording as the truth
+        synthetic = [n for n, sc in scenarios.items() if sc.crowd.source != "replay"]
+        if synthetic:
+            raise ConfigError(
+                f"{where}: key 'predictors': 'oracle' needs replayed pedestrians; scenario "
+                f"{synthetic[0]!r} has source {scenarios[synthetic[0]].crowd.source!r}"
+            )
+    study = Study(
+        name=top.get("name", "string", name),
+        scenarios=tuple(scenarios),
+        planners=planners,
+        predictors=tuple(predictors),
+        seeds=_seeds(top),
+        time_limit_s=top.between("time_limit_s", 0, MAX_TIME_LIMIT_S, None),
+        description=top.get("description", "string", ""),
+        path=path,
+    )
+    top.done()
+    n = len(study.scenarios) * len(study.predictors) * len(study.seeds)
+    n *= sum(math.prod(len(v) for _, v in p.grid) for p in planners)
+    if n > MAX_EPISODES:
+        raise ConfigError(f"{where}: expands to {n} episodes, more than {MAX_EPISODES}")
+    return study
+
+
+def load_study(path: str | os.PathLike[str]) -> Study:
+    """Load and validate one study file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: study file not found")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    return study_from_dict(data, name=path.stem, where=str(path), path=path)
+
+
+# ---------------------------------------------------------------- episodes and keys
+
+
+@functools.cache
+def code_version() -> str:
+    """``simcrowd.__version__``, plus the git commit of the package's checkout where there is one."""
+    # The package is imported before any of its modules; reading it from sys.modules keeps this layer
+    # from importing the root package (which imports every layer, training and cli's helpers too).
+    __version__ = str(getattr(sys.modules.get("simcrowd"), "__version__", "unknown"))
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return f"{__version__}+{out.stdout.strip()}"
+    except (OSError, subprocess.SubprocessError):  # no git, not a checkout: the version alone
+        return __version__
+
+
+@functools.cache
+def _scenario_digest(scenario: str) -> str:
+    """sha256 of the scenario file: editing a scenario changes its episodes' keys."""
+    path = Path(scenario) if scenario.endswith(".toml") or os.sep in scenario else _shipped()[scenario]
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode of a study. ``options``: sorted (name, value) pairs for the planner;
+    ``time_limit_s`` (s): the study's override, None for the scenario's own."""
+
+    scenario: str
+    planner: str
+    options: tuple[tuple[str, OptionValue], ...]
+    predictor: str
+    seed: int
+    time_limit_s: float | None = None
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "planner": self.planner,
+            "options": dict(self.options),
+            "predictor": self.predictor,
+            "seed": self.seed,
+            "time_limit_s": self.time_limit_s,
+        }
+
+    @property
+    def key(self) -> str:
+        """sha256 (hex) of the canonical JSON of the configuration, scenario file and code version."""
+        material = {
+            **self.config(),
+            "scenario_sha256": _scenario_digest(self.scenario),
+            "code": code_version(),
+        }
+        return hashlib.sha256(
+            json.dumps(material, sort_keys=True, separators=(",", ":")).encode()
+        ).hexdigest()
+
+
+def expand(study: Study) -> list[Episode]:
+    """Every episode of ``study``: scenario-major, then planner (grid point), predictor, seed."""
+    return [
+        Episode(sc, p.name, opts, pred, seed, study.time_limit_s)
+        for sc in study.scenarios
+        for p in study.planners
+        for opts in p.option_sets()
+        for pred in study.predictors
+        for seed in study.seeds
+    ]
+
+
+def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Run one episode: its metrics, timings (s) and end reason."""
+    scenario = load_scenario(episode.scenario)
+    if episode.time_limit_s is not None:
+        scenario = dataclasses.replace(scenario, time_limit_s=episode.time_limit_s)
+    planner = episode_planner(episode.planner, scenario, **dict(episode.options))
+    predictor = episode_predictor(episode.predictor, scenario)
+    r = run_episode(scenario, planner, predictor, seed=episode.seed, data_dir=data_dir)
+    return {"metrics": r.metrics, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+
+
+# ---------------------------------------------------------------- the store
+
+
+def _json(x: Any) -> str:
+    """Strict JSON: NaN and infinities (a metric without data) become null."""
+
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(u) for k, u in v.items()}
+        return v
+
+    return json.dumps(clean(x), sort_keys=True, allow_nan=False)
+
+
+class Store:
+    """``results.sqlite`` in WAL mode: one row per episode key, one transaction per write."""
+
+    def __init__(self, path: Path) -> None:
+        self.db = sqlite3.connect(path, isolation_level=None, timeout=30)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a kill loses no committed row
+        self.db.execute(
+            """CREATE TABLE IF NOT EXISTS episodes (
+                key TEXT PRIMARY KEY, scenario TEXT, planner TEXT, predictor TEXT, seed INTEGER,
+                config TEXT NOT NULL, status TEXT NOT NULL CHECK (status IN ('done', 'failed')),
+                metrics TEXT, timings TEXT, end_reason TEXT, traceback TEXT, wall_s REAL,
+                finished_at TEXT NOT NULL, code_version TEXT)"""
+        )
+
+    def done_keys(self) -> set[str]:
+        return {k for (k,) in self.db.execute("SELECT key FROM episodes WHERE status = 'done'")}
+
+    def write(
+        self, ep: Episode, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
+    ) -> None:
+        result = result or {}
+        with self.db:  # one transaction: the row is there whole or not at all
+            self.db.execute("BEGIN IMMEDIATE")
+            self.db.execute(
+                "INSERT OR REPLACE INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    ep.key, ep.scenario, ep.planner, ep.predictor, ep.seed, _json(ep.config()), status,
+                    _json(result["metrics"]) if "metrics" in result else None,
+                    _json(result["timings_s"]) if "timings_s" in result else None,
+                    result.get("end_reason"), tb, wall_s,
+                    datetime.now(UTC).isoformat(timespec="milliseconds"), code_version(),
+                ),
+            )  # fmt: skip
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _lock(outdir: Path) -> int:
+    """Hold ``OUTDIR/.lock`` (flock, released by the kernel even on SIGKILL) or refuse."""
+    fd = os.open(outdir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise ConfigError(
+            f"{outdir}: another batch (pid {holder}) is writing to this folder; wait for it or use another"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, str(os.getpid()).encode())
+    return fd
+
+
+# ---------------------------------------------------------------- workers
+
+
+def _worker_main(conn: Connection, data_dir: str | None) -> None:
+    """A worker process: one torch thread, then episodes until told to stop (None)."""
+    import torch
+
+    torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
+    conn.send(("ready", None))
+    while (ep := conn.recv()) is not None:
+        t0 = time.perf_counter()
+        try:
+            conn.send(("done", (run_one(ep, data_dir), time.perf_counter() - t0)))
+        except Exception:
+            conn.send(("failed", (traceback.format_exc(), time.perf_counter() - t0)))
+
+
+class _Worker:
+    """One worker process with a pipe; the deadline starts when an episode is sent to a ready worker,
+    so the worker's start-up (imports, ~1-2 s) never counts against the episode."""
+
+    def __init__(self, ctx: Any, data_dir: str | None) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir), daemon=True)
+        self.proc.start()
+        child.close()
+        self.ready = False
+        self.episode: Episode | None = None
+        self.sent_at = 0.0
+
+    def send(self, ep: Episode) -> None:
+        self.episode, self.sent_at = ep, time.perf_counter()
+        self.conn.send(ep)
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+
+# ---------------------------------------------------------------- the batch
+
+
+class _Progress:
+    """The bar: done/total, rate, ETA, and running success and collision rates of finished episodes."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not enabled, dynamic_ncols=True)
+        self.n = self.success = self.collision = self.failed = 0
+
+    def add(self, status: str, result: dict[str, Any] | None) -> None:
+        if status == "done" and result is not None:
+            m = result["metrics"]
+            self.n += 1
+            self.success += m.get("success", 0.0) == 1.0
+            self.collision += m.get("collision", 0.0) == 1.0
+        else:
+            self.failed += 1
+        n = max(self.n, 1)
+        self.bar.set_postfix(
+            success=f"{self.success / n:.0%}", collision=f"{self.collision / n:.0%}", failed=self.failed
+        )
+        self.bar.update(1)
+
+
+def run_batch(
+    study: Study | str | os.PathLike[str],
+    outdir: str | os.PathLike[str],
+    *,
+    workers: int = 1,
+    data_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+    episode_timeout_s: float | None = None,
+) -> dict[str, Any]:
+    """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
+
+    ``workers`` > 1 runs them in that many spawned worker processes (one torch thread each); 1 runs
+    them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
+    to kill. An episode that raises, a worker that dies and an episode past its timeout are each
+    stored as 'failed' with the reason, and the batch goes on; failed episodes are retried by the
+    next run. Returns a summary: counts, wall seconds and paths.
+    """
+    if not isinstance(study, Study):
+        study = load_study(study)
+    if workers < 1:
+        raise ConfigError(f"workers: expected a positive integer, found {workers}")
+    if episode_timeout_s is not None and not episode_timeout_s > 0:
+        raise ConfigError(
+            f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
+        )
+    out = Path(outdir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{out}: cannot make the output folder ({e.strerror})") from None
+    episodes = expand(study)
+    t0 = time.perf_counter()
+    fd = _lock(out)
+    store = Store(out / DB_NAME)
+    try:
+        done = store.done_keys()
+        todo = [ep for ep in episodes if ep.key not in done]
+        bar = _Progress(len(episodes), len(episodes) - len(todo), progress)
+        counts = {"done": 0, "failed": 0}
+
+        def record(
+            ep: Episode, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
+        ) -> None:
+            store.write(ep, status, wall_s, result, tb)
+            counts[status] += 1
+            bar.add(status, result)
+
+        try:
+            if workers == 1 and episode_timeout_s is None:
+                _run_inline(todo, data_dir, record)
+            else:
+                _run_pool(todo, workers, data_dir, episode_timeout_s, record)
+        finally:
+            bar.bar.close()
+        return {
+            "study": study.name,
+            "total": len(episodes),
+            "skipped": len(episodes) - len(todo),
+            **counts,
+            "wall_s": time.perf_counter() - t0,
+            "outdir": str(out),
+            "database": str(out / DB_NAME),
+        }
+    finally:
+        store.close()
+        os.close(fd)  # releases the lock
+
+
+def _run_inline(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+    for ep in todo:
+        t0 = time.perf_counter()
+        try:
+            result = run_one(ep, data_dir)
+        except Exception:
+            record(ep, "failed", time.perf_counter() - t0, None, traceback.format_exc())
+        else:
+            record(ep, "done", time.perf_counter() - t0, result, None)
+
+
+def _run_pool(
+    todo: list[Episode],
+    n_workers: int,
+    data_dir: str | os.PathLike[str] | None,
+    timeout_s: float | None,
+    record: Any,
+) -> None:
+    """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
+    worker nor say which episode killed a broken pool (it fails every pending future)."""
+    ctx = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state in the workers
+    dd = None if data_dir is None else str(data_dir)
+    pending = deque(todo)
+    pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
+    try:
+        while pending or any(w.episode is not None for w in pool):
+            for w in pool:
+                if w.ready and w.episode is None and pending:
+                    w.send(pending.popleft())
+            timeout = None
+            if timeout_s is not None:
+                busy = [w.sent_at + timeout_s for w in pool if w.episode is not None]
+                timeout = max(min(busy) - time.perf_counter(), 0.0) if busy else None
+            wait([w.conn for w in pool] + [w.proc.sentinel for w in pool], timeout)
+            dead: set[int] = set()
+            for i, w in enumerate(pool):
+                replace = False
+                if w.conn.poll():
+                    try:
+                        kind, payload = w.conn.recv()
+                    except (EOFError, OSError):
+                        kind, payload = "died", None
+                    if kind == "ready":
+                        w.ready = True
+                    elif kind in ("done", "failed") and w.episode is not None:
+                        ep, w.episode = w.episode, None
+                        if kind == "done":
+                            record(ep, "done", payload[1], payload[0], None)
+                        else:
+                            record(ep, "failed", payload[1], None, payload[0])
+                    else:
+                        replace = True
+                elif not w.proc.is_alive():
+                    replace = True
+                elif w.episode is not None and timeout_s is not None:
+                    if time.perf_counter() - w.sent_at >= timeout_s:
+                        why = f"timed out: still running after {timeout_s:g} s; the worker was killed"
+                        record(w.episode, "failed", time.perf_counter() - w.sent_at, None, why)
+                        w.episode = None
+                        replace = True
+                if replace:
+                    w.kill()
+                    if w.episode is not None:
+                        code = w.proc.exitcode
+                        why = f"the worker process died (exit code {code}) running this episode"
+                        record(w.episode, "failed", time.perf_counter() - w.sent_at, None, why)
+                    elif not w.ready:  # died starting up: respawning would loop forever
+                        raise SimCrowdError(f"a batch worker failed to start (exit code {w.proc.exitcode})")
+                    dead.add(i)
+            # A dead worker is replaced only while there is work left for it.
+            pool = [
+                _Worker(ctx, dd) if i in dead else w for i, w in enumerate(pool) if pending or i not in dead
+            ]
+    finally:
+        for w in pool:
+            if w.proc.is_alive() and w.episode is None and w.ready:
+                try:
+                    w.conn.send(None)
+                except OSError:
+                    pass
+        for w in pool:
+            w.proc.join(2)
+            w.kill()

@@ -1,0 +1,206 @@
+"""Batch runs: study files, stable keys, the SQLite store, resume after SIGKILL, failures, the lock.
+
+Real SQLite, real processes; tiny studies (circle-5 cut to a few simulated seconds, ~50 ms an episode).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from simcrowd.batch import DB_NAME, expand, load_study, run_batch
+from simcrowd.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+TINY = """
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = {count = 2}
+time_limit_s = 3.0
+
+[[planners]]
+name = "go-to-goal"
+grid = { heading_gain = [1.0, 2.0] }
+
+[[planners]]
+name = "stop-and-wait"
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def rows(outdir: Path) -> list[tuple[str, str, str | None]]:
+    with sqlite3.connect(outdir / DB_NAME) as db:
+        return db.execute("SELECT key, status, traceback FROM episodes ORDER BY key").fetchall()
+
+
+def test_expand_and_stable_keys(tmp_path: Path) -> None:
+    study = load_study(write(tmp_path, TINY))
+    eps = expand(study)
+    assert len(eps) == (2 + 1) * 2  # (go-to-goal x 2 gains + stop-and-wait) x 2 seeds
+    assert eps[0].options == (("heading_gain", 1.0),)
+    keys = [e.key for e in eps]
+    assert len(set(keys)) == len(keys)
+    assert keys == [e.key for e in expand(load_study(write(tmp_path, TINY, "again.toml")))]
+    changed = expand(load_study(write(tmp_path, TINY.replace("2.0]", "2.5]"), "changed.toml")))
+    assert keys[:2] == [e.key for e in changed[:2]] and keys[2:4] != [e.key for e in changed[2:4]]
+
+
+def test_shipped_risk_sweep_loads() -> None:
+    study = load_study(REPO / "scenarios" / "studies" / "risk-sweep.toml")
+    assert study.predictors == ("cv", "social-pec", "oracle") and study.seeds == (0,)
+    n_scenes = len(study.scenarios)
+    assert n_scenes > 0 and len(expand(study)) == n_scenes * (4 + 1 + 1) * 3
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (('name = "go-to-goal"', 'name = "go-to-gaol"'), "did you mean 'go-to-goal'?"),
+        (("[1.0, 2.0]", "[]"), "key 'planners[0].grid.heading_gain': expected a non-empty list"),
+        (("heading_gain =", "heading_gian ="), "did you mean 'heading_gain'?"),
+        (('["cv"]', '["cvv"]'), "key 'predictors': unknown predictor 'cvv'"),
+        (('["circle-5"]', '["circle-55"]'), "unknown scenario 'circle-55'"),
+        (("{count = 2}", "[0, -1]"), "key 'seeds'"),
+        (('["cv"]', '["oracle"]'), "'oracle' needs replayed pedestrians"),
+        (("time_limit_s", "time_limt_s"), "did you mean 'time_limit_s'?"),
+    ],
+)
+def test_validation_names_file_and_key(tmp_path: Path, edit: tuple[str, str], message: str) -> None:
+    path = write(tmp_path, TINY.replace(*edit))
+    with pytest.raises(ConfigError, match=r"study\.toml") as err:
+        load_study(path)
+    assert message in str(err.value)
+
+
+def test_batch_writes_one_row_per_episode_and_resumes(tmp_path: Path) -> None:
+    study, out = write(tmp_path, TINY), tmp_path / "out"
+    s1 = run_batch(study, out, progress=False)
+    assert (s1["total"], s1["done"], s1["failed"], s1["skipped"]) == (6, 6, 0, 0)
+    got = rows(out)
+    assert sorted(k for k, _, _ in got) == sorted(e.key for e in expand(load_study(study)))
+    with sqlite3.connect(out / DB_NAME) as db:
+        assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        metrics, config = db.execute("SELECT metrics, config FROM episodes LIMIT 1").fetchone()
+    m = json.loads(metrics)
+    assert m["timeout"] == 1.0 and m["time_to_goal_s"] is None  # NaN stored as null
+    assert json.loads(config)["time_limit_s"] == 3.0
+    s2 = run_batch(study, out, progress=False, workers=2)  # resume: nothing left to run
+    assert (s2["skipped"], s2["done"], s2["failed"]) == (6, 0, 0)
+    assert rows(out) == got
+
+
+def test_failures_are_stored_and_the_batch_goes_on(tmp_path: Path) -> None:
+    # heading_gain = -1 passes the study's validation (a known option) but GoToGoal refuses it.
+    study = write(tmp_path, TINY.replace("[1.0, 2.0]", "[-1.0, 2.0]"))
+    s = run_batch(study, tmp_path / "out", progress=False)
+    assert (s["done"], s["failed"]) == (4, 2)
+    failed = [tb for _, status, tb in rows(tmp_path / "out") if status == "failed"]
+    assert len(failed) == 2 and all("ConfigError" in tb and "must be positive" in tb for tb in failed)
+
+
+def _hanging_study(tmp_path: Path) -> Path:
+    """go-to-goal toward a goal 3 km away with a 1 h limit (~1 min of wall time), and a stop-and-wait
+    with heading_gain = 0, which passes validation (a known option) but its constructor refuses."""
+    circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
+    write(tmp_path, circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"), "far.toml")
+    text = TINY.replace('["circle-5"]', '["far.toml"]').replace("{count = 2}", "[0]")
+    text = text.replace("time_limit_s = 3.0", "time_limit_s = 3600.0").replace("[1.0, 2.0]", "[2.0]")
+    text = text.replace('name = "stop-and-wait"', 'name = "stop-and-wait"\ngrid = { heading_gain = [0.0] }')
+    return write(tmp_path, text)
+
+
+def test_pool_timeout_marks_failed_and_goes_on(tmp_path: Path) -> None:
+    t0 = time.perf_counter()
+    s = run_batch(
+        _hanging_study(tmp_path), tmp_path / "out", workers=2, progress=False, episode_timeout_s=3.0
+    )
+    assert time.perf_counter() - t0 < 20
+    assert (s["total"], s["done"], s["failed"]) == (2, 0, 2)
+    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out"))
+    assert any("timed out" in tb for tb in tbs) and any("must be positive" in tb for tb in tbs)
+
+
+def test_dead_worker_marks_failed_and_goes_on(tmp_path: Path) -> None:
+    def kill_workers() -> None:  # once both workers have started and one is stuck in the long episode
+        time.sleep(5.0)
+        for child in multiprocessing.active_children():
+            os.kill(child.pid or 0, signal.SIGKILL)
+
+    threading.Thread(target=kill_workers, daemon=True).start()
+    t0 = time.perf_counter()
+    s = run_batch(_hanging_study(tmp_path), tmp_path / "out", workers=2, progress=False)
+    assert time.perf_counter() - t0 < 20
+    assert (s["total"], s["done"], s["failed"]) == (2, 0, 2)
+    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out"))
+    assert any("worker process died (exit code -9)" in tb for tb in tbs)
+
+
+def _start_batch(study: Path, out: Path) -> subprocess.Popen[bytes]:
+    code = f"from simcrowd.batch import run_batch; run_batch({str(study)!r}, {str(out)!r}, progress=False)"
+    return subprocess.Popen([sys.executable, "-c", code], cwd=REPO)
+
+
+def _wait_for_done_row(out: Path, proc: subprocess.Popen[bytes], timeout_s: float = 30.0) -> int:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, "the batch finished before it could be interrupted"
+        if (out / DB_NAME).exists():
+            try:
+                with sqlite3.connect(out / DB_NAME) as db:
+                    n = db.execute("SELECT count(*) FROM episodes WHERE status = 'done'").fetchone()[0]
+                if n:
+                    return int(n)
+            except sqlite3.OperationalError:  # table not made yet
+                pass
+        time.sleep(0.05)
+    raise AssertionError("no episode finished in time")
+
+
+LONGER = TINY.replace("{count = 2}", "{count = 40}").replace("time_limit_s = 3.0", "time_limit_s = 8.0")
+
+
+def test_sigkill_midway_then_rerun_completes_each_once(tmp_path: Path) -> None:
+    study, out = write(tmp_path, LONGER), tmp_path / "out"
+    proc = _start_batch(study, out)
+    try:
+        _wait_for_done_row(out, proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    before = {k for k, status, _ in rows(out) if status == "done"}
+    assert 0 < len(before) < 120
+    s = run_batch(study, out, progress=False, workers=2)
+    assert s["skipped"] == len(before) and s["done"] == 120 - len(before) and s["failed"] == 0
+    got = rows(out)
+    assert len(got) == 120 == len({k for k, _, _ in got}) and all(st == "done" for _, st, _ in got)
+    assert sorted(k for k, _, _ in got) == sorted(e.key for e in expand(load_study(study)))
+
+
+def test_second_batch_on_the_same_folder_is_refused(tmp_path: Path) -> None:
+    study, out = write(tmp_path, LONGER), tmp_path / "out"
+    proc = _start_batch(study, out)
+    try:
+        _wait_for_done_row(out, proc)
+        with pytest.raises(ConfigError, match=r"another batch \(pid \d+\) is writing to this folder"):
+            run_batch(study, out, progress=False)
+    finally:
+        proc.kill()
+        proc.wait(10)
