@@ -381,13 +381,18 @@ def _worker_main(conn: Connection, data_dir: str | None) -> None:
     import torch
 
     torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
-    conn.send(("ready", None))
-    while (ep := conn.recv()) is not None:
-        t0 = time.perf_counter()
-        try:
-            conn.send(("done", (run_one(ep, data_dir), time.perf_counter() - t0)))
-        except Exception:
-            conn.send(("failed", (traceback.format_exc(), time.perf_counter() - t0)))
+    try:
+        conn.send(("ready", None))
+        while (ep := conn.recv()) is not None:
+            t0 = time.perf_counter()
+            try:
+                result: tuple[str, Any] = ("done", (run_one(ep, data_dir), time.perf_counter() - t0))
+            except Exception:
+                result = ("failed", (traceback.format_exc(), time.perf_counter() - t0))
+            conn.send(result)
+    except (BrokenPipeError, EOFError, ConnectionResetError):
+        # The batch process is gone (killed): nobody to report to, and the next run redoes this episode.
+        return
 
 
 class _Worker:
