@@ -196,6 +196,19 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 1 if summary["failed"] else 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from simcrowd.report import report
+
+    result = report(args.outdir)
+    print(result["table"], end="")
+    for note in result["skipped"]:
+        print(f"skipped: {note}")
+    for name, path in result["paths"].items():
+        if path is not None:
+            print(f"{name}: {path}")
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from simcrowd.scenario import list_scenarios
 
@@ -310,6 +323,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_batch)
+
+    rp = sub.add_parser("report", help="summarise a batch folder: markdown table, CSV/parquet, PNG plots")
+    rp.add_argument("outdir", help="a batch output folder (holding results.sqlite)")
+    rp.set_defaults(func=cmd_report)
 
     sc = sub.add_parser("scenarios", help="the shipped scenarios")
     scsub = sc.add_subparsers(dest="scenarios_command", required=True)

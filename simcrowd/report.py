@@ -1,0 +1,516 @@
+"""Reports of batch runs: summary tables with 95% confidence intervals, CSV/parquet export, plots.
+
+Reads ``OUTDIR/results.sqlite`` (written by :mod:`simcrowd.batch`) read-only, keeps the finished
+('done') episodes, groups them by planner, predictor and swept planner options (over scenarios and
+seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table), ``results.csv`` (one line per
+episode), ``results.parquet`` where pyarrow is installed, and PNG plots — the co-design trade-off
+curve (collision rate against path-length ratio across delta), solve-time distributions and the
+empirical against nominal chance-constraint violation rate.
+
+Confidence intervals: the Wilson score interval for the 0/1 rates (success, collision), the Student t
+interval for the means of the other metrics. A metric without data in an episode (NaN, stored as
+null) is left out of that metric's mean, so each metric has its own n.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sqlite3
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simcrowd.batch import DB_NAME
+from simcrowd.errors import ConfigError
+from simcrowd.metrics import METRICS
+
+REPORT_DIR = "report"
+CONFIDENCE = 0.95
+
+SUMMARY_METRICS: tuple[str, ...] = (
+    "success",
+    "collision",
+    "time_to_goal_s",
+    "path_length_ratio",
+    "min_distance_m",
+    "discomfort_frac",
+    "solve_time_p50_ms",
+    "cc_violation_rate",
+)
+RATES: frozenset[str] = frozenset({"success", "collision"})  # 0/1 per episode: Wilson intervals
+
+_NAN = float("nan")
+_CONFIG_COLUMNS = ("key", "scenario", "planner", "predictor", "seed", "time_limit_s")
+_TAIL_COLUMNS = ("end_reason", "wall_s", "finished_at", "code_version")
+
+
+# ---------------------------------------------------------------- loading
+
+
+def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The finished episodes of ``outdir/results.sqlite``, opened read-only, in key order.
+
+    Each row: key, scenario, planner, options (dict), predictor, seed, time_limit_s, metrics
+    (``{key: float}``, null read back as NaN), timings_s, end_reason, wall_s, finished_at,
+    code_version. Raises ConfigError (one line) when the folder or database is missing, unreadable or
+    holds no finished episode.
+    """
+    out = Path(outdir)
+    if not out.is_dir():
+        raise ConfigError(f"{out}: no such folder (the OUT folder of a `simcrowd batch` run)")
+    db_path = out / DB_NAME
+    if not db_path.is_file():
+        raise ConfigError(f"{out}: no {DB_NAME} here; run `simcrowd batch STUDY --out {out}` first")
+    try:
+        db = sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True)
+    except sqlite3.Error as e:
+        raise ConfigError(f"{db_path}: cannot open the database ({e})") from None
+    try:
+        counts = dict(db.execute("SELECT status, COUNT(*) FROM episodes GROUP BY status").fetchall())
+        raw = db.execute(
+            "SELECT key, config, metrics, timings, end_reason, wall_s, finished_at, code_version "
+            "FROM episodes WHERE status = 'done' ORDER BY key"
+        ).fetchall()
+    except sqlite3.Error as e:
+        raise ConfigError(f"{db_path}: not a simcrowd results database ({e})") from None
+    finally:
+        db.close()
+    if not raw:
+        raise ConfigError(
+            f"{db_path}: no finished episodes ({counts.get('failed', 0)} failed); "
+            "run or resume the batch first"
+        )
+    rows = []
+    for key, config, metrics, timings, end_reason, wall_s, finished_at, version in raw:
+        cfg = json.loads(config)
+        rows.append(
+            {
+                "key": key,
+                "scenario": cfg["scenario"],
+                "planner": cfg["planner"],
+                "options": dict(cfg.get("options") or {}),
+                "predictor": cfg["predictor"],
+                "seed": cfg["seed"],
+                "time_limit_s": cfg.get("time_limit_s"),
+                "metrics": {k: _float(v) for k, v in json.loads(metrics or "{}").items()},
+                "timings_s": {k: _float(v) for k, v in json.loads(timings or "{}").items()},
+                "end_reason": end_reason,
+                "wall_s": wall_s,
+                "finished_at": finished_at,
+                "code_version": version,
+            }
+        )
+    return rows
+
+
+def _float(v: Any) -> float:
+    return _NAN if v is None else float(v)
+
+
+# ---------------------------------------------------------------- statistics
+
+
+def wilson_interval(successes: float, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion ``successes / n``; (NaN, NaN) for n = 0."""
+    if n <= 0:
+        return _NAN, _NAN
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    lo = 0.0 if successes <= 0 else max(0.0, centre - half)  # exact ends, not 1 - 1e-16
+    hi = 1.0 if successes >= n else min(1.0, centre + half)
+    return lo, hi
+
+
+def t_interval(values: Iterable[float], confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(mean, lo, hi): the Student t interval of the mean of the finite ``values``. The mean alone
+    (interval NaN) for one value; all NaN for none."""
+    x = np.asarray([v for v in values if math.isfinite(v)], dtype=np.float64)
+    if len(x) == 0:
+        return _NAN, _NAN, _NAN
+    mean = float(x.mean())
+    if len(x) == 1:
+        return mean, _NAN, _NAN
+    from scipy.stats import t
+
+    half = float(t.ppf(0.5 + confidence / 2, len(x) - 1)) * float(x.std(ddof=1)) / math.sqrt(len(x))
+    return mean, mean - half, mean + half
+
+
+def _stat(name: str, values: Sequence[float]) -> dict[str, float]:
+    finite = [v for v in values if math.isfinite(v)]
+    if name in RATES:
+        k = sum(finite)
+        lo, hi = wilson_interval(k, len(finite))
+        mean = k / len(finite) if finite else _NAN
+    else:
+        mean, lo, hi = t_interval(finite)
+    return {"n": len(finite), "mean": mean, "lo": lo, "hi": hi}
+
+
+def _group_key(row: Mapping[str, Any]) -> tuple[str, str, tuple[tuple[str, Any], ...]]:
+    return row["planner"], row["predictor"], tuple(sorted(row["options"].items()))
+
+
+def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One dict per (planner, predictor, planner options) over scenarios and seeds, sorted by those.
+
+    Keys: planner, predictor, options (dict), n (episodes), scenarios, seeds (counts), metrics
+    (``{metric: {n, mean, lo, hi}}`` for :data:`SUMMARY_METRICS` and solve_time_p99_ms, 95%
+    intervals: Wilson for the rates, Student t otherwise) and nominal_delta (the mean
+    ``cc_nominal_delta``, NaN for planners without a chance constraint).
+    """
+    groups: dict[tuple[str, str, tuple[tuple[str, Any], ...]], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(_group_key(row), []).append(row)
+    out = []
+    for (planner, predictor, options), members in sorted(groups.items(), key=lambda kv: _sort_key(kv[0])):
+        metrics = {
+            m: _stat(m, [r["metrics"].get(m, _NAN) for r in members])
+            for m in (*SUMMARY_METRICS, "solve_time_p99_ms")
+        }
+        nominal = [r["metrics"].get("cc_nominal_delta", _NAN) for r in members]
+        out.append(
+            {
+                "planner": planner,
+                "predictor": predictor,
+                "options": dict(options),
+                "n": len(members),
+                "scenarios": len({r["scenario"] for r in members}),
+                "seeds": len({r["seed"] for r in members}),
+                "metrics": metrics,
+                "nominal_delta": t_interval(nominal)[0],
+            }
+        )
+    return out
+
+
+def _sort_key(key: tuple[str, str, tuple[tuple[str, Any], ...]]) -> tuple[str, str, str]:
+    planner, predictor, options = key
+    return planner, predictor, json.dumps([[k, v] for k, v in options])
+
+
+# ---------------------------------------------------------------- table and exports
+
+
+def _num(v: float) -> str:
+    if not math.isfinite(v):
+        return "–"
+    if v == 0:
+        return "0"
+    return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+
+
+def _options_text(options: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in sorted(options.items())) or "–"
+
+
+def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
+    """The summary as a markdown table: mean [lo, hi] (95% interval) per metric, a header line first."""
+    lines = [
+        f"Mean over episodes (scenarios x seeds) with its {CONFIDENCE:.0%} confidence interval as "
+        "[lo, hi]: Wilson score interval for the success and collision rates, Student t for the other "
+        "means; episodes without a value are left out (the metric's own n shown where smaller); "
+        "nominal δ is the chance constraint's risk bound.",
+        "",
+    ]
+    head = ["planner", "predictor", "options", "n", *SUMMARY_METRICS, "nominal δ"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "|".join(["---"] * 4 + ["---:"] * (len(head) - 4)) + "|")
+    for g in summary:
+        cells = [g["planner"], g["predictor"], _options_text(g["options"]), str(g["n"])]
+        for m in SUMMARY_METRICS:
+            s = g["metrics"][m]
+            text = _num(s["mean"])
+            if math.isfinite(s["lo"]):
+                text += f" [{_num(s['lo'])}, {_num(s['hi'])}]"
+            if s["n"] != g["n"]:
+                text += f" (n={s['n']})"
+            cells.append(text)
+        cells.append(_num(g["nominal_delta"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _columns(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[str], list[str]]:
+    options = sorted({k for r in rows for k in r["options"]})
+    seen = {k for r in rows for k in r["metrics"]}
+    metrics = [*METRICS, *sorted(seen - set(METRICS))]
+    timings = sorted({k for r in rows for k in r.get("timings_s", {})})
+    return options, metrics, timings
+
+
+def _records(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+    """Flat columns: config, ``option.NAME``, every metric, ``timing_s.NAME``, the rest."""
+    options, metrics, timings = _columns(rows)
+    header = [
+        *_CONFIG_COLUMNS,
+        *(f"option.{k}" for k in options),
+        *metrics,
+        *(f"timing_s.{k}" for k in timings),
+        *_TAIL_COLUMNS,
+    ]
+    table = []
+    for r in rows:
+        table.append(
+            [
+                *(r.get(c) for c in _CONFIG_COLUMNS),
+                *(r["options"].get(k) for k in options),
+                *(r["metrics"].get(k, _NAN) for k in metrics),
+                *(r.get("timings_s", {}).get(k, _NAN) for k in timings),
+                *(r.get(c) for c in _TAIL_COLUMNS),
+            ]
+        )
+    return header, table
+
+
+def write_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """One line per episode: config columns, ``option.NAME`` per swept option, every metric of
+    :data:`METRICS` (empty where the episode has no value), ``timing_s.NAME``, end reason and more."""
+    path = Path(path)
+    header, table = _records(rows)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for line in table:
+            w.writerow(
+                ["" if v is None or (isinstance(v, float) and not math.isfinite(v)) else v for v in line]
+            )
+    return path
+
+
+def write_parquet(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path | None:
+    """The CSV's columns as parquet (NaN metrics as nulls); None, writing nothing, without pyarrow."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+    path = Path(path)
+    header, table = _records(rows)
+    columns = {}
+    for i, name in enumerate(header):
+        values = [line[i] for line in table]
+        values = [None if isinstance(v, float) and not math.isfinite(v) else v for v in values]
+        if len({type(v) for v in values if v is not None}) > 1:  # an option swept over mixed types
+            values = [None if v is None else str(v) for v in values]
+        columns[name] = values
+    pq.write_table(pa.table(columns), path)
+    return path
+
+
+# ---------------------------------------------------------------- plots
+
+
+def _err(stats: Sequence[Mapping[str, float]]) -> np.ndarray:
+    """Asymmetric error bars (2, N) from {mean, lo, hi}; 0 where the interval is undefined."""
+    lo = np.array([s["mean"] - s["lo"] for s in stats], dtype=np.float64)
+    hi = np.array([s["hi"] - s["mean"] for s in stats], dtype=np.float64)
+    return np.nan_to_num(np.vstack([lo, hi]), nan=0.0)
+
+
+def _ok(s: Mapping[str, float]) -> bool:
+    return math.isfinite(s["mean"])
+
+
+def plot_tradeoff(summary: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Collision rate against mean path-length ratio: one line per predictor (and other swept
+    options) for the MPC across delta, mpc-mean as its delta = 0 point, other planners as markers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    colors: dict[str, Any] = {}
+
+    def color(predictor: str) -> Any:
+        return colors.setdefault(predictor, f"C{len(colors) % 10}")
+
+    curves: dict[tuple[str, str], list[tuple[float, Mapping[str, Any]]]] = {}
+    others = []
+    for g in summary:
+        opts = dict(g["options"])
+        if g["planner"] == "mpc" and "delta" in opts:
+            delta = float(opts.pop("delta"))
+            curves.setdefault((g["predictor"], _options_text(opts) if opts else ""), []).append((delta, g))
+        elif g["planner"] == "mpc-mean" and not opts:
+            curves.setdefault((g["predictor"], ""), []).append((0.0, g))
+        else:
+            others.append(g)
+    markers = "s^vD<>pPX*"
+    planner_marker: dict[str, str] = {}
+    for (predictor, extra), points in sorted(curves.items()):
+        points = sorted((p for p in points if _ok(p[1]["metrics"]["path_length_ratio"])), key=lambda p: p[0])
+        if not points:
+            continue
+        xs = [p[1]["metrics"]["path_length_ratio"] for p in points]
+        ys = [p[1]["metrics"]["collision"] for p in points]
+        label = f"MPC, {predictor}" + (f" ({extra})" if extra else "")
+        ax.errorbar(
+            [s["mean"] for s in xs], [s["mean"] for s in ys], xerr=_err(xs), yerr=_err(ys),
+            marker="o", capsize=3, color=color(predictor), label=label,
+        )  # fmt: skip
+        for (delta, _), x, y in zip(points, xs, ys, strict=True):
+            ax.annotate(
+                f"δ={delta:g}", (x["mean"], y["mean"]), textcoords="offset points", xytext=(4, 4), fontsize=8
+            )
+    for g in others:
+        x, y = g["metrics"]["path_length_ratio"], g["metrics"]["collision"]
+        if not (_ok(x) and _ok(y)):
+            continue
+        marker = planner_marker.setdefault(g["planner"], markers[len(planner_marker) % len(markers)])
+        label = f"{g['planner']}, {g['predictor']}" + (
+            f" ({_options_text(g['options'])})" if g["options"] else ""
+        )
+        ax.errorbar(
+            [x["mean"]], [y["mean"]], xerr=_err([x]), yerr=_err([y]), marker=marker, markersize=8,
+            linestyle="none", capsize=3, color=color(g["predictor"]), label=label,
+        )  # fmt: skip
+    if not ax.lines:
+        ax.text(0.5, 0.5, "no episodes with a path-length ratio", ha="center", transform=ax.transAxes)
+    ax.set_xlabel("mean path-length ratio (path / straight line, dimensionless)")
+    ax.set_ylabel("collision rate (fraction of episodes)")
+    ax.set_title(f"Co-design trade-off across δ (mean, {CONFIDENCE:.0%} CI)")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_solve_times(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Box plots of the per-episode median and 99th-percentile solve time (ms) for each planner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    planners = sorted({r["planner"] for r in rows})
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(planners) + 2), 4.5))
+    series = (("solve_time_p50_ms", "per-episode p50", "C0"), ("solve_time_p99_ms", "per-episode p99", "C1"))
+    positive = True
+    drawn = []
+    for j, (metric, label, c) in enumerate(series):
+        data, pos = [], []
+        for i, p in enumerate(planners):
+            v = [
+                x
+                for r in rows
+                if r["planner"] == p
+                for x in [r["metrics"].get(metric, _NAN)]
+                if math.isfinite(x)
+            ]
+            if v:
+                data.append(v)
+                pos.append(i + (j - 0.5) * 0.35)
+                positive &= min(v) > 0
+        if data:
+            ax.boxplot(
+                data, positions=pos, widths=0.3, patch_artist=True,
+                boxprops={"facecolor": c, "alpha": 0.6}, medianprops={"color": "black"},
+            )  # fmt: skip
+            drawn.append(Patch(facecolor=c, alpha=0.6, label=label))
+    if drawn and positive:
+        ax.set_yscale("log")
+    if not drawn:
+        ax.text(0.5, 0.5, "no solve times recorded", ha="center", transform=ax.transAxes)
+    ax.set_xticks(range(len(planners)), planners)
+    ax.set_xlim(-0.7, len(planners) - 0.3)
+    ax.set_xlabel("planner")
+    ax.set_ylabel("solve time per control step (ms)")
+    ax.set_title("Planner solve-time distributions over episodes")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(handles=drawn or [Patch(facecolor="none", label="no data")], fontsize=8)
+    return _save(fig, path)
+
+
+def plot_violation(summary: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Mean empirical chance-constraint violation rate (95% t interval) against the nominal delta,
+    one series per planner and predictor, with the y = x line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    series: dict[tuple[str, str], list[tuple[float, Mapping[str, float]]]] = {}
+    for g in summary:
+        s = g["metrics"]["cc_violation_rate"]
+        if math.isfinite(g["nominal_delta"]) and _ok(s):
+            series.setdefault((g["planner"], g["predictor"]), []).append((g["nominal_delta"], s))
+    top = 0.0
+    for i, ((planner, predictor), pts) in enumerate(sorted(series.items())):
+        pts.sort(key=lambda p: p[0])
+        stats = [s for _, s in pts]
+        ax.errorbar(
+            [d for d, _ in pts], [s["mean"] for s in stats], yerr=_err(stats), marker="o", capsize=3,
+            linestyle="none", color=f"C{i % 10}", label=f"{planner}, {predictor}",
+        )  # fmt: skip
+        top = max(
+            top, *(d for d, _ in pts), *(s["hi"] if math.isfinite(s["hi"]) else s["mean"] for s in stats)
+        )
+    top = 1.1 * top if top > 0 else 0.25
+    ax.plot([0, top], [0, top], "k--", linewidth=1, label="y = x (violations at the nominal rate)")
+    if not series:
+        ax.text(0.5, 0.6, "no chance-constrained episodes", ha="center", transform=ax.transAxes)
+    ax.set_xlim(-0.02 * top, top)
+    ax.set_ylim(-0.02 * top, top)  # a margin: points at 0 are not cut by the axes
+    ax.set_xlabel("nominal risk bound δ (probability per constraint)")
+    ax.set_ylabel("empirical violation rate (fraction of constrained pairs)")
+    ax.set_title(f"Chance constraints: empirical vs nominal (mean, {CONFIDENCE:.0%} CI)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+    finally:
+        plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------- the report
+
+
+def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Load, summarise and write ``outdir/report/``: report.md, results.csv, results.parquet (with
+    pyarrow), tradeoff.png, solve_times.png, violation.png.
+
+    Returns ``{"table": markdown, "summary": [...], "episodes": n, "paths": {name: path}, "skipped":
+    [why, ...]}``; ``paths["parquet"]`` is None (and ``skipped`` says so) without pyarrow.
+    """
+    rows = load_results(outdir)
+    summary = summarise(rows)
+    table = markdown_table(summary)
+    folder = Path(outdir) / REPORT_DIR
+    try:
+        folder.mkdir(exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{folder}: cannot make the report folder ({e.strerror})") from None
+    md = folder / "report.md"
+    md.write_text(f"# Batch report: {Path(outdir).name}\n\n{len(rows)} finished episodes.\n\n{table}")
+    paths: dict[str, Path | None] = {
+        "markdown": md,
+        "csv": write_csv(rows, folder / "results.csv"),
+        "parquet": write_parquet(rows, folder / "results.parquet"),
+        "tradeoff": plot_tradeoff(summary, folder / "tradeoff.png"),
+        "solve_times": plot_solve_times(rows, folder / "solve_times.png"),
+        "violation": plot_violation(summary, folder / "violation.png"),
+    }
+    skipped = [] if paths["parquet"] is not None else ["results.parquet: pyarrow is not installed"]
+    return {"table": table, "summary": summary, "episodes": len(rows), "paths": paths, "skipped": skipped}

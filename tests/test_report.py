@@ -1,0 +1,201 @@
+"""Batch reports: a real tiny batch into a real results.sqlite, then the table, CSV, parquet, plots.
+
+The batch (circle-5 cut to 3 simulated seconds: the MPC at two deltas and go-to-goal, cv forecasts,
+two seeds; 6 episodes) runs once for the module, ~10 s.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from simcrowd.batch import DB_NAME, run_batch
+from simcrowd.errors import ConfigError
+from simcrowd.metrics import METRICS
+from simcrowd.report import (
+    SUMMARY_METRICS,
+    load_results,
+    markdown_table,
+    report,
+    summarise,
+    t_interval,
+    wilson_interval,
+)
+
+STUDY = """
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = [0, 1]
+time_limit_s = 3.0
+
+[[planners]]
+name = "mpc"
+grid = { delta = [0.05, 0.2] }
+
+[[planners]]
+name = "go-to-goal"
+"""
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def outdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("report")
+    study = root / "study.toml"
+    study.write_text(STUDY)
+    out = root / "out"
+    summary = run_batch(study, out, progress=False)
+    assert summary["done"] == 6 and summary["failed"] == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def written(outdir: Path) -> dict[str, Any]:
+    return report(outdir)
+
+
+def test_wilson_interval_known_values() -> None:
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=5e-4) and hi == pytest.approx(0.7634, abs=5e-4)
+    lo, hi = wilson_interval(0, 10)  # never: the lower end at 0, the upper end z^2 / (n + z^2)
+    assert lo == 0.0 and hi == pytest.approx(1.96**2 / (10 + 1.96**2), abs=1e-3)
+    lo, hi = wilson_interval(10, 10)
+    assert hi == 1.0 and lo == pytest.approx(1 - 0.2775, abs=1e-3)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+
+
+def test_t_interval_known_values() -> None:
+    # mean 3, sd sqrt(2.5), t(0.975, 4) = 2.7764: half-width 2.7764 * 1.5811 / sqrt(5) = 1.9632
+    mean, lo, hi = t_interval([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert mean == 3.0
+    assert lo == pytest.approx(3 - 1.9632, abs=1e-3) and hi == pytest.approx(3 + 1.9632, abs=1e-3)
+    mean, lo, hi = t_interval([1.0, float("nan"), 3.0])  # NaN skipped: n = 2, t(0.975, 1) = 12.706
+    assert mean == 2.0 and hi - mean == pytest.approx(12.706, abs=1e-2)
+    assert t_interval([7.0])[0] == 7.0 and math.isnan(t_interval([7.0])[1])
+    assert all(math.isnan(v) for v in t_interval([float("nan")]))
+
+
+def test_summarise_hand_made_rows() -> None:
+    def row(planner: str, delta: float | None, seed: int, success: float, ttg: float) -> dict[str, Any]:
+        return {
+            "key": f"{planner}{delta}{seed}", "scenario": "s", "planner": planner, "predictor": "cv",
+            "seed": seed, "options": {} if delta is None else {"delta": delta},
+            "metrics": {"success": success, "collision": 1 - success, "time_to_goal_s": ttg},
+        }  # fmt: skip
+
+    nan = float("nan")
+    rows = [row("mpc", 0.1, s, float(s < 5), 10.0 + s if s < 5 else nan) for s in range(10)]
+    rows += [row("go-to-goal", None, 0, 1.0, 8.0)]
+    summary = summarise(rows)
+    assert [(g["planner"], g["options"], g["n"]) for g in summary] == [
+        ("go-to-goal", {}, 1),
+        ("mpc", {"delta": 0.1}, 10),
+    ]
+    mpc = summary[1]["metrics"]
+    assert mpc["success"]["mean"] == 0.5
+    assert (mpc["success"]["lo"], mpc["success"]["hi"]) == pytest.approx((0.2366, 0.7634), abs=5e-4)
+    assert mpc["time_to_goal_s"]["n"] == 5 and mpc["time_to_goal_s"]["mean"] == 12.0
+    assert mpc["path_length_ratio"]["n"] == 0  # a metric no row has: no data, not an error
+    table = markdown_table(summary)
+    assert "(n=5)" in table and "0.5 [0.237, 0.763]" in table
+
+
+def test_load_results_reads_only_done_rows(outdir: Path) -> None:
+    rows = load_results(outdir)
+    assert len(rows) == 6
+    assert {(r["planner"], tuple(r["options"].items())) for r in rows} == {
+        ("mpc", (("delta", 0.05),)),
+        ("mpc", (("delta", 0.2),)),
+        ("go-to-goal", ()),
+    }
+    assert all(set(METRICS) <= set(r["metrics"]) for r in rows)
+    assert all(math.isnan(r["metrics"]["time_to_goal_s"]) for r in rows)  # null (3 s: nobody arrives)
+
+
+def test_report_table_one_row_per_group(written: dict[str, Any], outdir: Path) -> None:
+    md = written["paths"]["markdown"]
+    assert md == outdir / "report" / "report.md"
+    text = md.read_text()
+    assert "95% confidence interval as [lo, hi]" in text and "Wilson" in text and "Student t" in text
+    lines = [ln for ln in text.splitlines() if ln.startswith("| ")]
+    header, body = lines[0], lines[1:]
+    assert all(m in header for m in SUMMARY_METRICS)
+    cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in body]
+    assert sorted((c[0], c[1], c[2], c[3]) for c in cells) == [
+        ("go-to-goal", "cv", "–", "2"),
+        ("mpc", "cv", "delta=0.05", "2"),
+        ("mpc", "cv", "delta=0.2", "2"),
+    ]
+    assert written["table"] in text
+    assert [g["n"] for g in written["summary"]] == [2, 2, 2]
+
+
+def test_report_csv_one_line_per_episode(written: dict[str, Any]) -> None:
+    with written["paths"]["csv"].open(newline="") as f:
+        lines = list(csv.DictReader(f))
+    assert len(lines) == 6
+    assert set(METRICS) <= set(lines[0])
+    assert {"key", "scenario", "planner", "predictor", "seed", "option.delta"} <= set(lines[0])
+    assert sorted(ln["option.delta"] for ln in lines) == ["", "", "0.05", "0.05", "0.2", "0.2"]
+    assert all(ln["time_to_goal_s"] == "" for ln in lines)  # no value: an empty cell, not "nan"
+    assert all(0.0 <= float(ln["collision"]) <= 1.0 for ln in lines)
+
+
+def test_report_parquet_or_skipped(written: dict[str, Any]) -> None:
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        assert written["paths"]["parquet"] is None
+        assert any("pyarrow" in s for s in written["skipped"])
+        return
+    table = pq.read_table(written["paths"]["parquet"])
+    assert table.num_rows == 6 and set(METRICS) <= set(table.column_names)
+    assert table.column("time_to_goal_s").null_count == 6
+
+
+@pytest.mark.parametrize("name", ["tradeoff", "solve_times", "violation"])
+def test_report_plots_are_valid_pngs(written: dict[str, Any], name: str) -> None:
+    import matplotlib.image
+
+    path = written["paths"][name]
+    assert path.parent.name == "report" and path.suffix == ".png"
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+    image = matplotlib.image.imread(path)
+    assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+    assert image.std() > 0  # something drawn, not a blank canvas
+
+
+def test_report_leaves_the_database_alone(written: dict[str, Any], outdir: Path) -> None:
+    with sqlite3.connect(outdir / DB_NAME) as db:
+        assert db.execute("SELECT COUNT(*) FROM episodes").fetchone() == (6,)
+
+
+def test_missing_folder_or_database_is_one_line_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such folder") as e:
+        report(tmp_path / "nowhere")
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match=DB_NAME) as e:
+        load_results(tmp_path)
+    assert "\n" not in str(e.value)
+    assert not (tmp_path / DB_NAME).exists()  # read-only: opening did not create it
+
+
+def test_no_finished_episodes_is_config_error(tmp_path: Path) -> None:
+    with sqlite3.connect(tmp_path / DB_NAME) as db:
+        db.execute("CREATE TABLE episodes (key TEXT, config TEXT, status TEXT, metrics TEXT, timings TEXT,"
+                   " end_reason TEXT, wall_s REAL, finished_at TEXT, code_version TEXT)")  # fmt: skip
+        db.execute("INSERT INTO episodes VALUES ('k', '{}', 'failed', NULL, NULL, NULL, 0, 'now', 'v')")
+    db.close()
+    with pytest.raises(ConfigError, match=r"no finished episodes \(1 failed\)") as e:
+        load_results(tmp_path)
+    assert "\n" not in str(e.value)
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / DB_NAME).write_text("not a database")
+    with pytest.raises(ConfigError, match="not a simcrowd results database"):
+        load_results(tmp_path / "junk")
