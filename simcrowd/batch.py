@@ -39,6 +39,7 @@ from simcrowd.planners import OPTIONS, PLANNERS
 from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import MAX_TIME_LIMIT_S, Scenario, _shipped, _Table, list_scenarios, load_scenario
 
+BACKENDS = ("local", "ray")
 DB_NAME = "results.sqlite"
 LOCK_NAME = ".lock"
 MAX_EPISODES = 1_000_000  # a grid typo (an extra zero in a count) should fail fast, not fill a disk
@@ -452,8 +453,14 @@ def run_batch(
     data_dir: str | os.PathLike[str] | None = None,
     progress: bool = True,
     episode_timeout_s: float | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
+
+    ``backend = "ray"`` runs the same episodes as Ray tasks, ``workers`` at a time: on the cluster
+    at ``address`` (every node needs simcrowd installed), or on a local Ray instance started for
+    the batch when ``address`` is None. Results are stored by this process either way.
 
     ``workers`` > 1 runs them in that many spawned worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
@@ -465,6 +472,8 @@ def run_batch(
         study = load_study(study)
     if workers < 1:
         raise ConfigError(f"workers: expected a positive integer, found {workers}")
+    if backend not in BACKENDS:
+        raise UnknownNameError("backend", backend, BACKENDS)
     if episode_timeout_s is not None and not episode_timeout_s > 0:
         raise ConfigError(
             f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
@@ -492,7 +501,9 @@ def run_batch(
             bar.add(status, result)
 
         try:
-            if workers == 1 and episode_timeout_s is None:
+            if backend == "ray":
+                _run_ray(todo, workers, data_dir, episode_timeout_s, address, record)
+            elif workers == 1 and episode_timeout_s is None:
                 _run_inline(todo, data_dir, record)
             else:
                 _run_pool(todo, workers, data_dir, episode_timeout_s, record)
@@ -512,7 +523,83 @@ def run_batch(
         os.close(fd)  # releases the lock
 
 
+def _ray_episode(episode: Episode, data_dir: str | None) -> dict[str, Any]:
+    """One episode inside a Ray worker: one torch thread, as in the local workers."""
+    import torch
+
+    torch.set_num_threads(1)
+    return run_one(episode, data_dir)
+
+
+def _run_ray(
+    todo: list[Episode],
+    n_workers: int,
+    data_dir: str | os.PathLike[str] | None,
+    timeout_s: float | None,
+    address: str | None,
+    record: Any,
+) -> None:
+    """The episodes as Ray tasks, at most ``n_workers`` in flight (so a task's clock starts about
+    when it runs); a task past ``timeout_s`` is cancelled and stored as failed."""
+    import ray  # lazily: only this backend needs it
+
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, num_cpus=None if address else n_workers, include_dashboard=False,
+                     log_to_driver=False, configure_logging=False)  # fmt: skip
+        except Exception as e:  # an unreachable address, a broken install: one line, not a traceback
+            raise ConfigError(
+                f"ray: cannot start or reach the cluster at {address or 'local'} ({e})"
+            ) from None
+    task = ray.remote(num_cpus=1, max_retries=0)(_ray_episode)
+    root = None if data_dir is None else str(Path(data_dir).resolve())
+    queue = list(todo)
+    pending: dict[Any, tuple[Episode, float]] = {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < n_workers:
+                ep = queue.pop(0)
+                pending[task.remote(ep, root)] = (ep, time.perf_counter())
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            for ref in ready:
+                ep, t0 = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayTaskError as e:  # the episode raised: its traceback
+                    record(ep, "failed", time.perf_counter() - t0, None, str(e))
+                except ray.exceptions.RayError as e:  # the worker died, the node went away
+                    record(ep, "failed", time.perf_counter() - t0, None, f"ray worker failed: {e}")
+                else:
+                    record(ep, "done", time.perf_counter() - t0, result, None)
+            if timeout_s is not None:
+                now = time.perf_counter()
+                for ref, (ep, t0) in list(pending.items()):
+                    if now - t0 > timeout_s:
+                        ray.cancel(ref, force=True)
+                        pending.pop(ref)
+                        record(ep, "failed", now - t0, None, f"timed out after {timeout_s:g} s")
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
 def _run_inline(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+    import torch
+
+    # One thread, as in the workers and on Ray: torch's sums depend on the thread count, and an
+    # episode must give the same numbers wherever it runs.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _run_each(todo, data_dir, record)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_each(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
     for ep in todo:
         t0 = time.perf_counter()
         try:

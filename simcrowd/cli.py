@@ -190,7 +190,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     out = args.out or str(Path("runs") / "studies" / study.name)
     summary = run_batch(
         study, out, workers=args.workers, data_dir=args.data, progress=not args.quiet,
-        episode_timeout_s=args.timeout,
+        episode_timeout_s=args.timeout, backend=args.backend, address=args.address,
     )  # fmt: skip
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
@@ -320,6 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="output folder (default runs/studies/STUDY)")
     b.add_argument("--workers", type=_count(1, 256), default=1, help="worker processes (default 1)")
     b.add_argument("--timeout", type=float, default=None, help="per-episode wall-clock limit in seconds")
+    b.add_argument(
+        "--backend", default="local", help="local (worker processes, default) or ray (tasks on a Ray cluster)"
+    )
+    b.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_batch)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from simcrowd.batch import DB_NAME, expand, load_study, run_batch
-from simcrowd.errors import ConfigError
+from simcrowd.errors import ConfigError, UnknownNameError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -204,3 +204,36 @@ def test_second_batch_on_the_same_folder_is_refused(tmp_path: Path) -> None:
     finally:
         proc.kill()
         proc.wait(10)
+
+
+def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Path) -> None:
+    """A real Ray instance (started for the batch): the same rows as the local backend, failures
+    stored with the episode's own traceback, and a rerun on Ray resumes."""
+    pytest.importorskip("ray")
+    study = write(tmp_path, TINY.replace("[1.0, 2.0]", "[-1.0, 2.0]"))  # two episodes fail
+    local = run_batch(study, tmp_path / "local", progress=False)
+    s = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
+    assert (s["done"], s["failed"]) == (local["done"], local["failed"]) == (4, 2)
+    assert [(k, st) for k, st, _ in rows(tmp_path / "ray")] == [
+        (k, st) for k, st, _ in rows(tmp_path / "local")
+    ]
+    failed = [tb for _, st, tb in rows(tmp_path / "ray") if st == "failed"]
+    assert all("ConfigError" in tb and "must be positive" in tb for tb in failed)
+    with sqlite3.connect(tmp_path / "ray" / DB_NAME) as a, sqlite3.connect(tmp_path / "local" / DB_NAME) as b:
+        q = "SELECT key, metrics FROM episodes WHERE status = 'done' ORDER BY key"
+        ma = [
+            (k, {n: v for n, v in json.loads(m).items() if not n.startswith("solve_time")})
+            for k, m in a.execute(q)
+        ]
+        mb = [
+            (k, {n: v for n, v in json.loads(m).items() if not n.startswith("solve_time")})
+            for k, m in b.execute(q)
+        ]
+    assert ma == mb  # the same numbers wherever an episode runs
+    again = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
+    assert (again["skipped"], again["done"]) == (4, 0)  # failed ones are retried (and fail again)
+
+
+def test_an_unknown_backend_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(UnknownNameError, match="did you mean 'ray'"):
+        run_batch(write(tmp_path, TINY), tmp_path / "out", backend="rya", progress=False)
