@@ -26,7 +26,7 @@ import tomllib
 import traceback
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
@@ -40,6 +40,7 @@ from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predict
 from simcrowd.scenario import MAX_TIME_LIMIT_S, Scenario, _shipped, _Table, list_scenarios, load_scenario
 
 BACKENDS = ("local", "ray")
+RECORD_MODES = ("none", "failures", "all")  # failures: collisions, timeouts, solver fallbacks
 DB_NAME = "results.sqlite"
 LOCK_NAME = ".lock"
 MAX_EPISODES = 1_000_000  # a grid typo (an extra zero in a count) should fail fast, not fill a disk
@@ -256,6 +257,9 @@ class Episode:
     predictor: str
     seed: int
     time_limit_s: float | None = None
+    # Where and when to record (not part of the configuration or the key): set by run_batch.
+    record_to: str | None = field(default=None, compare=False)
+    record_when: str = field(default="none", compare=False)
 
     def config(self) -> dict[str, Any]:
         return {
@@ -299,8 +303,13 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
         scenario = dataclasses.replace(scenario, time_limit_s=episode.time_limit_s)
     planner = episode_planner(episode.planner, scenario, **dict(episode.options))
     predictor = episode_predictor(episode.predictor, scenario)
-    r = run_episode(scenario, planner, predictor, seed=episode.seed, data_dir=data_dir)
-    return {"metrics": r.metrics, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+    rec = episode.record_to if episode.record_when != "none" else None
+    r = run_episode(scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec)
+    m = r.metrics
+    failure = m["collision"] > 0 or m["timeout"] > 0 or m["fallback_count"] > 0
+    if rec is not None and episode.record_when == "failures" and not failure:
+        Path(rec).unlink(missing_ok=True)  # a run that raised keeps its recording (run_episode wrote it)
+    return {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
 
 
 # ---------------------------------------------------------------- the store
@@ -455,12 +464,15 @@ def run_batch(
     episode_timeout_s: float | None = None,
     backend: str = "local",
     address: str | None = None,
+    recordings: str = "none",
 ) -> dict[str, Any]:
     """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
 
     ``backend = "ray"`` runs the same episodes as Ray tasks, ``workers`` at a time: on the cluster
     at ``address`` (every node needs simcrowd installed), or on a local Ray instance started for
     the batch when ``address`` is None. Results are stored by this process either way.
+    ``recordings``: rerun recordings in ``outdir/recordings/KEY.rrd`` of every episode ("all"), of
+    those with a collision, a timeout or a solver fallback ("failures"), or none.
 
     ``workers`` > 1 runs them in that many spawned worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
@@ -474,6 +486,8 @@ def run_batch(
         raise ConfigError(f"workers: expected a positive integer, found {workers}")
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
+    if recordings not in RECORD_MODES:
+        raise UnknownNameError("recordings mode", recordings, RECORD_MODES)
     if episode_timeout_s is not None and not episode_timeout_s > 0:
         raise ConfigError(
             f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
@@ -490,6 +504,13 @@ def run_batch(
     try:
         done = store.done_keys()
         todo = [ep for ep in episodes if ep.key not in done]
+        if recordings != "none":  # recordings beside the database, named by episode key
+            (out / "recordings").mkdir(exist_ok=True)
+            rec_dir = (out / "recordings").resolve()
+            todo = [
+                dataclasses.replace(ep, record_to=str(rec_dir / f"{ep.key[:16]}.rrd"), record_when=recordings)
+                for ep in todo
+            ]
         bar = _Progress(len(episodes), len(episodes) - len(todo), progress)
         counts = {"done": 0, "failed": 0}
 

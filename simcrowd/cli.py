@@ -190,7 +190,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     out = args.out or str(Path("runs") / "studies" / study.name)
     summary = run_batch(
         study, out, workers=args.workers, data_dir=args.data, progress=not args.quiet,
-        episode_timeout_s=args.timeout, backend=args.backend, address=args.address,
+        episode_timeout_s=args.timeout, backend=args.backend, address=args.address, recordings=args.record,
     )  # fmt: skip
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
@@ -324,6 +324,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend", default="local", help="local (worker processes, default) or ray (tasks on a Ray cluster)"
     )
     b.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
+    b.add_argument(
+        "--record", default="none",
+        help="rerun recordings in OUT/recordings: none (default), failures (collision, timeout, "
+        "fallback), all",
+    )  # fmt: skip
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_batch)

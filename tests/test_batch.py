@@ -237,3 +237,16 @@ def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Pa
 def test_an_unknown_backend_is_refused(tmp_path: Path) -> None:
     with pytest.raises(UnknownNameError, match="did you mean 'ray'"):
         run_batch(write(tmp_path, TINY), tmp_path / "out", backend="rya", progress=False)
+
+
+def test_recordings_of_failures_only(tmp_path: Path) -> None:
+    """``recordings = "failures"`` keeps the rerun files of episodes with a collision, a timeout
+    or a solver fallback and drops the others; every kept file is a real recording."""
+    study = write(tmp_path, TINY)
+    s = run_batch(study, tmp_path / "out", progress=False, recordings="failures")
+    with sqlite3.connect(tmp_path / "out" / DB_NAME) as db:
+        got = {k: json.loads(m) for k, m in db.execute("SELECT key, metrics FROM episodes")}
+    failing = {k for k, m in got.items() if m["collision"] or m["timeout"] or m["fallback_count"]}
+    files = {p.stem for p in (tmp_path / "out" / "recordings").glob("*.rrd")}
+    assert s["done"] == 6 and files == {k[:16] for k in failing} and failing
+    assert all(p.read_bytes()[:4] == b"RRF2" for p in (tmp_path / "out" / "recordings").glob("*.rrd"))
