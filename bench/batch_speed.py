@@ -45,7 +45,7 @@ def main() -> None:
         study_path = Path(tmp) / "speed.toml"
         study_path.write_text(STUDY.format(seeds=args.seeds, seconds=args.seconds))
         study = load_study(study_path)
-        rates = {}
+        rates, per = {}, {}
         for workers in (1, 2):
             out = Path(tmp) / f"w{workers}"
             t0 = time.perf_counter()
@@ -55,11 +55,13 @@ def main() -> None:
                 inside = sum(w for (w,) in db.execute("SELECT wall_s FROM episodes"))
             rates[workers] = s["done"] / wall
             line = f"{workers} worker{'s' if workers > 1 else ' '}: {s['done']} episodes in {wall:6.2f} s"
-            line += f" = {rates[workers]:.2f} episodes/s"
+            line += f" = {rates[workers]:.2f} episodes/s, {1e3 * inside / s['done']:.0f} ms an episode"
+            per[workers] = inside / s["done"]
             if workers == 1:
                 line += f"; batch overhead {100 * (wall - inside) / wall:.1f} % of the wall time"
             print(line)
         print(f"speed-up with 2 workers: {rates[2] / rates[1]:.2f}x (target 1.8x)")
+        print(f"  (an episode's own time, 1 worker / 2 workers side by side: {per[1] / per[2]:.2f})")
 
 
 if __name__ == "__main__":

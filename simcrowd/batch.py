@@ -640,7 +640,10 @@ def _run_pool(
 ) -> None:
     """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
     worker nor say which episode killed a broken pool (it fails every pending future)."""
-    ctx = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state in the workers
+    # Workers fork from a server that imported the simulator once (no MuJoCo or torch state of
+    # this process leaks in, and a worker starts in milliseconds instead of seconds of imports).
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["simcrowd.runner"])
     dd = None if data_dir is None else str(data_dir)
     pending = deque(todo)
     pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
