@@ -26,6 +26,7 @@ from simcrowd.planners.mpc_model import (
     NZ,
     Limits,
     MPCConfig,
+    chance_margin,
     linearised_model,
     obstacles,
     reference,
@@ -243,15 +244,11 @@ def simulate(z0: np.ndarray, u: np.ndarray, dt_s: float) -> np.ndarray:
 def true_constraint_min(
     path: np.ndarray, mu: np.ndarray, cov: np.ndarray, active: np.ndarray, radius_m: float, kappa_row: float
 ) -> float:
-    """The smallest value of the exact (nonlinear) chance constraint over the active rows:
-    ``||p - mu|| - r - kappa sqrt(a' Sigma a)`` with ``a`` along ``p - mu``; negative = violated."""
+    """The smallest value of the exact (nonlinear) chance constraint over the active rows;
+    negative = violated (:func:`~simcrowd.planners.mpc_model.chance_margin`)."""
     if not active.any():
         return INF
-    d = path[None] - mu[active]
-    dist = np.linalg.norm(d, axis=-1)
-    a = d / np.maximum(dist[..., None], 1e-9)
-    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov[active], a), 0.0))
-    return float((dist - radius_m - kappa_row * sig).min())
+    return float(chance_margin(path, mu[active], cov[active], kappa_row, radius_m).min())
 
 
 @dataclass

@@ -38,6 +38,7 @@ from simcrowd.planners.mpc_model import (
     row_kappa,
     step_numpy,
 )
+from simcrowd.planners.mpc_model import chance_margin as _chance_margin
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
@@ -135,16 +136,9 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
 def chance_margin(
     path: np.ndarray, mu: np.ndarray, cov: np.ndarray, kap: float, radius_m: float
 ) -> np.ndarray:
-    """The exact chance-constraint value without slack, ``(S, N)`` metres (>= 0: satisfied).
-
-    ``path (N, 2)`` planned positions at the MPC's steps; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``
-    the slots as :func:`~simcrowd.planners.mpc_model.obstacles` gives them.
-    """
-    d = path[None] - mu
-    dist = np.sqrt((d**2).sum(-1) + _EPS)
-    a = d / dist[..., None]
-    var = np.einsum("sni,snij,snj->sn", a, cov, a)
-    return dist - radius_m - kap * np.sqrt(var + _EPS)
+    """The exact chance-constraint value, smoothed as this planner's NLP rows are (see
+    :func:`~simcrowd.planners.mpc_model.chance_margin`)."""
+    return _chance_margin(path, mu, cov, kap, radius_m, eps=_EPS)
 
 
 def _shift(a: np.ndarray, steps: float) -> np.ndarray:

@@ -231,3 +231,20 @@ def row_kappa(cfg: MPCConfig, n_active: int) -> float:
         peds = max(n_active // cfg.modes, 1)
         return kappa(delta / peds)
     return kappa(delta)
+
+
+def chance_margin(
+    path: np.ndarray, mu: np.ndarray, cov: np.ndarray, kap: float, radius_m: float, eps: float = 0.0
+) -> np.ndarray:
+    """The exact (nonlinear) chance-constraint value without slack, ``(S, N)`` metres (>= 0:
+    satisfied): ``||p - mu|| - r - kap sqrt(a' Sigma a)`` with ``a`` along ``p - mu``.
+
+    ``path (N, 2)`` planned positions at the MPC's steps; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``
+    the slots as :func:`obstacles` gives them. ``eps`` smooths both square roots at zero, as the
+    IPOPT reference's constraint rows do (0: the plain value).
+    """
+    d = path[None] - mu
+    dist = np.sqrt((d**2).sum(-1) + eps)
+    a = d / np.maximum(dist, 1e-9)[..., None]
+    var = np.maximum(np.einsum("sni,snij,snj->sn", a, cov, a), 0.0)
+    return dist - radius_m - kap * np.sqrt(var + eps)
