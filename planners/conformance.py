@@ -9,17 +9,11 @@ import numpy as np
 from simcrowd.errors import SimCrowdError
 from simcrowd.interfaces import Planner
 from simcrowd.robots.diff_drive import DiffDriveParams
-from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus, read_only
 
 
 class PlannerConformanceError(SimCrowdError):
     """A planner breaks the Planner contract; the message says which rule."""
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.flags.writeable = False
-    return a
 
 
 def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> Observation:
@@ -32,11 +26,11 @@ def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> O
     mask = np.ones((m, 8), bool)
     if m:
         mask[0, :5] = False
-    hist = History(_frozen(np.where(mask[..., None], pos, 0.0)), mask)
+    hist = History(read_only(np.where(mask[..., None], pos, 0.0)), mask)
     pose, twist, goal = (
-        _frozen(np.array([-5.0, 0.3, 0.1])),
-        _frozen(np.zeros(2)),
-        _frozen(np.array([5.0, 0.0])),
+        read_only(np.array([-5.0, 0.3, 0.1])),
+        read_only(np.zeros(2)),
+        read_only(np.array([5.0, 0.0])),
     )
     return Observation(t, pose, twist, goal, np.arange(m), hist, robot.radius_m, 0.3)
 

@@ -22,7 +22,6 @@ import sqlite3
 import subprocess
 import sys
 import time
-import tomllib
 import traceback
 from collections import deque
 from collections.abc import Iterator
@@ -37,7 +36,15 @@ from tqdm import tqdm
 from simcrowd.errors import ConfigError, SimCrowdError, UnknownNameError
 from simcrowd.planners import OPTIONS, PLANNERS
 from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predictor, run_episode
-from simcrowd.scenario import MAX_TIME_LIMIT_S, Scenario, _shipped, _Table, list_scenarios, load_scenario
+from simcrowd.scenario import (
+    MAX_TIME_LIMIT_S,
+    Scenario,
+    _shipped,
+    _Table,
+    list_scenarios,
+    load_scenario,
+    read_toml,
+)
 
 BACKENDS = ("local", "ray")
 RECORD_MODES = ("none", "failures", "all")  # failures: collisions, timeouts, solver fallbacks
@@ -205,14 +212,7 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
 def load_study(path: str | os.PathLike[str]) -> Study:
     """Load and validate one study file."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: study file not found")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    data = read_toml(path, "study")
     return study_from_dict(data, name=path.stem, where=str(path), path=path)
 
 

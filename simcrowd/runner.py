@@ -29,7 +29,7 @@ from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, make_robot, wheel_ramp, wheel_speeds
 from simcrowd.scenario import Scenario
-from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult
+from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
 from simcrowd.world import World
 
 EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
@@ -163,13 +163,6 @@ def prepare(
     return robot, crowd, bounds, gens
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    """A read-only copy: a planner must not change what the runner logs and checks."""
-    a = np.array(a, dtype=np.float64)
-    a.flags.writeable = False
-    return a
-
-
 def _observe(crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float) -> tuple[np.ndarray, History]:
     times = t - DT_S * np.arange(OBS_LEN - 1, -1, -1)
     hist = crowd.at_times(np.maximum(times, -PRE * DT_S))  # (T, P, 2)
@@ -260,7 +253,7 @@ def run_episode(
                 t0 = time.perf_counter()
                 seen, hist = _observe(crowd, t, pose, scenario.sensing_radius_m)
                 obs = Observation(
-                    t, _frozen(pose), _frozen(twists[-1][-1]), _frozen(goal), crowd.ids[seen], hist,
+                    t, read_only(pose), read_only(twists[-1][-1]), read_only(goal), crowd.ids[seen], hist,
                     robot.radius_m, crowd.radius_m,
                 )  # fmt: skip
                 timings["pedestrians"] += time.perf_counter() - t0

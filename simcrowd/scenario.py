@@ -323,17 +323,22 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
     return scenario
 
 
-def read_scenario(path: str | os.PathLike[str]) -> Scenario:
-    """Load and validate one scenario file."""
-    path = Path(path)
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The parsed table of a TOML file; a missing, undecodable or malformed one is one line."""
     if not path.is_file():
-        raise ConfigError(f"{path}: scenario file not found")
+        raise ConfigError(f"{path}: {what} file not found")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
+
+
+def read_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Load and validate one scenario file."""
+    path = Path(path)
+    data = read_toml(path, "scenario")
     return scenario_from_dict(data, name=path.stem, where=str(path), path=path)
 
 

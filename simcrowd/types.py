@@ -122,6 +122,13 @@ class Forecast:
         return mean, cov, count / self.samples.shape[1]
 
 
+def read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only float64 copy: what a planner is handed must not be changed under the runner."""
+    a = np.array(a, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
 @dataclass(frozen=True)
 class Observation:
     """What the robot knows at one control step.
