@@ -55,7 +55,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simcrowd.data import DT_S, OBS_LEN, PRED_LEN, Scene, at_real_speed, load_scene
+from simcrowd.data import Scene, at_real_speed, load_scene
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = {  # short name (the fold) -> scene file
@@ -602,7 +603,7 @@ def main(argv: list[str] | None = None) -> int:
             "no timeout in the empty scene)"
         )
         jobs = [(str(p), str(data_dir), empty) for empty in (True, False) for p in written]
-        res: dict[tuple[str, bool], tuple] = {}
+        res: dict[tuple[str, bool], tuple[str, dict[str, float], float, float]] = {}
         with ProcessPoolExecutor(args.jobs) as ex:
             for stem, empty, end, m, t_end, left in ex.map(go_to_goal, jobs):
                 res[stem, empty] = (end, m, t_end, left)
@@ -611,22 +612,22 @@ def main(argv: list[str] | None = None) -> int:
             f"{'crowd: end':>10s} {'t (s)':>6s} {'coll':>4s} {'left (m)':>8s}"
         )
         for p in written:
-            e, c = res[p.stem, True], res[p.stem, False]
+            alone, crowd = res[p.stem, True], res[p.stem, False]
             print(
-                f"  {p.stem:24s} {e[0]:>11s} {e[2]:6.1f} {read_scenario(p).time_limit_s:5.0f}   "
-                f"{c[0]:>10s} {c[2]:6.1f} {c[1]['collision_count']:4.0f} {c[3]:8.1f}"
+                f"  {p.stem:24s} {alone[0]:>11s} {alone[2]:6.1f} {read_scenario(p).time_limit_s:5.0f}   "
+                f"{crowd[0]:>10s} {crowd[2]:6.1f} {crowd[1]['collision_count']:4.0f} {crowd[3]:8.1f}"
             )
-        per = defaultdict(lambda: [0, 0, 0, 0, 0, 0])
+        per: defaultdict[str, list[int]] = defaultdict(lambda: [0, 0, 0, 0, 0, 0])
         for p in written:
             key = p.stem.split("-")[0] + (" hand-over" if "-handover-" in p.stem else "")
-            e, c = res[p.stem, True], res[p.stem, False]
+            alone, crowd = res[p.stem, True], res[p.stem, False]
             v = per[key]
             v[0] += 1
-            v[1] += int(e[0] == "goal")
-            v[2] += int(c[0] == "goal")
-            v[3] += int(c[1]["success"] > 0)
-            v[4] += int(c[1]["collision"] > 0)
-            v[5] += int(c[0] == "timeout")
+            v[1] += int(alone[0] == "goal")
+            v[2] += int(crowd[0] == "goal")
+            v[3] += int(crowd[1]["success"] > 0)
+            v[4] += int(crowd[1]["collision"] > 0)
+            v[5] += int(crowd[0] == "timeout")
         print(
             f"\n{'scene':16s} {'files':>5s} {'empty: goal':>11s} {'crowd: goal':>11s} {'success':>7s} "
             f"{'collision':>9s} {'timeout':>7s}"

@@ -1,27 +1,38 @@
-"""Closed-loop quality of the MPC beside the baselines people compare against.
+"""Closed-loop quality of the MPC beside the baselines people compare against (issue 11's targets).
 
-Runs each planner on a handful of scenarios x seeds and prints, per scenario group (the reactive
-synthetic crowds, the replayed scenes) and planner: success, collision and robot-caused collision
-rates (``collision_robot_caused``: the robot approached at the contact's onset), the mean
-path-length ratio over successes, solve time per control step (p50 / p99 over every step but each
-episode's first, which builds the solver), and the fractions of steps with a fallback status, with a
-plan called solved that uses more than 1 cm of slack (a plan that knowingly breaks its
-constraints), with the QP reporting no feasible point (``info["infeasible"]``) and evading
-(``info["evade"]``; the last two exist from issue 11 on).
+Runs each planner on every scenario x seed and prints, per scenario group and planner: success,
+collision and robot-caused collision rates (``collision_robot_caused``: the robot approached at the
+contact's onset), the mean path-length ratio over successes, the smallest distance, solve time per
+control step (p50 / p99 over every step but each episode's first, which builds the solver), and the
+fractions of steps with a fallback status, with the QP reporting no feasible point
+(``info["infeasible"]``), evading (``info["evade"]``) and taking another homotopy class than the
+previous plan's (``info["homotopy"]``), and the in-loop chance-constraint violation rate beside
+the nominal delta (``cc_violation_rate``: planned positions that the pedestrian's actual position
+came within the combined radius of, over every constrained row).
 
-Forecasts: the ``oracle`` (the recorded future) where pedestrians are replayed, ``cv`` elsewhere
-(``--predictor`` overrides both). Episodes run without the robot-free counterfactual crowd.
+Groups: ``synthetic`` (the reactive synthetic crowds), ``hand-over`` (replayed, handed over to the
+reactive crowd near the robot), ``social-pec`` (Social-PEC windows) and ``blind replay`` (replayed
+people who do not see the robot: there, only robot-caused contacts are the planner's).
 
-    python bench/mpc_closed_loop.py                       # the default set, seeds 0-2
-    python bench/mpc_closed_loop.py --tag replay --seeds 0
-    python bench/mpc_closed_loop.py --scenario circle-20 --planner mpc --planner dwa:forecast=true
+A planner is ``NAME[:KEY=VALUE,...][@PREDICTOR]``; without ``@`` the forecasts are the ``oracle``
+(the recorded future) where pedestrians are replayed blind and ``social-pec`` elsewhere.
+``--held-out`` runs the replayed and hand-over scenarios at other moments of the same recordings
+(start times moved by ``--offsets`` seconds), scenes the project does not ship and was not tuned on.
+Episodes run without the robot-free counterfactual crowd, on ``--workers`` processes.
+
+    python bench/mpc_closed_loop.py                                   # every shipped scenario, seeds 0-2
+    python bench/mpc_closed_loop.py --tag hand-over --seeds 0 --planner mpc --planner orca
+    python bench/mpc_closed_loop.py --held-out --planner mpc --planner mpc@oracle
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import concurrent.futures
+import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -30,15 +41,8 @@ import torch
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
 
-PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "dwa:forecast=true", "stop-and-wait", "go-to-goal")
-SYNTHETIC = ("circle-10", "circle-20", "corridor", "crossing-groups")
-SLACK_USED_M = 0.01
-
-
-def default_scenarios() -> list[Scenario]:
-    """The synthetic crowds above and every replayed scenario tagged ``medium``."""
-    replay = [s for s in list_scenarios("medium") if s.crowd.source == "replay"]
-    return [load_scenario(n) for n in SYNTHETIC] + replay
+PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "stop-and-wait", "go-to-goal")
+GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")
 
 
 def number(text: str) -> object:
@@ -53,63 +57,94 @@ def number(text: str) -> object:
     return text
 
 
-def planner_spec(spec: str) -> tuple[str, dict[str, object]]:
-    """``NAME`` or ``NAME:KEY=VALUE,KEY=VALUE`` (a registered planner with options)."""
+def planner_spec(spec: str) -> tuple[str, dict[str, object], str | None]:
+    """``NAME[:KEY=VALUE,...][@PREDICTOR]``: a registered planner, its options, its predictor."""
+    spec, _, predictor = spec.partition("@")
     name, _, rest = spec.partition(":")
-    return name, {k: number(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+    options = {k: number(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+    return name, options, predictor or None
 
 
 def group(s: Scenario) -> str:
-    return "replay" if s.crowd.source == "replay" else f"{s.crowd.source} {s.name}"
+    if s.crowd.source == "replay":
+        return "blind replay"
+    if s.crowd.source == "hand-over":
+        return "hand-over"
+    return "social-pec" if s.crowd.scene is not None else "synthetic"
+
+
+def held_out(scenarios: list[Scenario], offsets: list[float]) -> list[Scenario]:
+    """The recorded scenarios at other moments: ``start_s`` moved by each offset (kept >= 0)."""
+    out = []
+    for s in scenarios:
+        if s.crowd.scene is None:
+            continue
+        for off in offsets:
+            start = round(s.crowd.start_s + off, 1)
+            if start >= 0:
+                crowd = dataclasses.replace(s.crowd, start_s=start)
+                out.append(dataclasses.replace(s, name=f"{s.name}@{start:g}s", crowd=crowd))
+    return out
+
+
+def episode(
+    task: tuple[str, Scenario, int, str | None, dict[str, object]],
+) -> tuple[dict[str, float], np.ndarray]:
+    """One episode: its metrics and per-step (solve ms, fallback, infeasible, evade, homotopy)."""
+    torch.set_num_threads(1)
+    spec, sc, seed, data, options = task
+    name, own, pred = planner_spec(spec)
+    pred = pred or ("oracle" if sc.crowd.source == "replay" else "social-pec")
+    pl, pr = episode_planner(name, sc, **options, **own), episode_predictor(pred, sc)
+    res = run_episode(sc, pl, pr, seed=seed, data_dir=data, counterfactual=False)
+    steps = np.array(
+        [
+            (
+                p.solve_time_s * 1e3,
+                float(p.status.is_fallback),
+                float(p.info.get("infeasible", 0.0)),
+                float(p.info.get("evade", 0.0)),
+                float(p.info.get("homotopy", 0.0)),
+            )
+            for p in res.log.plans[1:]
+        ]
+    ).reshape(-1, 5)
+    return res.metrics, steps
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", help="ETH/UCY folder (default $SIMCROWD_DATA)")
-    ap.add_argument("--tag", help="every shipped scenario with this tag (instead of the default set)")
+    ap.add_argument("--tag", help="every shipped scenario with this tag (default: every shipped scenario)")
     ap.add_argument("--scenario", action="append", help="these scenarios, by name or path (repeatable)")
     ap.add_argument(
-        "--planner", action="append", help=f"NAME[:KEY=VALUE,...] (default {', '.join(PLANNERS)})"
+        "--planner", action="append", help=f"NAME[:KEY=VALUE,...][@PREDICTOR] (default {', '.join(PLANNERS)})"
     )
-    ap.add_argument("--predictor", help="one predictor for every scenario (default oracle / cv)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--option", action="append", default=[], help="KEY=VALUE for every planner run")
+    ap.add_argument("--held-out", action="store_true", help="the recorded scenarios at other moments")
+    ap.add_argument("--offsets", type=float, nargs="+", default=[-30.0, 30.0], help="held-out shifts, s")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     args = ap.parse_args()
-    torch.set_num_threads(1)
     planners = args.planner or list(PLANNERS)
     if args.scenario:
         scenarios = [load_scenario(n) for n in args.scenario]
-    elif args.tag:
-        scenarios = list_scenarios(args.tag)
     else:
-        scenarios = default_scenarios()
+        scenarios = list_scenarios(args.tag)
+    if args.held_out:
+        scenarios = held_out(scenarios, args.offsets)
     options = {k: number(v) for k, _, v in (kv.partition("=") for kv in args.option)}
+    tasks = [(p, sc, seed, args.data, options) for p in planners for sc in scenarios for seed in args.seeds]
+    t_start = time.perf_counter()
+    with concurrent.futures.ProcessPoolExecutor(args.workers) as pool:
+        results = list(pool.map(episode, tasks, chunksize=1))
     rows: dict[tuple[str, str], list[dict[str, float]]] = collections.defaultdict(list)
     steps: dict[tuple[str, str], list[np.ndarray]] = collections.defaultdict(list)
-    t_start = time.perf_counter()
-    for planner in planners:
-        for sc in scenarios:
-            pred = args.predictor or ("oracle" if sc.crowd.source == "replay" else "cv")
-            for seed in args.seeds:
-                name, own = planner_spec(planner)
-                pl, pr = episode_planner(name, sc, **options, **own), episode_predictor(pred, sc)
-                res = run_episode(sc, pl, pr, seed=seed, data_dir=args.data, counterfactual=False)
-                plans = res.log.plans[1:]
-                per_step = np.array(
-                    [
-                        (
-                            p.solve_time_s * 1e3,
-                            float(p.status.is_fallback),
-                            float(not p.status.is_fallback and p.max_slack_m > SLACK_USED_M),
-                            float(p.info.get("infeasible", 0.0)),
-                            float(p.info.get("evade", 0.0)),
-                        )
-                        for p in plans
-                    ]
-                ).reshape(-1, 5)
-                for key in ((group(sc), planner), ("all", planner)):
-                    rows[key].append(res.metrics)
-                    steps[key].append(per_step)
+    for (planner, sc, _, _, _), (metrics, st) in zip(tasks, results, strict=True):
+        reactive = "reactive" if group(sc) != "blind replay" else "blind replay"
+        for key in ((group(sc), planner), (f"all {reactive}", planner)):
+            rows[key].append(metrics)
+            steps[key].append(st)
 
     def mean(ms: list[dict[str, float]], key: str) -> float:
         if key == "path_length_ratio":  # over successes: a timed-out robot drove a short path
@@ -119,24 +154,25 @@ def main() -> None:
         return float(v.mean()) if len(v) else math.nan
 
     print(
-        f"scenarios: {', '.join(s.name for s in scenarios)}; seeds {args.seeds}; "
-        f"options {options or 'none'}; {time.perf_counter() - t_start:.0f} s\n"
+        f"{len(scenarios)} scenarios{' (held out)' if args.held_out else ''}; seeds {args.seeds}; "
+        f"options {options or 'none'}; {time.perf_counter() - t_start:.0f} s on {args.workers} workers\n"
     )
     print(
         "| group | planner | episodes | success | collision | robot-caused | path ratio | min dist m "
-        "| solve p50 / p99 ms | fallback | solved, slack > 1 cm | infeasible | evade |"
+        "| solve p50 / p99 ms | fallback | infeasible | evade | homotopy switch | cc violation (delta) |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    order = sorted(rows, key=lambda k: (k[0] == "all", k[0], planners.index(k[1])))
-    for g, planner in order:
-        ms, st = rows[(g, planner)], np.concatenate(steps[(g, planner)])
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    order = [*GROUPS, "all reactive", "all blind replay"]
+    for key in sorted(rows, key=lambda k: (order.index(k[0]), planners.index(k[1]))):
+        ms, st = rows[key], np.concatenate(steps[key])
         p50, p99 = np.percentile(st[:, 0], [50, 99]) if len(st) else (math.nan, math.nan)
         frac = st[:, 1:].mean(0) if len(st) else np.full(4, math.nan)
         print(
-            f"| {g} | {planner} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
+            f"| {key[0]} | {key[1]} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
             f"| {mean(ms, 'collision_robot_caused'):.2f} | {mean(ms, 'path_length_ratio'):.2f} "
             f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {p50:.2f} / {p99:.2f} "
-            f"| {frac[0]:.3f} | {frac[1]:.3f} | {frac[2]:.3f} | {frac[3]:.3f} |"
+            f"| {frac[0]:.3f} | {frac[1]:.3f} | {frac[2]:.3f} | {frac[3]:.3f} "
+            f"| {mean(ms, 'cc_violation_rate'):.4f} ({mean(ms, 'cc_nominal_delta'):.2f}) |"
         )
 
 

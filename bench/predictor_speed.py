@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
+from simcrowd.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
 
 
 def scene(m: int, seed: int = 0) -> torch.Tensor:
@@ -36,7 +36,7 @@ def scene(m: int, seed: int = 0) -> torch.Tensor:
 class PlainPEC(nn.Module):
     """The paper's operator by broadcasting, as a first transcription would write it."""
 
-    def __init__(self, pec: nn.Module) -> None:
+    def __init__(self, pec: PEC) -> None:
         super().__init__()
         self.pec = pec
 
@@ -47,15 +47,17 @@ class PlainPEC(nn.Module):
             ((phi[:, k : k + t_out, None] - p[:, k]).square().sum(-1) + self.pec.eps_m**2).sqrt()
             for k in range(p.shape[1])
         )
+        assert isinstance(total, torch.Tensor)  # a pattern has at least one step, so the sum is a tensor
         return -self.pec.log_scale.exp() * torch.log(total) + self.pec.bias
 
 
 class PlainEncoder(nn.Module):
-    def __init__(self, enc: nn.Module) -> None:
+    def __init__(self, enc: Encoder) -> None:
         super().__init__()
         self.pec = PlainPEC(enc.pec)
         n = enc.pec.patterns.shape[0]
         self.conv = nn.Conv1d(n, enc.conv.out_features, enc.kernel)
+        assert self.conv.bias is not None  # Conv1d is built with its bias (the default)
         with torch.no_grad():  # the same weights in Conv1d's layout
             self.conv.weight.copy_(enc.conv.weight.view(-1, enc.kernel, n).transpose(1, 2))
             self.conv.bias.copy_(enc.conv.bias)

@@ -34,10 +34,14 @@ from typing import Any
 
 from tqdm import tqdm
 
-from simcrowd.errors import ConfigError, SimCrowdError, UnknownNameError
-from simcrowd.planners import OPTIONS, PLANNERS
-from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predictor, run_episode
+from simcrowd.data import resolve_data_dir
+from simcrowd.errors import ConfigError, DataError, SimCrowdError, UnknownNameError
+from simcrowd.planners import OPTIONS, PLANNERS, validate_planner
+from simcrowd.predictors.registry import shipped_weights
+from simcrowd.robots.diff_drive import make_robot
+from simcrowd.runner import EPISODE_PREDICTORS, episode_planner, episode_predictor, run_episode, scene_fold
 from simcrowd.scenario import (
+    MAX_SEED,
     MAX_TIME_LIMIT_S,
     Scenario,
     _shipped,
@@ -46,11 +50,14 @@ from simcrowd.scenario import (
     load_scenario,
     read_toml,
 )
+from simcrowd.video import frames_path, write_video
 
 BACKENDS = ("local", "ray")
 RECORD_MODES = ("none", "failures", "all")  # failures: collisions, timeouts, solver fallbacks
 DB_NAME = "results.sqlite"
 LOCK_NAME = ".lock"
+# Grid points a study's check builds (an MPC takes ~10 ms); past it, one option at a time.
+MAX_GRID_CHECKS = 2000
 MAX_EPISODES = 1_000_000  # a grid typo (an extra zero in a count) should fail fast, not fill a disk
 
 OptionValue = bool | int | float | str
@@ -91,26 +98,16 @@ class Study:
 
 def planner_options(name: str) -> tuple[str, ...]:
     """The option names ``episode_planner(name, ...)`` accepts (as :func:`make_planner` checks them)."""
-    factory = PLANNERS[name]
-    if dataclasses.is_dataclass(factory):
-        return tuple(
-            f.name for f in dataclasses.fields(factory) if f.init and f.name not in ("robot", "control_dt_s")
-        )
-    return tuple(OPTIONS.get(name, ()))
-
-
-def _scalar(v: Any) -> bool:
-    if isinstance(v, float):
-        return math.isfinite(v)
-    return isinstance(v, bool | int | str)
+    return tuple(OPTIONS[name])
 
 
 def _planner(t: _Table) -> PlannerSpec:
+    """A ``[[planners]]`` table; every grid value is checked against the option's declaration."""
     name = t.get("name", "string", choices=tuple(PLANNERS))
     grid_t = t.get("grid", "table", None)
     grid: list[tuple[str, tuple[OptionValue, ...]]] = []
     if grid_t is not None:
-        valid = planner_options(name)
+        valid = OPTIONS[name]
         for opt, values in grid_t.data.items():
             grid_t.read.add(opt)
             if opt not in valid:
@@ -120,13 +117,34 @@ def _planner(t: _Table) -> PlannerSpec:
                 )
             if not isinstance(values, list) or not values:
                 raise grid_t.fail(opt, "a non-empty list of values", values)
-            if not all(_scalar(v) for v in values):
-                raise grid_t.fail(opt, "a list of numbers, booleans or strings", values)
+            for v in values:
+                try:
+                    valid[opt].check(v, owner=name, key=opt)
+                except ConfigError as e:
+                    raise ConfigError(f"{t.where}: key {grid_t._key(opt)!r}: {e}") from None
             if len({json.dumps(v) for v in values}) != len(values):
                 raise grid_t.fail(opt, "a list without repeated values", values)
             grid.append((opt, tuple(values)))
     t.done()
     return PlannerSpec(name, tuple(sorted(grid)))
+
+
+def _check_grid(where: str, index: int, spec: PlannerSpec, scenarios: dict[str, Scenario]) -> None:
+    """Every grid point of ``spec`` built (or, for the IPOPT reference, checked) for each robot and
+    control rate of the study's scenarios: what only a combination refuses (a control period beyond
+    the MPC's horizon, a reversing speed past the robot's top speed) is refused before any episode."""
+    robots = sorted({(sc.robot.model, sc.control_rate_hz) for sc in scenarios.values()})
+    points: Iterator[tuple[tuple[str, OptionValue], ...]] = spec.option_sets()
+    if math.prod(len(v) for _, v in spec.grid) > MAX_GRID_CHECKS:  # each value, the others at their first
+        first = {k: v[0] for k, v in spec.grid}
+        points = (tuple(sorted({**first, k: x}.items())) for k, v in spec.grid for x in v)
+    for opts in points:
+        for model, rate in robots:
+            try:
+                validate_planner(spec.name, robot=make_robot(model), control_dt_s=1.0 / rate, **dict(opts))
+            except SimCrowdError as e:
+                at = ", ".join(f"{k} = {v!r}" for k, v in opts) or "its defaults"
+                raise ConfigError(f"{where}: key 'planners[{index}]' ({at}): {e}") from None
 
 
 def _seeds(top: _Table) -> tuple[int, ...]:
@@ -140,7 +158,7 @@ def _seeds(top: _Table) -> tuple[int, ...]:
             raise t.fail("count", f"an integer from 1 to {MAX_EPISODES}", n)
         return tuple(range(n))
     ok = isinstance(raw, list) and raw and all(isinstance(s, int) and not isinstance(s, bool) for s in raw)
-    if not ok or min(raw) < 0 or len(set(raw)) != len(raw):
+    if not ok or min(raw) < 0 or max(raw) > MAX_SEED or len(set(raw)) != len(raw):
         raise top.fail("seeds", "a non-empty list of distinct non-negative integers, or {count = N}", raw)
     return tuple(raw)
 
@@ -181,6 +199,8 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
             scenarios[s] = load_scenario(s)
         except SimCrowdError as e:
             raise ConfigError(f"{where}: key 'scenarios': {e}") from None
+    if len(scenarios) != len(names):  # refused, as repeated planners and predictors are
+        raise top.fail("scenarios", "a list without repeated scenarios", names)
     if tags:
         shipped = list_scenarios()
         known = {tag for sc in shipped for tag in sc.tags}
@@ -200,6 +220,8 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
     planners = tuple(_planner(_Table(p, where, f"planners[{i}].")) for i, p in enumerate(raw))
     if len(set(planners)) != len(planners):
         raise top.fail("planners", "distinct [[planners]] tables", [p.name for p in planners])
+    for i, spec in enumerate(planners):
+        _check_grid(where, i, spec, scenarios)
 
     predictors = top.get("predictors", "strings")
     for p in predictors:
@@ -241,6 +263,50 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     path = Path(path)
     data = read_toml(path, "study")
     return study_from_dict(data, name=path.stem, where=str(path), path=path)
+
+
+def check_study(
+    study: Study,
+    outdir: str | os.PathLike[str] | None = None,
+    *,
+    data_dir: str | os.PathLike[str] | None = None,
+) -> int:
+    """Refuse, in one line and before any episode, what :func:`load_study` cannot see on its own: the
+    recordings the scenarios replay (the data folder and each scene file), the Social-PEC weights the
+    predictors and the simulated crowds load, and the output folder with its results store. Returns
+    the number of episodes."""
+    where = str(study.path) if study.path is not None else study.name
+    for name in study.scenarios:
+        sc = load_scenario(name)
+        scene, file = sc.crowd.scene, sc.path or name
+        try:
+            if scene is not None and scene.endswith(".txt"):  # a file of its own, beside the scenario
+                base = sc.path.parent if sc.path is not None else Path.cwd()
+                if not (base / scene).is_file():
+                    raise DataError(f"{base / scene}: scene file not found")
+            elif scene is not None:
+                root = resolve_data_dir(data_dir)
+                if not (root / "all_data" / f"{scene}.txt").is_file():
+                    raise DataError(f"{root}: no all_data/{scene}.txt in this data folder")
+            if "social-pec" in study.predictors:
+                shipped_weights(scene_fold(scene))
+            if sc.crowd.source != "replay" and sc.crowd.model in ("reactive", "social-pec"):
+                shipped_weights(sc.crowd.weights)
+        except SimCrowdError as e:
+            raise ConfigError(f"{where}: scenario {str(file)!r}: {e}") from None
+    if outdir is not None:
+        out = Path(outdir)
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"{out}: the output folder is a file")
+        probe = out
+        while not probe.exists() and probe != probe.parent:  # the folder that would hold it
+            probe = probe.parent
+        if probe.is_dir() and not os.access(probe, os.W_OK | os.X_OK):
+            raise ConfigError(f"{out}: cannot write the output folder (permission denied in {probe})")
+        check_store(out / DB_NAME)
+    n = len(study.scenarios) * len(study.predictors) * len(study.seeds)
+    n *= len(study.robot_awareness or (None,))
+    return n * sum(math.prod(len(v) for _, v in p.grid) for p in study.planners)
 
 
 # ---------------------------------------------------------------- episodes and keys
@@ -289,6 +355,9 @@ class Episode:
     # Where and when to record (not part of the configuration or the key): set by run_batch.
     record_to: str | None = field(default=None, compare=False)
     record_when: str = field(default="none", compare=False)
+    # Where and when to write a top-down video (OUT/videos/KEY.mp4), the same way.
+    video_to: str | None = field(default=None, compare=False)
+    video_when: str = field(default="none", compare=False)
 
     def config(self) -> dict[str, Any]:
         """The configuration (stored, and hashed into the key). ``robot_awareness`` only when set,
@@ -352,6 +421,10 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     failure = m["collision"] > 0 or m["timeout"] > 0 or m["fallback_count"] > 0
     if rec is not None and episode.record_when == "failures" and not failure:
         Path(rec).unlink(missing_ok=True)  # a run that raised keeps its recording (run_episode wrote it)
+        frames_path(rec).unlink(missing_ok=True)
+    wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
+    if episode.video_to is not None and wanted:
+        write_video(r.log, episode.video_to)
     return {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
 
 
@@ -371,11 +444,33 @@ def _json(x: Any) -> str:
     return json.dumps(clean(x), sort_keys=True, allow_nan=False)
 
 
+def check_store(path: Path) -> None:
+    """Refuse a ``results.sqlite`` that SQLite cannot read whole (truncated, overwritten): one line
+    saying what to do; the file is left as it is, never overwritten."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            tables = {n for (n,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables and "episodes" not in tables:  # someone else's database: not ours to add to
+                raise sqlite3.DatabaseError(f"no episodes table, but {', '.join(sorted(tables))}")
+            if "episodes" in tables:  # reads every page of the table: a truncated file fails here
+                db.execute("SELECT count(*), max(length(config)), max(length(traceback)) FROM episodes")
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise ConfigError(
+            f"{path}: not a readable results store ({e}); move it aside, or pass another --out"
+        ) from None
+
+
 class Store:
     """``results.sqlite`` in WAL mode: one row per episode key, one transaction per write; a ``meta``
     table (key, value) says which study wrote it last (for the report's titles)."""
 
     def __init__(self, path: Path) -> None:
+        check_store(path)  # a damaged store is refused, never written over
         self.db = sqlite3.connect(path, isolation_level=None, timeout=30)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a kill loses no committed row
@@ -395,6 +490,16 @@ class Store:
 
     def done_keys(self) -> set[str]:
         return {k for (k,) in self.db.execute("SELECT key FROM episodes WHERE status = 'done'")}
+
+    def done_metrics(self, keys: set[str]) -> list[dict[str, Any]]:
+        """The stored metrics of the finished episodes among ``keys`` (null as NaN)."""
+        rows = self.db.execute("SELECT key, metrics FROM episodes WHERE status = 'done'").fetchall()
+        nan = float("nan")
+        return [
+            {k: nan if v is None else v for k, v in json.loads(m or "{}").items()}
+            for key, m in rows
+            if key in keys
+        ]
 
     def write(
         self, ep: Episode, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
@@ -489,19 +594,31 @@ class _Progress:
         self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not enabled, dynamic_ncols=True)
         self.n = self.success = self.collision = self.failed = 0
 
+    def stored(self, metrics: list[dict[str, Any]]) -> None:
+        """Count the episodes a resumed batch finds done, so the rates are over all of them."""
+        for m in metrics:
+            self._count(m)
+        if metrics:
+            self._show()
+
+    def _count(self, m: dict[str, Any]) -> None:
+        self.n += 1
+        self.success += m.get("success", 0.0) == 1.0
+        self.collision += m.get("collision", 0.0) == 1.0
+
     def add(self, status: str, result: dict[str, Any] | None) -> None:
         if status == "done" and result is not None:
-            m = result["metrics"]
-            self.n += 1
-            self.success += m.get("success", 0.0) == 1.0
-            self.collision += m.get("collision", 0.0) == 1.0
+            self._count(result["metrics"])
         else:
             self.failed += 1
+        self._show()
+        self.bar.update(1)
+
+    def _show(self) -> None:
         n = max(self.n, 1)
         self.bar.set_postfix(
             success=f"{self.success / n:.0%}", collision=f"{self.collision / n:.0%}", failed=self.failed
         )
-        self.bar.update(1)
 
 
 def run_batch(
@@ -515,6 +632,7 @@ def run_batch(
     backend: str = "local",
     address: str | None = None,
     recordings: str = "none",
+    videos: str = "none",
 ) -> dict[str, Any]:
     """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
 
@@ -522,7 +640,8 @@ def run_batch(
     at ``address`` (every node needs simcrowd installed), or on a local Ray instance started for
     the batch when ``address`` is None. Results are stored by this process either way.
     ``recordings``: rerun recordings in ``outdir/recordings/KEY.rrd`` of every episode ("all"), of
-    those with a collision, a timeout or a solver fallback ("failures"), or none.
+    those with a collision, a timeout or a solver fallback ("failures"), or none. ``videos``: the same
+    choice for top-down videos, ``outdir/videos/KEY.mp4``.
 
     ``workers`` > 1 runs them in that many spawned worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
@@ -538,10 +657,13 @@ def run_batch(
         raise UnknownNameError("backend", backend, BACKENDS)
     if recordings not in RECORD_MODES:
         raise UnknownNameError("recordings mode", recordings, RECORD_MODES)
+    if videos not in RECORD_MODES:
+        raise UnknownNameError("videos mode", videos, RECORD_MODES)
     if episode_timeout_s is not None and not episode_timeout_s > 0:
         raise ConfigError(
             f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
         )
+    check_study(study, outdir, data_dir=data_dir)  # before any episode runs, or any file is made
     out = Path(outdir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -562,7 +684,15 @@ def run_batch(
                 dataclasses.replace(ep, record_to=str(rec_dir / f"{ep.key[:16]}.rrd"), record_when=recordings)
                 for ep in todo
             ]
+        if videos != "none":
+            (out / "videos").mkdir(exist_ok=True)
+            video_dir = (out / "videos").resolve()
+            todo = [
+                dataclasses.replace(ep, video_to=str(video_dir / f"{ep.key[:16]}.mp4"), video_when=videos)
+                for ep in todo
+            ]
         bar = _Progress(len(episodes), len(episodes) - len(todo), progress)
+        bar.stored(store.done_metrics({ep.key for ep in episodes} & done))  # a resumed batch's rates
         counts = {"done": 0, "failed": 0}
 
         def record(

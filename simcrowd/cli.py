@@ -9,24 +9,47 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
-from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError
+
+if TYPE_CHECKING:  # imported lazily at run time: `simcrowd --help` stays fast
+    from simcrowd.scenario import Scenario
 
 
-def _count(lo: int, hi: int | None = None) -> Callable[[str], int]:
+def _count(lo: int, hi: int | None = None, *, hi_text: str | None = None) -> Callable[[str], int]:
     """An argparse type: an integer in [lo, hi], refused by argparse (exit 2, one line) otherwise."""
+    expected = f"an integer of at least {lo}"
+    if hi is not None:
+        expected = f"an integer from {lo} to {hi_text or hi}"
 
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, found {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {expected}, found {text!r}") from None
         if v < lo or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected {lo} to {hi if hi is not None else 'any'}, found {v}")
+            raise argparse.ArgumentTypeError(f"expected {expected}, found {v}")
         return v
 
     return parse
+
+
+def _seed() -> Callable[[str], int]:
+    from simcrowd.scenario import MAX_SEED
+
+    return _count(0, MAX_SEED, hi_text="2**63 - 1")
+
+
+def _seconds(text: str) -> float:
+    """An argparse type: a finite positive number of seconds."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
+    return v
 
 
 def _output(path: str | None, what: str) -> Path | None:
@@ -40,7 +63,35 @@ def _output(path: str | None, what: str) -> Path | None:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ConfigError(f"{p}: cannot make the folder for the {what} ({e.strerror})") from None
+    existed = p.exists()
+    try:  # open it now: a path that cannot be written fails before the work, not after
+        with p.open("ab"):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot write the {what} ({e.strerror})") from None
+    if not existed:
+        p.unlink()
     return p
+
+
+def _folder(p: Path, what: str) -> Path:
+    """A folder for outputs, made if missing and writable, checked before the work that fills it."""
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{p}: the folder for the {what} is a file")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot make the folder for the {what} ({e.strerror})") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(f"{p}: cannot write the {what} into this folder (permission denied)")
+    return p
+
+
+def _in_file(scenario: Scenario, e: ScenarioError) -> ScenarioError:
+    """``e`` naming the scenario's file (its errors from the runner name the stem, or nothing)."""
+    msg, where = str(e), str(scenario.path or scenario.name)
+    msg = msg.removeprefix(f"{scenario.name}: ")
+    return ScenarioError(msg if msg.startswith(f"{where}: ") else f"{where}: {msg}")
 
 
 def _threads(n: int) -> None:
@@ -98,6 +149,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     plot_path = _output(args.plot, "reliability plot")  # a bad path fails before the long evaluation
+    if args.weights is not None and not Path(args.weights).exists():  # before the progress bar starts
+        raise ConfigError(f"{args.weights}: --weights: no such checkpoint file or folder")
     result = evaluate(
         args.data,
         folds=args.fold,
@@ -125,53 +178,73 @@ def _json_safe(x: object) -> object:
     return x
 
 
-def _options(pairs: list[str] | None) -> dict[str, object]:
-    """``KEY=VALUE`` planner options; values read as int, float, true/false, else kept as text."""
-    out: dict[str, object] = {}
+def _options(pairs: list[str] | None) -> dict[str, str]:
+    """``KEY=VALUE`` planner options as text; each is read as its declared type by
+    ``planners.parse_options`` (one line naming the option when it is refused)."""
+    out: dict[str, str] = {}
     for pair in pairs or []:
         key, sep, text = pair.partition("=")
+        key = key.strip()
         if not sep or not key:
             raise ConfigError(f"--option {pair!r}: expected KEY=VALUE, e.g. delta=0.01")
-        value: object = text
-        for parse in (int, float):
-            try:
-                value = parse(text)
-                break
-            except ValueError:
-                pass
-        if text in ("true", "false"):
-            value = text == "true"
-        out[key] = value
+        if key in out:
+            raise ConfigError(f"--option {key}: given twice ({out[key]!r} and {text!r})")
+        out[key] = text.strip()
     return out
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.metrics import format_metrics
-    from simcrowd.runner import episode_planner, episode_predictor, run_episode
+    from simcrowd.planners import parse_options
+    from simcrowd.recording import viewer_command
+    from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode
     from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
+    from simcrowd.video import check_video_path, episode_frames, frames_path, save_frames, write_video
 
     _threads(args.threads)
-    _output(args.record, "recording")
-    _output(args.json_out, "JSON result")
+    # Everything the episode needs is checked before it starts: options, then every output path.
+    options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
-    planner = episode_planner(args.planner, scenario, **_options(args.option))
-    predictor = episode_predictor(args.predictor, scenario)
-    result = run_episode(
-        scenario,
-        planner,
-        predictor,
-        seed=args.seed,
-        data_dir=args.data,
-        record=args.record,
-        n_samples=args.samples,
-        progress=not args.quiet,
-    )
+    _output(args.record, "recording")
+    video = check_video_path(args.video) if args.video else None
+    if args.json_out:
+        _output(args.json_out, "JSON result")
+    else:
+        _folder(Path("runs"), "JSON results")  # the default file goes there
+    planner = episode_planner(args.planner, scenario, **options)
+    try:
+        predictor = episode_predictor(args.predictor, scenario)
+    except ScenarioError as e:
+        raise _in_file(scenario, e) from None
+    try:
+        result = run_episode(
+            scenario,
+            planner,
+            predictor,
+            seed=args.seed,
+            data_dir=args.data,
+            record=args.record,
+            n_samples=args.samples,
+            progress=not args.quiet,
+        )
+    except ScenarioError as e:
+        raise _in_file(scenario, e) from None
+    except (SimCrowdError, KeyboardInterrupt):
+        raise
+    except Exception as e:  # the episode itself failed (a planner or predictor raised): say so, exit 1
+        print(f"{scenario.name}  planner={args.planner}  predictor={args.predictor}")
+        print(f"ended  error: {type(e).__name__}: {e}")
+        if args.record:
+            print(f"recording of what ran: {args.record} (open with: {viewer_command(args.record)})")
+        return 1
+    outcome = episode_outcome(result.metrics, result.log.end_reason)
     out = {
         "scenario": result.scenario,
         "planner": result.planner,
         "predictor": result.predictor,
         "seed": result.seed,
         "end": result.log.end_reason,
+        "outcome": outcome,
         "metrics": _json_safe(result.metrics),
         "timings_s": result.timings_s,
     }
@@ -181,28 +254,62 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(
             f"{result.scenario}  planner={result.planner}  predictor={result.predictor}  seed={result.seed}"
         )
+        print(f"ended  {outcome}")
         print(format_metrics(result.metrics))
         if args.record:
-            print(f"recording: {args.record} (open with: rerun {args.record})")
+            print(f"recording: {args.record} (open with: {viewer_command(args.record)})")
     json_out = Path(
         args.json_out or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}.json"
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
+    frames = episode_frames(result.log)  # kept beside the result: `simcrowd render` redraws it
+    out["frames"] = str(save_frames(frames, frames_path(json_out)))
     json_out.write_text(json.dumps(out, indent=2) + "\n")
     if not args.json:
         print(f"metrics: {json_out}")
+    if video is not None:
+        write_video(frames, video)
+        if not args.json:
+            print(f"video: {video}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from simcrowd.video import check_video_path, frames_path, load_frames, write_video
+
+    src = Path(args.episode)
+    video = check_video_path(args.video)
+    if src.suffix == ".json":
+        try:
+            saved = json.loads(src.read_text(encoding="utf-8")).get("frames")
+        except (OSError, ValueError, AttributeError) as e:
+            raise ConfigError(f"{src}: not a run result of `simcrowd run` ({e})") from None
+        where = Path(saved) if saved else frames_path(src)
+    elif src.suffix == ".rrd":
+        where = frames_path(src)
+    elif src.name.endswith(".frames.npz"):
+        where = src
+    else:
+        raise ConfigError(f"{src}: expected a recording (.rrd), a run result (.json) or a .frames.npz file")
+    n = write_video(load_frames(where), video, speed=args.speed)
+    print(f"video: {video} ({n} frames)")
     return 0
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    from simcrowd.batch import load_study, run_batch
+    from simcrowd.batch import check_study, load_study, run_batch
 
     _threads(1)
     study = load_study(args.study)
     out = args.out or str(Path("runs") / "studies" / study.name)
+    if args.check:  # validated whole, as run_batch does first, and nothing run
+        n = check_study(study, out, data_dir=args.data)
+        print(f"{study.name}: {n} episodes, valid (results would go to {out})")
+        return 0
     summary = run_batch(
         study, out, workers=args.workers, data_dir=args.data, progress=not args.quiet,
         episode_timeout_s=args.timeout, backend=args.backend, address=args.address, recordings=args.record,
+        videos=args.video,
     )  # fmt: skip
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
@@ -304,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     common = _Parser(add_help=False)
     common.add_argument("--data", help="ETH/UCY folder (default: $SIMCROWD_DATA)")
-    common.add_argument("--seed", type=_count(0), default=0, help="random seed (default 0)")
+    common.add_argument("--seed", type=_seed(), default=0, help="random seed (default 0)")
     common.add_argument("--threads", type=_count(1, 256), default=1, help="torch threads (default 1)")
     common.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -402,11 +509,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--predictor", default="social-pec", help="social-pec (default), cv, cv-heading, cv-speed, oracle"
     )
-    r.add_argument("--seed", type=_count(0), default=None, help="episode seed (default: the scenario's)")
+    r.add_argument("--seed", type=_seed(), default=None, help="episode seed (default: the scenario's)")
     r.add_argument(
         "--samples", type=_count(0, 1000), default=None, help="forecast samples (default: the planner's)"
     )
     r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
+    r.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a top-down video of the episode")
     r.add_argument("--json", action="store_true", help="print JSON instead of a table")
     r.add_argument(
         "--json-out",
@@ -421,7 +529,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("study", help="a study file (.toml), e.g. scenarios/studies/risk-sweep.toml")
     b.add_argument("--out", help="output folder (default runs/studies/STUDY)")
     b.add_argument("--workers", type=_count(1, 256), default=1, help="worker processes (default 1)")
-    b.add_argument("--timeout", type=float, default=None, help="per-episode wall-clock limit in seconds")
+    b.add_argument("--timeout", type=_seconds, default=None, help="per-episode wall-clock limit in seconds")
+    b.add_argument(
+        "--check", action="store_true",
+        help="validate the study whole (options, scenarios, predictors, data, output folder) and run nothing",
+    )  # fmt: skip
     b.add_argument(
         "--backend", default="local", help="local (worker processes, default) or ray (tasks on a Ray cluster)"
     )
@@ -431,9 +543,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="rerun recordings in OUT/recordings: none (default), failures (collision, timeout, "
         "fallback), all",
     )  # fmt: skip
+    b.add_argument(
+        "--video", default="none",
+        help="top-down videos in OUT/videos (KEY.mp4): none (default), failures (as --record), all",
+    )  # fmt: skip
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_batch)
+
+    rd = sub.add_parser("render", help="draw a finished episode again as a top-down video (.mp4 or .gif)")
+    rd.add_argument(
+        "episode", help="a recording (.rrd) or run result (.json) of simcrowd, with its .frames.npz beside it"
+    )
+    rd.add_argument("--video", required=True, metavar="OUT.mp4|OUT.gif", help="the video to write")
+    rd.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1: real time)")
+    rd.set_defaults(func=cmd_render)
 
     rp = sub.add_parser("report", help="summarise a batch folder: markdown table, CSV/parquet, PNG plots")
     rp.add_argument("outdir", help="a batch output folder (holding results.sqlite)")

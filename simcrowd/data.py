@@ -16,10 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from simcrowd.errors import ConfigError, DataError, UnknownNameError
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN  # also importable from here, as before
 
-DT_S = 0.4  # time between two frames of the data (10 video frames at 25 fps)
-OBS_LEN = 8
-PRED_LEN = 12
 # The real time between two frames where it is not DT_S (see at_real_speed).
 REAL_FRAME_S: dict[str, float] = {"biwi_eth": DT_S * 10 / 6}
 

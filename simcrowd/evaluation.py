@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.data import DT_S, FOLDS, OBS_LEN, PRED_LEN, Windows, check_fold, load_split, subset_windows
+from simcrowd.data import FOLDS, Windows, check_fold, load_split, subset_windows
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.forecast_metrics import (
     COL_INTERP,
@@ -38,6 +38,7 @@ from simcrowd.forecast_metrics import (
 from simcrowd.interfaces import Predictor
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, ego_frames, finite_k_factor
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.types import Forecast, History
 
 METRICS = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll", "col_pct", "col_scene_pct")

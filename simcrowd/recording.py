@@ -87,6 +87,18 @@ _PLAN_LEVELS = {
 _FLOOR_Z = -0.02  # floor top below z = 0 so lines drawn at z = 0 do not flicker into it
 
 
+def viewer_command(path: str | os.PathLike[str]) -> str:
+    """A shell command that opens ``path`` in the rerun viewer, without an activated venv: the
+    ``rerun`` script beside this interpreter, else ``python -m rerun`` with this interpreter."""
+    import shlex
+    import sys
+
+    exe = Path(sys.executable)
+    script = exe.parent / "rerun"
+    cmd = [str(script)] if script.is_file() else [str(exe), "-m", "rerun"]
+    return shlex.join([*cmd, str(path)])
+
+
 def recording_id(scenario: str, planner: str = "", predictor: str = "", seed: int = 0) -> str:
     """The recording id of an episode: a UUID derived from scenario, planner, predictor and seed.
 

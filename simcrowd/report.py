@@ -8,9 +8,13 @@ plots — the co-design trade-off curve (collision rate against path-length rati
 solve-time distributions, the empirical against nominal chance-constraint violation rate and, for a
 study that sweeps ``robot_awareness``, collision and success rates against it.
 
-Confidence intervals: the Wilson score interval for the 0/1 rates (success, collision), the Student t
-interval for the means of the other metrics. A metric without data in an episode (NaN, stored as
-null) is left out of that metric's mean, so each metric has its own n.
+Confidence intervals: the Wilson score interval for the 0/1 rates (success, collision), a bootstrap
+percentile interval (:data:`BOOTSTRAP` resamples, seeded) for the means of the other metrics, so no
+interval leaves the range its quantity can take (a solve time, a time or a rate is never negative,
+a fraction never above 1), as a Student t interval can on skewed, small samples. A metric without
+data in an episode (NaN, stored as null) is left out of that metric's mean, so each metric has its
+own n. The report is titled with the study's name; the nominal δ shown is the option the study
+wrote (0.2, not the per-step mean 0.19999999999999998).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from simcrowd.metrics import METRICS
 
 REPORT_DIR = "report"
 CONFIDENCE = 0.95
+BOOTSTRAP = 4000  # resamples of a bootstrap interval; seeded, so a report is reproducible
 
 SUMMARY_METRICS: tuple[str, ...] = (
     "success",
@@ -172,6 +177,27 @@ def t_interval(values: Iterable[float], confidence: float = CONFIDENCE) -> tuple
     return mean, mean - half, mean + half
 
 
+def bootstrap_interval(
+    values: Iterable[float], confidence: float = CONFIDENCE, *, resamples: int = BOOTSTRAP, seed: int = 0
+) -> tuple[float, float, float]:
+    """(mean, lo, hi): the bootstrap percentile interval of the mean of the finite ``values``.
+
+    Each end is a mean of values drawn from the data, so the interval stays within the data's range
+    (never below 0 for a non-negative quantity). The mean alone (interval NaN) for one value; all
+    NaN for none. Seeded: the same values give the same interval.
+    """
+    x = np.asarray([v for v in values if math.isfinite(v)], dtype=np.float64)
+    if len(x) == 0:
+        return _NAN, _NAN, _NAN
+    mean = float(x.mean())
+    if len(x) == 1:
+        return mean, _NAN, _NAN
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), (resamples, len(x)))].mean(axis=1)
+    lo, hi = np.quantile(means, [0.5 - confidence / 2, 0.5 + confidence / 2])
+    return mean, float(max(lo, x.min())), float(min(hi, x.max()))
+
+
 def _stat(name: str, values: Sequence[float]) -> dict[str, float]:
     finite = [v for v in values if math.isfinite(v)]
     if name in RATES:
@@ -179,8 +205,14 @@ def _stat(name: str, values: Sequence[float]) -> dict[str, float]:
         lo, hi = wilson_interval(k, len(finite))
         mean = k / len(finite) if finite else _NAN
     else:
-        mean, lo, hi = t_interval(finite)
+        mean, lo, hi = bootstrap_interval(finite)
     return {"n": len(finite), "mean": mean, "lo": lo, "hi": hi}
+
+
+def _as_written(v: float) -> float:
+    """A mean of copies of one option value, back to the value as written (0.2, not
+    0.19999999999999998): 12 significant digits, far beyond any option's own precision."""
+    return float(f"{v:.12g}") if math.isfinite(v) else v
 
 
 _GroupKey = tuple[str, str, tuple[tuple[str, Any], ...], float | None]
@@ -203,8 +235,9 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     Keys: planner, predictor, options (dict), robot_awareness (None where not swept), n
     (episodes), scenarios, seeds (counts), metrics
     (``{metric: {n, mean, lo, hi}}`` for :data:`SUMMARY_METRICS` and solve_time_p99_ms, 95%
-    intervals: Wilson for the rates, Student t otherwise) and nominal_delta (the mean
-    ``cc_nominal_delta``, NaN for planners without a chance constraint).
+    intervals: Wilson for the rates, bootstrap otherwise) and nominal_delta (the study's ``delta``
+    option where it set one, else the mean ``cc_nominal_delta``; NaN for planners without a chance
+    constraint).
     """
     groups: dict[_GroupKey, list[Mapping[str, Any]]] = {}
     for row in rows:
@@ -218,6 +251,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             for m in (*SUMMARY_METRICS, "solve_time_p99_ms")
         }
         nominal = [r["metrics"].get("cc_nominal_delta", _NAN) for r in members]
+        delta = dict(options).get("delta")
         out.append(
             {
                 "planner": planner,
@@ -228,7 +262,12 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "scenarios": len({r["scenario"] for r in members}),
                 "seeds": len({r["seed"] for r in members}),
                 "metrics": metrics,
-                "nominal_delta": t_interval(nominal)[0],
+                # The study's own value where it set one; else the planner's, as it reported it.
+                "nominal_delta": (
+                    float(delta)
+                    if isinstance(delta, int | float) and math.isfinite(t_interval(nominal)[0])
+                    else _as_written(t_interval(nominal)[0])
+                ),
             }
         )
     return out
@@ -259,8 +298,9 @@ def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
     a robot_awareness column after the options where any group has a swept value."""
     lines = [
         f"Mean over episodes (scenarios x seeds) with its {CONFIDENCE:.0%} confidence interval as "
-        "[lo, hi]: Wilson score interval for the success and collision rates, Student t for the other "
-        "means; episodes without a value are left out (the metric's own n shown where smaller); "
+        "[lo, hi]: Wilson score interval for the success and collision rates, bootstrap percentile for "
+        "the other means (within each quantity's range); episodes without a value are left out (the "
+        "metric's own n shown where smaller); "
         "nominal δ is the chance constraint's risk bound.",
         "",
     ]
@@ -313,12 +353,17 @@ def _records(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[An
             [
                 *(r.get(c) for c in config),
                 *(r["options"].get(k) for k in options),
-                *(r["metrics"].get(k, _NAN) for k in metrics),
+                *(_tidy(k, r["metrics"].get(k, _NAN)) for k in metrics),
                 *(r.get("timings_s", {}).get(k, _NAN) for k in timings),
                 *(r.get(c) for c in _TAIL_COLUMNS),
             ]
         )
     return header, table
+
+
+def _tidy(metric: str, v: float) -> float:
+    """``cc_nominal_delta`` is a mean of the option's copies: stored as the option was written."""
+    return _as_written(v) if metric == "cc_nominal_delta" else v
 
 
 def write_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
@@ -384,21 +429,63 @@ def _label(g: Mapping[str, Any], *, awareness: bool = True) -> str:
     return f"{g['planner']}, {g['predictor']}" + (f" ({', '.join(extra)})" if extra else "")
 
 
-def plot_tradeoff(summary: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
-    """Collision rate against mean path-length ratio: one line per predictor (and other swept
-    options) for the MPC across delta, mpc-mean as its delta = 0 point, other planners as markers."""
+def _place_labels(ax: Any, points: Sequence[tuple[float, float, str, Any]], fontsize: float = 8) -> list[Any]:
+    """Annotate each ``(x, y, text, color)`` beside its point where it overlaps no label placed
+    before it and no other point: candidate offsets in rings of growing radius, the first free one
+    taken (a leader line when it lands far), so coincident points get readable, separate labels."""
+    fig = ax.figure
+    fig.canvas.draw()  # the final layout: pixel positions are only right after it
+    renderer = fig.canvas.get_renderer()
+    to_px = ax.transData.transform
+    marks = [to_px((x, y)) for x, y, _, _ in points]
+    placed: list[Any] = []  # bounding boxes, in pixels
+    texts = []
+    angles = np.deg2rad([45, 135, -45, -135, 0, 180, 90, -90])
+    for (x, y, text, color), (px, py) in zip(points, marks, strict=True):
+        best = None
+        for radius in (6, 14, 24, 36, 50, 66, 84):
+            for a in angles:
+                dx, dy = radius * math.cos(a), radius * math.sin(a)
+                leader = {"arrowstyle": "-", "color": color, "alpha": 0.5, "linewidth": 0.6}
+                t = ax.annotate(
+                    text, (x, y), textcoords="offset points", xytext=(dx, dy), fontsize=fontsize, color=color,
+                    ha="left" if dx >= 0 else "right", va="bottom" if dy >= 0 else "top",
+                    arrowprops=leader if radius > 14 else None,
+                )  # fmt: skip
+                box = t.get_window_extent(renderer).expanded(1.05, 1.1)
+                clash = any(box.overlaps(b) for b in placed) or any(box.contains(*m) for m in marks)
+                if not clash:
+                    best = (t, box, radius)
+                    break
+                t.remove()
+            if best is not None:
+                break
+        if best is None:  # no room anywhere near: stack it below the others, with a leader line
+            low = min((b.y0 for b in placed), default=py) - 14
+            t = ax.annotate(text, (x, y), xycoords="data", xytext=(px, low), textcoords="figure pixels",
+                            fontsize=fontsize, color=color)  # fmt: skip
+            best = (t, t.get_window_extent(renderer), 99)
+        t, box, _ = best
+        placed.append(box)
+        texts.append(t)
+    return texts
+
+
+def tradeoff_figure(summary: Sequence[Mapping[str, Any]], *, study: str | None = None) -> Any:
+    """The figure of :func:`plot_tradeoff` (a matplotlib Figure, not saved)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
     colors: dict[tuple[str, str], Any] = {}
 
     def color(g: Mapping[str, Any]) -> Any:  # one per predictor (and swept robot awareness)
         return colors.setdefault((g["predictor"], _aware_text(g)), f"C{len(colors) % 10}")
 
     curves: dict[tuple[str, str], list[tuple[float, Mapping[str, Any]]]] = {}
+    mean_only: list[Mapping[str, Any]] = []
     others = []
     for g in summary:
         opts = dict(g["options"])
@@ -408,45 +495,68 @@ def plot_tradeoff(summary: Sequence[Mapping[str, Any]], path: str | os.PathLike[
             extra = ", ".join(x for x in (_options_text(opts) if opts else "", aware) if x)
             curves.setdefault((g["predictor"], extra), []).append((delta, g))
         elif g["planner"] == "mpc-mean" and not opts:
-            curves.setdefault((g["predictor"], aware), []).append((0.0, g))
+            mean_only.append(g)
         else:
             others.append(g)
-    markers = "s^vD<>pPX*"
-    planner_marker: dict[str, str] = {}
+    labels: list[tuple[float, float, str, Any]] = []
     for (predictor, extra), points in sorted(curves.items()):
         points = sorted((p for p in points if _ok(p[1]["metrics"]["path_length_ratio"])), key=lambda p: p[0])
         if not points:
             continue
         xs = [p[1]["metrics"]["path_length_ratio"] for p in points]
         ys = [p[1]["metrics"]["collision"] for p in points]
-        label = f"MPC, {predictor}" + (f" ({extra})" if extra else "")
+        label = f"chance-constrained MPC (mpc), {predictor}" + (f" ({extra})" if extra else "")
         ax.errorbar(
             [s["mean"] for s in xs], [s["mean"] for s in ys], xerr=_err(xs), yerr=_err(ys),
             marker="o", capsize=3, color=color(points[0][1]), label=label,
         )  # fmt: skip
-        for (delta, _), x, y in zip(points, xs, ys, strict=True):
-            ax.annotate(
-                f"δ={delta:g}", (x["mean"], y["mean"]), textcoords="offset points", xytext=(4, 4), fontsize=8
-            )
+        for (delta, g), x, y in zip(points, xs, ys, strict=True):
+            labels.append((x["mean"], y["mean"], f"δ={delta:g}", color(g)))
+    for g in mean_only:  # the MPC on forecast means alone: no chance constraint, its own marker
+        x, y = g["metrics"]["path_length_ratio"], g["metrics"]["collision"]
+        if not (_ok(x) and _ok(y)):
+            continue
+        aware = _aware_text(g)
+        ax.errorbar(
+            [x["mean"]], [y["mean"]], xerr=_err([x]), yerr=_err([y]), marker="s", markersize=8,
+            markerfacecolor="white", linestyle="none", capsize=3, color=color(g),
+            label=f"mean-only MPC (mpc-mean), {g['predictor']}" + (f" ({aware})" if aware else ""),
+        )  # fmt: skip
+        labels.append((x["mean"], y["mean"], "mean only", color(g)))
+    markers = "^vD<>pPX*"
+    planner_marker: dict[str, str] = {}
     for g in others:
         x, y = g["metrics"]["path_length_ratio"], g["metrics"]["collision"]
         if not (_ok(x) and _ok(y)):
             continue
         marker = planner_marker.setdefault(g["planner"], markers[len(planner_marker) % len(markers)])
-        label = _label(g)
         ax.errorbar(
             [x["mean"]], [y["mean"]], xerr=_err([x]), yerr=_err([y]), marker=marker, markersize=8,
-            linestyle="none", capsize=3, color=color(g), label=label,
+            linestyle="none", capsize=3, color=color(g), label=_label(g),
         )  # fmt: skip
     if not ax.lines:
         ax.text(0.5, 0.5, "no episodes with a path-length ratio", ha="center", transform=ax.transAxes)
     ax.set_xlabel("mean path-length ratio (path / straight line, dimensionless)")
     ax.set_ylabel("collision rate (fraction of episodes)")
-    ax.set_title(f"Co-design trade-off across δ (mean, {CONFIDENCE:.0%} CI)")
+    title = f"Co-design trade-off across δ (mean, {CONFIDENCE:.0%} CI)"
+    ax.set_title(f"{study}: {title}" if study else title, fontsize=10)
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
-    return _save(fig, path)
+    fig.tight_layout()
+    ax.margins(0.12)  # room for the labels inside the axes
+    _place_labels(ax, labels)
+    return fig
+
+
+def plot_tradeoff(
+    summary: Sequence[Mapping[str, Any]], path: str | os.PathLike[str], *, study: str | None = None
+) -> Path:
+    """Collision rate against mean path-length ratio: one line per predictor (and other swept
+    options) for the chance-constrained MPC across delta, each point labelled with its δ where no
+    other label is; the mean-only MPC (mpc-mean) as a hollow square, named so in the legend; other
+    planners as markers."""
+    return _save(tradeoff_figure(summary, study=study), path)
 
 
 def plot_solve_times(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
@@ -622,12 +732,13 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     except OSError as e:
         raise ConfigError(f"{folder}: cannot make the report folder ({e.strerror})") from None
     md = folder / "report.md"
-    md.write_text(f"# Batch report: {Path(outdir).name}\n\n{len(rows)} finished episodes.\n\n{table}")
+    title = study_name(outdir) or Path(outdir).resolve().name  # an old store without meta: the folder
+    md.write_text(f"# {title}\n\n{len(rows)} finished episodes.\n\n{table}")
     paths: dict[str, Path | None] = {
         "markdown": md,
         "csv": write_csv(rows, folder / "results.csv"),
         "parquet": write_parquet(rows, folder / "results.parquet"),
-        "tradeoff": plot_tradeoff(summary, folder / "tradeoff.png"),
+        "tradeoff": plot_tradeoff(summary, folder / "tradeoff.png", study=title),
         "solve_times": plot_solve_times(rows, folder / "solve_times.png"),
         "violation": plot_violation(summary, folder / "violation.png"),
     }

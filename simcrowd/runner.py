@@ -13,6 +13,7 @@ import math
 import os
 import time
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from simcrowd.data import (
     load_scene,
     resolve_data_dir,
 )
-from simcrowd.errors import ConfigError, ScenarioError, UnknownNameError
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.metrics import episode_metrics, metric_series
 from simcrowd.planners import PLANNERS, make_planner
@@ -129,14 +130,25 @@ def _load_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None) -> 
     return at_real_speed(load_scene(root / "all_data" / f"{scenario.crowd.scene}.txt"))
 
 
+def load_episode_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None = None) -> Scene | None:
+    """The recorded scene ``scenario`` replays (None for a synthetic crowd), as episodes load it."""
+    return _load_scene(scenario, data_dir)
+
+
 def prepare(
-    scenario: Scenario, *, seed: int, data_dir: str | os.PathLike[str] | None = None
+    scenario: Scenario,
+    *,
+    seed: int,
+    data_dir: str | os.PathLike[str] | None = None,
+    scene: Scene | None = None,
 ) -> tuple[DiffDriveParams, Crowd, np.ndarray, list[np.random.Generator]]:
     """Robot, crowd (at tick 0), bounds and the episode's generators (crowd, predictor, planner),
-    with the scenario's consistency checked."""
+    with the scenario's consistency checked. ``scene``: the recorded scene, already loaded
+    (:func:`load_episode_scene`), for many episodes of one scenario."""
     robot = make_robot(scenario.robot.model)
     gens = [np.random.default_rng(s) for s in episode_seed(scenario, seed).spawn(4)]
-    scene = _load_scene(scenario, data_dir)
+    if scene is None:
+        scene = _load_scene(scenario, data_dir)
     net: SocialPECNet | None = None
     if scenario.crowd.source != "replay" and scenario.crowd.model in ("reactive", "social-pec"):
         net = _social_pec(scenario.crowd.weights).net
@@ -179,6 +191,275 @@ def _observe(crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float) 
     return seen, History(np.where(mask[..., None], p, 0.0), mask)
 
 
+class Episode:
+    """One episode as a steppable object: the loop of :func:`run_episode`, paused at every control
+    step for a command. ``run_episode`` drives it with a planner; :mod:`simcrowd.gym` with a policy.
+
+    ``next_observation()`` runs the world (physics, crowd ticks) up to the next control step and
+    returns what the robot observes there, or None once the episode has ended (``end_reason``:
+    "goal", "timeout", or whatever ``stop(reason)`` said); ``forecast(obs)`` is the
+    predictor's forecast of the observed pedestrians; ``apply(plan, forecast)`` sets the wheels'
+    target for the next control period and logs both. ``finish()`` measures the ended episode.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        predictor: Predictor | None,
+        *,
+        seed: int | None = None,
+        data_dir: str | os.PathLike[str] | None = None,
+        n_samples: int = 0,
+        planner_name: str = "",
+        progress: bool = False,
+        scene: Scene | None = None,
+    ) -> None:
+        self.scenario, self.predictor = scenario, predictor
+        self.seed = scenario.seed if seed is None else seed
+        self.planner_name = planner_name
+        self.robot, self.crowd, self.bounds, (_, self.pred_rng, self.plan_rng, _) = prepare(
+            scenario, seed=self.seed, data_dir=data_dir, scene=scene
+        )
+        self.base_crowd = self.crowd.reset(
+            np.random.default_rng(episode_seed(scenario, self.seed).spawn(4)[0])
+        )
+        dt = self.dt = scenario.physics_dt_s or self.robot.timestep_s
+        self.ctrl_n = _steps(1.0 / scenario.control_rate_hz, dt, "the control period")
+        self.tick_n = _steps(DT_S, dt, "the pedestrian tick (0.4 s)")
+        self.limit_n = math.ceil(scenario.time_limit_s / dt - 1e-9)
+        self.n_samples = n_samples
+        self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
+        start = np.asarray(scenario.robot.start, dtype=np.float64)
+        heading = scenario.robot.start_heading_rad
+        if heading is None:
+            heading = math.atan2(self.goal[1] - start[1], self.goal[0] - start[0])
+        self.world = World(
+            self.robot, n_peds=self.crowd.n_slots, ped_radius_m=self.crowd.radius_m, physics_dt_s=dt
+        )
+        self.world.reset(np.array([*start, heading]))
+        self.timings = dict.fromkeys(("physics", "pedestrians", "prediction", "planning"), 0.0)
+        self.poses, self.twists = [self.world.pose[None]], [self.world.twist[None]]
+        self.peds = [self.crowd.at_times(np.zeros(1))]
+        self.robot_ticks = [start.copy()]
+        self.plans: list[PlanResult] = []
+        self.forecasts: list[tuple[np.ndarray, Forecast] | None] = []
+        self.control_t: list[float] = []
+        self.wheels = np.zeros(2)
+        self.target = np.zeros(2)
+        self.end_reason = "timeout"
+        self.ended = False
+        self.s = 0  # physics steps taken
+        self._seen = np.zeros(0, dtype=np.int64)
+        self._awaiting = False  # an observation was handed out; apply() must answer it
+        self.bar = tqdm(
+            total=round(scenario.time_limit_s, 1),
+            unit="sim s",
+            disable=not progress,
+            leave=True,  # the bar stays: at 100 %, over the time the episode lasted
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+        )
+
+    @property
+    def time_s(self) -> float:
+        return self.s * self.dt
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The robot's pose (3,) x, y (m), heading (rad) now."""
+        return self.poses[-1][-1]
+
+    @property
+    def twist(self) -> np.ndarray:
+        return self.twists[-1][-1]
+
+    def next_observation(self) -> Observation | None:
+        """Run to the next control step and observe; None (and ``ended``) once the episode is over."""
+        if self.ended:
+            return None
+        if self._awaiting:
+            raise RuntimeError("Episode.next_observation: apply() the last observation's plan first")
+        timings, crowd, dt = self.timings, self.crowd, self.dt
+        ctrl_n, tick_n, limit_n = self.ctrl_n, self.tick_n, self.limit_n
+        while True:
+            s = self.s
+            t = s * dt
+            pose = self.poses[-1][-1]
+            if s % ctrl_n == 0:
+                if np.linalg.norm(pose[:2] - self.goal) <= self.scenario.robot.goal_tolerance_m:
+                    self._end("goal")
+                    return None
+            if s >= limit_n:
+                self._end("timeout")
+                return None
+            if s % tick_n == 0:
+                t0 = time.perf_counter()
+                if s:
+                    self.robot_ticks.append(pose[:2].copy())
+                track = np.array(([self.robot_ticks[0]] * OBS_LEN + self.robot_ticks)[-OBS_LEN:])
+                crowd.step(track)
+                timings["pedestrians"] += time.perf_counter() - t0
+            if s % ctrl_n == 0:  # apply() moves past this step, so each is observed once
+                t0 = time.perf_counter()
+                seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
+                obs = Observation(
+                    t, read_only(pose), read_only(self.twists[-1][-1]), read_only(self.goal), crowd.ids[seen],
+                    hist, self.robot.radius_m, crowd.radius_m,
+                )  # fmt: skip
+                timings["pedestrians"] += time.perf_counter() - t0
+                self._seen, self._awaiting = seen, True
+                return obs
+            self._advance()
+
+    def forecast(self, obs: Observation) -> Forecast:
+        """The predictor's forecast ``(M, PRED_LEN)`` of the pedestrians ``obs`` holds."""
+        if self.predictor is None:
+            raise ConfigError("Episode.forecast: the episode has no predictor")
+        t0 = time.perf_counter()
+        if isinstance(self.predictor, Oracle):
+            self.predictor.crowd, self.predictor.slots, self.predictor.now_s = (
+                self.crowd,
+                self._seen,
+                obs.time_s,
+            )
+        fc = self.predictor.forecast(
+            obs.history, horizon=PRED_LEN, n_samples=self.n_samples, rng=self.pred_rng
+        )
+        self.timings["prediction"] += time.perf_counter() - t0
+        return fc
+
+    def apply(self, plan: PlanResult, forecast: Forecast | None) -> None:
+        """Answer the last observation: the wheels ramp toward ``plan.command`` (clipped to the
+        robot's limits) over the next control period; ``plan`` and ``forecast`` are logged."""
+        if not self._awaiting:
+            raise RuntimeError("Episode.apply: no observation awaits a plan")
+        v, w = clip_command(self.robot, float(plan.command[0]), float(plan.command[1]))
+        self.target = wheel_speeds(self.robot, v, w)
+        self.plans.append(plan)
+        self.forecasts.append(None if forecast is None else (self.crowd.ids[self._seen], forecast))
+        t = self.s * self.dt
+        self.control_t.append(t)
+        self.bar.update(round(t, 1) - self.bar.n)
+        self._awaiting = False
+        self._advance()
+
+    def _advance(self) -> None:
+        """Physics up to the next control step, crowd tick or the time limit, whichever is first."""
+        s, dt, timings = self.s, self.dt, self.timings
+        n = min(self.ctrl_n - s % self.ctrl_n, self.tick_n - s % self.tick_n, self.limit_n - s)
+        t0 = time.perf_counter()
+        xy = self.crowd.at_times((s + 1 + np.arange(n)) * dt)
+        timings["pedestrians"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ramp = wheel_ramp(self.robot, self.wheels, self.target, n, dt)
+        self.wheels = ramp[-1]
+        p, tw = self.world.advance(ramp, xy)
+        timings["physics"] += time.perf_counter() - t0
+        self.poses.append(p)
+        self.twists.append(tw)
+        self.peds.append(xy)
+        self.s = s + n
+
+    def stop(self, reason: str) -> None:
+        """End the episode now with ``reason`` (the gym environment's "collision")."""
+        self._awaiting = False
+        self._end(reason)
+
+    def _end(self, reason: str) -> None:
+        self.end_reason, self.ended = reason, True
+        t = round(self.time_s, 1)
+        if t < (self.bar.total or 0):  # an early end: the bar's whole is the time simulated, 100 %
+            self.bar.total = t
+        self.bar.update(t - self.bar.n)
+        self.bar.close()
+
+    def log(self) -> EpisodeLog:
+        """The log so far (the whole episode once it has ended)."""
+        log = _make_log(
+            self.scenario, self.robot, self.crowd, self.bounds, self.dt, self.poses, self.twists, self.peds,
+            self.control_t, self.plans, self.forecasts, self.end_reason,
+        )  # fmt: skip
+        log.planner = self.planner_name
+        log.predictor = "" if self.predictor is None else self.predictor.name
+        log.seed = self.seed
+        return log
+
+    def fail(self, error: BaseException, record: str | os.PathLike[str] | None = None) -> EpisodeLog:
+        """End on ``error``: the log so far, with end reason "error: ...", recorded when asked."""
+        self.ended = True
+        self.bar.close()
+        log = self.log()
+        log.end_reason = f"error: {error}" if str(error) else f"error: {type(error).__name__}"
+        if record is not None:
+            from simcrowd.recording import write_recording
+
+            try:
+                series: dict[str, tuple[np.ndarray, np.ndarray]] | None = metric_series(log)
+            except Exception:  # a log too short for series is still worth recording
+                series = None
+            write_recording(log, record, series=series)
+            _save_frames(log, record)
+        return log
+
+    def finish(
+        self, *, counterfactual: bool = True, record: str | os.PathLike[str] | None = None
+    ) -> EpisodeResult:
+        """Measure the ended episode (``counterfactual``: also run the crowd without the robot, for
+        the disturbance metrics) and record it when asked."""
+        if not self.ended:
+            raise RuntimeError("Episode.finish: the episode has not ended")
+        self.bar.close()
+        log = self.log()
+        t0 = time.perf_counter()
+        if counterfactual and self.crowd.reacts:
+            for _ in range(self.crowd.tick):
+                self.base_crowd.step(None)
+            log.ped_ticks_without_robot = self.base_crowd.ticks()
+        self.timings["counterfactual"] = time.perf_counter() - t0
+        metrics = episode_metrics(log)
+        if record is not None:
+            from simcrowd.recording import write_recording
+
+            write_recording(log, record, series=metric_series(log), metrics=metrics)
+            _save_frames(log, record)
+        return EpisodeResult(
+            self.scenario.name, log.planner, log.predictor, self.seed, metrics, log, self.timings
+        )
+
+
+def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
+    """How an episode ended, in words: "goal ...", "collision ...", "time limit ..." or "error: ...".
+
+    A collision outranks the end reason (the episode goes on after it, and success needs none), so
+    a run that reached its goal after touching someone says both.
+    """
+    if end_reason.startswith("error"):
+        return end_reason
+    count = int(metrics.get("collision_count", 0) or 0)
+    duration = float(metrics.get("duration_s", float("nan")))
+    if end_reason == "collision":
+        return f"collision at {duration:.1f} s"
+    if metrics.get("collision", 0) > 0:
+        then = (
+            f"goal reached at {duration:.1f} s" if end_reason == "goal" else f"time limit ({duration:.1f} s)"
+        )
+        return f"collision ({count} contact{'s' * (count != 1)}), then {then}: no success"
+    if end_reason == "goal":
+        return f"goal reached at {duration:.1f} s"
+    if end_reason == "timeout":
+        return f"time limit ({duration:.1f} s) before the goal"
+    return end_reason
+
+
+def _save_frames(log: EpisodeLog, record: str | os.PathLike[str]) -> None:
+    """Beside a recording, what ``simcrowd render`` needs to draw the episode again as a video."""
+    from simcrowd.video import episode_frames, frames_path, save_frames
+
+    try:
+        save_frames(episode_frames(log), frames_path(record))
+    except SimCrowdError:  # nothing to draw (no physics sample): the recording says so
+        pass
+
+
 def run_episode(
     scenario: Scenario,
     planner: Planner,
@@ -195,130 +476,25 @@ def run_episode(
     whatever was logged, when the episode fails midway). ``n_samples``: forecast samples (default:
     the planner's ``n_samples`` attribute, else 0). ``counterfactual``: also run a simulated crowd
     without the robot, for the disturbance metrics. ``progress``: a bar over simulated time."""
-    seed = scenario.seed if seed is None else seed
     if record is not None and not Path(record).parent.is_dir():
         raise ConfigError(f"{record}: the folder to record into does not exist")
-    robot, crowd, bounds, (_, pred_rng, plan_rng, _) = prepare(scenario, seed=seed, data_dir=data_dir)
-    base_crowd = crowd.reset(np.random.default_rng(episode_seed(scenario, seed).spawn(4)[0]))
-    dt = scenario.physics_dt_s or robot.timestep_s
-    ctrl_n = _steps(1.0 / scenario.control_rate_hz, dt, "the control period")
-    tick_n = _steps(DT_S, dt, "the pedestrian tick (0.4 s)")
-    limit_n = math.ceil(scenario.time_limit_s / dt - 1e-9)
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
-    goal = np.asarray(scenario.robot.goal, dtype=np.float64)
-    start = np.asarray(scenario.robot.start, dtype=np.float64)
-    heading = scenario.robot.start_heading_rad
-    if heading is None:
-        heading = math.atan2(goal[1] - start[1], goal[0] - start[0])
-    world = World(robot, n_peds=crowd.n_slots, ped_radius_m=crowd.radius_m, physics_dt_s=dt)
-    world.reset(np.array([*start, heading]))
-    planner.reset(goal=goal, rng=plan_rng)
-    timings = dict.fromkeys(("physics", "pedestrians", "prediction", "planning"), 0.0)
-
-    poses, twists, peds = [world.pose[None]], [world.twist[None]], [crowd.at_times(np.zeros(1))]
-    robot_ticks = [start.copy()]
-    plans: list[PlanResult] = []
-    forecasts: list[tuple[np.ndarray, Forecast] | None] = []
-    control_t: list[float] = []
-    wheels = np.zeros(2)
-    target = np.zeros(2)
-    end_reason = "timeout"
-
-    def _log() -> EpisodeLog:
-        log = _make_log(
-            scenario, robot, crowd, bounds, dt, poses, twists, peds, control_t, plans, forecasts, end_reason
-        )
-        log.planner, log.predictor, log.seed = planner.name, predictor.name, seed
-        return log
-
-    s = 0
-    bar = tqdm(
-        total=round(scenario.time_limit_s, 1),
-        unit="sim s",
-        disable=not progress,
-        leave=False,
-        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
-    )
+    ep = Episode(
+        scenario, predictor, seed=seed, data_dir=data_dir, n_samples=samples, planner_name=planner.name,
+        progress=progress,
+    )  # fmt: skip
+    planner.reset(goal=ep.goal, rng=ep.plan_rng)
     try:
-        while True:
-            t = s * dt
-            pose = poses[-1][-1]
-            if s % ctrl_n == 0 and np.linalg.norm(pose[:2] - goal) <= scenario.robot.goal_tolerance_m:
-                end_reason = "goal"
-                break
-            if s >= limit_n:
-                break
-            if s % tick_n == 0:
-                t0 = time.perf_counter()
-                if s:
-                    robot_ticks.append(pose[:2].copy())
-                track = np.array(([robot_ticks[0]] * OBS_LEN + robot_ticks)[-OBS_LEN:])
-                crowd.step(track)
-                timings["pedestrians"] += time.perf_counter() - t0
-            if s % ctrl_n == 0:
-                t0 = time.perf_counter()
-                seen, hist = _observe(crowd, t, pose, scenario.sensing_radius_m)
-                obs = Observation(
-                    t, read_only(pose), read_only(twists[-1][-1]), read_only(goal), crowd.ids[seen], hist,
-                    robot.radius_m, crowd.radius_m,
-                )  # fmt: skip
-                timings["pedestrians"] += time.perf_counter() - t0
-                forecast = None
-                if planner.uses_forecast:
-                    t0 = time.perf_counter()
-                    if isinstance(predictor, Oracle):
-                        predictor.crowd, predictor.slots, predictor.now_s = crowd, seen, t
-                    forecast = predictor.forecast(hist, horizon=PRED_LEN, n_samples=samples, rng=pred_rng)
-                    timings["prediction"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                plan = planner.plan(obs, forecast)
-                timings["planning"] += time.perf_counter() - t0
-                v, w = clip_command(robot, float(plan.command[0]), float(plan.command[1]))
-                target = wheel_speeds(robot, v, w)
-                plans.append(plan)
-                forecasts.append(None if forecast is None else (crowd.ids[seen], forecast))
-                control_t.append(t)
-                bar.update(round(t, 1) - bar.n)
-            n = min(ctrl_n - s % ctrl_n, tick_n - s % tick_n, limit_n - s)
+        while (obs := ep.next_observation()) is not None:
+            forecast = ep.forecast(obs) if planner.uses_forecast else None
             t0 = time.perf_counter()
-            xy = crowd.at_times((s + 1 + np.arange(n)) * dt)
-            timings["pedestrians"] += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            ramp = wheel_ramp(robot, wheels, target, n, dt)
-            wheels = ramp[-1]
-            p, tw = world.advance(ramp, xy)
-            timings["physics"] += time.perf_counter() - t0
-            poses.append(p)
-            twists.append(tw)
-            peds.append(xy)
-            s += n
+            plan = planner.plan(obs, forecast)
+            ep.timings["planning"] += time.perf_counter() - t0
+            ep.apply(plan, forecast)
     except BaseException as e:  # Ctrl-C included: what was logged is still recorded
-        bar.close()
-        log = _log()
-        log.end_reason = f"error: {e}" if str(e) else f"error: {type(e).__name__}"
-        if record is not None:
-            from simcrowd.recording import write_recording
-
-            try:
-                series: dict[str, tuple[np.ndarray, np.ndarray]] | None = metric_series(log)
-            except Exception:  # a log too short for series is still worth recording
-                series = None
-            write_recording(log, record, series=series)
+        ep.fail(e, record)
         raise
-    bar.close()
-    log = _log()
-    t0 = time.perf_counter()
-    if counterfactual and crowd.reacts:
-        for _ in range(crowd.tick):
-            base_crowd.step(None)
-        log.ped_ticks_without_robot = base_crowd.ticks()
-    timings["counterfactual"] = time.perf_counter() - t0
-    metrics = episode_metrics(log)
-    if record is not None:
-        from simcrowd.recording import write_recording
-
-        write_recording(log, record, series=metric_series(log), metrics=metrics)
-    return EpisodeResult(scenario.name, planner.name, predictor.name, seed, metrics, log, timings)
+    return ep.finish(counterfactual=counterfactual, record=record)
 
 
 def _make_log(

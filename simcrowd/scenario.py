@@ -15,10 +15,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from simcrowd.data import ALL_SCENES, DT_S
+from simcrowd.data import ALL_SCENES
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.predictors.registry import WEIGHT_NAMES
+from simcrowd.predictors.weights import WEIGHT_NAMES
 from simcrowd.robots.diff_drive import ROBOTS
+from simcrowd.timebase import DT_S
 
 SOURCES = ("replay", "social-pec", "hand-over")
 SPAWNS = ("window", "circle", "corridor", "groups")
@@ -29,6 +30,7 @@ CROWD_MODELS = ("reactive", "social-pec", "orca", "cv")
 DEFAULT_SCENARIO = "circle-10"
 MAX_PEDS = 500  # spawned pedestrians: beyond this one episode's MuJoCo model and crowd get unwieldy
 MAX_TIME_LIMIT_S = 3600.0
+MAX_SEED = 2**63 - 1  # seeds are hashed into numpy's SeedSequence and torch's generator (int64)
 
 
 @dataclass(frozen=True)
@@ -303,8 +305,8 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
             raise top.fail("bounds", "min below max on both axes", f"min={lo}, max={hi}")
         bounds = (lo, hi)
     seed = top.get("seed", "integer", 0)
-    if seed < 0:
-        raise top.fail("seed", "a non-negative integer", seed)
+    if not 0 <= seed <= MAX_SEED:
+        raise top.fail("seed", "an integer from 0 to 2**63 - 1", seed)
     scenario = Scenario(
         name=name,
         robot=robot,
@@ -344,10 +346,12 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
 
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """The parsed table of a TOML file; a missing, undecodable or malformed one is one line."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder, expected a {what} file (.toml)")
     if not path.is_file():
         raise ConfigError(f"{path}: {what} file not found")
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+    try:  # utf-8-sig: a byte-order mark some editors write is read past, not a TOML error
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:

@@ -1,4 +1,5 @@
-"""The data that flows between the parts: observed histories in, forecasts out."""
+"""The data that flows between the parts: histories and forecasts, observations and plans, the
+episode log the metrics read."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.errors import ConfigError
+from simcrowd.timebase import DT_S
 
 
 @dataclass(frozen=True)
@@ -20,7 +22,7 @@ class History:
 
     positions: np.ndarray
     mask: np.ndarray
-    dt_s: float = 0.4
+    dt_s: float = DT_S
 
     def __post_init__(self) -> None:
         p, m = self.positions, self.mask
@@ -34,7 +36,7 @@ class History:
             raise ConfigError("History.positions: NaN or infinite value at an observed step")
 
     @classmethod
-    def full(cls, positions: np.ndarray, dt_s: float = 0.4) -> History:
+    def full(cls, positions: np.ndarray, dt_s: float = DT_S) -> History:
         """A history with every step observed."""
         positions = np.asarray(positions, dtype=np.float64)
         return cls(positions, np.ones(positions.shape[:2], dtype=bool), dt_s)
@@ -68,7 +70,7 @@ class Forecast:
     mean: np.ndarray
     cov: np.ndarray
     samples: np.ndarray | None = None
-    dt_s: float = 0.4
+    dt_s: float = DT_S
 
     @property
     def horizon(self) -> int:
@@ -80,7 +82,7 @@ class Forecast:
         return self.dt_s * np.arange(1, self.horizon + 1)
 
     @classmethod
-    def from_samples(cls, samples: np.ndarray, dt_s: float = 0.4) -> Forecast:
+    def from_samples(cls, samples: np.ndarray, dt_s: float = DT_S) -> Forecast:
         """Moment-matched Gaussians of ``samples (M, K, H, 2)``."""
         mean = samples.mean(axis=1)
         d = samples - mean[:, None]

@@ -43,6 +43,25 @@ name = "stop-and-wait"
 """
 
 
+# Passes every check a study gets before it runs, then fails as its episodes start (the spawn cannot
+# place its pedestrian clear of the robot): a failure only running can find.
+CROWDED = """
+[robot]
+start = [0.0, 0.0]
+goal = [7.0, 0.0]
+
+[pedestrians]
+source = "social-pec"
+model = "cv"
+
+[pedestrians.spawn]
+kind = "circle"
+count = 1
+radius_m = 0.3
+jitter_m = 0.0
+"""
+
+
 def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
     p = tmp_path / name
     p.write_text(text)
@@ -110,24 +129,28 @@ def test_batch_writes_one_row_per_episode_and_resumes(tmp_path: Path) -> None:
     assert rows(out) == got
 
 
+def _failing_study(tmp_path: Path) -> Path:
+    """TINY over circle-5 and a scenario whose episodes fail as they start (6 done, 6 failed)."""
+    write(tmp_path, CROWDED, "crowded.toml")
+    return write(tmp_path, TINY.replace('["circle-5"]', '["circle-5", "crowded.toml"]'))
+
+
 def test_failures_are_stored_and_the_batch_goes_on(tmp_path: Path) -> None:
-    # heading_gain = -1 passes the study's validation (a known option) but GoToGoal refuses it.
-    study = write(tmp_path, TINY.replace("[1.0, 2.0]", "[-1.0, 2.0]"))
-    s = run_batch(study, tmp_path / "out", progress=False)
-    assert (s["done"], s["failed"]) == (4, 2)
-    failed = [tb for _, status, tb in rows(tmp_path / "out") if status == "failed"]
-    assert len(failed) == 2 and all("ConfigError" in tb and "must be positive" in tb for tb in failed)
+    s = run_batch(_failing_study(tmp_path), tmp_path / "out", progress=False)
+    assert (s["done"], s["failed"]) == (6, 6)
+    failed = [tb for _, status, tb in rows(tmp_path / "out") if status == "failed" and tb is not None]
+    assert len(failed) == 6 and all("ScenarioError" in tb and "could not place" in tb for tb in failed)
 
 
 def _hanging_study(tmp_path: Path) -> Path:
-    """go-to-goal toward a goal 3 km away with a 1 h limit (~1 min of wall time), and a stop-and-wait
-    with heading_gain = 0, which passes validation (a known option) but its constructor refuses."""
+    """go-to-goal toward a goal 3 km away with a 1 h limit (~1 min of wall time), and go-to-goal in
+    a scenario that passes validation but fails as its episode starts."""
     circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
     write(tmp_path, circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"), "far.toml")
-    text = TINY.replace('["circle-5"]', '["far.toml"]').replace("{count = 2}", "[0]")
+    write(tmp_path, CROWDED, "crowded.toml")
+    text = TINY.replace('["circle-5"]', '["far.toml", "crowded.toml"]').replace("{count = 2}", "[0]")
     text = text.replace("time_limit_s = 3.0", "time_limit_s = 3600.0").replace("[1.0, 2.0]", "[2.0]")
-    text = text.replace('name = "stop-and-wait"', 'name = "stop-and-wait"\ngrid = { heading_gain = [0.0] }')
-    return write(tmp_path, text)
+    return write(tmp_path, text.replace('\n[[planners]]\nname = "stop-and-wait"\n', ""))
 
 
 def test_pool_timeout_marks_failed_and_goes_on(tmp_path: Path) -> None:
@@ -137,8 +160,8 @@ def test_pool_timeout_marks_failed_and_goes_on(tmp_path: Path) -> None:
     )
     assert time.perf_counter() - t0 < 20
     assert (s["total"], s["done"], s["failed"]) == (2, 0, 2)
-    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out"))
-    assert any("timed out" in tb for tb in tbs) and any("must be positive" in tb for tb in tbs)
+    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out") if tb is not None)
+    assert any("timed out" in tb for tb in tbs) and any("could not place" in tb for tb in tbs)
 
 
 def test_dead_worker_marks_failed_and_goes_on(tmp_path: Path) -> None:
@@ -152,7 +175,7 @@ def test_dead_worker_marks_failed_and_goes_on(tmp_path: Path) -> None:
     s = run_batch(_hanging_study(tmp_path), tmp_path / "out", workers=2, progress=False)
     assert time.perf_counter() - t0 < 20
     assert (s["total"], s["done"], s["failed"]) == (2, 0, 2)
-    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out"))
+    tbs = sorted(tb for _, _, tb in rows(tmp_path / "out") if tb is not None)
     assert any("worker process died (exit code -9)" in tb for tb in tbs)
 
 
@@ -215,15 +238,15 @@ def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Pa
     """A real Ray instance (started for the batch): the same rows as the local backend, failures
     stored with the episode's own traceback, and a rerun on Ray resumes."""
     pytest.importorskip("ray")
-    study = write(tmp_path, TINY.replace("[1.0, 2.0]", "[-1.0, 2.0]"))  # two episodes fail
+    study = _failing_study(tmp_path)  # six episodes fail
     local = run_batch(study, tmp_path / "local", progress=False)
     s = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
-    assert (s["done"], s["failed"]) == (local["done"], local["failed"]) == (4, 2)
+    assert (s["done"], s["failed"]) == (local["done"], local["failed"]) == (6, 6)
     assert [(k, st) for k, st, _ in rows(tmp_path / "ray")] == [
         (k, st) for k, st, _ in rows(tmp_path / "local")
     ]
-    failed = [tb for _, st, tb in rows(tmp_path / "ray") if st == "failed"]
-    assert all("ConfigError" in tb and "must be positive" in tb for tb in failed)
+    failed = [tb for _, st, tb in rows(tmp_path / "ray") if st == "failed" and tb is not None]
+    assert len(failed) == 6 and all("ScenarioError" in tb and "could not place" in tb for tb in failed)
     with sqlite3.connect(tmp_path / "ray" / DB_NAME) as a, sqlite3.connect(tmp_path / "local" / DB_NAME) as b:
         q = "SELECT key, metrics FROM episodes WHERE status = 'done' ORDER BY key"
         ma = [
@@ -236,7 +259,7 @@ def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Pa
         ]
     assert ma == mb  # the same numbers wherever an episode runs
     again = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
-    assert (again["skipped"], again["done"]) == (4, 0)  # failed ones are retried (and fail again)
+    assert (again["skipped"], again["done"]) == (6, 0)  # failed ones are retried (and fail again)
 
 
 def test_an_unknown_backend_is_refused(tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ def test_every_registered_predictor_conforms(name: str) -> None:
 
 
 class Unseeded(ConstantVelocity):
-    def forecast(self, history: History, **kw) -> Forecast:  # type: ignore[override]
+    def forecast(self, history: History, **kw) -> Forecast:
         kw["rng"] = np.random.default_rng()  # ignores the caller's generator
         return super().forecast(history, **kw)
 

@@ -104,6 +104,28 @@ def test_hand_over_replays_until_the_robot_comes_close() -> None:
     assert np.isnan(crowd.handed_over_at[1:]).all()
 
 
+def test_nobody_enters_the_world_beside_the_robot() -> None:
+    """Pedestrian 2's track begins at tick 10 at (3, -4). With the robot 0.5 m from there the entry
+    waits, and happens at the same place once the robot has gone; far from the robot, on time."""
+    slot2 = 1
+    far = np.full((8, 2), -100.0)
+    beside = np.repeat(np.array([[3.0, -4.5]]), 8, axis=0)
+    on_time, scene = crowd_of("hand-over", handover_distance_m=0.1)
+    held, _ = crowd_of("hand-over", handover_distance_m=0.1)
+    for _ in range(14):
+        on_time.step(far)
+        held.step(beside)
+    assert np.isnan(on_time.ticks()[:10, slot2]).all()
+    np.testing.assert_allclose(on_time.ticks()[10, slot2], scene.pos[10, 1])
+    assert np.isnan(held.ticks()[:15, slot2]).all()  # held while the robot stands there
+    for _ in range(2):
+        held.step(far)
+    entered = held.ticks()[:, slot2]
+    first = int(np.flatnonzero(np.isfinite(entered[:, 0]))[0])
+    assert first == 15
+    np.testing.assert_allclose(entered[first], scene.pos[10, 1])  # its recorded entry, later
+
+
 def test_window_source_replays_the_first_eight_steps_then_predicts() -> None:
     crowd, scene = crowd_of("social-pec", spawn=SpawnSpec(kind="window", count=0), sampling="mean")
     for _ in range(20):

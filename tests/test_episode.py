@@ -48,6 +48,7 @@ def run(scenario, planner="go-to-goal", predictor="cv", **kw):
 
 def test_the_robot_drives_to_the_goal_on_its_wheels() -> None:
     sc = load_scenario("circle-5")
+    assert sc.crowd.spawn is not None  # circle-5's crowd is spawned on its circle
     far = dataclasses.replace(sc.crowd.spawn, center=(0.0, 60.0), radius_m=3.0)
     sc = dataclasses.replace(sc, crowd=dataclasses.replace(sc.crowd, spawn=far))
     r = run(sc)
@@ -113,6 +114,7 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
     ],
 )
 def test_cli_errors_are_one_line_and_exit_2(args, message, capsys) -> None:
+    code: str | int | None
     try:
         code = main(["run", *args])
     except SystemExit as e:  # argparse refuses before the command runs

@@ -367,7 +367,10 @@ def test_the_fitted_calibration_maximises_the_likelihood_of_its_windows(tiny_dat
         a = raw.forecast(hist, horizon=12, n_samples=k, rng=np.random.default_rng(1))
         b = cal.forecast(hist, horizon=12, n_samples=k, rng=np.random.default_rng(1))
         assert np.array_equal(a.mean, b.mean)
-        assert (a.samples is None and b.samples is None) or np.array_equal(a.samples, b.samples)
+        if a.samples is None or b.samples is None:
+            assert a.samples is None and b.samples is None
+        else:
+            assert np.array_equal(a.samples, b.samples)
         rows = np.asarray(config.sampled_cov_scale if k else config.cov_scale)
         factor = np.sqrt(finite_k_factor(k)) if k else 1.0
         rot = ego_frames(torch.from_numpy(hist.positions).float(), SMALL.still_m)[1].double().numpy()

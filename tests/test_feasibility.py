@@ -9,10 +9,10 @@ from conftest import write_scene
 
 from simcrowd import feasibility
 from simcrowd.cli import main
-from simcrowd.data import DT_S, OBS_LEN
 from simcrowd.feasibility import FeasibilityResult, SearchConfig, check_scenario, segment_contacts
 from simcrowd.runner import prepare
 from simcrowd.scenario import Scenario, load_scenario, read_scenario, scenario_names
+from simcrowd.timebase import DT_S, OBS_LEN
 
 SCENARIO = """description = "{what}"
 time_limit_s = 12.0
@@ -174,7 +174,7 @@ def test_a_clear_way_is_feasible_and_the_path_is_contact_free(clear_way: Path) -
     assert r.feasible and r.reason == "goal" and not r.crowd_estimated
     assert r.blocked_from_s is None and r.blocking_pedestrian is None
     # 7.7 m to the tolerance circle at 1.2 m/s after a 1.2 s ramp at 1 m/s^2: 7.0 s at the very best.
-    assert 7.0 <= r.time_to_goal_s < 8.0
+    assert r.time_to_goal_s is not None and 7.0 <= r.time_to_goal_s < 8.0
     verify_path(sc, r)
 
 
@@ -184,7 +184,7 @@ def test_a_wall_across_the_whole_width_is_infeasible_from_when_the_robot_reaches
     assert not r.feasible and r.time_to_goal_s is None
     assert r.reason in ("node budget", "stalled")  # it can wait in front of the wall until the limit
     # At top speed from rest the robot reaches the wall (x = -0.45 between the middle two) at ~4 s.
-    assert 2.5 <= r.blocked_from_s <= 5.0
+    assert r.blocked_from_s is not None and 2.5 <= r.blocked_from_s <= 5.0
     assert r.blocking_pedestrian in (3, 4)  # the two in the middle, at y = -0.4 and 0.4
     assert r.closest_to_goal_m == pytest.approx(4.45, abs=0.15)
     verify_path(sc, r)

@@ -656,6 +656,19 @@ def test_chance_constraint_violation_rate_counts_planned_positions_near_the_trut
     assert m["cc_violation_rate"] == pytest.approx(hits / fits.sum())
 
 
+def test_chance_constraints_refuse_a_forecast_of_an_unknown_pedestrian() -> None:
+    # A horizon-0 forecast is skipped by the forecast errors but still names the pedestrians the
+    # planner constrained: an unknown id must be refused, not measured against another's track.
+    s = 201
+    ped = np.tile([[[5.0, 0.0]]], (s, 1, 1))
+    info = {"cc_delta": 0.05, "cc_radius_m": 0.65, "path_dt_s": 0.5, "cc_slots": 10.0}
+    plans = [PlanResult(PlanStatus.SOLVED, np.zeros(2), np.array([[4.8, 0.3]]), info=info)] * 21
+    fc = Forecast(np.zeros((1, 0, 2)), np.zeros((1, 0, 2, 2)))
+    log = make_log(np.zeros((s, 2)), ped, plans=plans, forecasts=[(np.array([7]), fc)] * 21, goal=(9, 0))
+    with pytest.raises(ConfigError, match=r"control step 0: pedestrian ids \[7\] are not in log.ped_ids"):
+        episode_metrics(log)
+
+
 def test_no_pedestrians() -> None:
     log = make_log(line((0, 0), (5, 0), 500))
     m = episode_metrics(log)

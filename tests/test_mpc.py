@@ -1,8 +1,11 @@
+import math
+
 import numpy as np
 import pytest
 
 from simcrowd.errors import ConfigError
-from simcrowd.planners.mpc import Layout, build_problem, cost_matrix, make_mpc, simulate
+from simcrowd.planners.mpc import Layout, build_problem, cost_matrix, make_mpc
+from simcrowd.planners.mpc_core import Solution, simulate, steer
 from simcrowd.planners.mpc_model import (
     Limits,
     MPCConfig,
@@ -14,7 +17,7 @@ from simcrowd.planners.mpc_model import (
 )
 from simcrowd.robots import DIFF_DRIVE
 from simcrowd.robots.diff_drive import unicycle_step
-from simcrowd.types import Forecast, History, Observation, PlanStatus
+from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
 
 
 def test_casadi_model_matches_numpy_and_its_jacobians_finite_differences() -> None:
@@ -97,7 +100,7 @@ def test_the_problem_has_a_fixed_pattern_and_consistent_rows() -> None:
 
 def closed_loop(planner, obs, fc, steps: int):
     pose = obs.pose.copy()
-    out = []
+    out: list[PlanResult] = []
     for k in range(steps):
         o = Observation(0.1 * k, pose, np.zeros(2) if not out else out[-1].command, obs.goal, obs.ped_ids,
                         obs.history, 0.3, 0.3)  # fmt: skip
@@ -141,11 +144,11 @@ def test_more_risk_passes_closer_and_mean_only_at_the_radius() -> None:
 
 def test_a_failing_solver_falls_back_then_brakes() -> None:
     obs, fc = one_ped((3.0, 0.0), 0.3)
-    p = make_mpc(DIFF_DRIVE, 0.1, fallback_steps=2)
+    p = make_mpc(DIFF_DRIVE, 0.1, fallback_steps=2, candidates=1)
     p.reset(goal=obs.goal, rng=np.random.default_rng(0))
     closed_loop(p, obs, fc, 5)  # a plan to fall back on
     p.osqp_settings["max_iter"] = 1
-    p._solver = None  # rebuilt with the new settings
+    p.backend.reset()  # solvers rebuilt with the new settings
     plans, _ = closed_loop(p, obs, fc, 4)
     assert [r.status for r in plans] == [
         PlanStatus.FALLBACK_PREVIOUS,
@@ -241,7 +244,7 @@ def test_with_no_safe_plan_it_evades_instead_of_parking() -> None:
     collides (-0.4 m), and no plan keeps the constraint at first. The QP says it is infeasible
     (exact penalty: slack only then), and the evasive tier backs away and turns, reversing within
     v_min_m_s; the robot keeps clear. (The old planner drove on with slack into a -0.05 m contact.)"""
-    p = make_mpc(DIFF_DRIVE, 0.1, delta=0.0)
+    p = make_mpc(DIFF_DRIVE, 0.1, delta=0.0, candidates=1)  # one class: no way round to find
     dmin, plans = walker_loop(p, (2.0, 0.2), (-1.2, 0.0))
     assert dmin > 0.0
     evading = [r for r in plans if r.info["evade"] == 1.0]
@@ -250,7 +253,7 @@ def test_with_no_safe_plan_it_evades_instead_of_parking() -> None:
     assert all(r.max_slack_m <= p.config.slack_tol_m for r in plans if not r.status.is_fallback)
     v = np.array([r.command[0] for r in plans])
     assert v.min() < -0.3 and v.min() >= p.config.v_min_m_s - 1e-9
-    forward_only = make_mpc(DIFF_DRIVE, 0.1, delta=0.0, v_min_m_s=0.0)
+    forward_only = make_mpc(DIFF_DRIVE, 0.1, delta=0.0, v_min_m_s=0.0, candidates=1)
     _, plans = walker_loop(forward_only, (2.0, 0.2), (-1.2, 0.0))
     assert min(r.command[0] for r in plans) >= -1e-9
 
@@ -277,7 +280,7 @@ def test_reversing_changes_bounds_not_the_pattern() -> None:
         ({"slack_tol_m": 0.0}, "slack_tol_m: expected a positive number"),
         ({"backoff_relaxed": 1.5}, r"backoff_relaxed: expected a fraction of the back-off in \[0, 1\]"),
         ({"horizon": 0}, "horizon: expected 1 to 200"),
-        ({"n_samples": -1}, "n_samples: expected 0 or more"),
+        ({"n_samples": -1}, "n_samples: expected 0 to 1000"),
     ],
 )
 def test_an_option_that_cannot_work_is_refused_in_one_line(options, message) -> None:
@@ -289,3 +292,24 @@ def test_an_option_that_cannot_work_is_refused_in_one_line(options, message) -> 
 def test_a_control_period_beyond_the_horizon_is_refused() -> None:
     with pytest.raises(ConfigError, match="control_dt_s: expected a period in"):
         make_mpc(DIFF_DRIVE, 5.0)
+
+
+def test_a_second_homotopy_candidate_finds_the_shorter_way_round() -> None:
+    """A pedestrian stands 0.25 m left of the line to the goal and the robot's plan passes it on
+    the left (1 m out). With one candidate the planner stays in that class; with two it also
+    solves from a guess round the right, takes it (cheaper by more than the hysteresis) and says
+    so (``info["homotopy"]``). Both plans keep the chance constraint."""
+    obs, fc = one_ped((3.0, 0.25), 0.1)
+    lim = Limits.of(DIFF_DRIVE, MPCConfig())
+    left = steer(np.zeros(5), [(3.0, np.array([3.0, 1.3])), (math.inf, obs.goal)], lim, 0.2, 20)
+    sides = {}
+    for count in (1, 2):
+        p = make_mpc(DIFF_DRIVE, 0.1, candidates=count)
+        p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+        p._plan = Solution(left.z, left.u, np.zeros((20, p.config.slots)), True, 0)
+        res = p.plan(obs, fc)
+        assert res.status == PlanStatus.SOLVED and res.info["true_constraint_min_m"] > -0.01
+        k = int(np.argmin(np.abs(res.path[:, 0] - 3.0)))  # where the plan passes the pedestrian
+        sides[count] = (res.path[k, 1] > 0.25, res.info["homotopy"], res.info["candidates"])
+    assert sides[1] == (True, 0.0, 1.0)
+    assert sides[2] == (False, 1.0, 2.0)

@@ -61,8 +61,8 @@ def test_conforms() -> None:
 
 
 def test_the_nlp_is_built_once_per_config() -> None:
-    assert planner()._nlp is planner()._nlp
-    assert planner(delta=0.2)._nlp is not planner()._nlp
+    assert planner().backend.nlp is planner().backend.nlp
+    assert planner(delta=0.2).backend.nlp is not planner().backend.nlp
 
 
 def test_free_space_goes_straight_at_the_speed_limit() -> None:
@@ -177,7 +177,7 @@ def test_failed_solves_follow_the_previous_plan_then_brake(monkeypatch: pytest.M
     p = planner(fallback_steps=3)
     first = p.plan(observe(np.zeros((0, 2))), None)
     assert first.status == PlanStatus.SOLVED
-    monkeypatch.setattr(p, "_solve", lambda args, warm: ("Maximum_Iterations_Exceeded", {}, 100))
+    monkeypatch.setattr(p.backend, "solve", lambda step, guess, evade=False: None)  # IPOPT fails
     a_max = DIFF_DRIVE.max_accel_m_s2
     for c in range(1, 4):  # the plan from rest accelerates at a_max: its speed one period on
         res = p.plan(observe(np.zeros((0, 2)), twist=(0.1 * c, 0.0), t=c * DT_C), None)
@@ -263,3 +263,34 @@ if __name__ == "__main__":
         f"cold first plans median {1e3 * np.median(first):.1f} ms; statuses "
         f"{ {v: statuses.count(v) for v in sorted(set(statuses))} } ({time.perf_counter() - t0:.1f} s)"
     )
+
+
+def test_the_two_backends_agree_on_the_same_problem() -> None:
+    """One core, two solves: the QP backend iterated to convergence (SQP, tight OSQP tolerances)
+    and IPOPT on the same step and guess reach the same plan and cost. At an SQP fixed point the
+    linearised rows are the exact rows' tangents, so both meet the same KKT conditions; what is
+    left is the solvers' tolerances (OSQP 1e-6, IPOPT 1e-4 on scaled residuals), which move the
+    plan by well under a millimetre (measured: 4e-5 m, cost 1.5e-5 relative). Tolerances: 1 mm,
+    0.1 % of the cost."""
+    from simcrowd.planners import make_mpc
+    from simcrowd.planners.mpc_core import plan_cost, steer
+
+    osqp_mpc = make_mpc(DIFF_DRIVE, DT_C, sqp_iterations=30, candidates=1)
+    osqp_mpc.osqp_settings.update(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000)
+    osqp_mpc.backend = osqp_mpc.make_backend()
+    ipopt = planner(candidates=1)
+    goal = np.array([8.0, 0.0])
+    for p in (osqp_mpc, ipopt):
+        p.reset(goal=goal, rng=np.random.default_rng(0))
+    obs = observe([[3.0, 0.15]], twist=(0.8, 0.0))
+    step = osqp_mpc._step(obs, static_forecast([[3.0, 0.15]], sigma=0.2))
+    guess = steer(step.z_now, [(1.6, np.array([3.0, -0.8])), (math.inf, goal)], osqp_mpc.lim, 0.2, 20)
+    a, b = osqp_mpc.backend.solve(step, guess), ipopt.backend.solve(step, guess)
+    assert a is not None and b is not None and a.accurate and b.accurate
+    assert np.abs(a.z[:, :2] - b.z[:, :2]).max() < 1e-3
+    ca, cb = (
+        plan_cost(osqp_mpc.config, step, a.z, a.u, a.slack),
+        plan_cost(ipopt.config, step, b.z, b.u, b.slack),
+    )
+    assert ca == pytest.approx(cb, rel=1e-3)
+    assert min(step.margin_min(a.z[1:, :2]), step.margin_min(b.z[1:, :2])) > -1e-4  # the constraint holds

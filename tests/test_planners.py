@@ -5,6 +5,8 @@ import pytest
 
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.planners import (
+    DWA,
+    ORCA,
     PLANNERS,
     GoToGoal,
     PlannerConformanceError,
@@ -33,7 +35,7 @@ def test_a_misspelt_option_names_the_closest_one() -> None:
 class Raises(GoToGoal):
     name: str = "raises"
 
-    def plan(self, observation, forecast):  # type: ignore[override]
+    def plan(self, observation, forecast):
         raise RuntimeError("solver blew up")
 
 
@@ -41,7 +43,7 @@ class Raises(GoToGoal):
 class Mutates(GoToGoal):
     name: str = "mutates"
 
-    def plan(self, observation, forecast):  # type: ignore[override]
+    def plan(self, observation, forecast):
         observation.pose[0] += 1.0
         return super().plan(observation, forecast)
 
@@ -50,7 +52,7 @@ class Mutates(GoToGoal):
 class Speeding(GoToGoal):
     name: str = "speeding"
 
-    def plan(self, observation, forecast):  # type: ignore[override]
+    def plan(self, observation, forecast):
         return PlanResult(PlanStatus.SOLVED, np.array([5.0, 0.0]))
 
 
@@ -149,6 +151,7 @@ def test_orca_and_dwa_get_past_a_pedestrian_without_contact(name, ped_start, ped
 
 def test_orca_reuses_the_crowds_avoidance_and_steers_the_diff_drive() -> None:
     p = make_planner("orca", robot=DIFF_DRIVE, control_dt_s=0.1)
+    assert isinstance(p, ORCA)  # for its command(), which the Planner protocol does not have
     p.reset(goal=np.array([10.0, 0.0]), rng=np.random.default_rng(0))
     free = p.plan(obs_with((0.0, 8.0), (0.0, 0.0)), None)  # nobody near: straight to the goal
     np.testing.assert_allclose(free.info["orca_vx"], DIFF_DRIVE.max_speed_m_s)
@@ -160,6 +163,7 @@ def test_orca_reuses_the_crowds_avoidance_and_steers_the_diff_drive() -> None:
 
 def test_dwa_samples_only_the_dynamic_window() -> None:
     p = make_planner("dwa", robot=DIFF_DRIVE, control_dt_s=0.1)
+    assert isinstance(p, DWA)  # for its window(), which the Planner protocol does not have
     v, w = p.window(np.array([0.5, 0.0]))
     a, alpha = DIFF_DRIVE.max_accel_m_s2 * 0.1, DIFF_DRIVE.max_turn_accel_rad_s2 * 0.1
     assert v.min() >= 0.5 - a - 1e-9 and v.max() <= 0.5 + a + 1e-9
@@ -172,7 +176,8 @@ def test_dwa_samples_only_the_dynamic_window() -> None:
     ("name", "options", "message"),
     [
         ("orca", {"share": 0.0}, "share: expected a share of the avoidance in"),
-        ("orca", {"v_min_m_s": 0.5}, r"v_min_m_s: expected a speed in \[-1.2, 0\]"),
+        ("orca", {"v_min_m_s": 0.5}, "v_min_m_s: expected a speed of at most 0 m/s"),
+        ("orca", {"v_min_m_s": -2.0}, r"v_min_m_s: expected a speed in \[-1.2, 0\]"),
         ("dwa", {"v_samples": 1}, "v_samples: expected 2 to 200 samples"),
         ("dwa", {"clearance_weight": -1.0}, "clearance_weight: expected a non-negative number"),
         ("dwa", {"sim_time_s": 0.0}, "sim_time_s: expected a positive number"),

@@ -19,6 +19,7 @@ from simcrowd.errors import ConfigError
 from simcrowd.metrics import METRICS
 from simcrowd.report import (
     SUMMARY_METRICS,
+    bootstrap_interval,
     load_results,
     markdown_table,
     plot_awareness,
@@ -26,6 +27,7 @@ from simcrowd.report import (
     study_name,
     summarise,
     t_interval,
+    tradeoff_figure,
     wilson_interval,
 )
 
@@ -124,7 +126,8 @@ def test_report_table_one_row_per_group(written: dict[str, Any], outdir: Path) -
     md = written["paths"]["markdown"]
     assert md == outdir / "report" / "report.md"
     text = md.read_text()
-    assert "95% confidence interval as [lo, hi]" in text and "Wilson" in text and "Student t" in text
+    assert "95% confidence interval as [lo, hi]" in text and "Wilson" in text and "bootstrap" in text
+    assert text.startswith("# study\n")  # titled with the study's name (the file's stem here)
     lines = [ln for ln in text.splitlines() if ln.startswith("| ")]
     header, body = lines[0], lines[1:]
     assert all(m in header for m in SUMMARY_METRICS)
@@ -305,3 +308,62 @@ def test_plot_awareness_draws_each_planner(tmp_path: Path) -> None:
     assert path.read_bytes()[:8] == PNG_SIGNATURE
     image = matplotlib.image.imread(path)
     assert image.shape[1] > image.shape[0] > 100 and image.std() > 0
+
+
+def test_intervals_never_leave_the_quantitys_range() -> None:
+    # Skewed, small and non-negative, as solve times are: Student t would go below 0 here.
+    times = [0.1, 0.1, 0.2, 0.1, 9.0]
+    assert t_interval(times)[1] < 0
+    mean, lo, hi = bootstrap_interval(times)
+    assert 0.1 <= lo < mean < hi <= 9.0
+    assert bootstrap_interval(times) == (mean, lo, hi)  # seeded: the same report twice
+    mean, lo, hi = bootstrap_interval([1.0, 2.0, 3.0, 4.0, 5.0] * 8)
+    assert lo < 3.0 < hi and hi - lo == pytest.approx(2 * 1.96 * 1.4142 / math.sqrt(40), rel=0.2)
+
+
+def test_summary_intervals_stay_within_bounds(written: dict[str, Any]) -> None:
+    for g in written["summary"]:
+        for name, st in g["metrics"].items():
+            if math.isfinite(st["lo"]) and name != "min_distance_m":  # surface distance may be < 0
+                assert st["lo"] >= 0, (g["planner"], name)
+            if name in ("success", "collision", "discomfort_frac", "cc_violation_rate") and math.isfinite(
+                st["hi"]
+            ):
+                assert st["hi"] <= 1, (g["planner"], name)
+
+
+def test_the_nominal_delta_is_the_value_the_study_wrote(written: dict[str, Any]) -> None:
+    deltas = sorted(g["nominal_delta"] for g in written["summary"] if g["planner"] == "mpc")
+    assert deltas == [0.05, 0.2]
+    text = (written["paths"]["csv"]).read_text()
+    assert "0.19999999999999998" not in text and "0.04999999999999999" not in text
+
+
+def tradeoff_group(planner: str, options: dict[str, Any], x: float, y: float) -> dict[str, Any]:
+    def stat(m: float) -> dict[str, float]:
+        return {"n": 4, "mean": m, "lo": max(0.0, m - 0.05), "hi": m + 0.05}
+
+    metrics = {"path_length_ratio": stat(x), "collision": stat(y)}
+    return {
+        "planner": planner,
+        "predictor": "cv",
+        "options": options,
+        "robot_awareness": None,
+        "metrics": metrics,
+    }
+
+
+def test_tradeoff_labels_never_overlap_and_the_legend_names_the_mean_only_mpc() -> None:
+    summary = [tradeoff_group("mpc", {"delta": d}, 1.05, 0.0) for d in (0.01, 0.02, 0.05, 0.1, 0.2)]
+    summary += [tradeoff_group("mpc-mean", {}, 1.05, 0.0), tradeoff_group("go-to-goal", {}, 1.0, 0.5)]
+    fig = tradeoff_figure(summary, study="the-study")
+    ax = fig.axes[0]
+    renderer = fig.canvas.get_renderer()
+    boxes = [t.get_window_extent(renderer) for t in ax.texts]
+    assert len(boxes) == 6  # five deltas and the mean-only point, all at one spot
+    assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1 :])
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "mean-only MPC (mpc-mean), cv" in legend and ax.get_title().startswith("the-study")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

@@ -9,10 +9,11 @@ import numpy as np
 from simcrowd.crowd.replay import recorded_crowd, walking_speed
 from simcrowd.crowd.spawns import synthetic_crowd
 from simcrowd.crowd.state import NEVER, PRE, Crowd, CrowdModel
-from simcrowd.data import DT_S, PRED_LEN, Scene
+from simcrowd.data import Scene
 from simcrowd.errors import ScenarioError
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.scenario import CrowdSpec, Scenario
+from simcrowd.timebase import DT_S, PRED_LEN
 
 
 def build_crowd(

@@ -7,8 +7,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.crowd.state import PRE, WALKING_M_S, Crowd
-from simcrowd.data import DT_S, PRED_LEN, Scene
+from simcrowd.data import Scene
 from simcrowd.errors import ScenarioError
+from simcrowd.timebase import DT_S, PRED_LEN
 from simcrowd.types import Forecast, History
 
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from simcrowd.crowd.state import PRE
-from simcrowd.data import DT_S, OBS_LEN
+from simcrowd.crowd.state import ENTRY_CLEARANCE_M, PRE
 from simcrowd.errors import ScenarioError
 from simcrowd.scenario import Scenario, SpawnSpec
+from simcrowd.timebase import DT_S, OBS_LEN
 
 GROUP_SPACING_M = 0.8  # centre to centre within a crossing group
-ENTRY_CLEARANCE_M = 2.0  # a pedestrian entering later appears at least this far from the robot's start
 
 
 def _straight_history(start: np.ndarray, goal: np.ndarray, speed: np.ndarray) -> np.ndarray:

@@ -26,10 +26,10 @@ import numpy as np
 import torch
 
 from simcrowd.crowd.avoidance import CHORD_M, AvoidanceParams, walk
-from simcrowd.data import DT_S, OBS_LEN
 from simcrowd.errors import ConfigError, ScenarioError, UnknownNameError
 from simcrowd.predictors.social_pec import SocialPECNet, rollout
 from simcrowd.scenario import CROWD_MODELS
+from simcrowd.timebase import DT_S, OBS_LEN
 from simcrowd.types import History
 
 PRE = OBS_LEN - 1  # ticks of history before the episode's first tick
@@ -40,6 +40,13 @@ MODELS_WITH_NET = ("reactive", "social-pec")
 PED_SHARE = 0.5  # ORCA's reciprocal split between two pedestrians
 ROBOT_TAU_S = 0.4  # nobody aware of the robot walks into it within this time, whatever their share
 ROBOT_JAM_WEIGHT = 10.0
+# People keep a little more room from a machine than from each other (who pass 0.1 m inside two
+# radii): without it they grazed a slow robot at the ticks' chords (1-4 cm contacts, issue 11).
+ROBOT_CLEARANCE_M = 0.1
+# Nobody enters the world closer than this to the robot. A recording's tracks begin where the
+# tracker first saw someone, at times beside the robot: in a crowd that reacts, such an entry
+# waits (its whole recorded future one tick later) until the robot is this far away.
+ENTRY_CLEARANCE_M = 2.0
 WALKING_M_S = 0.2  # slower than this counts as standing (as in the validation)
 # Groups: walking together over the observed ticks, close and at nearly the same velocity.
 GROUP_DISTANCE_M = 1.2
@@ -141,6 +148,7 @@ class Crowd:
             visible=self.visible.copy(),
             known=self.known.copy(),
             model_from=self.model_from.copy(),
+            recorded_end=self.recorded_end.copy(),
             tick=0,
             handed_over_at=np.full(self.n_slots, np.nan),
             rng=rng,
@@ -175,7 +183,21 @@ class Crowd:
         idx = np.flatnonzero(driven)
         self.visible[i + 1, idx[stay]] = True
         self.known[i + 1, idx] = True
+        if robot_track is not None and self.reacts:
+            self._hold_entries(i, robot_track[-1])
         self.tick = k + 1
+
+    def _hold_entries(self, i: int, robot_xy: np.ndarray) -> None:
+        """Recorded pedestrians entering at row ``i + 1`` within ENTRY_CLEARANCE_M of the robot
+        enter a tick later: their recorded future moves on by one row (the last one dropped)."""
+        entering = self.visible[i + 1] & ~self.visible[i] & (self.model_from > i + 1 - PRE)
+        entering &= np.linalg.norm(self.pos[i + 1] - robot_xy, axis=1) < ENTRY_CLEARANCE_M
+        for j in np.flatnonzero(entering):
+            for a in (self.pos, self.visible, self.known):
+                a[i + 1 :, j] = a[i:-1, j].copy()
+            if self.model_from[j] != NEVER:
+                self.model_from[j] += 1
+            self.recorded_end[j] += 1
 
     def _velocities(self, i: int) -> np.ndarray:
         """``(P, 2)`` each slot's velocity over the last tick (zero where unknown)."""
@@ -242,7 +264,7 @@ class Crowd:
             robot_p, robot_v = robot_track[-1], (robot_track[-1] - robot_track[-2]) / DT_S
             others_p = np.vstack([others_p, robot_p, robot_p])
             others_v = np.vstack([others_v, robot_v, robot_v])
-            robot_gap = self.radius_m + self.robot_radius_m + CHORD_M
+            robot_gap = self.radius_m + self.robot_radius_m + CHORD_M + ROBOT_CLEARANCE_M
             n = len(me)
             radius = np.hstack([radius, np.full((n, 2), robot_gap)])
             share = np.hstack([share, np.full((n, 1), m.robot_awareness), np.ones((n, 1))])

@@ -2,20 +2,35 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
-from simcrowd.errors import UnknownNameError
+from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.interfaces import Planner
+from simcrowd.options import Option, check_options, declared
 from simcrowd.planners.baselines import GoToGoal, StandStill, StopAndWait
 from simcrowd.planners.conformance import PlannerConformanceError, check_planner
 from simcrowd.planners.dwa import DWA
 from simcrowd.planners.mpc import MPC, MPC_OPTIONS, make_mpc
 from simcrowd.planners.mpc_ipopt import IpoptMPC
+from simcrowd.planners.mpc_model import Limits, MPCConfig
 from simcrowd.planners.orca import ORCA
 from simcrowd.robots.diff_drive import DiffDriveParams
+
+
+def _ipopt_config(options: Mapping[str, Any]) -> tuple[MPCConfig, dict[str, Any]]:
+    """The MPCConfig of flat ``options`` and the rest (the planner's own), as make_mpc splits them."""
+    cfg = {k: v for k, v in options.items() if k in MPC_CONFIG_OPTIONS}
+    return MPCConfig(**cfg), {k: v for k, v in options.items() if k not in cfg}
+
+
+def make_mpc_ipopt(robot: DiffDriveParams, control_dt_s: float, **options: Any) -> IpoptMPC:
+    """The IPOPT reference with the same flat options as ``make_mpc`` (MPCConfig's and n_samples)."""
+    check_options(MPC_OPTIONS, options, owner="mpc-ipopt")
+    cfg, rest = _ipopt_config(options)
+    return IpoptMPC(robot=robot, control_dt_s=control_dt_s, config=cfg, **rest)
+
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "stand-still": StandStill,
@@ -23,28 +38,64 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "stop-and-wait": StopAndWait,
     "mpc": make_mpc,
     "mpc-mean": functools.partial(make_mpc, mean_only=True),
-    "mpc-ipopt": IpoptMPC,
+    "mpc-ipopt": make_mpc_ipopt,
     "orca": ORCA,
     "dwa": DWA,
 }
-OPTIONS: dict[str, tuple[str, ...]] = {"mpc": MPC_OPTIONS, "mpc-mean": MPC_OPTIONS}
+MPC_CONFIG_OPTIONS = declared(MPCConfig)
+# Each planner's options, as declared beside their fields (simcrowd/options.py). The label (``name``)
+# is no option here: make_planner's name is the registered one.
+_MPC = {k: v for k, v in MPC_OPTIONS.items() if k != "name"}
+OPTIONS: dict[str, dict[str, Option]] = {
+    "stand-still": declared(StandStill),
+    "go-to-goal": declared(GoToGoal),
+    "stop-and-wait": declared(StopAndWait),
+    "mpc": _MPC,
+    "mpc-mean": _MPC,
+    "mpc-ipopt": _MPC,
+    "orca": declared(ORCA),
+    "dwa": declared(DWA),
+}
+
+
+def planner_options(name: str) -> dict[str, Option]:
+    """The options planner ``name`` takes, each with its type and range."""
+    if name not in PLANNERS:
+        raise UnknownNameError("planner", name, PLANNERS)
+    return OPTIONS[name]
+
+
+def parse_options(name: str, texts: Mapping[str, str]) -> dict[str, object]:
+    """Command-line ``KEY=VALUE`` texts as planner ``name``'s typed options (``--option``), each
+    read as its declared type and checked; an unknown key names the closest real one."""
+    options = planner_options(name)
+    out: dict[str, object] = {}
+    for key, text in texts.items():
+        if key not in options:
+            raise UnknownNameError(f"option of planner {name!r}", key, options)
+        out[key] = options[key].parse(text, owner=name, key=key)
+    return out
 
 
 def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> Planner:
     """A registered planner for ``robot`` at ``control_dt_s``, e.g. ``make_planner('stop-and-wait',
-    robot=DIFF_DRIVE, control_dt_s=0.1, stop_distance_m=0.8)``."""
-    if name not in PLANNERS:
-        raise UnknownNameError("planner", name, PLANNERS)
-    factory = PLANNERS[name]
-    valid: list[str] = list(OPTIONS.get(name, ()))
-    if dataclasses.is_dataclass(factory):
-        valid = [
-            f.name for f in dataclasses.fields(factory) if f.init and f.name not in ("robot", "control_dt_s")
-        ]
-    for key in overrides:  # a typo in an option names the closest real one
-        if key not in valid:
-            raise UnknownNameError(f"option of planner {name!r}", key, valid)
-    return factory(robot=robot, control_dt_s=control_dt_s, **overrides)
+    robot=DIFF_DRIVE, control_dt_s=0.1, stop_distance_m=0.8)``. Every option is checked against its
+    declaration first: a refusal is one ConfigError line naming the option, the value and what it takes."""
+    check_options(planner_options(name), overrides, owner=name)
+    return PLANNERS[name](robot=robot, control_dt_s=control_dt_s, **overrides)
+
+
+def validate_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> None:
+    """Refuse what :func:`make_planner` would refuse, without building a solver where that is slow
+    (the IPOPT reference's NLP takes about a second): a study checks every grid point with it."""
+    if name != "mpc-ipopt":
+        make_planner(name, robot=robot, control_dt_s=control_dt_s, **overrides)
+        return
+    check_options(planner_options(name), overrides, owner=name)
+    cfg, _ = _ipopt_config(overrides)
+    Limits.of(robot, cfg)  # IpoptMPC's own checks: these limits and a positive period
+    if not control_dt_s > 0:
+        raise ConfigError(f"{name}: control_dt_s: expected a positive period, found {control_dt_s}")
 
 
 __all__ = [
@@ -59,5 +110,9 @@ __all__ = [
     "StopAndWait",
     "check_planner",
     "make_mpc",
+    "make_mpc_ipopt",
     "make_planner",
+    "parse_options",
+    "planner_options",
+    "validate_planner",
 ]

@@ -10,14 +10,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.errors import ConfigError
-from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
+from simcrowd.options import check_fields, non_negative, positive
+from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
+from simcrowd.timebase import interp_uniform
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 PATH_DT_S = 0.2  # step of the drawn path
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass
@@ -31,12 +29,12 @@ class StandStill:
 
     robot: DiffDriveParams
     control_dt_s: float
-    horizon_s: float = 4.0
+    horizon_s: float = positive(4.0, hi=60.0, unit="s")
     name: str = "stand-still"
 
     def __post_init__(self) -> None:
-        if self.control_dt_s <= 0 or self.horizon_s <= 0:
-            raise ConfigError(f"{self.name}: control_dt_s and horizon_s must be positive")
+        check_fields(self, self.name)
+        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
 
     @property
     def uses_forecast(self) -> bool:
@@ -63,14 +61,14 @@ class GoToGoal:
 
     robot: DiffDriveParams
     control_dt_s: float
-    heading_gain: float = 2.0
-    horizon_s: float = 4.0
+    heading_gain: float = positive(2.0, hi=100.0, unit="1/s")
+    horizon_s: float = positive(4.0, hi=60.0, unit="s")
     name: str = "go-to-goal"
     goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
 
     def __post_init__(self) -> None:
-        if self.control_dt_s <= 0 or self.heading_gain <= 0 or self.horizon_s <= 0:
-            raise ConfigError(f"{self.name}: control_dt_s, heading_gain and horizon_s must be positive")
+        check_fields(self, self.name)  # a subclass's own options too
+        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
 
     @property
     def uses_forecast(self) -> bool:
@@ -117,8 +115,8 @@ class StopAndWait(GoToGoal):
     forecast puts each pedestrian at the same time (or the present position without a forecast).
     While waiting it may still turn in place toward the goal."""
 
-    stop_distance_m: float = 0.5
-    lookahead_s: float = 2.0
+    stop_distance_m: float = non_negative(0.5, hi=20.0, unit="m")
+    lookahead_s: float = positive(2.0, hi=60.0, unit="s")
     name: str = "stop-and-wait"
 
     @property
@@ -135,10 +133,7 @@ class StopAndWait(GoToGoal):
             peds = np.repeat(now[:, None], n, axis=1)
         else:  # the forecast at the path's times, from the present position at t = 0
             fm = np.concatenate([now[:, None], forecast.mean], axis=1)  # (M, H + 1, 2) from t = 0
-            u = np.clip(t / forecast.dt_s, 0, forecast.horizon)
-            lo = np.minimum(np.floor(u).astype(np.int64), forecast.horizon - 1)
-            f = (u - lo)[None, :, None]
-            peds = (1 - f) * fm[:, lo] + f * fm[:, lo + 1]
+            peds = interp_uniform(fm, t / forecast.dt_s, axis=1)
         # The path ahead only: someone close behind, or beside and walking away, is no reason to stop.
         r = observation.robot_radius_m + observation.ped_radius_m
         gap = np.linalg.norm(peds - path[None, :n], axis=-1) - r
@@ -174,10 +169,7 @@ def pedestrians_at(observation: Observation, forecast: Forecast | None, t_s: np.
     now = hist.positions[:, -1]
     if forecast is not None:
         fm = np.concatenate([now[:, None], forecast.mean], axis=1)  # (M, H + 1, 2) from t = 0
-        u = np.clip(t_s / forecast.dt_s, 0, forecast.horizon)
-        lo = np.minimum(np.floor(u).astype(np.int64), forecast.horizon - 1)
-        f = (u - lo)[None, :, None]
-        return (1 - f) * fm[:, lo] + f * fm[:, lo + 1]
+        return interp_uniform(fm, t_s / forecast.dt_s, axis=1)
     return now[:, None] + observed_velocity(observation)[:, None] * t_s[None, :, None]
 
 

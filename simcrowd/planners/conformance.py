@@ -9,6 +9,7 @@ import numpy as np
 from simcrowd.errors import SimCrowdError
 from simcrowd.interfaces import Planner
 from simcrowd.robots.diff_drive import DiffDriveParams
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus, read_only
 
 
@@ -22,8 +23,8 @@ def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> O
     rng = np.random.default_rng(seed)
     start = rng.uniform(-4, 4, (m, 1, 2))
     vel = rng.normal(0, 0.5, (m, 1, 2))
-    pos = start + 0.4 * vel * np.arange(8)[None, :, None]
-    mask = np.ones((m, 8), bool)
+    pos = start + DT_S * vel * np.arange(OBS_LEN)[None, :, None]
+    mask = np.ones((m, OBS_LEN), bool)
     if m:
         mask[0, :5] = False
     hist = History(read_only(np.where(mask[..., None], pos, 0.0)), mask)
@@ -35,10 +36,10 @@ def _observation(m: int, seed: int, robot: DiffDriveParams, t: float = 0.0) -> O
     return Observation(t, pose, twist, goal, np.arange(m), hist, robot.radius_m, 0.3)
 
 
-def _forecast(obs: Observation, horizon: int = 12) -> Forecast:
+def _forecast(obs: Observation, horizon: int = PRED_LEN) -> Forecast:
     last = obs.history.positions[:, -1]
-    vel = (last - obs.history.positions[:, -2]) / 0.4
-    steps = np.arange(1, horizon + 1)[None, :, None] * 0.4
+    vel = (last - obs.history.positions[:, -2]) / DT_S
+    steps = np.arange(1, horizon + 1)[None, :, None] * DT_S
     mean = last[:, None] + vel[:, None] * steps
     cov = np.eye(2)[None, None] * (0.05 * steps[..., None]) ** 2
     return Forecast(mean, np.broadcast_to(cov, (*mean.shape, 2)).copy())

@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from simcrowd.options import check_fields, flag, integer, non_negative, number, positive
 from simcrowd.planners.baselines import PATH_DT_S, arc_positions, pedestrians_at, require
-from simcrowd.robots.diff_drive import DiffDriveParams
+from simcrowd.robots.diff_drive import DiffDriveParams, wrap_angle
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 
@@ -45,29 +46,27 @@ class DWA:
 
     robot: DiffDriveParams
     control_dt_s: float
-    v_samples: int = 11
-    w_samples: int = 21
-    sim_time_s: float = 2.0
-    sim_dt_s: float = 0.1
-    v_min_m_s: float = 0.0
-    heading_weight: float = 0.4
-    progress_weight: float = 1.0
-    clearance_weight: float = 0.4
-    velocity_weight: float = 0.1
-    clearance_cap_m: float = 1.0
-    safety_m: float = 0.05
-    forecast: bool = False
+    v_samples: int = integer(11, lo=2, hi=200, unit="samples")
+    w_samples: int = integer(21, lo=2, hi=200, unit="samples")
+    sim_time_s: float = positive(2.0, hi=30.0, unit="s")
+    sim_dt_s: float = positive(0.1, hi=1.0, unit="s")
+    v_min_m_s: float = number(0.0, hi=0.0, what="a speed", unit="m/s (negative: reversing allowed)")
+    heading_weight: float = non_negative(0.4)
+    progress_weight: float = non_negative(1.0)
+    clearance_weight: float = non_negative(0.4)
+    velocity_weight: float = non_negative(0.1)
+    clearance_cap_m: float = positive(1.0)
+    safety_m: float = non_negative(0.05, hi=5.0, unit="m")
+    forecast: bool = flag(False)
     name: str = "dwa"
     goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
 
     def __post_init__(self) -> None:
-        for key in ("control_dt_s", "sim_time_s", "sim_dt_s", "clearance_cap_m"):
-            require(getattr(self, key) > 0, self.name, key, "a positive number", getattr(self, key))
-        for key in ("v_samples", "w_samples"):
-            value = getattr(self, key)
-            require(isinstance(value, int) and 2 <= value <= 200, self.name, key, "2 to 200 samples", value)
-        for key in ("heading_weight", "progress_weight", "clearance_weight", "velocity_weight", "safety_m"):
-            require(getattr(self, key) >= 0, self.name, key, "a non-negative number", getattr(self, key))
+        check_fields(self, self.name)
+        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
+        fine = self.sim_time_s / 1000  # the rollout's arrays grow with sim_time_s / sim_dt_s
+        require(self.sim_dt_s >= fine, self.name, "sim_dt_s", f"at least sim_time_s / 1000 ({fine:g} s)",
+                self.sim_dt_s)  # fmt: skip
         v_top = self.robot.max_speed_m_s
         require(-v_top <= self.v_min_m_s <= 0, self.name, "v_min_m_s", f"a speed in [-{v_top:g}, 0] m/s",
                 self.v_min_m_s)  # fmt: skip
@@ -124,7 +123,7 @@ class DWA:
         end = path[:, -1]
         heading = pose[2] + w * t[-1]
         to_goal = self.goal[None] - end
-        err = np.abs((np.arctan2(to_goal[:, 1], to_goal[:, 0]) - heading + np.pi) % (2 * np.pi) - np.pi)
+        err = np.abs(wrap_angle(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - heading))
         d_now = float(np.hypot(*(self.goal - pose[:2])))
         progress = (d_now - np.linalg.norm(to_goal, axis=1)) / (self.robot.max_speed_m_s * t[-1])
         near_goal = d_now < 0.3  # on the goal: the heading does not matter

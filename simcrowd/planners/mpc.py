@@ -15,30 +15,17 @@ data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
 
 from __future__ import annotations
 
-import math
-import time
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
 from simcrowd.errors import ConfigError
-from simcrowd.planners.mpc_model import (
-    NU,
-    NZ,
-    Limits,
-    MPCConfig,
-    chance_margin,
-    linearised_model,
-    obstacles,
-    reference,
-    rollout_model,
-    row_kappa,
-)
-from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
-from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.options import Option, check_options, declared
+from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step
+from simcrowd.planners.mpc_model import NU, NZ, Limits, MPCConfig, linearised_model
+from simcrowd.robots.diff_drive import DiffDriveParams
 
 INF = np.inf
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED.value, osqp.SolverStatus.OSQP_SOLVED_INACCURATE.value)
@@ -242,174 +229,39 @@ def build_problem(
     return Problem(P, q, vals[lay.order], lo, hi, a, np.where(active[:, None], margin, INF))
 
 
-def evade_cost(prob: Problem, lay: Layout, cfg: MPCConfig, p_bar: np.ndarray) -> np.ndarray:
-    """``q`` of the evasive QP, whose P is the tracking one with ``w_ref = w_evade`` and no terminal
-    weight (:func:`cost_matrix`): no pull toward the goal; each planned position ``k`` is pulled to a
-    target moved from ``p_bar (N, 2)`` (the linearisation point) along the sum of the constraint
-    normals of the rows whose margin there is under ``evade_range_m`` (each weighted from 0 at that
-    margin up to 2 at minus it), by up to ``trust_m``. A linear reward for clearance along the
-    normals, capped quadratically so OSQP converges as fast as on the tracking QP; the slack penalty
-    is kept, so the rows are still met first where they can be.
-    """
-    wt = np.clip(1.0 - prob.margin / cfg.evade_range_m, 0.0, 2.0)  # (S, N); inactive rows: 0
-    push = np.einsum("mk,mki->ki", wt, prob.normal)  # (N, 2)
-    size = np.linalg.norm(push, axis=1, keepdims=True)
-    target = p_bar + cfg.trust_m * push / np.maximum(size, 1.0)
-    q = prob.q.copy()
-    q[lay.iz[1:, 0]] = -2 * cfg.w_evade * target[:, 0]
-    q[lay.iz[1:, 1]] = -2 * cfg.w_evade * target[:, 1]
-    return q
+class OsqpBackend:
+    """The solve as one QP (real-time iteration): the problem linearised at the guess
+    (``sqp_iterations`` times), OSQP warm started from the guess and, for the previous plan
+    shifted, from that plan's duals. Tracking and evading keep a solver each (their P differ)."""
 
+    def __init__(self, cfg: MPCConfig, lim: Limits, settings: dict[str, float]) -> None:
+        self.cfg, self.lim, self.settings = cfg, lim, settings
+        self.lay = Layout(cfg, lim)
+        self.P = {False: cost_matrix(self.lay, cfg),
+                  True: cost_matrix(self.lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0))}  # fmt: skip
+        self.reset()
 
-def braking_inputs(z0: np.ndarray, lim: Limits, dt_s: float, n: int) -> np.ndarray:
-    """``(N, 2)`` inputs that bring ``v`` and ``w`` of ``z0`` to rest at the acceleration limits."""
-    u = np.zeros((n, NU))
-    v, w = float(z0[3]), float(z0[4])
-    for k in range(n):
-        a = -math.copysign(min(lim.a_max, abs(v) / dt_s), v)
-        alpha = -math.copysign(min(lim.alpha_max, abs(w) / dt_s), w)
-        u[k] = a, alpha
-        v, w = v + a * dt_s, w + alpha * dt_s
-    return u
+    def reset(self) -> None:
+        # Fresh solvers: no warm start leaks between episodes.
+        self._solver: dict[bool, osqp.OSQP | None] = {False: None, True: None}
+        self._y: dict[bool, np.ndarray | None] = {False: None, True: None}
 
+    def taken(self, solution: Solution | None) -> None:
+        if solution is None:
+            self._y[False] = None
+        else:
+            self._y[solution.evade] = solution.duals
 
-def simulate(z0: np.ndarray, u: np.ndarray, dt_s: float) -> np.ndarray:
-    """States ``(N+1, 5)`` from ``z0`` under inputs ``u (N, 2)`` (the casadi model, rolled out)."""
-    z = np.asarray(rollout_model(dt_s, len(u))(z0, u.T)).T
-    return np.vstack([np.asarray(z0, dtype=np.float64)[None], z])
-
-
-def true_constraint_min(
-    path: np.ndarray, mu: np.ndarray, cov: np.ndarray, active: np.ndarray, radius_m: float, kappa_row: float
-) -> float:
-    """The smallest value of the exact (nonlinear) chance constraint over the active rows;
-    negative = violated (:func:`~simcrowd.planners.mpc_model.chance_margin`)."""
-    if not active.any():
-        return INF
-    return float(chance_margin(path, mu[active], cov[active], kappa_row, radius_m).min())
-
-
-# Which tier gave a plan (``info["tier"]``), in the order they are tried.
-TIER_QP, TIER_RELAXED, TIER_PREVIOUS, TIER_EVADE, TIER_LEAST_VIOLATION, TIER_BRAKE = range(6)
-
-
-@dataclass
-class _Candidate:
-    """One solved QP: its status, primal solution, duals and largest slack."""
-
-    status: int
-    x: np.ndarray
-    y: np.ndarray
-    slack_m: float
-    tier: int
-    slack_from_s: float = math.inf  # the first step (s) whose rows need slack above slack_tol_m
-
-
-@dataclass
-class MPC:
-    """The chance-constrained MPC behind the Planner interface (see the module docstring).
-
-    ``n_samples``: forecast samples asked of the predictor (0: its deterministic forecast, e.g.
-    Social-PEC's mean rollout with accumulated covariance; K: moment-matched Gaussians of K samples).
-
-    Each step solves the QP linearised around the previous plan shifted by one control period (the
-    first time, around the measured state rolled out). With the exact penalty, slack means the QP
-    has no feasible point (``info["infeasible"] = 1``, ``info["slack_from_s"]`` the time of the first
-    row that needs more than ``slack_tol_m``). A plan that needs no slack within ``evade_within_s``
-    is used: SOLVED (or INACCURATE: out of iterations but nearly feasible). Otherwise, when the
-    rows have a back-off, the same QP with the back-off scaled by ``backoff_relaxed`` is tried, and
-    used when it needs no slack within that time (``info["risk_relaxed"] = 1``; the step's risk is
-    above delta).
-    Otherwise no safe plan exists, and the same goes when the solver fails: the shifted previous
-    plan while it still keeps every chance constraint, for up to ``fallback_steps`` failed solves
-    in a row (FALLBACK_PREVIOUS, solver failures only); else the evasive QP, which maximises
-    clearance (at the relaxed back-off) within the robot's limits (FALLBACK_BRAKE with
-    ``info["evade"] = 1``; its plan is the next step's linearisation point, seen from away from the
-    pedestrians); else the infeasible plan (the least violation it found, FALLBACK_BRAKE); else
-    braking in place (FALLBACK_BRAKE).
-    ``info``: ``tier`` (``TIER_*``), ``infeasible`` (1: the QP had no feasible point, so the plan
-    uses slack), ``slack_from_s``, ``risk_relaxed``, ``solver_failed`` (1: OSQP gave no usable
-    solution), ``evade``,
-    ``true_constraint_min_m`` (the exact constraint on the returned path, without slack) and the
-    solver's figures.
-    """
-
-    robot: DiffDriveParams
-    control_dt_s: float
-    config: MPCConfig = field(default_factory=MPCConfig)
-    name: str = "mpc"
-    n_samples: int = 0
-    osqp_settings: dict[str, float] = field(
-        default_factory=lambda: {"eps_abs": 1e-2, "eps_rel": 1e-2, "max_iter": 400, "polishing": False}
-    )
-
-    def __post_init__(self) -> None:
-        cfg = self.config
-        span = cfg.horizon * cfg.dt_s
-        if not (isinstance(self.control_dt_s, int | float) and 0 < self.control_dt_s <= span):
-            raise ConfigError(
-                f"{self.name}: control_dt_s: expected a period in (0, {span:g}] s (the "
-                f"horizon), found {self.control_dt_s!r}"
-            )
-        if not (isinstance(self.n_samples, int) and self.n_samples >= 0):
-            raise ConfigError(f"{self.name}: n_samples: expected 0 or more samples, found {self.n_samples!r}")
-        self.lim = Limits.of(self.robot, cfg)
-        self.lay = Layout(cfg, self.lim)
-        self.P = cost_matrix(self.lay, cfg)
-        self.P_evade = cost_matrix(self.lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0))
-        self._solver: osqp.OSQP | None = None
-        self._evader: osqp.OSQP | None = None
-        self.reset(goal=np.zeros(2), rng=np.random.default_rng(0))
-
-    @property
-    def uses_forecast(self) -> bool:
-        return True
-
-    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
-        self.goal = np.asarray(goal, dtype=np.float64)
-        self._u_plan: np.ndarray | None = None  # the last plan's inputs (N, 2)
-        self._z_plan: np.ndarray | None = None  # and states (N + 1, 5)
-        self._u_prev = np.zeros(NU)
-        self._y: np.ndarray | None = None
-        self._failures = 0
-        self._solver = None  # fresh solvers: no warm start leaks between episodes
-        self._evader = None
-        self._evade_y: np.ndarray | None = None
-
-    def _shifted(self) -> np.ndarray:
-        """The previous plan's inputs one control period on, the last held (N, 2)."""
-        n, cfg = self.config.horizon, self.config
-        if self._u_plan is None:
-            return np.zeros((n, NU))
-        t = cfg.dt_s * np.arange(n) + self.control_dt_s
-        idx = np.minimum((t / cfg.dt_s).astype(np.int64), n - 1)  # inputs are piecewise constant
-        return self._u_plan[idx]
-
-    def _shifted_states(self, z_now: np.ndarray) -> np.ndarray:
-        """The previous plan's states one control period on (linear in time, the last held),
-        starting from ``z_now``: ``(N + 1, 5)``."""
-        assert self._z_plan is not None
-        n, dt = self.config.horizon, self.config.dt_s
-        u = np.clip((dt * np.arange(n + 1) + self.control_dt_s) / dt, 0, n)
-        lo = np.minimum(u.astype(np.int64), n - 1)
-        f = (u - lo)[:, None]
-        z = (1 - f) * self._z_plan[lo] + f * self._z_plan[lo + 1]
-        # The measured yaw is wrapped to [-pi, pi), the plan's heading is continuous: move the plan
-        # to the measured yaw's branch, else the linearisation point jumps by 2 pi between z_0 and
-        # z_1 (the linearised x, y rows then carry a 2 pi v sin(theta) error and the QP fails).
-        z[:, 2] += 2 * math.pi * round((z_now[2] - z[0, 2]) / (2 * math.pi))
-        z[0] = z_now
-        return z
-
-    def _solve(
-        self, solver: osqp.OSQP | None, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, settings: dict
-    ) -> tuple[osqp.OSQP, int, np.ndarray | None, np.ndarray | None, int]:
+    def _qp(
+        self, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, evade: bool
+    ) -> tuple[int, np.ndarray | None, np.ndarray | None, int]:
         """One OSQP solve of ``prob`` (set up on first use, else only its values updated)."""
+        solver = self._solver[evade]
         if solver is None:
-            solver = osqp.OSQP()
+            solver = self._solver[evade] = osqp.OSQP()
             solver.setup(
                 P=prob.P, q=prob.q, A=self.lay.to_csc(prob.A_data), l=prob.lower, u=prob.upper,
-                verbose=False, warm_starting=True, **settings,
+                verbose=False, warm_starting=True, **self.settings,
             )  # fmt: skip
         else:
             dyn = self.lay.dyn_csc
@@ -418,191 +270,71 @@ class MPC:
         res = solver.solve(raise_error=False)
         status = res.info.status_val
         # Out of iterations but nearly primal feasible: a usable, inaccurate plan (this bounds the
-        # worst-case solve time; the true constraint is checked on the plan either way).
+        # worst-case solve time; the core checks the exact constraint on the plan either way).
         if status == _MAX_ITER and res.info.prim_res <= ACCEPT_PRIMAL_RESIDUAL:
             status = _SOLVED[1]
         ok = status in _SOLVED and res.x is not None and np.isfinite(res.x).all()
-        return solver, status, (res.x if ok else None), (res.y if ok else None), res.info.iter
+        return status, (res.x if ok else None), (res.y if ok else None), res.info.iter
 
-    def _candidate(self, z_bar: np.ndarray, u_bar: np.ndarray, data: dict, info: dict) -> _Candidate | None:
-        """The tracking QP linearised at ``z_bar``, ``u_bar`` (``sqp_iterations`` times), warm
-        started from them and the previous step's duals; None when OSQP fails."""
-        cfg, lay = self.config, self.lay
-        out, y0 = None, self._y
+    def solve(self, step: Step, guess: Guess, *, evade: bool = False) -> Solution | None:
+        cfg, lay = self.cfg, self.lay
+        z_bar, u_bar = guess.z, guess.u
+        y0 = self._y[evade] if (guess.warm or evade) else None
+        out, iters = None, 0
         for _ in range(cfg.sqp_iterations):
-            prob = build_problem(lay, cfg, self.lim, z_bar=z_bar, u_bar=u_bar, P=self.P, **data)
+            prob = build_problem(
+                lay, cfg, self.lim, z_now=step.z_now, u_prev=step.u_prev, z_bar=z_bar, u_bar=u_bar,
+                ref=step.ref, mu=step.mu, cov=step.cov, active=step.active, radius_m=step.radius_m,
+                kappa_row=step.kappa_row, P=self.P[evade],
+            )  # fmt: skip
+            if evade:  # pulled toward the targets; the terminal weight is 0 in this P
+                prob.q[lay.iz[1:, 0]] = -2 * cfg.w_evade * step.ref[:, 0]
+                prob.q[lay.iz[1:, 1]] = -2 * cfg.w_evade * step.ref[:, 1]
             x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
-            self._solver, status, x, y, it = self._solve(self._solver, prob, x0, y0, self.osqp_settings)
-            info["iterations"] += it
-            info["osqp_status"] = float(status)
+            status, x, y, it = self._qp(prob, x0, y0, evade)
+            iters += it
             if x is None or y is None:
                 return None
-            out = self._as_candidate(status, x, y, TIER_QP)
             z_bar, u_bar, y0 = x[lay.iz], x[lay.iu], y
+            out = Solution(z_bar, u_bar, x[lay.islack], status == _SOLVED[0], iters, y, evade)
         return out
 
-    def _evade(self, z_now: np.ndarray, data: dict, info: dict) -> _Candidate | None:
-        """The evasive QP (:func:`evade_cost`), linearised around the braking rollout: the
-        half-planes as seen from where the robot would stop, so they push it away from the
-        pedestrians coming at it, not along a pass that has closed."""
-        cfg, lay = self.config, self.lay
-        u_bar = braking_inputs(z_now, self.lim, cfg.dt_s, cfg.horizon)
-        z_bar = simulate(z_now, u_bar, cfg.dt_s)
-        prob = build_problem(lay, cfg, self.lim, z_bar=z_bar, u_bar=u_bar, P=self.P_evade, **data)
-        prob.q = evade_cost(prob, lay, cfg, z_bar[1:, :2])
-        x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
-        # Evasion comes in runs of steps: its last duals start the next one.
-        self._evader, status, x, y, it = self._solve(
-            self._evader, prob, x0, self._evade_y, self.osqp_settings
-        )
-        info["iterations"] += it
-        self._evade_y = y
-        if x is None or y is None:
-            return None
-        return self._as_candidate(status, x, y, TIER_EVADE)
 
-    def _as_candidate(self, status: int, x: np.ndarray, y: np.ndarray, tier: int) -> _Candidate:
-        slack = x[self.lay.islack]  # (N, S)
-        late = np.flatnonzero((slack > self.config.slack_tol_m).any(axis=1))
-        first = (late[0] + 1) * self.config.dt_s if len(late) else math.inf
-        # Slack within the solver's accuracy (eps_abs = slack_tol_m) is its rounding, not slack used.
-        used = float(slack.max(initial=0.0)) if len(late) else 0.0
-        return _Candidate(status, x, y, used, tier, float(first))
+@dataclass
+class MPC(ChanceMPC):
+    """The chance-constrained MPC by real-time iteration (the module docstring; the planning
+    logic is :class:`~simcrowd.planners.mpc_core.ChanceMPC`'s)."""
 
-    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
-        t0 = time.perf_counter()
-        cfg, lim = self.config, self.lim
-        pose, twist = observation.pose, observation.twist
-        z_now = np.array([pose[0], pose[1], pose[2], np.clip(twist[0], lim.v_min, lim.v_max),
-                          np.clip(twist[1], -lim.w_max, lim.w_max)])  # fmt: skip
-        robot_xy = z_now[:2]
-        if forecast is not None and observation.history.n_peds:
-            now = observation.history.positions[:, -1]
-            if cfg.modes > 1 and forecast.samples is not None:  # a mixture: one row per mode
-                mean_k, cov_k, weight = forecast.modes(cfg.modes)
-                mu, cov, active = obstacles(now, mean_k, cov_k, forecast.dt_s, robot_xy, cfg, weight)
-            else:
-                mu, cov, active = obstacles(now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg)
-        else:
-            mu, cov, active = obstacles(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 2, 2)), 1.0,
-                                        robot_xy, cfg)  # fmt: skip
-        radius = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m
-        kap = row_kappa(cfg, int(active.sum()))
-        data = {
-            "z_now": z_now, "u_prev": self._u_prev, "ref": reference(robot_xy, self.goal, cfg, lim.v_max),
-            "mu": mu, "cov": cov, "active": active, "radius_m": radius, "kappa_row": kap,
-        }  # fmt: skip
-        info = {
-            "cc_delta": cfg.delta,
-            "cc_radius_m": radius,
-            "path_dt_s": cfg.dt_s,
-            "cc_slots": float(cfg.max_peds),
-            "modes": float(cfg.modes),
-            "iterations": 0.0,
-            "osqp_status": 0.0,
-            "n_peds": float(active.sum()),
-            "infeasible": 0.0,
-            "slack_from_s": math.inf,
-            "risk_relaxed": 0.0,
-            "solver_failed": 0.0,
-            "evade": 0.0,
-        }
+    osqp_settings: dict[str, float] = field(
+        default_factory=lambda: {"eps_abs": 1e-2, "eps_rel": 1e-2, "max_iter": 400, "polishing": False}
+    )
+    backend: OsqpBackend = field(init=False, repr=False)
 
-        def margin(path: np.ndarray) -> float:
-            return true_constraint_min(path, mu, cov, active, radius, kap)
-
-        # Around the previous plan one control period on, from the measured state; the first time
-        # (or after braking), around the measured state rolled out.
-        u_bar = self._shifted()
-        z_bar = simulate(z_now, u_bar, cfg.dt_s) if self._z_plan is None else self._shifted_states(z_now)
-        found = self._candidate(z_bar, u_bar, data, info)
-        if found is not None:
-            info["infeasible"] = float(found.slack_m > cfg.slack_tol_m)
-            info["slack_from_s"] = found.slack_from_s
-        if found is not None and found.slack_from_s > cfg.evade_within_s:
-            # Feasible, or rows only beyond evade_within_s need slack (say, a growing covariance's
-            # back-off far ahead): the plan is used and re-planned before then.
-            self._failures = 0
-            return self._accept(found, t0, info, margin)
-        if cfg.backoff_relaxed < 1 and kap > 0 and (cov[active] > 0).any():
-            # The risk cannot be met: keep the forecast means clear by a smaller back-off, as the
-            # same QP with other bounds. The step's risk is then more than delta, and it says so.
-            relaxed_data = {**data, "kappa_row": cfg.backoff_relaxed * kap}
-            relaxed = self._candidate(z_bar, u_bar, relaxed_data, info)
-            if relaxed is not None and relaxed.slack_from_s > cfg.evade_within_s:
-                info["risk_relaxed"] = 1.0
-                self._failures = 0
-                return self._accept(replace(relaxed, tier=TIER_RELAXED), t0, info, margin)
-            data = relaxed_data  # evading keeps the bodies apart, not the full back-off
-            found = relaxed if relaxed is not None else found
-        # No safe plan: the QP needs slack within evade_within_s, or the solver failed.
-        info["solver_failed"] = float(found is None)
-        self._failures += 1
-        if found is None and self._u_plan is not None and self._failures <= cfg.fallback_steps:
-            u = self._shifted()
-            z = simulate(z_now, u, cfg.dt_s)
-            if margin(z[1:, :2]) >= -cfg.slack_tol_m:  # still safe against the new forecast
-                self._u_plan, self._u_prev, self._z_plan, self._y = u, u[0].copy(), z, None
-                info["tier"] = float(TIER_PREVIOUS)
-                info["true_constraint_min_m"] = margin(z[1:, :2])
-                return PlanResult(PlanStatus.FALLBACK_PREVIOUS, self._command(z, u), z[1:, :2],
-                                  time.perf_counter() - t0, 0.0, info)  # fmt: skip
-        evade = self._evade(z_now, data, info)
-        if evade is not None:
-            info["evade"] = 1.0
-            res = self._accept(evade, t0, info, margin, PlanStatus.FALLBACK_BRAKE)
-            if found is not None:  # its duals (slack rows priced at w_slack1) start the next solve
-                self._y = found.y
-            return res
-        if found is not None:
-            least = replace(found, tier=TIER_LEAST_VIOLATION)
-            return self._accept(least, t0, info, margin, PlanStatus.FALLBACK_BRAKE)
-        return self._brake(z_now, t0, info)
-
-    def _command(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The plan's speeds after one control period, within the wheel and turn limits."""
-        dt = self.control_dt_s
-        lim = self.lim  # OSQP's tolerance may put the plan a little past its bounds
-        v = min(max(z[0, 3] + u[0, 0] * dt, lim.v_min), lim.v_max)
-        v, w = clip_command(self.robot, v, min(max(z[0, 4] + u[0, 1] * dt, -lim.w_max), lim.w_max))
-        return np.array([v, w])
-
-    def _accept(
-        self, c: _Candidate, t0: float, info: dict, margin: Any, status: PlanStatus | None = None
-    ) -> PlanResult:
-        lay = self.lay
-        z, u = c.x[lay.iz], c.x[lay.iu]
-        self._u_plan, self._u_prev, self._z_plan = u.copy(), u[0].copy(), z.copy()
-        tracking = c.tier in (TIER_QP, TIER_RELAXED)
-        self._y = c.y if tracking else None  # the tracking solver's duals, for its warm start
-        info["tier"] = float(c.tier)
-        info["true_constraint_min_m"] = margin(z[1:, :2])
-        if status is None:
-            status = PlanStatus.SOLVED if c.status == _SOLVED[0] else PlanStatus.INACCURATE
-        path, elapsed = z[1:, :2].copy(), time.perf_counter() - t0
-        return PlanResult(status, self._command(z, u), path, elapsed, c.slack_m, info)
-
-    def _brake(self, z_now: np.ndarray, t0: float, info: dict[str, float]) -> PlanResult:
-        """The last resort when no QP solved: brake at full deceleration."""
-        self._u_plan = self._z_plan = None
-        self._y = None
-        info["tier"] = float(TIER_BRAKE)
-        v = math.copysign(max(abs(z_now[3]) - self.lim.a_max * self.control_dt_s, 0.0), z_now[3])
-        cmd = np.array([v, 0.0])
-        path = np.repeat(z_now[None, :2], self.config.horizon, axis=0)
-        return PlanResult(PlanStatus.FALLBACK_BRAKE, cmd, path, time.perf_counter() - t0, 0.0, info)
+    def make_backend(self) -> OsqpBackend:
+        return OsqpBackend(self.config, self.lim, self.osqp_settings)
 
 
-MPC_OPTIONS = (*(f.name for f in fields(MPCConfig)), "n_samples", "name")
+# make_mpc's options: MPCConfig's fields (declared there, one line each) and the planner's own.
+MPC_OPTIONS: dict[str, Option] = {
+    **declared(MPCConfig),
+    "n_samples": Option(int, lo=0, hi=1000, unit="forecast samples"),
+    "name": Option(str),
+}
 
 
 def make_mpc(
     robot: DiffDriveParams, control_dt_s: float, *, mean_only: bool = False, **options: object
 ) -> MPC:
-    """An MPC with ``MPCConfig`` fields and ``n_samples`` / ``name`` given as plain options."""
+    """An MPC with ``MPCConfig`` fields and ``n_samples`` / ``name`` given as plain options, each
+    checked against ``MPC_OPTIONS`` first (one line naming the option, the value and what it takes)."""
+    label = "mpc-mean" if mean_only else "mpc"
+    check_options(MPC_OPTIONS, options, owner=label)
+    if mean_only and options.get("delta", 0.0) != 0.0:
+        raise ConfigError(f"{label}: delta: expected 0 (the mean-only MPC; planner 'mpc' takes a risk), "
+                          f"found {options['delta']!r}")  # fmt: skip
     cfg_kw = {k: v for k, v in options.items() if k in {f.name for f in fields(MPCConfig)}}
     if mean_only:
         cfg_kw["delta"] = 0.0
     rest = {k: v for k, v in options.items() if k not in cfg_kw}
-    rest.setdefault("name", "mpc-mean" if mean_only else "mpc")
+    rest.setdefault("name", label)
     return MPC(robot=robot, control_dt_s=control_dt_s, config=MPCConfig(**cfg_kw), **rest)  # type: ignore[arg-type]

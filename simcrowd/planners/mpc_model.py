@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from simcrowd.errors import ConfigError
+from simcrowd.options import check_fields, choice, integer, non_negative, number, positive
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 NZ, NU = 5, 2
@@ -43,28 +44,31 @@ class MPCConfig:
     is under ``evade_range_m``, with no pull toward the goal (``planners/mpc.py`` ``evade_cost``).
     """
 
-    horizon: int = 20
-    dt_s: float = 0.2
-    max_peds: int = 10
-    delta: float = 0.05
-    risk: str = "per-row"
-    margin_m: float = 0.1
-    v_min_m_s: float = -0.5
-    trust_m: float = 1.0
-    w_ref: float = 1.0
-    w_terminal: float = 5.0
-    w_u: float = 0.1
-    w_du: float = 1.0
-    w_slack1: float = 1.0e4
-    w_slack2: float = 2000.0
-    slack_tol_m: float = 0.01
-    w_evade: float = 1.0
-    evade_range_m: float = 1.0
-    evade_within_s: float = 2.0
-    backoff_relaxed: float = 0.5
-    sqp_iterations: int = 1
-    fallback_steps: int = 3
-    modes: int = 1
+    # Each option's type and range, declared once (simcrowd/options.py): make_planner, --option and
+    # study grids check values against these before anything is built. A new option is one line here.
+    horizon: int = integer(20, lo=1, hi=200, unit="steps")
+    dt_s: float = number(0.2, lo=0.0, lo_open=True, hi=1.0, what="a step", unit="s")
+    max_peds: int = integer(10, lo=0, hi=100, unit="slots")
+    delta: float = number(0.05, lo=0.0, hi=0.5, hi_open=True, what="a risk")
+    risk: str = choice("per-row", RISK_ALLOCATIONS)
+    margin_m: float = non_negative(0.1)
+    v_min_m_s: float = number(-0.5, hi=0.0, what="a speed", unit="m/s (negative: reversing allowed)")
+    trust_m: float = non_negative(1.0)
+    w_ref: float = non_negative(1.0)
+    w_terminal: float = non_negative(5.0)
+    w_u: float = non_negative(0.1)
+    w_du: float = non_negative(1.0)
+    w_slack1: float = non_negative(1.0e4)
+    w_slack2: float = non_negative(2000.0)
+    slack_tol_m: float = positive(0.01)
+    w_evade: float = non_negative(1.0)
+    evade_range_m: float = positive(1.0)
+    evade_within_s: float = positive(2.0)
+    backoff_relaxed: float = number(0.5, lo=0.0, hi=1.0, what="a fraction of the back-off")
+    sqp_iterations: int = integer(1, lo=1, hi=100, unit="iterations")
+    fallback_steps: int = integer(3, lo=0, hi=1000, unit="steps")
+    modes: int = integer(1, lo=1, hi=5, unit="mixture modes per pedestrian")
+    candidates: int = integer(2, lo=1, hi=8, unit="homotopy candidates")
 
     @property
     def slots(self) -> int:
@@ -72,42 +76,7 @@ class MPCConfig:
         return self.max_peds * self.modes
 
     def __post_init__(self) -> None:
-        if not 1 <= self.horizon <= 200:
-            raise ConfigError(f"mpc: horizon: expected 1 to 200 steps, found {self.horizon}")
-        if not 0 < self.dt_s <= 1.0:
-            raise ConfigError(f"mpc: dt_s: expected a step in (0, 1] s, found {self.dt_s}")
-        if not 0 <= self.max_peds <= 100:
-            raise ConfigError(f"mpc: max_peds: expected 0 to 100 slots, found {self.max_peds}")
-        if not 0 <= self.delta < 0.5:
-            raise ConfigError(f"mpc: delta: expected a risk in [0, 0.5), found {self.delta}")
-        if self.risk not in RISK_ALLOCATIONS:
-            raise ConfigError(
-                f"mpc: risk: expected one of {', '.join(RISK_ALLOCATIONS)}, found {self.risk!r}"
-            )
-        if not 1 <= self.modes <= 5:
-            raise ConfigError(f"mpc: modes: expected 1 to 5 mixture modes per pedestrian, found {self.modes}")
-        if self.sqp_iterations < 1 or self.fallback_steps < 0:
-            raise ConfigError("mpc: sqp_iterations must be at least 1 and fallback_steps at least 0")
-        for name in (
-            "margin_m", "trust_m", "w_ref", "w_terminal", "w_u", "w_du", "w_slack1", "w_slack2", "w_evade",
-        ):  # fmt: skip
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"mpc: {name}: expected a non-negative number, found {value!r}")
-        if not (isinstance(self.backoff_relaxed, int | float) and 0 <= self.backoff_relaxed <= 1):
-            raise ConfigError(
-                "mpc: backoff_relaxed: expected a fraction of the back-off in [0, 1], found "
-                f"{self.backoff_relaxed!r}"
-            )
-        for name in ("slack_tol_m", "evade_range_m", "evade_within_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"mpc: {name}: expected a positive number, found {value!r}")
-        if not (isinstance(self.v_min_m_s, int | float) and -math.inf < self.v_min_m_s <= 0):
-            raise ConfigError(
-                f"mpc: v_min_m_s: expected a speed of at most 0 m/s (negative: reversing allowed; the "
-                f"robot starts at rest), found {self.v_min_m_s!r}"
-            )
+        check_fields(self, "mpc")
 
 
 @lru_cache(maxsize=1024)

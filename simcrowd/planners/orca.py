@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.crowd.avoidance import AvoidanceParams, avoid
+from simcrowd.options import check_fields, integer, non_negative, number, positive
 from simcrowd.planners.baselines import PATH_DT_S, arc_positions, observed_velocity, require, wrap_angle
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
@@ -37,24 +38,20 @@ class ORCA:
 
     robot: DiffDriveParams
     control_dt_s: float
-    time_horizon_s: float = 5.0
-    neighbours: int = 10
-    range_m: float = 10.0
-    safety_m: float = 0.05
-    share: float = 0.5
-    heading_gain: float = 3.0
-    v_min_m_s: float = 0.0
-    horizon_s: float = 4.0
+    time_horizon_s: float = positive(5.0, hi=60.0, unit="s")
+    neighbours: int = integer(10, lo=1, hi=1000, unit="pedestrians")
+    range_m: float = positive(10.0, hi=1000.0, unit="m")
+    safety_m: float = non_negative(0.05, hi=5.0, unit="m")
+    share: float = number(0.5, lo=0.0, lo_open=True, hi=1.0, what="a share of the avoidance")
+    heading_gain: float = positive(3.0, hi=100.0, unit="1/s")
+    v_min_m_s: float = number(0.0, hi=0.0, what="a speed", unit="m/s (negative: reversing allowed)")
+    horizon_s: float = positive(4.0, hi=60.0, unit="s")
     name: str = "orca"
     goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
 
     def __post_init__(self) -> None:
-        for key in ("control_dt_s", "time_horizon_s", "range_m", "heading_gain", "horizon_s"):
-            require(getattr(self, key) > 0, self.name, key, "a positive number", getattr(self, key))
-        require(isinstance(self.neighbours, int) and self.neighbours >= 1, self.name, "neighbours",
-                "1 or more", self.neighbours)  # fmt: skip
-        require(self.safety_m >= 0, self.name, "safety_m", "a non-negative margin", self.safety_m)
-        require(0 < self.share <= 1, self.name, "share", "a share of the avoidance in (0, 1]", self.share)
+        check_fields(self, self.name)
+        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
         v_top = self.robot.max_speed_m_s
         require(-v_top <= self.v_min_m_s <= 0, self.name, "v_min_m_s", f"a speed in [-{v_top:g}, 0] m/s",
                 self.v_min_m_s)  # fmt: skip

@@ -6,15 +6,14 @@ import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from simcrowd.errors import ConfigError, DataError, UnknownNameError
+from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.interfaces import Predictor
+from simcrowd.options import Option, check_options
 from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.predictors.checkpoint import read_checkpoint
 from simcrowd.predictors.social_pec import (
@@ -25,19 +24,9 @@ from simcrowd.predictors.social_pec import (
     rollout,
     scale_cov,
 )
+from simcrowd.predictors.weights import WEIGHT_NAMES as WEIGHT_NAMES  # also importable from here
+from simcrowd.predictors.weights import shipped_weights
 from simcrowd.types import Forecast, History
-
-WEIGHT_NAMES = ("eth", "hotel", "univ", "zara1", "zara2", "all")
-
-
-def shipped_weights(fold: str) -> Path:
-    """Path of the shipped Social-PEC weights trained for leave-one-out ``fold`` ('all': every scene)."""
-    if fold not in WEIGHT_NAMES:
-        raise UnknownNameError("weights", fold, WEIGHT_NAMES)
-    path = Path(str(resources.files("simcrowd") / "weights" / f"social_pec_{fold}.safetensors"))
-    if not path.is_file():
-        raise DataError(f"{path}: shipped weights for {fold!r} are missing from this install")
-    return path
 
 
 @dataclass
@@ -122,8 +111,24 @@ PREDICTORS: dict[str, Callable[..., Predictor]] = {
 }
 
 
+# What make_predictor's keyword arguments take, checked as planner options are (simcrowd/options.py).
+PREDICTOR_OPTIONS: dict[str, dict[str, Option]] = {
+    "social-pec": {
+        "weights": Option(str, what="a checkpoint path"),
+        "fold": Option(str, choices=WEIGHT_NAMES),
+        "precision": Option(str, choices=("fp32", "bf16")),
+    },
+    "cv": {},
+    "cv-heading": {},
+    "cv-speed": {},
+}
+
+
 def make_predictor(name: str, **kwargs: Any) -> Predictor:
-    """A registered predictor by name, e.g. ``make_predictor('social-pec', fold='eth')``."""
+    """A registered predictor by name, e.g. ``make_predictor('social-pec', fold='eth')``; an unknown
+    or malformed keyword is one ConfigError line naming it."""
     if name not in PREDICTORS:
         raise UnknownNameError("predictor", name, PREDICTORS)
+    given = {k: os.fspath(v) if isinstance(v, os.PathLike) else v for k, v in kwargs.items()}
+    check_options(PREDICTOR_OPTIONS.get(name, {}), given, owner=name, noun="predictor")
     return PREDICTORS[name](**kwargs)

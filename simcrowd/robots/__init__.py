@@ -1,6 +1,7 @@
 """Robot models: each is an MJCF file beside the Python module holding its parameters and kinematics.
 
-Imports only numpy, mujoco, the standard library and ``simcrowd.errors`` (the bottom import layer).
+Imports only numpy, the standard library and ``simcrowd.errors``; MuJoCo inside the functions that
+build or read a model, so the parameters (``ROBOTS``) load without it.
 """
 
 from __future__ import annotations

@@ -16,12 +16,16 @@ import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, overload
 
-import mujoco
 import numpy as np
 
 from simcrowd.errors import ConfigError, UnknownNameError
+
+# MuJoCo is imported by the functions that build or read a model, not here: the robots' parameters
+# (a scenario file's robot.model) are read by the command line without it.
+if TYPE_CHECKING:
+    import mujoco
 
 ROBOT_BODY = "robot"
 ROOT_JOINT = "robot_root"
@@ -209,9 +213,14 @@ def unicycle_step(pose: np.ndarray, v: float | np.ndarray, w: float | np.ndarray
     return out
 
 
-def wrap_angle(a: float | np.ndarray) -> np.ndarray:
-    """Angle(s) wrapped to ``[-pi, pi)``."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: np.ndarray) -> np.ndarray: ...
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
+    """Angle(s) wrapped to ``[-pi, pi)``: a float for a float (the planners' scalar steering), an
+    array for an array. The one wrap of the code base."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def wheel_ramp(
@@ -247,6 +256,8 @@ def scene_spec(params: DiffDriveParams, *, floor_size_m: float = 50.0) -> mujoco
     """
     if not (math.isfinite(floor_size_m) and floor_size_m > 0):
         raise ConfigError(f"scene_spec: floor_size_m: expected a positive number, found {floor_size_m!r}")
+    import mujoco
+
     _check_mjcf(params)
     spec = mujoco.MjSpec.from_file(str(params.mjcf_path))
     spec.modelname = f"simcrowd_{params.name}"
@@ -271,6 +282,8 @@ def scene_spec(params: DiffDriveParams, *, floor_size_m: float = 50.0) -> mujoco
 @functools.lru_cache(maxsize=16)
 def _check_mjcf(params: DiffDriveParams) -> None:
     """Compile the robot alone once per params and check its numbers agree with them."""
+    import mujoco
+
     where = f"{params.mjcf_path}"
     try:
         model = mujoco.MjSpec.from_file(str(params.mjcf_path)).compile()
@@ -352,6 +365,13 @@ def robot_dofs(model: mujoco.MjModel) -> np.ndarray:
     return np.flatnonzero(model.body_rootid[model.dof_bodyid] == robot)
 
 
+def _yaw(quat: np.ndarray) -> np.ndarray:
+    """Yaw (rad) of unit quaternions ``(..., 4)`` (w, x, y, z, MuJoCo's order): the heading of the
+    body's x axis projected on the floor."""
+    qw, qx, qy, qz = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
 def poses_from_qpos(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
     """Robot poses ``(..., 3)`` (x_m, y_m, yaw_rad) from ``qpos`` ``(..., nq)``.
 
@@ -359,9 +379,7 @@ def poses_from_qpos(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
     """
     a = root_qpos_adr(model)
     q = np.asarray(qpos)[..., a : a + 7]
-    qw, qx, qy, qz = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return np.stack([q[..., 0], q[..., 1], yaw], axis=-1)
+    return np.stack([q[..., 0], q[..., 1], _yaw(q[..., 3:7])], axis=-1)
 
 
 def twists_from_qpos_qvel(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
@@ -373,8 +391,8 @@ def twists_from_qpos_qvel(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndar
     a, d = root_qpos_adr(model), root_qvel_adr(model)
     q = np.asarray(qpos)[..., a : a + 7]
     u = np.asarray(qvel)[..., d : d + 6]
+    yaw = _yaw(q[..., 3:7])
     qw, qx, qy, qz = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     v = u[..., 0] * np.cos(yaw) + u[..., 1] * np.sin(yaw)
     # Angular velocity is in the body frame: world z = third row of the body rotation matrix.
     w = (
@@ -386,14 +404,16 @@ def twists_from_qpos_qvel(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndar
 
 
 def state_qpos_qvel(
-    model: mujoco.MjModel, state: np.ndarray, spec: int = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    model: mujoco.MjModel, state: np.ndarray, spec: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Views ``(..., nq)`` and ``(..., nv)`` of qpos and qvel inside ``state`` ``(..., nstate)``.
 
     ``state`` is laid out as ``mj_getState`` / ``mujoco.rollout`` write it for signature ``spec``,
-    which must include mjSTATE_QPOS and mjSTATE_QVEL.
+    which must include mjSTATE_QPOS and mjSTATE_QVEL (None: mjSTATE_FULLPHYSICS).
     """
-    spec = int(spec)
+    import mujoco
+
+    spec = int(mujoco.mjtState.mjSTATE_FULLPHYSICS if spec is None else spec)
     qpos_bit, qvel_bit = int(mujoco.mjtState.mjSTATE_QPOS), int(mujoco.mjtState.mjSTATE_QVEL)
     if not (spec & qpos_bit and spec & qvel_bit):
         raise ValueError(f"state signature {spec} lacks mjSTATE_QPOS or mjSTATE_QVEL")
@@ -409,17 +429,15 @@ def state_qpos_qvel(
     return state[..., qpos0 : qpos0 + model.nq], state[..., qvel0 : qvel0 + model.nv]
 
 
-def poses_from_state(
-    model: mujoco.MjModel, state: np.ndarray, spec: int = mujoco.mjtState.mjSTATE_FULLPHYSICS
-) -> np.ndarray:
-    """Robot poses ``(..., 3)`` from states ``(..., nstate)`` of signature ``spec`` (e.g. rollout's)."""
+def poses_from_state(model: mujoco.MjModel, state: np.ndarray, spec: int | None = None) -> np.ndarray:
+    """Robot poses ``(..., 3)`` from states ``(..., nstate)`` of signature ``spec`` (e.g. rollout's;
+    None: mjSTATE_FULLPHYSICS)."""
     return poses_from_qpos(model, state_qpos_qvel(model, state, spec)[0])
 
 
-def twists_from_state(
-    model: mujoco.MjModel, state: np.ndarray, spec: int = mujoco.mjtState.mjSTATE_FULLPHYSICS
-) -> np.ndarray:
-    """Robot twists ``(..., 2)`` from states ``(..., nstate)`` of signature ``spec``."""
+def twists_from_state(model: mujoco.MjModel, state: np.ndarray, spec: int | None = None) -> np.ndarray:
+    """Robot twists ``(..., 2)`` from states ``(..., nstate)`` of signature ``spec`` (None:
+    mjSTATE_FULLPHYSICS)."""
     return twists_from_qpos_qvel(model, *state_qpos_qvel(model, state, spec))
 
 
@@ -430,6 +448,8 @@ def set_pose(model: mujoco.MjModel, data: mujoco.MjData, pose: np.ndarray) -> No
     go to 0 (so a reset is reproducible), every robot dof gets zero velocity and the wheel ctrl is
     zeroed so the robot stays at rest.
     """
+    import mujoco
+
     pose = np.asarray(pose, dtype=float)
     if pose.shape != (3,) or not np.all(np.isfinite(pose)):
         raise ValueError(f"set_pose: expected a finite (x, y, yaw) of shape (3,), found {pose!r}")

@@ -1,0 +1,37 @@
+"""The time base every layer shares, at the bottom of the import layers (it imports only numpy).
+
+The ETH/UCY recordings, the predictors and the crowd run on one 0.4 s step; a predictor sees
+``OBS_LEN`` steps and forecasts ``PRED_LEN``. Values sampled on a uniform time grid (a forecast's
+steps, a plan's path) are read between their points by :func:`interp_uniform`, and a period must
+be a whole number of physics steps (:func:`whole_steps`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DT_S = 0.4  # time between two frames of the data (10 video frames at 25 fps)
+OBS_LEN = 8  # observed steps a predictor sees (3.2 s, the present last)
+PRED_LEN = 12  # steps a predictor forecasts (4.8 s)
+
+
+def interp_uniform(values: np.ndarray, u: np.ndarray, axis: int = 0) -> np.ndarray:
+    """``values`` on a uniform grid (``n`` points along ``axis``) read at grid positions ``u (K,)``.
+
+    Linear between points; ``u`` is clipped to ``[0, n - 1]``, so values are held at the ends. The
+    result has ``values``' shape with ``axis`` of length K. The last point is read as the end of the
+    last interval (weight 1), as every caller did before this helper: the same floats.
+    """
+    n = values.shape[axis]
+    u = np.clip(np.asarray(u, dtype=np.float64), 0, n - 1)
+    lo = np.minimum(np.floor(u).astype(np.int64), max(n - 2, 0))
+    hi = np.minimum(lo + 1, n - 1)
+    f = (u - lo).reshape(u.shape + (1,) * (values.ndim - axis - 1))
+    return (1 - f) * np.take(values, lo, axis=axis) + f * np.take(values, hi, axis=axis)
+
+
+def whole_steps(period_s: float, dt_s: float) -> int | None:
+    """How many physics steps of ``dt_s`` make ``period_s``; None unless it is a whole number (to a
+    relative 1e-9: control periods and pedestrian ticks must land on physics steps) of at least 1."""
+    n = round(period_s / dt_s)
+    return n if n >= 1 and abs(n * dt_s - period_s) <= 1e-9 * period_s else None

@@ -1,0 +1,415 @@
+"""Episode videos: a headless top-down drawing of an episode, encoded as MP4 (ffmpeg) or GIF.
+
+``write_video(log, "out.mp4")`` draws one frame every ``1 / fps`` seconds of simulated time and
+encodes it with the ffmpeg that imageio-ffmpeg ships (H.264, yuv420p; plays in browsers and slide
+software); a ``.gif`` is written by Pillow. Each frame shows the scene bounds, the start and the
+goal with its tolerance circle, the robot's footprint, heading and trail, the pedestrians present
+(handed-over ones, moved by the model since, in magenta with a black rim) with their last 8 ticks,
+the latest forecast's means and 2-sigma ellipses, the latest planned path (coloured by plan
+status), and a clock.
+
+What a frame needs is kept in :class:`Frames`, built from a log by :func:`episode_frames` and
+saved beside a recording or a run's JSON (``save_frames``, a compressed ``.npz`` of a few MB for a
+minute), so ``simcrowd render`` can redraw a finished episode without running it again.
+The drawing uses matplotlib's Agg canvas directly (no pyplot, no display), with its artists made
+once and updated per frame.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simcrowd.errors import ConfigError
+from simcrowd.types import EpisodeLog, PlanStatus
+
+VIDEO_SUFFIXES = (".mp4", ".gif")
+FRAMES_SUFFIX = ".frames.npz"
+DEFAULT_FPS = 10.0
+HISTORY_TICKS = 8
+SIZE_PX = 720  # even, as yuv420p needs
+_CIRCLE = 24
+_EPS_S = 1e-9
+
+ROBOT_COLOR = "#2870ff"
+PED_COLOR = "#f0a030"
+HANDED_COLOR = "#eb28a0"
+GOAL_COLOR = "#1ebe50"
+FORECAST_COLOR = "#7a4bd0"
+PLAN_COLORS = {
+    PlanStatus.SOLVED: "#14aadc",
+    PlanStatus.INACCURATE: "#e6b414",
+    PlanStatus.FALLBACK_PREVIOUS: "#f07814",
+    PlanStatus.FALLBACK_BRAKE: "#dc1e1e",
+}
+_STATUS = list(PlanStatus)
+
+
+@dataclass
+class Frames:
+    """What the frames of one episode show, F frames of P pedestrians.
+
+    ``time_s (F,)``; ``robot_pose (F, 3)``; ``peds (F, P, 2)`` (NaN while absent); ``handed (F, P)``
+    whether each was handed over by then; ``history (F, P, HISTORY_TICKS, 2)`` the last ticks (NaN
+    where none); ``forecast_mean (F, M, H, 2)`` and ``forecast_cov (F, M, H, 2, 2)`` the latest
+    forecast (NaN-padded to the most pedestrians any forecast held); ``plan (F, N, 2)`` the latest
+    planned path (NaN-padded) and ``plan_status (F,)`` its PlanStatus index (-1: none). The rest is
+    the episode's static setup.
+    """
+
+    time_s: np.ndarray
+    robot_pose: np.ndarray
+    peds: np.ndarray
+    handed: np.ndarray
+    history: np.ndarray
+    forecast_mean: np.ndarray
+    forecast_cov: np.ndarray
+    plan: np.ndarray
+    plan_status: np.ndarray
+    bounds: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    goal_tolerance_m: float
+    robot_radius_m: float
+    ped_radius_m: float
+    time_limit_s: float
+    title: str
+    end_reason: str
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.time_s)
+
+
+def _at_or_before(times: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.searchsorted(times, t + _EPS_S, side="right").astype(np.int64) - 1
+
+
+def scene_bounds(log: EpisodeLog, margin_m: float = 1.0) -> np.ndarray:
+    """``(2, 2)`` bounds: the log's, infinite sides replaced by the data's extent + ``margin_m``."""
+    bounds = np.asarray(log.bounds, dtype=np.float64).reshape(2, 2)
+    if np.isfinite(bounds).all():
+        return bounds
+    pts = np.concatenate(
+        [
+            np.asarray(log.robot_pose, dtype=np.float64)[:, :2].reshape(-1, 2),
+            np.asarray(log.ped_positions, dtype=np.float64).reshape(-1, 2),
+            np.asarray(log.start, dtype=np.float64).reshape(1, 2),
+            np.asarray(log.goal, dtype=np.float64).reshape(1, 2),
+        ]
+    )
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    extent = (
+        np.stack([pts.min(0) - margin_m, pts.max(0) + margin_m])
+        if len(pts)
+        else np.array([[-5.0] * 2, [5.0] * 2])
+    )
+    return np.where(np.isfinite(bounds), bounds, extent)
+
+
+def episode_frames(log: EpisodeLog, fps: float = DEFAULT_FPS) -> Frames:
+    """One frame every ``1 / fps`` s of simulated time, from the first to the last physics sample;
+    each shows the physics sample at or before its time and the latest plan and forecast."""
+    if not (math.isfinite(fps) and 0 < fps <= 120):
+        raise ConfigError(f"video: fps must be in (0, 120], found {fps}")
+    n = min(len(log.time_s), len(log.robot_pose), len(log.ped_positions))
+    if n == 0:
+        raise ConfigError(f"{log.scenario}: the episode has no physics sample to draw")
+    time_s = np.asarray(log.time_s, dtype=np.float64)[:n]
+    count = math.floor((time_s[-1] - time_s[0]) * fps + 1e-6) + 1
+    times = time_s[0] + np.arange(count) / fps
+    phys = np.clip(_at_or_before(time_s, times), 0, n - 1)
+    peds = np.asarray(log.ped_positions, dtype=np.float64)[:n][phys]
+    handed_at = np.asarray(log.handed_over_at_s, dtype=np.float64).reshape(-1)
+    handed = np.isfinite(handed_at)[None] & (handed_at[None] <= times[:, None] + _EPS_S)
+    n_ticks = min(len(log.tick_time_s), len(log.ped_ticks))
+    ticks = np.asarray(log.ped_ticks, dtype=np.float64)[:n_ticks]
+    k = _at_or_before(np.asarray(log.tick_time_s, dtype=np.float64)[:n_ticks], times)
+    p = peds.shape[1]
+    history = np.full((count, p, HISTORY_TICKS, 2), np.nan)
+    for f, kf in enumerate(k):
+        if kf >= 0:
+            window = ticks[max(0, kf - HISTORY_TICKS + 1) : kf + 1].transpose(1, 0, 2)
+            history[f, :, HISTORY_TICKS - window.shape[1] :] = window
+    n_ctrl = min(len(log.control_time_s), len(log.plans))
+    c = _at_or_before(np.asarray(log.control_time_s, dtype=np.float64)[:n_ctrl], times)
+    fcs = [log.forecasts[i] if i < len(log.forecasts) else None for i in range(n_ctrl)]
+    m = max((len(e[1].mean) for e in fcs if e is not None), default=0)
+    h = max((e[1].mean.shape[1] for e in fcs if e is not None and len(e[1].mean)), default=0)
+    nmax = max((len(pl.path) for pl in log.plans[:n_ctrl]), default=0)
+    mean = np.full((count, m, h, 2), np.nan, dtype=np.float32)
+    cov = np.full((count, m, h, 2, 2), np.nan, dtype=np.float32)
+    plan = np.full((count, nmax, 2), np.nan, dtype=np.float32)
+    status = np.full(count, -1, dtype=np.int8)
+    for f, cf in enumerate(c):
+        if cf < 0:
+            continue
+        entry = fcs[cf]
+        if entry is not None and len(entry[1].mean):
+            fm = entry[1].mean
+            mean[f, : len(fm), : fm.shape[1]] = fm
+            cov[f, : len(fm), : fm.shape[1]] = entry[1].cov
+        pl = log.plans[cf]
+        path = np.asarray(pl.path, dtype=np.float64).reshape(
+            -1, np.asarray(pl.path).shape[-1] if len(pl.path) else 2
+        )
+        plan[f, : len(path)] = path[:, :2]
+        status[f] = _STATUS.index(pl.status)
+    title = " · ".join(x for x in (log.scenario, log.planner, log.predictor) if x) + f" · seed {log.seed}"
+    return Frames(
+        time_s=times - time_s[0],
+        robot_pose=np.asarray(log.robot_pose, dtype=np.float64)[:n][phys],
+        peds=peds.astype(np.float32),
+        handed=handed,
+        history=history.astype(np.float32),
+        forecast_mean=mean,
+        forecast_cov=cov,
+        plan=plan,
+        plan_status=status,
+        bounds=scene_bounds(log),
+        start=np.asarray(log.start, dtype=np.float64).reshape(2),
+        goal=np.asarray(log.goal, dtype=np.float64).reshape(2),
+        goal_tolerance_m=float(log.goal_tolerance_m),
+        robot_radius_m=float(log.robot_radius_m),
+        ped_radius_m=float(log.ped_radius_m),
+        time_limit_s=float(log.time_limit_s),
+        title=title,
+        end_reason=log.end_reason,
+    )
+
+
+def frames_path(path: str | os.PathLike[str]) -> Path:
+    """Where the frames of the recording or run result ``path`` are kept: beside it."""
+    p = Path(path)
+    return p.with_name(p.name.removesuffix(p.suffix) + FRAMES_SUFFIX)
+
+
+def save_frames(frames: Frames, path: str | os.PathLike[str]) -> Path:
+    """``frames`` as a compressed ``.npz`` (``load_frames`` reads it back)."""
+    path = Path(path)
+    arrays = {f.name: np.asarray(getattr(frames, f.name)) for f in fields(Frames)}
+    with path.open("wb") as fh:  # a file object: numpy would append .npz to a name
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds badly
+    return path
+
+
+def load_frames(path: str | os.PathLike[str]) -> Frames:
+    """Frames saved by :func:`save_frames`; a missing or foreign file is one ConfigError line."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no saved frames here (written beside each run result and recording)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            kw: dict[str, Any] = {f.name: z[f.name] for f in fields(Frames)}
+    except (OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"{path}: not a simcrowd frames file ({e})") from None
+    for key in ("goal_tolerance_m", "robot_radius_m", "ped_radius_m", "time_limit_s"):
+        kw[key] = float(kw[key])
+    kw["title"], kw["end_reason"] = str(kw["title"]), str(kw["end_reason"])
+    return Frames(**kw)
+
+
+class Renderer:
+    """Draws frames of one episode onto an Agg canvas, ``size_px`` square; ``draw(i)`` gives the
+    RGB image ``(size_px, size_px, 3) uint8`` of frame ``i``."""
+
+    def __init__(self, frames: Frames, *, size_px: int = SIZE_PX, dpi: int = 100) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Circle
+
+        if size_px < 64 or size_px % 2:
+            raise ConfigError(
+                f"video: the frame size must be an even number of pixels >= 64, found {size_px}"
+            )
+        self.frames = frames
+        self.size_px = size_px
+        fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+        self.canvas = FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.1, 0.21, 0.86, 0.73))
+        (x0, y0), (x1, y1) = frames.bounds
+        span = max(x1 - x0, y1 - y0)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        ax.set_xlim(cx - span / 2, cx + span / 2)
+        ax.set_ylim(cy - span / 2, cy + span / 2)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.add_patch(
+            Circle(tuple(frames.goal), frames.goal_tolerance_m, fill=False, color=GOAL_COLOR, linewidth=1.2)
+        )
+        ax.plot(*frames.goal, marker="*", markersize=14, color=GOAL_COLOR, linestyle="none", zorder=5)
+        ax.plot(*frames.start, marker="o", markersize=5, color="#999999", linestyle="none")
+        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="#777777", linewidth=0.8)
+        ax.set_title(frames.title, fontsize=9)
+        theta = np.linspace(0, 2 * np.pi, _CIRCLE, endpoint=False)
+        self._unit = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        self.hist = LineCollection([], linewidths=0.8, zorder=2)
+        self.ellipses = LineCollection([], colors=FORECAST_COLOR, linewidths=0.5, alpha=0.25, zorder=2)
+        self.means = LineCollection([], colors=FORECAST_COLOR, linewidths=1.2, alpha=0.9, zorder=3)
+        self.peds = PolyCollection([], edgecolors="none", zorder=4)
+        self.ped_rims = PolyCollection([], facecolors="none", edgecolors="black", linewidths=1.4, zorder=4)
+        self.robot = PolyCollection([], facecolors=ROBOT_COLOR, edgecolors="#103070", zorder=6)
+        for c in (self.hist, self.ellipses, self.means, self.peds, self.ped_rims, self.robot):
+            ax.add_collection(c)
+        (self.trail,) = ax.plot([], [], color=ROBOT_COLOR, linewidth=1.0, alpha=0.6, zorder=3)
+        (self.plan,) = ax.plot([], [], linewidth=2.0, zorder=5)
+        (self.heading,) = ax.plot([], [], color="white", linewidth=2.0, zorder=7)
+        self.clock = ax.text(
+            0.02, 0.97, "", transform=ax.transAxes, fontsize=10, va="top", family="monospace",
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"}, zorder=8,
+        )  # fmt: skip
+        handles = [
+            Line2D([], [], marker="o", color=ROBOT_COLOR, linestyle="none", label="robot"),
+            Line2D([], [], marker="o", color=PED_COLOR, linestyle="none", label="pedestrian"),
+            Line2D([], [], marker="o", color=HANDED_COLOR, mec="black", ls="none", label="handed over"),
+            Line2D([], [], color=FORECAST_COLOR, label="forecast mean, 2σ"),
+            Line2D([], [], color=PLAN_COLORS[PlanStatus.SOLVED], linewidth=2, label="planned path"),
+            Line2D([], [], marker="*", color=GOAL_COLOR, linestyle="none", markersize=10, label="goal"),
+        ]
+        fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=7, frameon=False)  # off the scene
+        self.ax = ax
+        # Blitting: the static scene is drawn once, each frame restores it and draws only what moves.
+        self.dynamic = [
+            self.hist, self.ellipses, self.means, self.trail, self.plan, self.peds, self.ped_rims,
+            self.robot, self.heading, self.clock,
+        ]  # fmt: skip
+        for a in self.dynamic:
+            a.set_animated(True)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _discs(self, centres: np.ndarray, radius: float) -> np.ndarray:
+        return centres[:, None, :] + radius * self._unit[None]
+
+    def draw(self, i: int) -> np.ndarray:
+        fr = self.frames
+        x, y, th = fr.robot_pose[i]
+        self.robot.set_verts(list(self._discs(np.array([[x, y]]), fr.robot_radius_m)))
+        r = fr.robot_radius_m
+        self.heading.set_data([x, x + r * math.cos(th)], [y, y + r * math.sin(th)])
+        trail = fr.robot_pose[: i + 1, :2]
+        self.trail.set_data(trail[:, 0], trail[:, 1])
+        present = np.flatnonzero(np.isfinite(fr.peds[i]).all(axis=1))
+        handed = fr.handed[i, present]
+        discs = self._discs(fr.peds[i, present].astype(np.float64), fr.ped_radius_m)
+        self.peds.set_verts(list(discs))
+        self.peds.set_facecolor([HANDED_COLOR if h else PED_COLOR for h in handed])
+        self.ped_rims.set_verts(list(discs[handed]))
+        hist = fr.history[i, present]
+        self.hist.set_segments([h[np.isfinite(h).all(axis=1)] for h in hist])
+        self.hist.set_colors([HANDED_COLOR if h else PED_COLOR for h in handed])
+        mean, cov = fr.forecast_mean[i].astype(np.float64), fr.forecast_cov[i].astype(np.float64)
+        ok = np.isfinite(mean).all(axis=(1, 2)) & np.isfinite(cov).all(axis=(1, 2, 3))
+        mean, cov = mean[ok], cov[ok]
+        self.means.set_segments(list(mean))
+        if len(mean):
+            vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+            axes = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]  # (M, H, 2, 2)
+            ring = 2.0 * np.einsum("mhij,qj->mhqi", axes, self._unit) + mean[:, :, None]
+            ring = np.concatenate([ring, ring[:, :, :1]], axis=2)  # closed
+            self.ellipses.set_segments(list(ring.reshape(-1, ring.shape[2], 2)))
+        else:
+            self.ellipses.set_segments([])
+        path = fr.plan[i]
+        path = path[np.isfinite(path).all(axis=1)]
+        self.plan.set_data(path[:, 0], path[:, 1])
+        if fr.plan_status[i] >= 0:
+            self.plan.set_color(PLAN_COLORS[_STATUS[int(fr.plan_status[i])]])
+        text = f"t = {fr.time_s[i]:5.1f} s / {fr.time_limit_s:g} s"
+        if i == fr.n_frames - 1:
+            text += f"\nend: {fr.end_reason}"
+        self.clock.set_text(text)
+        self.canvas.restore_region(self.background)
+        for a in self.dynamic:
+            self.ax.draw_artist(a)
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+
+def render_frames(frames: Frames, *, size_px: int = SIZE_PX) -> list[np.ndarray]:
+    """Every frame as an RGB image."""
+    r = Renderer(frames, size_px=size_px)
+    return [r.draw(i) for i in range(frames.n_frames)]
+
+
+def check_video_path(path: str | os.PathLike[str]) -> Path:
+    """``path`` if it ends in .mp4 or .gif and its folder can be made; ConfigError otherwise."""
+    p = Path(path)
+    if p.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ConfigError(f"{p}: a video must end in {' or '.join(VIDEO_SUFFIXES)}")
+    if p.is_dir():
+        raise ConfigError(f"{p}: the video must be a file name, found a folder")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot make the folder for the video ({e.strerror})") from None
+    return p
+
+
+def write_video(
+    episode: EpisodeLog | Frames,
+    path: str | os.PathLike[str],
+    *,
+    fps: float = DEFAULT_FPS,
+    size_px: int = SIZE_PX,
+    speed: float = 1.0,
+) -> int:
+    """Draw ``episode`` (a log, or saved frames) and encode it to ``path`` (.mp4 or .gif); returns
+    the frames written. ``fps``: frames per second of simulated time (for a log); ``speed``: playback
+    speed (2 plays twice as fast as real time)."""
+    path = check_video_path(path)
+    if not (math.isfinite(speed) and speed > 0):
+        raise ConfigError(f"video: speed must be a positive number, found {speed}")
+    frames = episode_frames(episode, fps) if isinstance(episode, EpisodeLog) else episode
+    step = float(np.median(np.diff(frames.time_s))) if frames.n_frames > 1 else 1.0 / fps
+    play_fps = speed / step if step > 0 else fps
+    renderer = Renderer(frames, size_px=size_px)
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(renderer.draw(i)).quantize(colors=64) for i in range(frames.n_frames)]
+        images[0].save(
+            path,
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / play_fps),
+            loop=0,
+            optimize=True,
+        )
+        return len(images)
+    import imageio_ffmpeg
+
+    writer = imageio_ffmpeg.write_frames(
+        str(path), (size_px, size_px), fps=play_fps, codec="libx264", pix_fmt_out="yuv420p", quality=6,
+        macro_block_size=2, ffmpeg_log_level="error",
+    )  # fmt: skip
+    writer.send(None)  # start ffmpeg
+    try:
+        for i in range(frames.n_frames):
+            writer.send(np.ascontiguousarray(renderer.draw(i)))
+    finally:
+        writer.close()
+    return frames.n_frames
+
+
+def count_video_frames(path: str | os.PathLike[str]) -> int:
+    """Frames in a video file, decoded (mp4 by ffmpeg, gif by Pillow): what a player would show."""
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+
+        with Image.open(path) as im:
+            return int(getattr(im, "n_frames", 1))
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(path))
+    next(reader)  # the metadata
+    return sum(1 for _ in reader)

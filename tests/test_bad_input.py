@@ -1,0 +1,332 @@
+"""Every bad input refused before any work starts: one line on stderr, exit 2, through the CLI.
+
+Each case runs ``simcrowd.cli.main`` in this process; none of them runs an episode (they are refused
+before one starts), so the whole file takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sqlite3
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import pytest
+
+from simcrowd.cli import main
+from simcrowd.errors import ConfigError
+from simcrowd.planners import OPTIONS, PLANNERS, make_planner
+from simcrowd.robots.diff_drive import DIFF_DRIVE
+
+REPO = Path(__file__).resolve().parents[1]
+CIRCLE5 = REPO / "simcrowd" / "scenarios" / "synthetic" / "circle-5.toml"
+
+
+def cli(*argv: str) -> tuple[int, str, str]:
+    """``simcrowd ARGV`` in this process: exit status, stdout, stderr (argparse's exits included)."""
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            rc = main(list(argv))
+        except SystemExit as e:
+            rc = int(e.code or 0)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def refused(*argv: str, match: tuple[str, ...] = ()) -> str:
+    """Run ``argv``; assert exit 2, one stderr line containing every string of ``match``."""
+    rc, _, err = cli(*argv)
+    lines = err.strip().splitlines()
+    assert rc == 2, (rc, err)
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for m in match:
+        assert m in lines[0], (m, lines[0])
+    return lines[0]
+
+
+# ---------------------------------------------------------------- planner options
+
+
+@pytest.mark.parametrize(
+    ("planner", "option", "expected"),
+    [
+        ("mpc", "horizon=abc", "1 to 200 steps (an integer)"),
+        ("mpc", "delta=abc", "a risk in [0, 0.5)"),
+        ("mpc", "n_samples=abc", "0 to 1000 forecast samples (an integer)"),
+        ("mpc", "dt_s=abc", "a step in (0, 1] s"),
+        ("mpc", "modes=abc", "1 to 5 mixture modes"),
+        ("mpc", "sqp_iterations=abc", "1 to 100 iterations (an integer)"),
+        ("mpc", "horizon=20.5", "1 to 200 steps (an integer)"),
+        ("mpc", "max_peds=1.5", "0 to 100 slots (an integer)"),
+        ("mpc", "n_samples=-1", "0 to 1000"),
+        ("mpc", "v_min_m_s=5", "a speed of at most 0 m/s"),
+        ("mpc", "w_ref=inf", "a non-negative number"),
+        ("mpc", "delta=nan", "a risk"),
+        ("mpc", "risk=per-rwo", "one of per-row, union, found 'per-rwo'; did you mean 'per-row'?"),
+        ("mpc-mean", "delta=0.1", "0 (the mean-only MPC"),
+        ("mpc-ipopt", "n_samples=abc", "0 to 1000 forecast samples (an integer)"),
+        ("mpc-ipopt", "horizon=0", "1 to 200 steps"),
+        ("go-to-goal", "heading_gain=abc", "a positive number"),
+        ("go-to-goal", "horizon_s=abc", "a positive number"),
+        ("go-to-goal", "heading_gain=nan", "a positive number"),
+        ("stand-still", "horizon_s=inf", "a positive number"),
+        ("stop-and-wait", "stop_distance_m=abc", "a non-negative number"),
+        ("stop-and-wait", "lookahead_s=-1", "a positive number"),
+        ("dwa", "forecast=abc", "true or false"),
+        ("dwa", "v_samples=2.5", "2 to 200 samples"),
+        ("dwa", "heading_weight=inf", "a non-negative number"),
+        ("orca", "time_horizon_s=inf", "a positive number"),
+        ("orca", "share=0", "a share of the avoidance in (0, 1]"),
+        ("orca", "neighbours=abc", "1 to 1000 pedestrians (an integer)"),
+    ],
+)
+def test_a_bad_option_is_one_line_naming_key_and_value(
+    planner: str, option: str, expected: str, tmp_path: Path
+) -> None:
+    key, _, value = option.partition("=")
+    line = refused(
+        "run", "--planner", planner, "--predictor", "cv", "--option", option, "--quiet",
+        "--json-out", str(tmp_path / "r.json"),
+        match=(f"{planner}: {key}: expected {expected}", "found"),
+    )  # fmt: skip
+    assert value in line
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_options_that_only_fail_together_are_refused_with_the_robot(tmp_path: Path) -> None:
+    # ORCA may reverse at most at the robot's top speed; the MPC's horizon must span a control period.
+    refused("run", "--planner", "orca", "--option", "v_min_m_s=-3", "--quiet", match=("[-1.2, 0] m/s",))
+    refused(
+        "run", "--planner", "mpc", "--option", "horizon=1", "--option", "dt_s=0.05", "--quiet",
+        match=("control_dt_s: expected a period in (0, 0.05] s",),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("option", "match"),
+    [
+        ("horizn=3", "did you mean 'horizon'?"),
+        ("name=x", "unknown option of planner 'mpc' 'name'"),
+        ("delta", "expected KEY=VALUE"),
+        ("=1", "expected KEY=VALUE"),
+    ],
+)
+def test_unknown_or_malformed_options(option: str, match: str) -> None:
+    refused("run", "--planner", "mpc", "--option", option, "--quiet", match=(match,))
+
+
+def test_an_option_given_twice_is_refused() -> None:
+    refused(
+        "run", "--planner", "mpc", "--option", "delta=0.1", "--option", "delta=0.2", "--quiet",
+        match=("delta: given twice",),
+    )  # fmt: skip
+
+
+def test_every_planner_field_is_a_declared_option() -> None:
+    """Declared once: each init field a user can set carries its type and range (the robot, the
+    control period and the label come from elsewhere)."""
+    import dataclasses
+
+    for name, factory in PLANNERS.items():
+        if dataclasses.is_dataclass(factory):
+            settable = {f.name for f in dataclasses.fields(factory) if f.init} - {
+                "robot",
+                "control_dt_s",
+                "name",
+            }
+            assert settable == set(OPTIONS[name]), name
+    assert set(OPTIONS["mpc"]) >= {"horizon", "delta", "n_samples"}
+
+
+def test_the_python_api_goes_through_the_same_check() -> None:
+    with pytest.raises(
+        ConfigError, match=r"^dwa: v_samples: expected 2 to 200 samples \(an integer\), found 2\.5$"
+    ):
+        make_planner("dwa", robot=DIFF_DRIVE, control_dt_s=0.1, v_samples=2.5)
+    with pytest.raises(ConfigError, match=r"^mpc: w_ref: expected a non-negative number, found inf$"):
+        make_planner("mpc", robot=DIFF_DRIVE, control_dt_s=0.1, w_ref=float("inf"))
+    with pytest.raises(ConfigError, match="mpc-ipopt: horizon: expected 1 to 200 steps"):
+        make_planner("mpc-ipopt", robot=DIFF_DRIVE, control_dt_s=0.1, horizon="20")
+    # ints are numbers for a float option, and the defaults pass
+    assert make_planner("go-to-goal", robot=DIFF_DRIVE, control_dt_s=0.1, heading_gain=3).name == "go-to-goal"
+
+
+# ---------------------------------------------------------------- studies
+
+STUDY = """
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = [0]
+time_limit_s = 2.0
+
+[[planners]]
+name = "mpc"
+grid = {{ {grid} }}
+"""
+
+
+def study(tmp_path: Path, grid: str = "delta = [0.05]", name: str = "study.toml", text: str = STUDY) -> Path:
+    p = tmp_path / name
+    p.write_text(text.format(grid=grid))
+    return p
+
+
+@pytest.mark.parametrize(
+    ("grid", "match"),
+    [
+        (
+            "delta = [1.5, -0.1]",
+            "key 'planners[0].grid.delta': mpc: delta: expected a risk in [0, 0.5), found 1.5",
+        ),
+        ('delta = ["abc"]', "found 'abc'"),
+        ("horizon = [0]", "horizon: expected 1 to 200 steps (an integer), found 0"),
+        ("horizon = [20.5]", "found 20.5"),
+        ("w_ref = [inf]", "w_ref: expected a non-negative number, found inf"),
+        ("delta = [nan]", "found nan"),
+        ("horizon = [1], dt_s = [0.05]", "key 'planners[0]' (dt_s = 0.05, horizon = 1): mpc: control_dt_s"),
+    ],
+)
+def test_a_bad_grid_value_refuses_the_study_before_any_episode(tmp_path: Path, grid: str, match: str) -> None:
+    path, out = study(tmp_path, grid), tmp_path / "out"
+    line = refused("batch", str(path), "--out", str(out), "--quiet", match=(match,))
+    assert line.startswith(f"simcrowd: error: {path}: ")
+    assert not out.exists()  # nothing made, nothing run
+
+
+def test_a_replay_study_without_data_is_refused_before_any_episode(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("SIMCROWD_DATA", raising=False)
+    text = STUDY.replace('["circle-5"]', '["zara1-along-medium"]')
+    path, out = study(tmp_path, text=text), tmp_path / "out"
+    refused("batch", str(path), "--out", str(out), "--quiet", match=("zara1-along-medium", "no data folder"))
+    assert not out.exists()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    refused(
+        "batch", str(path), "--out", str(out), "--data", str(empty), match=("no all_data/crowds_zara01.txt",)
+    )
+
+
+def test_repeated_scenarios_are_refused_like_repeated_planners(tmp_path: Path) -> None:
+    path = study(tmp_path, text=STUDY.replace('["circle-5"]', '["circle-5", "circle-5"]'))
+    refused(
+        "batch", str(path), "--check", match=("key 'scenarios': expected a list without repeated scenarios",)
+    )
+    (tmp_path / "c.toml").write_text(CIRCLE5.read_text())
+    path = study(tmp_path, text=STUDY.replace('["circle-5"]', '["c.toml", "./c.toml"]'), name="s2.toml")
+    refused("batch", str(path), "--check", match=("repeated scenarios",))
+
+
+def test_check_validates_the_whole_study_and_runs_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    rc, stdout, err = cli("batch", str(study(tmp_path)), "--out", str(out), "--check")
+    assert (rc, err) == (0, "") and "1 episodes, valid" in stdout
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("damage", ["overwritten", "truncated", "foreign"])
+def test_a_damaged_store_is_refused_and_left_as_it_is(tmp_path: Path, damage: str) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    db = out / "results.sqlite"
+    if damage == "overwritten":
+        db.write_bytes(os.urandom(5000))
+    elif damage == "foreign":
+        with sqlite3.connect(db) as c:
+            c.execute("CREATE TABLE notes (x TEXT)")
+    else:  # a real store with rows, cut in half
+        with sqlite3.connect(db) as c:
+            c.execute("CREATE TABLE episodes (key TEXT PRIMARY KEY, config TEXT, traceback TEXT)")
+            c.executemany(
+                "INSERT INTO episodes VALUES (?, ?, ?)", [(str(i), "x" * 3000, None) for i in range(200)]
+            )
+        os.truncate(db, db.stat().st_size // 2)
+    before = db.read_bytes()
+    refused(
+        "batch", str(study(tmp_path)), "--out", str(out), "--quiet",
+        match=(str(db), "move it aside, or pass another --out"),
+    )  # fmt: skip
+    assert db.read_bytes() == before
+
+
+def test_an_output_folder_that_is_a_file_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.write_text("")
+    refused("batch", str(study(tmp_path)), "--out", str(out), "--check", match=("output folder is a file",))
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "0", "abc"])
+def test_a_bad_timeout_is_refused(tmp_path: Path, value: str) -> None:
+    refused(
+        "batch", str(study(tmp_path)), "--timeout", value, match=("--timeout", "positive number of seconds")
+    )
+
+
+# ---------------------------------------------------------------- output paths and messages
+
+
+@pytest.mark.parametrize("flag", ["--json-out", "--record"])
+def test_unwritable_outputs_are_refused_before_the_episode(tmp_path: Path, flag: str) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rc, stdout, err = cli("run", "--planner", "stand-still", "--quiet", flag, str(blocker / "x"))
+    assert rc == 2 and stdout == "" and len(err.strip().splitlines()) == 1 and str(blocker) in err
+    rc, stdout, err = cli("run", "--planner", "stand-still", "--quiet", flag, str(tmp_path))
+    assert rc == 2 and stdout == "" and "found a folder" in err
+
+
+def test_scenario_path_messages(tmp_path: Path) -> None:
+    refused("run", str(tmp_path), match=(f"{tmp_path}: is a folder, expected a scenario file",))
+    refused("run", str(tmp_path / "none.toml"), match=("none.toml: scenario file not found",))
+
+
+def test_a_byte_order_mark_is_read_past(tmp_path: Path) -> None:
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + CIRCLE5.read_bytes())
+    text = STUDY.replace('["circle-5"]', '["bom.toml"]')
+    rc, _, err = cli("batch", str(study(tmp_path, text=text)), "--check")
+    assert (rc, err) == (0, "")
+
+
+@pytest.mark.parametrize("seed", ["-1", "1e23", "100000000000000000000000", "x"])
+def test_seed_messages(seed: str) -> None:
+    refused("run", "--seed", seed, match=("argument --seed: expected an integer from 0 to 2**63 - 1",))
+
+
+def test_a_missing_checkpoint_is_refused_before_the_progress_bar(tmp_path: Path) -> None:
+    line = refused(
+        "predict", "evaluate", "--fold", "eth", "--weights", str(tmp_path / "nope.safetensors"),
+        match=("nope.safetensors: --weights: no such checkpoint",),
+    )  # fmt: skip
+    assert line.startswith("simcrowd: error:")  # nothing of a progress bar before it
+
+
+def test_a_scenario_error_from_the_episode_names_the_file(tmp_path: Path) -> None:
+    crowded = tmp_path / "crowded.toml"
+    crowded.write_text(
+        '[robot]\nstart = [0.0, 0.0]\ngoal = [7.0, 0.0]\n\n[pedestrians]\nsource = "social-pec"\n'
+        'model = "cv"\n\n[pedestrians.spawn]\nkind = "circle"\ncount = 1\nradius_m = 0.3\njitter_m = 0.0\n'
+    )
+    refused(
+        "run",
+        str(crowded),
+        "--quiet",
+        "--json-out",
+        str(tmp_path / "r.json"),
+        match=(f"{crowded}: could not place",),
+    )
+    refused(
+        "run", str(CIRCLE5), "--predictor", "oracle", "--quiet", match=(f"{CIRCLE5}: the oracle predictor",)
+    )
+
+
+def test_predictor_keywords_go_through_the_same_check() -> None:
+    from simcrowd.predictors.registry import make_predictor
+
+    with pytest.raises(ConfigError, match=r"^social-pec: fold: expected one of .*; did you mean 'eth'\?$"):
+        make_predictor("social-pec", fold="ehh")
+    with pytest.raises(ConfigError, match=r"^cv: takes no options, found 'x'$"):
+        make_predictor("cv", x=1)

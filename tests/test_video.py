@@ -1,0 +1,164 @@
+"""Episode videos, encoded for real and decoded back; `simcrowd run`'s outcome line, progress bar,
+viewer command; `simcrowd render`; a study's failure videos and a resumed batch's running rates."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shlex
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simcrowd.batch import _Progress, load_study, run_batch
+from simcrowd.cli import main
+from simcrowd.errors import ConfigError
+from simcrowd.recording import viewer_command
+from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import load_scenario
+from simcrowd.video import (
+    Renderer,
+    count_video_frames,
+    episode_frames,
+    frames_path,
+    load_frames,
+    save_frames,
+    write_video,
+)
+
+
+@pytest.fixture(scope="module")
+def episode():
+    sc = dataclasses.replace(load_scenario("circle-10"), time_limit_s=3.0)
+    return run_episode(sc, episode_planner("stop-and-wait", sc), episode_predictor("cv", sc), seed=1)
+
+
+def test_mp4_and_gif_are_encoded_for_real_and_decode_to_every_frame(episode, tmp_path: Path) -> None:
+    frames = episode_frames(episode.log, fps=10)
+    assert frames.n_frames == 31  # 0 to 3 s at 10 frames per second
+    for name in ("e.mp4", "e.gif"):
+        n = write_video(episode.log, tmp_path / name, fps=10, size_px=200)
+        assert n == 31 and count_video_frames(tmp_path / name) == 31
+    with open(tmp_path / "e.mp4", "rb") as f:
+        assert f.read(12)[4:8] == b"ftyp"  # an MP4 container, not something that merely has the name
+
+
+def test_a_frame_shows_the_episode(episode) -> None:
+    frames = episode_frames(episode.log)
+    image = Renderer(frames, size_px=480).draw(20)
+    assert image.shape == (480, 480, 3) and image.dtype == np.uint8
+    forecast = np.isfinite(frames.forecast_mean[20]).all(axis=(1, 2))
+    assert forecast.any() and np.isfinite(frames.plan[20]).all(axis=1).sum() > 1  # its planned path
+    robot_blue = (np.abs(image.astype(int) - [40, 112, 255]).sum(-1) < 40).sum()
+    assert robot_blue > 30  # the robot disc is drawn
+
+
+def test_saved_frames_round_trip(episode, tmp_path: Path) -> None:
+    frames = episode_frames(episode.log)
+    back = load_frames(save_frames(frames, tmp_path / "x.frames.npz"))
+    for f in dataclasses.fields(frames):
+        a, b = getattr(frames, f.name), getattr(back, f.name)
+        assert np.array_equal(a, b, equal_nan=True) if isinstance(a, np.ndarray) else a == b, f.name
+    with pytest.raises(ConfigError, match="no saved frames"):
+        load_frames(tmp_path / "missing.frames.npz")
+
+
+def test_bad_video_paths_are_one_line_errors(episode, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"\.mp4 or \.gif"):
+        write_video(episode.log, tmp_path / "out.avi")
+    with pytest.raises(ConfigError, match="speed"):
+        write_video(episode.log, tmp_path / "out.mp4", speed=0.0)
+
+
+def test_outcome_words() -> None:
+    assert episode_outcome({"collision": 0.0, "duration_s": 12.34}, "goal") == "goal reached at 12.3 s"
+    said = episode_outcome({"collision": 1.0, "collision_count": 2.0, "duration_s": 9.0}, "goal")
+    assert said.startswith("collision (2 contacts), then goal reached") and "no success" in said
+    assert episode_outcome({"collision": 0.0, "duration_s": 60.0}, "timeout").startswith("time limit")
+    assert episode_outcome({}, "error: boom") == "error: boom"
+
+
+def test_cli_run_says_how_it_ended_writes_a_video_and_render_redraws_it(tmp_path: Path, capsys) -> None:
+    js, rrd, mp4 = tmp_path / "r.json", tmp_path / "r.rrd", tmp_path / "v" / "r.mp4"
+    args = [
+        "run",
+        "circle-5",
+        "--planner",
+        "go-to-goal",
+        "--predictor",
+        "cv",
+        "--quiet",
+        "--json-out",
+        str(js),
+    ]
+    assert main([*args, "--record", str(rrd), "--video", str(mp4)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].startswith("ended  ") and out[2] == "outcome"  # how it ended, before the table
+    result = json.loads(js.read_text())
+    assert out[1] == f"ended  {result['outcome']}" and result["end"] in ("goal", "timeout")
+    n = count_video_frames(mp4)
+    assert n == episode_frames_count(result) and Path(result["frames"]) == frames_path(js)
+    for src in (js, rrd):  # redrawn from the run's result and from the recording
+        gif = tmp_path / f"again_{src.suffix[1:]}.gif"
+        assert main(["render", str(src), "--video", str(gif)]) == 0
+        assert count_video_frames(gif) == n
+    assert main(["render", str(tmp_path / "nothing.rrd"), "--video", str(gif)]) == 2
+    assert "no saved frames" in capsys.readouterr().err
+
+
+def episode_frames_count(result: dict) -> int:
+    return round(result["metrics"]["duration_s"] * 10) + 1
+
+
+def test_the_progress_bar_ends_at_100_percent_when_the_goal_comes_early(capsys) -> None:
+    sc = load_scenario("circle-5")
+    r = run_episode(sc, episode_planner("go-to-goal", sc), episode_predictor("cv", sc), progress=True)
+    assert r.log.end_reason == "goal" and r.metrics["duration_s"] < sc.time_limit_s
+    last = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "100%" in last and f"{r.metrics['duration_s']:.1f}/{r.metrics['duration_s']:.1f}" in last
+
+
+def test_the_viewer_command_works_without_an_activated_venv(tmp_path: Path) -> None:
+    cmd = shlex.split(viewer_command(tmp_path / "x.rrd"))
+    assert cmd[-1] == str(tmp_path / "x.rrd") and Path(cmd[0]).is_absolute()
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}  # no venv on PATH
+    res = subprocess.run([*cmd[:-1], "--help"], capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 0 and "rerun" in res.stdout.lower()
+
+
+STUDY = """
+name = "tiny-video"
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = [0, 1]
+time_limit_s = 2.0
+
+[[planners]]
+name = "stand-still"
+"""
+
+
+def test_a_study_writes_videos_of_its_failures(tmp_path: Path) -> None:
+    (tmp_path / "s.toml").write_text(STUDY)
+    study = load_study(tmp_path / "s.toml")
+    summary = run_batch(study, tmp_path / "out", progress=False, videos="failures")
+    assert summary["done"] == 2
+    videos = sorted((tmp_path / "out" / "videos").glob("*.mp4"))
+    assert len(videos) == 2  # standing still 2 s: both time out, both are failures
+    assert all(count_video_frames(v) == 21 for v in videos)
+
+
+def test_a_resumed_batch_counts_the_stored_episodes_in_its_rates() -> None:
+    bar = _Progress(total=4, initial=3, enabled=False)
+    bar.stored(
+        [
+            {"success": 1.0, "collision": 0.0},
+            {"success": 1.0, "collision": 0.0},
+            {"success": 0.0, "collision": 1.0},
+        ]
+    )
+    bar.add("done", {"metrics": {"success": 1.0, "collision": 0.0}})
+    assert (bar.n, bar.success, bar.collision) == (4, 3, 1)  # 75 % success over all four, not 100 %
