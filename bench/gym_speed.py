@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import Any
 
 import gymnasium
 import torch
@@ -19,7 +20,7 @@ import torch
 import simcrowd  # noqa: F401  (registers the environments)
 
 
-def steps_per_s(env_id: str, steps: int, seed: int, **kwargs: object) -> float:
+def steps_per_s(env_id: str, steps: int, seed: int, **kwargs: Any) -> float:
     env = gymnasium.make(env_id, **kwargs)
     env.action_space.seed(seed)
     env.reset(seed=seed)

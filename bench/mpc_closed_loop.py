@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
@@ -137,7 +138,7 @@ def main() -> None:
     tasks = [(p, sc, seed, args.data, options) for p in planners for sc in scenarios for seed in args.seeds]
     t_start = time.perf_counter()
     with concurrent.futures.ProcessPoolExecutor(args.workers) as pool:
-        results = list(pool.map(episode, tasks, chunksize=1))
+        results = list(tqdm(pool.map(episode, tasks, chunksize=1), total=len(tasks), desc="episodes"))
     rows: dict[tuple[str, str], list[dict[str, float]]] = collections.defaultdict(list)
     steps: dict[tuple[str, str], list[np.ndarray]] = collections.defaultdict(list)
     for (planner, sc, _, _, _), (metrics, st) in zip(tasks, results, strict=True):

@@ -30,7 +30,7 @@ class LearnedPolicy:
     def __init__(self, env: gymnasium.Env[Any, Any], seed: int = 0) -> None:
         torch.manual_seed(seed)
         self.flatten = gymnasium.wrappers.FlattenObservation(env)
-        n = int(np.prod(self.flatten.observation_space.shape))
+        n = int(np.prod(self.flatten.observation_space.shape or (0,)))
         self.net = torch.nn.Sequential(torch.nn.Linear(n, 64), torch.nn.Tanh(), torch.nn.Linear(64, 2))
         box = env.action_space
         assert isinstance(box, gymnasium.spaces.Box)

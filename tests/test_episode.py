@@ -100,9 +100,9 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
         (["--planner", "go-to-gaol"], "unknown planner 'go-to-gaol'; did you mean 'go-to-goal'"),
         (["--predictor", "socialpec"], "unknown predictor 'socialpec'; did you mean 'social-pec'"),
         (["eth-along-low", "--data", "/nonexistent"], "data folder not found"),
-        (["--seed", "-1"], "argument --seed: expected 0 to any, found -1"),
-        (["--threads", "0"], "argument --threads: expected 1 to 256, found 0"),
-        (["--samples", "x"], "argument --samples: expected an integer, found 'x'"),
+        (["--seed", "-1"], "argument --seed: expected an integer from 0 to 2**63 - 1, found -1"),
+        (["--threads", "0"], "argument --threads: expected an integer from 1 to 256, found 0"),
+        (["--samples", "x"], "argument --samples: expected an integer from 0 to 1000, found 'x'"),
         (["--json-out", "/"], "JSON result must be a file name, found a folder"),
         (["--record", "/dev/null/r.rrd"], "cannot make the folder for the recording"),
         (

@@ -38,7 +38,8 @@ from simcrowd.planners.mpc_model import (
     rollout_model,
     row_kappa,
 )
-from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
+from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
+from simcrowd.timebase import interp_uniform
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 # Which tier gave a plan (``info["tier"]``), in the order they are tried.
@@ -172,7 +173,7 @@ def steer(z0: np.ndarray, targets: list[tuple[float, np.ndarray]], lim: Limits, 
             i += 1
         tx, ty = targets[i][1]
         dx, dy = tx - x, ty - y
-        err = (math.atan2(dy, dx) - th + math.pi) % (2 * math.pi) - math.pi
+        err = wrap_angle(math.atan2(dy, dx) - th)
         dist = math.hypot(*targets[-1][1] - z[k, :2]) if i == len(targets) - 1 else math.inf
         v_des = min(lim.v_max, math.sqrt(2 * lim.a_max * dist)) * max(math.cos(err), 0.0)
         w_des = min(max(2.0 * err, -lim.w_max), lim.w_max)
@@ -337,9 +338,7 @@ class ChanceMPC:
             u = np.zeros((n, NU))
             return Guess(simulate(z_now, u, dt), u)
         t = np.clip((dt * np.arange(n + 1) + self.control_dt_s) / dt, 0, n)
-        lo = np.minimum(t.astype(np.int64), n - 1)
-        f = (t - lo)[:, None]
-        z = (1 - f) * self._plan.z[lo] + f * self._plan.z[lo + 1]
+        z = interp_uniform(self._plan.z, t)
         # The measured yaw is wrapped to [-pi, pi), the plan's heading is continuous: without this
         # the linearisation point jumps by 2 pi between z_0 and z_1 and the solve fails.
         z[:, 2] += 2 * math.pi * round((z_now[2] - z[0, 2]) / (2 * math.pi))

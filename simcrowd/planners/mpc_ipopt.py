@@ -27,6 +27,7 @@ import numpy as np
 from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step
 from simcrowd.planners.mpc_model import NU, NZ, Limits, MPCConfig, discrete_model
 from simcrowd.planners.mpc_model import chance_margin as _chance_margin
+from simcrowd.timebase import interp_uniform
 from simcrowd.types import PlanStatus
 
 _EPS = 1e-9  # keeps the norms smooth at zero (the problem statement's regulariser)
@@ -132,12 +133,7 @@ def chance_margin(
 
 def _shift(a: np.ndarray, steps: float) -> np.ndarray:
     """Columns of ``a (R, C)`` read at ``c + steps`` (linear in between, held at the last)."""
-    c = a.shape[1]
-    t = np.minimum(np.arange(c) + steps, c - 1)
-    lo = np.floor(t).astype(np.int64)
-    hi = np.minimum(lo + 1, c - 1)
-    f = t - lo
-    return (1 - f) * a[:, lo] + f * a[:, hi]
+    return interp_uniform(a, np.arange(a.shape[1]) + steps, axis=1)
 
 
 class IpoptBackend:

@@ -18,6 +18,7 @@ import numpy as np
 from simcrowd.errors import ConfigError
 from simcrowd.options import check_fields, choice, integer, non_negative, number, positive
 from simcrowd.robots.diff_drive import DiffDriveParams
+from simcrowd.timebase import interp_uniform
 
 NZ, NU = 5, 2
 RISK_ALLOCATIONS = ("per-row", "union")
@@ -210,12 +211,10 @@ def obstacles(
     now = np.repeat(history_now[near], k, axis=0)
     means = np.concatenate([now[:, None], fm], axis=1)  # (s', H + 1, 2)
     covs = np.concatenate([np.zeros((len(fm), 1, 2, 2)), fc], axis=1)
-    u = np.clip(cfg.dt_s * np.arange(1, n + 1) / forecast_dt_s, 0, h)
-    lo = np.minimum(np.floor(u).astype(np.int64), h - 1)
-    f = (u - lo)[None, :, None]
+    u = cfg.dt_s * np.arange(1, n + 1) / forecast_dt_s  # the MPC's steps on the forecast's grid
     used = len(fm)
-    mu[:used] = (1 - f) * means[:, lo] + f * means[:, lo + 1]
-    cov[:used] = (1 - f[..., None]) * covs[:, lo] + f[..., None] * covs[:, lo + 1]
+    mu[:used] = interp_uniform(means, u, axis=1)
+    cov[:used] = interp_uniform(covs, u, axis=1)
     active[:used] = weight[near, :k].reshape(-1) > 0  # an empty mode constrains nothing
     return mu, cov, active
 
