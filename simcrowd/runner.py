@@ -39,6 +39,7 @@ from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, make_robot, wheel_ramp, wheel_speeds
 from simcrowd.scenario import Scenario
+from simcrowd.timebase import whole_steps
 from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
 from simcrowd.world import World
 
@@ -100,8 +101,8 @@ def episode_planner(name: str, scenario: Scenario, **overrides: object) -> Plann
 
 
 def _steps(period_s: float, dt_s: float, what: str) -> int:
-    n = round(period_s / dt_s)
-    if n < 1 or abs(n * dt_s - period_s) > 1e-9 * period_s:  # near-exact: ticks must land on steps
+    n = whole_steps(period_s, dt_s)
+    if n is None:  # near-exact: ticks must land on steps
         raise ConfigError(
             f"{what} ({period_s:g} s) must be a whole multiple of the physics step ({dt_s:g} s)"
         )

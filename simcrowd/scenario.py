@@ -19,7 +19,7 @@ from simcrowd.data import ALL_SCENES
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.predictors.weights import WEIGHT_NAMES
 from simcrowd.robots.diff_drive import ROBOTS
-from simcrowd.timebase import DT_S
+from simcrowd.timebase import DT_S, whole_steps
 
 SOURCES = ("replay", "social-pec", "hand-over")
 SPAWNS = ("window", "circle", "corridor", "groups")
@@ -330,8 +330,7 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         )
     dt = scenario.physics_dt_s or ROBOTS[robot.model].timestep_s
     for key, period in (("control_rate_hz", 1.0 / scenario.control_rate_hz), ("(pedestrian tick)", DT_S)):
-        n = round(period / dt)
-        if abs(n * dt - period) > 1e-9 * period:
+        if whole_steps(period, dt) is None:
             what = "the control period" if key == "control_rate_hz" else "the 0.4 s pedestrian tick"
             raise ConfigError(
                 f"{where}: key {key if key.startswith('(') else repr(key)}: {what} ({period:g} s) must be a "
