@@ -5,7 +5,9 @@ counter-flows along an 80 m corridor, so all 20 are there throughout) and the go
 on one core; one row with the Social-PEC crowd alone shows what ORCA adds. Prints the
 median over repeats of the wall time, the real-time factor, and the split between physics,
 pedestrians (crowd ticks and interpolation), prediction, planning, the robot-free counterfactual
-crowd and the metrics. Extra rows put a forecasting planner in the loop for comparison.
+crowd and the metrics (``EpisodeResult.timings_s``). Extra rows put a forecasting planner in the
+loop for comparison, with Social-PEC forecasts at every control step and on the data's clock (one
+per 0.4 s tick, shifted in between: ``forecast_clock="ticks"``).
 
     python bench/episode_speed.py --repeats 5
 """
@@ -19,7 +21,6 @@ import time
 
 import torch
 
-from simcrowd.metrics import episode_metrics
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
@@ -41,35 +42,36 @@ def main() -> None:
     torch.set_num_threads(1)
     sc = bench_scenario(args.peds)
     cases = [
-        ("go-to-goal", "cv", True, "reactive"),
-        ("go-to-goal", "cv", False, "reactive"),
-        ("go-to-goal", "cv", False, "social-pec"),  # the crowd model alone, without ORCA: its cost
-        ("stop-and-wait", "cv", True, "reactive"),
-        ("stop-and-wait", "social-pec", True, "reactive"),
+        ("go-to-goal", "cv", True, "reactive", "control"),
+        ("go-to-goal", "cv", False, "reactive", "control"),
+        ("go-to-goal", "cv", False, "social-pec", "control"),  # the crowd model alone, without ORCA
+        ("stop-and-wait", "cv", True, "reactive", "control"),
+        ("stop-and-wait", "social-pec", True, "reactive", "control"),
+        ("stop-and-wait", "social-pec", True, "reactive", "ticks"),
     ]
     print(f"60 s episode, {args.peds} simulated pedestrians, 1 thread, median of {args.repeats}")
-    head = f"{'planner':<14} {'predictor':<11} {'cf':<3} {'crowd':<10} {'wall s':>7} {'x real':>7}"
-    parts = ("physics", "pedestrians", "prediction", "planning", "counterfactual", "metrics", "other")
+    head = (
+        f"{'planner':<14} {'predictor':<11} {'clock':<7} {'cf':<3} {'crowd':<10} {'wall s':>7} {'x real':>7}"
+    )
+    parts = ("physics", "crowd", "prediction", "planning", "counterfactual", "metrics", "other")
     print(head + "".join(f" {p[:11]:>11}" for p in parts))
     base = sc
-    for planner, predictor, cf, model in cases:
+    for planner, predictor, cf, model, clock in cases:
         sc = dataclasses.replace(base, crowd=dataclasses.replace(base.crowd, model=model))
         runs = []
         for _ in range(args.repeats + 1):  # the first warms caches and loads weights
             pl, pr = episode_planner(planner, sc), episode_predictor(predictor, sc)
             t0 = time.perf_counter()
-            res = run_episode(sc, pl, pr, counterfactual=cf)
+            res = run_episode(sc, pl, pr, counterfactual=cf, forecast_clock=clock)
             wall = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            episode_metrics(res.log)
-            split = dict(res.timings_s, metrics=time.perf_counter() - t1)
+            split = dict(res.timings_s)
             split["other"] = wall - sum(split.values())
             runs.append((wall, split, res.log.time_s[-1]))
         runs = runs[1:]
         wall = statistics.median(r[0] for r in runs)
         sim = runs[0][2]
         split = {p: statistics.median(r[1].get(p, 0.0) for r in runs) for p in parts}
-        row = f"{planner:<14} {predictor:<11} {'yes' if cf else 'no':<3} {model:<10} "
+        row = f"{planner:<14} {predictor:<11} {clock:<7} {'yes' if cf else 'no':<3} {model:<10} "
         row += f"{wall:7.3f} {sim / wall:7.1f}"
         print(row + "".join(f" {split[p]:11.3f}" for p in parts), f"(simulated {sim:.1f} s)")
 

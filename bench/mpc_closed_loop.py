@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from simcrowd.errors import ScenarioError
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
 
@@ -90,14 +91,20 @@ def held_out(scenarios: list[Scenario], offsets: list[float]) -> list[Scenario]:
 
 def episode(
     task: tuple[str, Scenario, int, str | None, dict[str, object]],
-) -> tuple[dict[str, float], np.ndarray]:
-    """One episode: its metrics and per-step (solve ms, fallback, infeasible, evade, homotopy)."""
+) -> tuple[dict[str, float], np.ndarray] | str:
+    """One episode: its metrics and per-step (solve ms, fallback, infeasible, evade, homotopy);
+    the reason, for a held-out moment that cannot start (the robot inside someone)."""
     torch.set_num_threads(1)
     spec, sc, seed, data, options = task
     name, own, pred = planner_spec(spec)
     pred = pred or ("oracle" if sc.crowd.source == "replay" else "social-pec")
     pl, pr = episode_planner(name, sc, **options, **own), episode_predictor(pred, sc)
-    res = run_episode(sc, pl, pr, seed=seed, data_dir=data, counterfactual=False)
+    try:
+        res = run_episode(sc, pl, pr, seed=seed, data_dir=data, counterfactual=False)
+    except ScenarioError as e:
+        if "@" not in sc.name:  # a shipped scenario must run
+            raise
+        return str(e)
     steps = np.array(
         [
             (
@@ -141,7 +148,11 @@ def main() -> None:
         results = list(tqdm(pool.map(episode, tasks, chunksize=1), total=len(tasks), desc="episodes"))
     rows: dict[tuple[str, str], list[dict[str, float]]] = collections.defaultdict(list)
     steps: dict[tuple[str, str], list[np.ndarray]] = collections.defaultdict(list)
-    for (planner, sc, _, _, _), (metrics, st) in zip(tasks, results, strict=True):
+    skipped = [r for r in results if isinstance(r, str)]
+    for (planner, sc, _, _, _), result in zip(tasks, results, strict=True):
+        if isinstance(result, str):
+            continue
+        metrics, st = result
         reactive = "reactive" if group(sc) != "blind replay" else "blind replay"
         for key in ((group(sc), planner), (f"all {reactive}", planner)):
             rows[key].append(metrics)
@@ -156,8 +167,11 @@ def main() -> None:
 
     print(
         f"{len(scenarios)} scenarios{' (held out)' if args.held_out else ''}; seeds {args.seeds}; "
-        f"options {options or 'none'}; {time.perf_counter() - t_start:.0f} s on {args.workers} workers\n"
+        f"options {options or 'none'}; {time.perf_counter() - t_start:.0f} s on {args.workers} workers"
     )
+    for reason in skipped:
+        print(f"skipped (cannot start): {reason}")
+    print()
     print(
         "| group | planner | episodes | success | collision | robot-caused | path ratio | min dist m "
         "| solve p50 / p99 ms | fallback | infeasible | evade | homotopy switch | cc violation (delta) |"

@@ -12,6 +12,7 @@ product on the same threads.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import statistics
 import time
@@ -62,10 +63,11 @@ class PlainEncoder(nn.Module):
             self.conv.weight.copy_(enc.conv.weight.view(-1, enc.kernel, n).transpose(1, 2))
             self.conv.bias.copy_(enc.conv.bias)
 
-    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+    def forward(self, phi: torch.Tensor, *, activate: bool = True) -> torch.Tensor:
         x = torch.tanh(self.pec(phi)).transpose(1, 2)
         x = F.max_pool1d(x, 2, 2, ceil_mode=True)
-        return torch.tanh(self.conv(x)).transpose(1, 2).flatten(1)
+        y = self.conv(x).transpose(1, 2).flatten(1)
+        return torch.tanh(y) if activate else y
 
 
 def plain_net(net: SocialPECNet) -> SocialPECNet:
@@ -154,10 +156,17 @@ def main() -> None:
         f"{f1['matmul'] / 1e9:.2f} GFLOP in matrix products "
         f"+ {f1['elementwise'] / 1e9:.2f} G element-wise ops"
     )
+    radius_net = SocialPECNet(dataclasses.replace(net.config, context_radius_m=4.0)).eval()
+    radius_net.load_state_dict(net.state_dict())
+    near = float(((hist[:, None, -1] - hist[None, :, -1]).norm(dim=-1) <= 4.0).sum() - args.peds)
+    results = {}
     for precision in ("fp32", "bf16"):
         net.set_precision(precision)
+        radius_net.set_precision(precision)
         t_det = timed(det, args.repeats)
         t_smp = timed(sampled, max(3, args.repeats // 3))
+        t_rad = timed(lambda: rollout(radius_net, hist, horizon=12, n_samples=0), args.repeats)
+        results[precision] = (med(t_det), med(t_smp), med(t_rad))
         print(f"  [{precision}]")
         print(
             f"    deterministic   median {med(t_det) * 1e3:7.1f} ms  "
@@ -172,10 +181,23 @@ def main() -> None:
             f"    achieved {total / med(t_det) / 1e9:.1f} G ops/s "
             f"(matrix products {f1['matmul'] / med(t_det) / 1e9:.1f} GFLOP/s)"
         )
+        print(
+            f"    4 m context radius (shipped): median {med(t_rad) * 1e3:7.1f} ms "
+            f"({near:.0f} of {args.peds * (args.peds - 1)} pairs at the first step)"
+        )
     print(
         f"  a 2048^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
         f"bf16 {matmul_rate(dtype=torch.bfloat16):.1f} GFLOP/s"
     )
+    d, k, r = results["fp32"]
+    print("  targets (fp32, the precision whose forecasts equal the tables'):")
+    for what, got, target in (
+        ("deterministic, every neighbour", f"{d * 1e3:.1f} ms", "<= 25 ms"),
+        ("deterministic, 4 m radius", f"{r * 1e3:.1f} ms", "<= 10 ms"),
+        (f"{args.samples} samples / deterministic", f"{k / d:.1f}x", "<= 10x"),
+    ):
+        ok = float(got.rstrip("msx ")) <= float(target.strip("<= msx"))
+        print(f"    {what:<34} {got:>9}  target {target:<8} {'met' if ok else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -247,6 +247,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         "outcome": outcome,
         "metrics": _json_safe(result.metrics),
         "timings_s": result.timings_s,
+        "wall_s": result.wall_s,
     }
     if args.json:
         print(json.dumps(out, indent=2))

@@ -44,11 +44,23 @@ from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResul
 from simcrowd.world import World
 
 EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
+# When the predictor runs: at every control step ("control"), or once per 0.4 s crowd tick with the
+# last forecast shifted to the control step's time in between ("ticks", :func:`shift_forecast`).
+FORECAST_CLOCKS = ("control", "ticks")
+# The parts of an episode's wall time in ``EpisodeResult.timings_s`` (seconds): MuJoCo physics, the
+# crowd (its ticks, the interpolation to the physics rate, observing it), the predictor, the
+# planner, the robot-free counterfactual crowd, the metrics and, when asked, writing the recording.
+TIMING_PARTS = ("physics", "crowd", "prediction", "planning", "counterfactual", "metrics", "recording")
 
 
 @dataclass
 class EpisodeResult:
-    """Metrics of one episode, its full log, and where the wall time went (seconds)."""
+    """Metrics of one episode, its full log, and where the wall time went (seconds).
+
+    ``timings_s``: one entry per part of ``TIMING_PARTS``, each measured by its own clock, so their
+    sum is at most ``wall_s`` (the rest: the loop itself, building the episode); ``wall_s`` from
+    building the episode to the measured result (NaN where the episode was driven by hand).
+    """
 
     scenario: str
     planner: str
@@ -57,6 +69,8 @@ class EpisodeResult:
     metrics: dict[str, float]
     log: EpisodeLog
     timings_s: dict[str, float] = field(default_factory=dict)
+    wall_s: float = math.nan
+    predictor_calls: int = 0  # how many forecasts the predictor made (fewer on the ticks clock)
 
 
 def episode_seed(scenario: Scenario, seed: int) -> np.random.SeedSequence:
@@ -201,6 +215,11 @@ class Episode:
     "goal", "timeout", or whatever ``stop(reason)`` said); ``forecast(obs)`` is the
     predictor's forecast of the observed pedestrians; ``apply(plan, forecast)`` sets the wheels'
     target for the next control period and logs both. ``finish()`` measures the ended episode.
+
+    ``forecast_clock``: "control" (the default) asks the predictor at every control step; "ticks"
+    asks it once per 0.4 s crowd tick and, at the control steps in between, shifts that forecast
+    to the present (:func:`shift_forecast`) unless someone is observed whom it does not hold (then
+    the predictor is asked again). The oracle is always asked: it reads the recording.
     """
 
     def __init__(
@@ -214,6 +233,7 @@ class Episode:
         planner_name: str = "",
         progress: bool = False,
         scene: Scene | None = None,
+        forecast_clock: str = "control",
     ) -> None:
         self.scenario, self.predictor = scenario, predictor
         self.seed = scenario.seed if seed is None else seed
@@ -238,7 +258,13 @@ class Episode:
             self.robot, n_peds=self.crowd.n_slots, ped_radius_m=self.crowd.radius_m, physics_dt_s=dt
         )
         self.world.reset(np.array([*start, heading]))
-        self.timings = dict.fromkeys(("physics", "pedestrians", "prediction", "planning"), 0.0)
+        self.timings = dict.fromkeys(TIMING_PARTS, 0.0)
+        if forecast_clock not in FORECAST_CLOCKS:
+            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
+        self.forecast_clock = forecast_clock
+        # The last forecast the predictor made (ticks clock): its crowd tick, time, ids and forecast.
+        self._last_forecast: tuple[int, float, np.ndarray, Forecast] | None = None
+        self.predictor_calls = 0
         self.poses, self.twists = [self.world.pose[None]], [self.world.twist[None]]
         self.peds = [self.crowd.at_times(np.zeros(1))]
         self.robot_ticks = [start.copy()]
@@ -298,7 +324,7 @@ class Episode:
                     self.robot_ticks.append(pose[:2].copy())
                 track = np.array(([self.robot_ticks[0]] * OBS_LEN + self.robot_ticks)[-OBS_LEN:])
                 crowd.step(track)
-                timings["pedestrians"] += time.perf_counter() - t0
+                timings["crowd"] += time.perf_counter() - t0
             if s % ctrl_n == 0:  # apply() moves past this step, so each is observed once
                 t0 = time.perf_counter()
                 seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
@@ -306,7 +332,7 @@ class Episode:
                     t, read_only(pose), read_only(self.twists[-1][-1]), read_only(self.goal), crowd.ids[seen],
                     hist, self.robot.radius_m, crowd.radius_m,
                 )  # fmt: skip
-                timings["pedestrians"] += time.perf_counter() - t0
+                timings["crowd"] += time.perf_counter() - t0
                 self._seen, self._awaiting = seen, True
                 return obs
             self._advance()
@@ -316,15 +342,26 @@ class Episode:
         if self.predictor is None:
             raise ConfigError("Episode.forecast: the episode has no predictor")
         t0 = time.perf_counter()
+        oracle = isinstance(self.predictor, Oracle)
         if isinstance(self.predictor, Oracle):
             self.predictor.crowd, self.predictor.slots, self.predictor.now_s = (
                 self.crowd,
                 self._seen,
                 obs.time_s,
             )
-        fc = self.predictor.forecast(
-            obs.history, horizon=PRED_LEN, n_samples=self.n_samples, rng=self.pred_rng
-        )
+        fc = None
+        tick = self.s // self.tick_n
+        last = self._last_forecast
+        if self.forecast_clock == "ticks" and not oracle and last is not None and last[0] == tick:
+            rows = _rows_of(last[2], obs.ped_ids)
+            if rows is not None:
+                fc = shift_forecast(last[3], obs.time_s - last[1], rows)
+        if fc is None:
+            fc = self.predictor.forecast(
+                obs.history, horizon=PRED_LEN, n_samples=self.n_samples, rng=self.pred_rng
+            )
+            self.predictor_calls += 1
+            self._last_forecast = (tick, obs.time_s, np.asarray(obs.ped_ids), fc)
         self.timings["prediction"] += time.perf_counter() - t0
         return fc
 
@@ -349,7 +386,7 @@ class Episode:
         n = min(self.ctrl_n - s % self.ctrl_n, self.tick_n - s % self.tick_n, self.limit_n - s)
         t0 = time.perf_counter()
         xy = self.crowd.at_times((s + 1 + np.arange(n)) * dt)
-        timings["pedestrians"] += time.perf_counter() - t0
+        timings["crowd"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         ramp = wheel_ramp(self.robot, self.wheels, self.target, n, dt)
         self.wheels = ramp[-1]
@@ -416,15 +453,72 @@ class Episode:
                 self.base_crowd.step(None)
             log.ped_ticks_without_robot = self.base_crowd.ticks()
         self.timings["counterfactual"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         metrics = episode_metrics(log)
+        self.timings["metrics"] = time.perf_counter() - t0
         if record is not None:
             from simcrowd.recording import write_recording
 
+            t0 = time.perf_counter()
             write_recording(log, record, series=metric_series(log), metrics=metrics)
             _save_frames(log, record)
+            self.timings["recording"] = time.perf_counter() - t0
         return EpisodeResult(
-            self.scenario.name, log.planner, log.predictor, self.seed, metrics, log, self.timings
-        )
+            self.scenario.name, log.planner, log.predictor, self.seed, metrics, log, dict(self.timings),
+            predictor_calls=self.predictor_calls,
+        )  # fmt: skip
+
+
+def _rows_of(held: np.ndarray, wanted: np.ndarray) -> np.ndarray | None:
+    """Rows of ``held`` (ids) holding each id of ``wanted``, in its order; None if one is missing."""
+    if len(wanted) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if len(held) == 0:
+        return None
+    order = np.argsort(held, kind="stable")
+    at = np.minimum(np.searchsorted(held, wanted, sorter=order), len(held) - 1)
+    rows = order[at]
+    return rows if bool((held[rows] == wanted).all()) else None
+
+
+def _extend(x: np.ndarray, axis: int) -> np.ndarray:
+    """``x`` with one more step along ``axis``, continued linearly from its last two (or repeated)."""
+    last = np.take(x, [-1], axis=axis)
+    prev = np.take(x, [-2], axis=axis) if x.shape[axis] > 1 else last
+    return np.concatenate([x, 2 * last - prev], axis=axis)
+
+
+def shift_forecast(fc: Forecast, delay_s: float, rows: np.ndarray | None = None) -> Forecast:
+    """Forecast ``fc``, made ``delay_s`` ago (``0 <= delay_s < fc.dt_s``), on the present's clock:
+    step h at ``delay_s + (h + 1) dt`` after ``fc``'s present, linearly between its steps h and h+1
+    (the last step continued by the last two); ``rows`` picks pedestrians (all when None).
+
+    Means, covariances and samples are interpolated alike (the covariance past the last step grows
+    by its last increment, kept positive semi-definite). ``delay_s = 0`` returns ``fc``'s rows as
+    they are.
+    """
+    mean, cov, samples = fc.mean, fc.cov, fc.samples
+    if rows is not None:
+        mean, cov = mean[rows], cov[rows]
+        samples = None if samples is None else samples[rows]
+    u = float(delay_s) / fc.dt_s
+    if not -1e-9 <= u < 1 + 1e-9:
+        raise ConfigError(f"shift_forecast: delay {delay_s:g} s outside [0, {fc.dt_s:g}) s")
+    if u <= 1e-9 or mean.shape[1] == 0:
+        return Forecast(mean, cov, samples, fc.dt_s)
+    m = _extend(mean, 1)
+    c = _extend(cov, 1)
+    # 2 C_H - C_{H-1} may not be PSD where the covariance shrank: then hold the last one.
+    nxt = c[:, -1]
+    det = nxt[:, 0, 0] * nxt[:, 1, 1] - nxt[:, 0, 1] * nxt[:, 1, 0]
+    bad = (nxt[:, 0, 0] < 0) | (nxt[:, 1, 1] < 0) | (det < 0)
+    c[bad, -1] = cov[bad, -1]
+    mean_s = (1 - u) * m[:, :-1] + u * m[:, 1:]
+    cov_s = (1 - u) * c[:, :-1] + u * c[:, 1:]
+    if samples is not None:
+        sm = _extend(samples, 2)
+        samples = (1 - u) * sm[:, :, :-1] + u * sm[:, :, 1:]
+    return Forecast(mean_s, cov_s, samples, fc.dt_s)
 
 
 def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
@@ -472,17 +566,20 @@ def run_episode(
     n_samples: int | None = None,
     counterfactual: bool = True,
     progress: bool = False,
+    forecast_clock: str = "control",
 ) -> EpisodeResult:
     """Run one episode headless and measure it; ``record`` also writes a rerun file (kept, with
     whatever was logged, when the episode fails midway). ``n_samples``: forecast samples (default:
     the planner's ``n_samples`` attribute, else 0). ``counterfactual``: also run a simulated crowd
-    without the robot, for the disturbance metrics. ``progress``: a bar over simulated time."""
+    without the robot, for the disturbance metrics. ``progress``: a bar over simulated time.
+    ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
+    t_start = time.perf_counter()
     if record is not None and not Path(record).parent.is_dir():
         raise ConfigError(f"{record}: the folder to record into does not exist")
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
     ep = Episode(
         scenario, predictor, seed=seed, data_dir=data_dir, n_samples=samples, planner_name=planner.name,
-        progress=progress,
+        progress=progress, forecast_clock=forecast_clock,
     )  # fmt: skip
     planner.reset(goal=ep.goal, rng=ep.plan_rng)
     try:
@@ -495,7 +592,9 @@ def run_episode(
     except BaseException as e:  # Ctrl-C included: what was logged is still recorded
         ep.fail(e, record)
         raise
-    return ep.finish(counterfactual=counterfactual, record=record)
+    result = ep.finish(counterfactual=counterfactual, record=record)
+    result.wall_s = time.perf_counter() - t_start
+    return result
 
 
 def _make_log(

@@ -1,10 +1,13 @@
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from simcrowd.errors import ConfigError
+from simcrowd.predictors.registry import SocialPEC
 from simcrowd.predictors.social_pec import (
     PEC,
     SocialPECConfig,
@@ -18,6 +21,7 @@ from simcrowd.predictors.social_pec import (
     scale_cov,
     scene_pairs,
 )
+from simcrowd.types import History
 
 
 def random_scene(m: int, seed: int = 0) -> torch.Tensor:
@@ -256,3 +260,48 @@ def test_joint_noise_correlates_people_who_walk_together_only() -> None:
     assert joint_noise(eps, hist, groups, SocialPECConfig(), 0.4) is eps
     with pytest.raises(ConfigError, match="noise_corr"):
         SocialPECConfig(noise_corr=1.0)
+
+
+# Forecasts of the code before issue 12's speed work (commit 66e5703), on real windows: circle-20 at
+# 3 s (20 people), 30 people of students003 (univ) and eth-across-high at 2 s (5 people, partly
+# observed), with the shipped weights of folds all and eth. Speed work must leave them as they were.
+REFERENCE = Path(__file__).parent / "data" / "social_pec_reference.npz"
+REFERENCE_WINDOWS = ("circle-20_30", "univ_30", "eth-across-high_20")
+
+
+@pytest.mark.parametrize("fold", ["all", "eth"])
+@pytest.mark.parametrize("window", REFERENCE_WINDOWS)
+def test_forecasts_equal_the_reference_code(fold: str, window: str) -> None:
+    ref = np.load(REFERENCE)
+    pred = SocialPEC.load(fold=fold)
+    hist = History(ref[f"{window}|pos"], ref[f"{window}|mask"])
+    det = pred.forecast(hist, horizon=12, n_samples=0, rng=np.random.default_rng(0))
+    np.testing.assert_allclose(det.mean, ref[f"{fold}|{window}|det_mean"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(det.cov, ref[f"{fold}|{window}|det_cov"], rtol=1e-5, atol=1e-7)
+    smp = pred.forecast(hist, horizon=12, n_samples=20, rng=np.random.default_rng(0))
+    assert smp.samples is not None
+    np.testing.assert_allclose(smp.samples[:, :5], ref[f"{fold}|{window}|k20_samples5"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(smp.mean, ref[f"{fold}|{window}|k20_mean"], rtol=0, atol=1e-5)
+    filled = torch.from_numpy(hist.filled()).float()
+    # Every neighbour in context (the same weights without the radius), and the crowd's noisy step.
+    cfg = pred.net.config
+    pred.net.config = dataclasses.replace(cfg, context_radius_m=None)
+    try:
+        paths, _ = rollout(pred.net, filled, horizon=12, n_samples=0)
+    finally:
+        pred.net.config = cfg
+    np.testing.assert_allclose(paths.numpy(), ref[f"{fold}|{window}|all_neighbours"], rtol=0, atol=1e-5)
+    z = np.random.default_rng(1).standard_normal((1, 1, hist.n_peds, 2)) * 0.25
+    step, _ = rollout(pred.net, filled, horizon=1, n_samples=1, noise=torch.from_numpy(z).float())
+    np.testing.assert_allclose(step.numpy(), ref[f"{fold}|{window}|crowd_step"], rtol=0, atol=1e-5)
+
+
+def test_inference_pools_before_the_last_tanh_as_training_after_it() -> None:
+    net = SocialPECNet(SocialPECConfig(context_radius_m=3.0))
+    hist = random_scene(9, seed=3)
+    net.train()
+    with torch.no_grad():
+        a, _ = rollout(net, hist, horizon=4, n_samples=0)
+    net.eval()
+    b, _ = rollout(net, hist, horizon=4, n_samples=0)
+    assert torch.equal(a, b)

@@ -218,6 +218,10 @@ class Encoder(nn.Module):
 
     ``conv_dtype = torch.bfloat16`` runs that product in bfloat16 (inference only): the CPU's bf16
     matrix units do it several times faster, and 12-step forecasts move by about a millimetre.
+
+    ``activate=False`` returns the convolution's output before its tanh, for a caller that max-pools
+    first: tanh is monotonic, so pooling then tanh is the same function, bit for bit, on fewer
+    elements (``SocialPECNet.forward`` in inference).
     """
 
     def __init__(self, n_patterns: int, channels: int, kernel: int, eps_m: float) -> None:
@@ -227,7 +231,7 @@ class Encoder(nn.Module):
         self.kernel = kernel
         self.conv_dtype = torch.float32
 
-    def forward(self, phi: Tensor) -> Tensor:
+    def forward(self, phi: Tensor, *, activate: bool = True) -> Tensor:
         d = self.pec.summed_distances(phi)  # (B, T', N)
         t = d.shape[1]
         pooled = torch.minimum(d[:, 0 : t - 1 : 2], d[:, 1:t:2])  # pairs (0, 1), (2, 3), ...
@@ -240,7 +244,7 @@ class Encoder(nn.Module):
             y = self.conv(x)
         else:
             y = torch.nn.functional.linear(x, self.conv.weight.to(self.conv_dtype)).float() + self.conv.bias
-        return torch.tanh(y).flatten(1)
+        return torch.tanh(y).flatten(1) if activate else y.flatten(1)
 
 
 CONTEXT_CHUNK = 1024  # pairs per context-encoder call: ~3 MB of temporaries
@@ -279,12 +283,18 @@ class SocialPECNet(nn.Module):
     def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
         """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
         h_target = self.target_enc(target)
-        pooled = target.new_full((target.shape[0], self.context_dim), -1.0)
+        # In inference the pairs are max-pooled before the context encoder's last tanh (monotonic:
+        # the same function, one tanh per target instead of one per pair); tanh(-inf) = -1 is the
+        # pooled value of a target without neighbours, as in training.
+        fast = not self.training
+        pooled = target.new_full((target.shape[0], self.context_dim), -math.inf if fast else -1.0)
         # Pairs go through the context encoder in chunks whose temporaries stay in cache.
         for a in range(0, context.shape[0], CONTEXT_CHUNK):
-            h_ctx = self.context_enc(context[a : a + CONTEXT_CHUNK])
+            h_ctx = self.context_enc(context[a : a + CONTEXT_CHUNK], activate=not fast)
             idx = owner[a : a + CONTEXT_CHUNK, None].expand(-1, self.context_dim)
             pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
+        if fast:
+            pooled = torch.tanh(pooled)
         out = self.head(torch.cat([h_target, pooled], dim=1))
         if self.config.residual_cv:
             cv_step = target[:, -1] - target[:, -2]

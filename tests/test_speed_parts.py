@@ -1,0 +1,132 @@
+"""Where an episode's time goes (issue 12), and forecasts on the data's clock."""
+
+import dataclasses
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simcrowd.cli import main
+from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.predictors.baselines import ConstantVelocity
+from simcrowd.runner import TIMING_PARTS, Episode, episode_planner, run_episode, shift_forecast
+from simcrowd.scenario import Scenario, load_scenario
+from simcrowd.types import Forecast, History
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def short(name: str = "circle-5", limit_s: float = 6.0) -> Scenario:
+    return dataclasses.replace(load_scenario(name), time_limit_s=limit_s)
+
+
+def test_timings_are_every_part_non_negative_and_within_the_wall_time(tmp_path: Path) -> None:
+    sc = short()
+    t0 = time.perf_counter()
+    res = run_episode(sc, episode_planner("stop-and-wait", sc), ConstantVelocity(), record=tmp_path / "r.rrd")
+    wall = time.perf_counter() - t0
+    assert set(res.timings_s) == set(TIMING_PARTS)
+    assert all(v >= 0 for v in res.timings_s.values())
+    assert sum(res.timings_s.values()) <= res.wall_s <= wall
+    # Each part that ran took time: physics, the crowd's ticks, the forecasts, the plans, the
+    # robot-free crowd (circle-5 reacts), the metrics and the recording.
+    assert all(res.timings_s[p] > 0 for p in TIMING_PARTS), res.timings_s
+    assert res.predictor_calls == len(res.log.control_time_s)
+
+
+def test_run_json_holds_the_timings_and_wall_time(tmp_path: Path) -> None:
+    text = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
+    sc = tmp_path / "short.toml"
+    sc.write_text(re.sub(r"(?m)^time_limit_s = .*$", "time_limit_s = 3.0", text))
+    out = tmp_path / "r.json"
+    assert main(["run", str(sc), "--planner", "go-to-goal", "--quiet", "--json-out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert set(d["timings_s"]) == set(TIMING_PARTS)
+    assert all(v >= 0 for v in d["timings_s"].values())
+    assert sum(d["timings_s"].values()) <= d["wall_s"]
+
+
+def straight(m: int, t0: float = 0.0) -> History:
+    """``m`` people walking straight lines at different velocities, observed from ``t0`` s on."""
+    t = t0 + 0.4 * np.arange(8)
+    v = np.stack([np.linspace(0.5, 1.5, m), np.linspace(-0.3, 0.4, m)], 1)
+    start = np.stack([np.arange(m, dtype=float), np.zeros(m)], 1)
+    return History.full(start[:, None] + v[:, None] * t[None, :, None])
+
+
+def test_a_shifted_forecast_of_straight_walkers_is_the_forecast_made_later() -> None:
+    cv = ConstantVelocity()
+    rng = np.random.default_rng(0)
+    early = cv.forecast(straight(4), horizon=12, n_samples=0, rng=rng)
+    later = cv.forecast(straight(4, t0=0.1), horizon=12, n_samples=0, rng=rng)
+    shifted = shift_forecast(early, 0.1)
+    np.testing.assert_allclose(shifted.mean, later.mean, atol=1e-12)
+    # The covariance is the older forecast's, 0.1 s further on: between its steps h and h + 1, and
+    # wider than a fresh forecast's (which knows 0.1 s more).
+    var, early_var = shifted.cov[..., 0, 0], early.cov[..., 0, 0]
+    assert (var[:, :-1] > early_var[:, :-1]).all() and (var[:, :-1] < early_var[:, 1:]).all()
+    assert (var > later.cov[..., 0, 0]).all()
+    assert not np.allclose(early.mean, later.mean)
+    same = shift_forecast(early, 0.0, rows=np.array([2, 0]))
+    np.testing.assert_array_equal(same.mean, early.mean[[2, 0]])
+    with pytest.raises(ConfigError, match="outside"):
+        shift_forecast(early, 0.5)
+
+
+def test_shifted_samples_keep_their_moments_and_covariances_stay_psd() -> None:
+    cv = ConstantVelocity(name="cv-heading", heading_std_deg=25.0)
+    fc = cv.forecast(straight(3), horizon=12, n_samples=30, rng=np.random.default_rng(1))
+    s = shift_forecast(fc, 0.3)
+    assert s.samples is not None and s.samples.shape == fc.samples.shape  # type: ignore[union-attr]
+    np.testing.assert_allclose(s.samples.mean(axis=1), s.mean, atol=1e-12)
+    assert (np.linalg.eigvalsh(s.cov) >= -1e-12).all()
+
+
+class Counting:
+    """The constant-velocity predictor, counting its calls."""
+
+    def __init__(self) -> None:
+        self.cv, self.calls, self.name = ConstantVelocity(), 0, "cv"
+
+    def forecast(
+        self,
+        history: History,
+        *,
+        horizon: int,
+        n_samples: int,
+        rng: np.random.Generator,
+        groups: np.ndarray | None = None,
+    ) -> Forecast:
+        self.calls += 1
+        return self.cv.forecast(history, horizon=horizon, n_samples=n_samples, rng=rng, groups=groups)
+
+
+def test_ticks_clock_asks_the_predictor_once_per_tick_and_shifts_between() -> None:
+    sc = short("circle-5", 4.0)
+    planner = episode_planner("stop-and-wait", sc)
+    logs = {}
+    for clock in ("control", "ticks"):
+        pred = Counting()
+        res = run_episode(sc, planner, pred, forecast_clock=clock)
+        steps = len(res.log.control_time_s)
+        assert res.predictor_calls == pred.calls
+        logs[clock] = (res, steps)
+    (ctl, n_ctl), (tck, n_tck) = logs["control"], logs["ticks"]
+    assert ctl.predictor_calls == n_ctl
+    ticks = int(np.ceil(tck.log.control_time_s[-1] / 0.4 + 1e-9))
+    # 10 Hz control, 2.5 Hz ticks: one call per tick, a few more where someone new comes into view.
+    assert ticks <= tck.predictor_calls < n_tck / 2
+    # On a tick the forecast is the predictor's own; in between, it is shifted from the tick's.
+    entry = tck.log.forecasts[1]
+    first = tck.log.forecasts[0]
+    assert entry is not None and first is not None
+    if np.array_equal(entry[0], first[0]):
+        np.testing.assert_allclose(entry[1].mean, shift_forecast(first[1], 0.1).mean, atol=1e-12)
+
+
+def test_unknown_forecast_clock_is_refused() -> None:
+    with pytest.raises(UnknownNameError):
+        Episode(short(), ConstantVelocity(), forecast_clock="sometimes")
