@@ -2,7 +2,8 @@
 optionally x the simulated crowd's ``robot_awareness``.
 
 A study file (TOML, validated on load like scenario files) expands to :class:`Episode` s, each with
-a stable key from its full configuration, the scenario file's content and the code version.
+a stable key from its full configuration, the scenario file's content and a digest of the code as it
+is on disk (:func:`code_version`).
 :func:`run_batch` runs the episodes not yet done in a folder's ``results.sqlite`` (one row per key,
 written by the parent process only, one transaction per episode), so re-running the same study
 resumes where a killed batch stopped and runs nothing twice.
@@ -20,7 +21,6 @@ import math
 import multiprocessing
 import os
 import sqlite3
-import subprocess
 import sys
 import time
 import traceback
@@ -312,24 +312,29 @@ def check_study(
 # ---------------------------------------------------------------- episodes and keys
 
 
+CODE_SUFFIXES = (".py", ".xml", ".safetensors", ".jsonl")  # code, the robot model, shipped weights
+
+
+def code_digest(root: Path) -> str:
+    """sha256 over the files under ``root`` that decide an episode's numbers, as they are on disk
+    (uncommitted edits included): every file ending in CODE_SUFFIXES, by relative path, caches left
+    out. Scenario files are not in it; each episode's key holds its own scenario's digest."""
+    h = hashlib.sha256()
+    files = (p for p in root.rglob("*") if p.suffix in CODE_SUFFIXES and "__pycache__" not in p.parts)
+    for path in sorted(files, key=lambda p: p.relative_to(root).as_posix()):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 @functools.cache
 def code_version() -> str:
-    """``simcrowd.__version__``, plus the git commit of the package's checkout where there is one."""
+    """``simcrowd.__version__`` plus the digest of the package's code as it is on disk
+    (:func:`code_digest`): a researcher who edits a planner, committed or not, and reruns a study
+    gets new episodes, not the stored rows of the old code."""
     # The package is imported before any of its modules; reading it from sys.modules keeps this layer
     # from importing the root package (which imports every layer, training and cli's helpers too).
     __version__ = str(getattr(sys.modules.get("simcrowd"), "__version__", "unknown"))
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-        return f"{__version__}+{out.stdout.strip()}"
-    except (OSError, subprocess.SubprocessError):  # no git, not a checkout: the version alone
-        return __version__
+    return f"{__version__}+{code_digest(Path(__file__).resolve().parent)[:16]}"
 
 
 @functools.cache

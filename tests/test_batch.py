@@ -10,6 +10,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -22,7 +23,7 @@ from typing import Any
 import pytest
 
 import simcrowd.batch
-from simcrowd.batch import DB_NAME, Episode, code_version, expand, load_study, run_batch, run_one
+from simcrowd.batch import DB_NAME, Episode, code_digest, code_version, expand, load_study, run_batch, run_one
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.scenario import Scenario
 
@@ -127,6 +128,32 @@ def test_batch_writes_one_row_per_episode_and_resumes(tmp_path: Path) -> None:
     s2 = run_batch(study, out, progress=False, workers=2)  # resume: nothing left to run
     assert (s2["skipped"], s2["done"], s2["failed"]) == (6, 0, 0)
     assert rows(out) == got
+
+
+def test_the_code_digest_sees_an_uncommitted_edit(tmp_path: Path) -> None:
+    """Editing a planner's source changes the digest (committed or not); caches do not."""
+    tree = tmp_path / "pkg"
+    shutil.copytree(REPO / "simcrowd" / "planners", tree / "planners")
+    before = code_digest(tree)
+    (tree / "planners" / "__pycache__").mkdir(exist_ok=True)
+    (tree / "planners" / "__pycache__" / "baselines.cpython-311.pyc").write_bytes(b"stale")
+    assert code_digest(tree) == before
+    with (tree / "planners" / "baselines.py").open("a") as f:
+        f.write("\n# a researcher's edit\n")
+    assert code_digest(tree) != before
+    assert code_version().endswith(code_digest(REPO / "simcrowd")[:16])
+
+
+def test_a_study_reruns_its_episodes_after_a_code_change(tmp_path: Path, monkeypatch) -> None:
+    """Resuming over the same code skips every episode; over edited code (another digest) none."""
+    study, out = write(tmp_path, TINY), tmp_path / "out"
+    assert run_batch(study, out, progress=False)["done"] == 6
+    assert run_batch(study, out, progress=False)["skipped"] == 6
+    edited = code_version().split("+")[0] + "+" + "0" * 16
+    monkeypatch.setattr(simcrowd.batch, "code_version", lambda: edited)
+    again = run_batch(study, out, progress=False)
+    assert (again["done"], again["skipped"]) == (6, 0)
+    assert len(rows(out)) == 12  # the old code's rows stay, beside the new ones
 
 
 def _failing_study(tmp_path: Path) -> Path:
