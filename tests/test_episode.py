@@ -150,7 +150,9 @@ def short(scenario, seconds: float = 6.0):
 
 @pytest.mark.parametrize("planner", sorted(PLANNERS))
 def test_every_scenario_is_deterministic(planner: str, real_data: Path) -> None:
-    seconds = 6.0 if planner in ("go-to-goal", "stop-and-wait") else 2.0  # optimisers cost more a step
+    # Optimisers cost more a step; the IPOPT reference most (10 control steps still cover its
+    # candidates and fallbacks on every scenario).
+    seconds = {"go-to-goal": 6.0, "stop-and-wait": 6.0, "mpc-ipopt": 1.0}.get(planner, 2.0)
     for name in scenario_names():
         sc = short(load_scenario(name), seconds)
         predictor = "social-pec" if sc.crowd.source == "social-pec" else "cv"
