@@ -251,6 +251,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             for m in (*SUMMARY_METRICS, "solve_time_p99_ms")
         }
         nominal = [r["metrics"].get("cc_nominal_delta", _NAN) for r in members]
+        reported = t_interval(nominal)[0]  # the planners' mean delta, as they reported it
         delta = dict(options).get("delta")
         out.append(
             {
@@ -265,8 +266,8 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 # The study's own value where it set one; else the planner's, as it reported it.
                 "nominal_delta": (
                     float(delta)
-                    if isinstance(delta, int | float) and math.isfinite(t_interval(nominal)[0])
-                    else _as_written(t_interval(nominal)[0])
+                    if isinstance(delta, int | float) and math.isfinite(reported)
+                    else _as_written(reported)
                 ),
             }
         )

@@ -5,7 +5,7 @@ import pytest
 
 from simcrowd.errors import ConfigError
 from simcrowd.planners.mpc import Layout, build_problem, cost_matrix, make_mpc
-from simcrowd.planners.mpc_core import Solution, simulate, steer
+from simcrowd.planners.mpc_core import Solution, _rk4, simulate, steer
 from simcrowd.planners.mpc_model import (
     Limits,
     MPCConfig,
@@ -313,3 +313,14 @@ def test_a_second_homotopy_candidate_finds_the_shorter_way_round() -> None:
         sides[count] = (res.path[k, 1] > 0.25, res.info["homotopy"], res.info["candidates"])
     assert sides[1] == (True, 0.0, 1.0)
     assert sides[2] == (False, 1.0, 2.0)
+
+
+def test_the_guesses_float_rk4_is_the_models_step() -> None:
+    """``steer`` rolls guesses out with a plain-float copy of the RK4 step (array overhead would
+    dominate the planning loop); it must stay the model's step."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        z, u = rng.normal(size=5), rng.normal(size=2)
+        x, y, th, v, w = (float(c) for c in z)
+        got = _rk4(x, y, th, v, w, float(u[0]), float(u[1]), 0.2)
+        np.testing.assert_allclose(got, step_numpy(z, u, 0.2), rtol=0, atol=1e-12)
