@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
 from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError
+from simcrowd.paths import check_output_path
 
 if TYPE_CHECKING:  # imported lazily at run time: `simcrowd --help` stays fast
     from simcrowd.scenario import Scenario
@@ -50,28 +51,6 @@ def _seconds(text: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
     return v
-
-
-def _output(path: str | None, what: str) -> Path | None:
-    """Check an output path before the work that fills it: not a folder, its folder made if missing."""
-    if path is None:
-        return None
-    p = Path(path)
-    if p.is_dir():
-        raise ConfigError(f"{p}: {what} must be a file name, found a folder")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot make the folder for the {what} ({e.strerror})") from None
-    existed = p.exists()
-    try:  # open it now: a path that cannot be written fails before the work, not after
-        with p.open("ab"):
-            pass
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot write the {what} ({e.strerror})") from None
-    if not existed:
-        p.unlink()
-    return p
 
 
 def _folder(p: Path, what: str) -> Path:
@@ -148,7 +127,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from simcrowd.evaluation import evaluate, format_table, plot_reliability
 
     _threads(args.threads)
-    plot_path = _output(args.plot, "reliability plot")  # a bad path fails before the long evaluation
+    # A bad path fails before the long evaluation.
+    plot_path = check_output_path(args.plot, "reliability plot") if args.plot is not None else None
     if args.weights is not None and not Path(args.weights).exists():  # before the progress bar starts
         raise ConfigError(f"{args.weights}: --weights: no such checkpoint file or folder")
     result = evaluate(
@@ -205,10 +185,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Everything the episode needs is checked before it starts: options, then every output path.
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
-    _output(args.record, "recording")
+    if args.record is not None:
+        check_output_path(args.record, "recording")
     video = check_video_path(args.video) if args.video else None
     if args.json_out:
-        _output(args.json_out, "JSON result")
+        check_output_path(args.json_out, "JSON result")
     else:
         _folder(Path("runs"), "JSON results")  # the default file goes there
     planner = episode_planner(args.planner, scenario, **options)
@@ -334,7 +315,7 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     from simcrowd.scenario import CROWD_MODELS
 
     _threads(args.threads)
-    plot_path = _output(args.plot, "plot")
+    plot_path = check_output_path(args.plot, "plot") if args.plot is not None else None
     result = validate(
         data_dir=args.data,
         scenes=args.scene or TEST_SCENES,

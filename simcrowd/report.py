@@ -1,8 +1,9 @@
 """Reports of batch runs: summary tables with 95% confidence intervals, CSV/parquet export, plots.
 
-Reads ``OUTDIR/results.sqlite`` (written by :mod:`simcrowd.batch`) read-only, keeps the finished
-('done') episodes, groups them by planner, predictor, swept planner options and the crowd's swept
-robot awareness (over scenarios and seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table),
+Reads ``OUTDIR/results.sqlite`` (written by :mod:`simcrowd.batch`) read-only through its store
+(:mod:`simcrowd.batch.store`, the schema's one owner), keeps the finished ('done') episodes, groups
+them by planner, predictor, swept planner options and the crowd's swept robot awareness (over
+scenarios and seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table),
 ``results.csv`` (one line per episode), ``results.parquet`` where pyarrow is installed, and PNG
 plots — the co-design trade-off curve (collision rate against path-length ratio across delta),
 solve-time distributions, the empirical against nominal chance-constraint violation rate and, for a
@@ -24,14 +25,13 @@ import itertools
 import json
 import math
 import os
-import sqlite3
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from simcrowd.batch import DB_NAME
+from simcrowd.batch.store import DB_NAME, read_finished, read_meta
 from simcrowd.errors import ConfigError
 from simcrowd.metrics import METRICS
 
@@ -75,31 +75,18 @@ def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     db_path = out / DB_NAME
     if not db_path.is_file():
         raise ConfigError(f"{out}: no {DB_NAME} here; run `simcrowd batch STUDY --out {out}` first")
-    try:
-        db = sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True)
-    except sqlite3.Error as e:
-        raise ConfigError(f"{db_path}: cannot open the database ({e})") from None
-    try:
-        counts = dict(db.execute("SELECT status, COUNT(*) FROM episodes GROUP BY status").fetchall())
-        raw = db.execute(
-            "SELECT key, config, metrics, timings, end_reason, wall_s, finished_at, code_version "
-            "FROM episodes WHERE status = 'done' ORDER BY key"
-        ).fetchall()
-    except sqlite3.Error as e:
-        raise ConfigError(f"{db_path}: not a simcrowd results database ({e})") from None
-    finally:
-        db.close()
-    if not raw:
+    counts, stored = read_finished(db_path)
+    if not stored:
         raise ConfigError(
             f"{db_path}: no finished episodes ({counts.get('failed', 0)} failed); "
             "run or resume the batch first"
         )
     rows = []
-    for key, config, metrics, timings, end_reason, wall_s, finished_at, version in raw:
-        cfg = json.loads(config)
+    for ep in stored:
+        cfg = ep.config
         rows.append(
             {
-                "key": key,
+                "key": ep.key,
                 "scenario": cfg["scenario"],
                 "planner": cfg["planner"],
                 "options": dict(cfg.get("options") or {}),
@@ -107,12 +94,12 @@ def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
                 "seed": cfg["seed"],
                 "time_limit_s": cfg.get("time_limit_s"),
                 AWARENESS: cfg.get(AWARENESS),
-                "metrics": {k: _float(v) for k, v in json.loads(metrics or "{}").items()},
-                "timings_s": {k: _float(v) for k, v in json.loads(timings or "{}").items()},
-                "end_reason": end_reason,
-                "wall_s": wall_s,
-                "finished_at": finished_at,
-                "code_version": version,
+                "metrics": {k: _float(v) for k, v in ep.metrics.items()},
+                "timings_s": {k: _float(v) for k, v in ep.timings_s.items()},
+                "end_reason": ep.end_reason,
+                "wall_s": ep.wall_s,
+                "finished_at": ep.finished_at,
+                "code_version": ep.code_version,
             }
         )
     return rows
@@ -125,18 +112,7 @@ def _float(v: Any) -> float:
 def study_name(outdir: str | os.PathLike[str]) -> str | None:
     """The name of the study that last wrote ``outdir/results.sqlite`` (its ``meta`` table), or None
     for a database written before batches recorded it (or none at all)."""
-    db_path = Path(outdir) / DB_NAME
-    if not db_path.is_file():
-        return None
-    try:
-        db = sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True)
-        try:
-            found = db.execute("SELECT value FROM meta WHERE key = 'study'").fetchone()
-        finally:
-            db.close()
-    except sqlite3.Error:  # no meta table: an older database
-        return None
-    return str(found[0]) if found and found[0] else None
+    return read_meta(Path(outdir) / DB_NAME, "study")
 
 
 def _awareness_values(rows: Iterable[Mapping[str, Any]]) -> list[float]:

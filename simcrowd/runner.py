@@ -16,6 +16,7 @@ import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -76,6 +77,22 @@ class EpisodeResult:
 def episode_seed(scenario: Scenario, seed: int) -> np.random.SeedSequence:
     """The episode's root seed: the scenario's name and the seed, nothing else."""
     return np.random.SeedSequence([seed, zlib.crc32(scenario.name.encode())])
+
+
+class EpisodeStreams(NamedTuple):
+    """The episode's random streams, each its own generator: the crowd's draws as it walks, the
+    predictor's samples, the planner's draws and where the crowd is spawned."""
+
+    crowd: np.random.Generator
+    predictor: np.random.Generator
+    planner: np.random.Generator
+    spawn: np.random.Generator
+
+
+def episode_streams(scenario: Scenario, seed: int) -> EpisodeStreams:
+    """Fresh generators of the episode's streams, children of :func:`episode_seed` in this order
+    (the order is part of every stored number: a new stream goes last)."""
+    return EpisodeStreams(*(np.random.default_rng(s) for s in episode_seed(scenario, seed).spawn(4)))
 
 
 @functools.lru_cache(maxsize=8)
@@ -156,12 +173,12 @@ def prepare(
     seed: int,
     data_dir: str | os.PathLike[str] | None = None,
     scene: Scene | None = None,
-) -> tuple[DiffDriveParams, Crowd, np.ndarray, list[np.random.Generator]]:
-    """Robot, crowd (at tick 0), bounds and the episode's generators (crowd, predictor, planner),
+) -> tuple[DiffDriveParams, Crowd, np.ndarray, EpisodeStreams]:
+    """Robot, crowd (at tick 0), bounds and the episode's random streams (EpisodeStreams),
     with the scenario's consistency checked. ``scene``: the recorded scene, already loaded
     (:func:`load_episode_scene`), for many episodes of one scenario."""
     robot = make_robot(scenario.robot.model)
-    gens = [np.random.default_rng(s) for s in episode_seed(scenario, seed).spawn(4)]
+    streams = episode_streams(scenario, seed)
     if scene is None:
         scene = _load_scene(scenario, data_dir)
     net: SocialPECNet | None = None
@@ -172,7 +189,7 @@ def prepare(
         scenario,
         scene=scene,
         net=net,
-        rng=gens[3],
+        rng=streams.spawn,
         bounds=np.array([[-np.inf] * 2, [np.inf] * 2]),
         robot_radius_m=robot.radius_m,
     )
@@ -184,7 +201,7 @@ def prepare(
             raise ScenarioError(
                 f"{scenario.name}: {key} {p} is outside the scene's bounds {bounds.round(2).tolist()}"
             )
-    crowd = crowd.reset(gens[0])
+    crowd = crowd.reset(streams.crowd)
     now = crowd.at_times(np.zeros(1))[0]
     gap = np.linalg.norm(now - np.asarray(scenario.robot.start), axis=1) - robot.radius_m - crowd.radius_m
     if (gap < 0).any():
@@ -193,7 +210,7 @@ def prepare(
             f"{scenario.name}: the robot starts inside pedestrian {crowd.ids[j]} "
             f"(overlap {-gap[j]:.2f} m at t = 0)"
         )
-    return robot, crowd, bounds, gens
+    return robot, crowd, bounds, streams
 
 
 def _observe(crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float) -> tuple[np.ndarray, History]:
@@ -238,12 +255,12 @@ class Episode:
         self.scenario, self.predictor = scenario, predictor
         self.seed = scenario.seed if seed is None else seed
         self.planner_name = planner_name
-        self.robot, self.crowd, self.bounds, (_, self.pred_rng, self.plan_rng, _) = prepare(
+        self.robot, self.crowd, self.bounds, streams = prepare(
             scenario, seed=self.seed, data_dir=data_dir, scene=scene
         )
-        self.base_crowd = self.crowd.reset(
-            np.random.default_rng(episode_seed(scenario, self.seed).spawn(4)[0])
-        )
+        self.pred_rng, self.plan_rng = streams.predictor, streams.planner
+        # The crowd without the robot (counterfactual): the same crowd on a fresh copy of its stream.
+        self.base_crowd = self.crowd.reset(episode_streams(scenario, self.seed).crowd)
         dt = self.dt = scenario.physics_dt_s or self.robot.timestep_s
         self.ctrl_n = _steps(1.0 / scenario.control_rate_hz, dt, "the control period")
         self.tick_n = _steps(DT_S, dt, "the pedestrian tick (0.4 s)")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -19,6 +18,7 @@ from simcrowd.data import ALL_SCENES
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.predictors.weights import WEIGHT_NAMES
 from simcrowd.robots.diff_drive import ROBOTS
+from simcrowd.tables import Table, read_toml
 from simcrowd.timebase import DT_S, whole_steps
 
 SOURCES = ("replay", "social-pec", "hand-over")
@@ -128,82 +128,7 @@ class Scenario:
 # ---------------------------------------------------------------- validation
 
 
-class _Table:
-    """One TOML table being read: every access names file and key on failure; unread keys are
-    reported with the closest valid name."""
-
-    def __init__(self, data: dict[str, Any], where: str, prefix: str = "") -> None:
-        self.data, self.where, self.prefix = data, where, prefix
-        self.read: set[str] = set()
-
-    def _key(self, key: str) -> str:
-        return f"{self.prefix}{key}"
-
-    def fail(self, key: str, expected: str, found: Any) -> ConfigError:
-        return ConfigError(f"{self.where}: key {self._key(key)!r}: expected {expected}, found {found!r}")
-
-    def get(self, key: str, kind: str, default: Any = ..., *, choices: tuple[str, ...] = ()) -> Any:
-        self.read.add(key)
-        if key not in self.data:
-            if default is ...:
-                raise ConfigError(f"{self.where}: missing key {self._key(key)!r} ({kind})")
-            return default
-        v = self.data[key]
-        if kind == "string":
-            if not isinstance(v, str):
-                raise self.fail(key, "a string", v)
-            if choices and v not in choices:
-                raise ConfigError(
-                    f"{self.where}: key {self._key(key)!r}: {UnknownNameError(key, v, choices)}"
-                )
-            return v
-        if kind == "integer":
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise self.fail(key, "an integer", v)
-            return v
-        if kind == "number":
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise self.fail(key, "a finite number", v)
-            return float(v)
-        if kind == "point":
-            ok = isinstance(v, list) and len(v) == 2
-            ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-            if not ok or not all(math.isfinite(x) for x in v):
-                raise self.fail(key, "a point [x, y] in metres", v)
-            return (float(v[0]), float(v[1]))
-        if kind == "strings":
-            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-                raise self.fail(key, "a list of strings", v)
-            return tuple(v)
-        if kind == "table":
-            if not isinstance(v, dict):
-                raise self.fail(key, "a table", v)
-            return _Table(v, self.where, f"{self._key(key)}.")
-        raise AssertionError(kind)
-
-    def between(self, key: str, lo: float, hi: float, default: Any = ...) -> Any:
-        """A number in ``[lo, hi]`` (a positive one when ``lo`` is 0: the bound is then open)."""
-        v = self.get(key, "number", default)
-        if v is not None and not ((v > 0 if lo == 0 else v >= lo) and v <= hi):
-            raise self.fail(key, f"a number in {'(' if lo == 0 else '['}{lo:g}, {hi:g}]", v)
-        return v
-
-    def positive(self, key: str, default: Any = ...) -> Any:
-        v = self.get(key, "number", default)
-        if v is not None and v <= 0:
-            raise self.fail(key, "a positive number", v)
-        return v
-
-    def done(self) -> None:
-        """Refuse keys nobody read: almost always a typo."""
-        for key in self.data:
-            if key not in self.read:
-                raise ConfigError(
-                    f"{self.where}: {UnknownNameError('key', self._key(key), map(self._key, self.read))}"
-                )
-
-
-def _spawn(t: _Table) -> SpawnSpec:
+def _spawn(t: Table) -> SpawnSpec:
     d = {f.name: f.default for f in fields(SpawnSpec)}
     spec = SpawnSpec(
         kind=t.get("kind", "string", choices=SPAWNS),
@@ -222,7 +147,7 @@ def _spawn(t: _Table) -> SpawnSpec:
     if spec.kind == "window" and set(t.data) != {"kind"}:
         extra = sorted(set(t.data) - {"kind"})
         raise ConfigError(
-            f"{t.where}: key {t._key(extra[0])!r}: a window spawn takes its pedestrians from the scene"
+            f"{t.where}: key {t.qualified(extra[0])!r}: a window spawn takes its pedestrians from the scene"
         )
     if spec.kind != "window" and not 1 <= spec.count <= MAX_PEDS:
         raise t.fail("count", f"an integer from 1 to {MAX_PEDS}", spec.count)
@@ -234,7 +159,7 @@ def _spawn(t: _Table) -> SpawnSpec:
     return spec
 
 
-def _crowd(t: _Table) -> CrowdSpec:
+def _crowd(t: Table) -> CrowdSpec:
     d = {f.name: f.default for f in fields(CrowdSpec)}
     source = t.get("source", "string", choices=SOURCES)
     scene = t.get("scene", "string", None)
@@ -285,7 +210,7 @@ def _crowd(t: _Table) -> CrowdSpec:
 
 def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path | None = None) -> Scenario:
     """Validate a parsed scenario table; ``where`` names it in errors (usually the file)."""
-    top = _Table(data, where)
+    top = Table(data, where)
     rob = top.get("robot", "table")
     robot = RobotSpec(
         start=rob.get("start", "point"),
@@ -343,20 +268,6 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
     return scenario
 
 
-def read_toml(path: Path, what: str) -> dict[str, Any]:
-    """The parsed table of a TOML file; a missing, undecodable or malformed one is one line."""
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a folder, expected a {what} file (.toml)")
-    if not path.is_file():
-        raise ConfigError(f"{path}: {what} file not found")
-    try:  # utf-8-sig: a byte-order mark some editors write is read past, not a TOML error
-        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
-
-
 def read_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Load and validate one scenario file."""
     path = Path(path)
@@ -364,13 +275,14 @@ def read_scenario(path: str | os.PathLike[str]) -> Scenario:
     return scenario_from_dict(data, name=path.stem, where=str(path), path=path)
 
 
-def _shipped() -> dict[str, Path]:
+def shipped_scenarios() -> dict[str, Path]:
+    """The shipped scenario files by name (file stem), studies left out."""
     root = Path(str(resources.files("simcrowd.scenarios")))
     return {p.stem: p for p in sorted(root.rglob("*.toml")) if "studies" not in p.parts}
 
 
 def scenario_names() -> tuple[str, ...]:
-    return tuple(_shipped())
+    return tuple(shipped_scenarios())
 
 
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
@@ -378,7 +290,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     s = str(name_or_path)
     if s.endswith(".toml") or os.sep in s:
         return read_scenario(s)
-    shipped = _shipped()
+    shipped = shipped_scenarios()
     if s not in shipped:
         raise UnknownNameError("scenario", s, shipped)
     return read_scenario(shipped[s])
@@ -386,5 +298,5 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
 
 def list_scenarios(tag: str | None = None) -> list[Scenario]:
     """Every shipped scenario, or those carrying ``tag``."""
-    out = [read_scenario(p) for p in _shipped().values()]
+    out = [read_scenario(p) for p in shipped_scenarios().values()]
     return [s for s in out if tag is None or tag in s.tags]

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from simcrowd.errors import ConfigError
+from simcrowd.paths import check_output_path
 from simcrowd.types import EpisodeLog, PlanStatus
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -342,16 +343,7 @@ def render_frames(frames: Frames, *, size_px: int = SIZE_PX) -> list[np.ndarray]
 
 def check_video_path(path: str | os.PathLike[str]) -> Path:
     """``path`` if it ends in .mp4 or .gif and its folder can be made; ConfigError otherwise."""
-    p = Path(path)
-    if p.suffix.lower() not in VIDEO_SUFFIXES:
-        raise ConfigError(f"{p}: a video must end in {' or '.join(VIDEO_SUFFIXES)}")
-    if p.is_dir():
-        raise ConfigError(f"{p}: the video must be a file name, found a folder")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot make the folder for the video ({e.strerror})") from None
-    return p
+    return check_output_path(path, "video", suffixes=VIDEO_SUFFIXES, probe=False)
 
 
 def write_video(

@@ -22,7 +22,8 @@ from typing import Any
 
 import pytest
 
-import simcrowd.batch
+import simcrowd.batch.executors
+import simcrowd.batch.study
 from simcrowd.batch import DB_NAME, Episode, code_digest, code_version, expand, load_study, run_batch, run_one
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.scenario import Scenario
@@ -150,7 +151,7 @@ def test_a_study_reruns_its_episodes_after_a_code_change(tmp_path: Path, monkeyp
     assert run_batch(study, out, progress=False)["done"] == 6
     assert run_batch(study, out, progress=False)["skipped"] == 6
     edited = code_version().split("+")[0] + "+" + "0" * 16
-    monkeypatch.setattr(simcrowd.batch, "code_version", lambda: edited)
+    monkeypatch.setattr(simcrowd.batch.study, "code_version", lambda: edited)
     again = run_batch(study, out, progress=False)
     assert (again["done"], again["skipped"]) == (6, 0)
     assert len(rows(out)) == 12  # the old code's rows stay, beside the new ones
@@ -405,13 +406,13 @@ def test_awareness_counts_toward_the_episode_limit(tmp_path: Path) -> None:
 
 def test_run_one_applies_the_awareness(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     seen = []
-    real = simcrowd.batch.run_episode
+    real = simcrowd.batch.executors.run_episode
 
     def spy(scenario: Scenario, *args: Any, **kwargs: Any) -> Any:
         seen.append(scenario.crowd.robot_awareness)
         return real(scenario, *args, **kwargs)
 
-    monkeypatch.setattr(simcrowd.batch, "run_episode", spy)
+    monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
     run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, 0.5, robot_awareness=0.0))
     run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, 0.5))
     assert seen == [0.0, 0.5]  # the study's value, then the scenario's own

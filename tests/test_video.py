@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.batch import _Progress, load_study, run_batch
+from simcrowd.batch import load_study, run_batch
+from simcrowd.batch.executors import Progress
 from simcrowd.cli import main
 from simcrowd.errors import ConfigError
 from simcrowd.recording import viewer_command
@@ -152,7 +153,7 @@ def test_a_study_writes_videos_of_its_failures(tmp_path: Path) -> None:
 
 
 def test_a_resumed_batch_counts_the_stored_episodes_in_its_rates() -> None:
-    bar = _Progress(total=4, initial=3, enabled=False)
+    bar = Progress(total=4, initial=3, enabled=False)
     bar.stored(
         [
             {"success": 1.0, "collision": 0.0},

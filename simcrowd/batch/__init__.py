@@ -1,0 +1,63 @@
+"""Batch runs of studies: scenarios x planners (with option grids) x predictors x seeds, and
+optionally x the simulated crowd's ``robot_awareness``.
+
+A study file (TOML, validated on load like scenario files) expands to :class:`Episode` s, each with
+a stable key from its full configuration, the scenario file's content and a digest of the code as it
+is on disk (:func:`code_version`).
+:func:`run_batch` runs the episodes not yet done in a folder's ``results.sqlite`` (one row per key,
+written by the parent process only, one transaction per episode), so re-running the same study
+resumes where a killed batch stopped and runs nothing twice.
+
+One module per concern, each importing only those after it: ``run`` (:func:`run_batch`: the lock,
+the store, resuming), ``executors`` (running episodes: in this process, in worker processes, on
+Ray; the progress bar), ``study`` (study files, episodes and their keys), ``store`` (the SQLite
+store, the one owner of its schema; the report reads through it too).
+"""
+
+from __future__ import annotations
+
+from simcrowd.batch.executors import run_one
+from simcrowd.batch.run import BACKENDS, LOCK_NAME, RECORD_MODES, run_batch
+from simcrowd.batch.store import DB_NAME, Store, StoredEpisode, check_store, read_finished, read_meta
+from simcrowd.batch.study import (
+    CODE_SUFFIXES,
+    MAX_EPISODES,
+    MAX_GRID_CHECKS,
+    Episode,
+    OptionValue,
+    PlannerSpec,
+    Study,
+    check_study,
+    code_digest,
+    code_version,
+    expand,
+    load_study,
+    study_from_dict,
+)
+
+__all__ = [
+    "BACKENDS",
+    "CODE_SUFFIXES",
+    "DB_NAME",
+    "LOCK_NAME",
+    "MAX_EPISODES",
+    "MAX_GRID_CHECKS",
+    "RECORD_MODES",
+    "Episode",
+    "OptionValue",
+    "PlannerSpec",
+    "Store",
+    "StoredEpisode",
+    "Study",
+    "check_store",
+    "check_study",
+    "code_digest",
+    "code_version",
+    "expand",
+    "load_study",
+    "read_finished",
+    "read_meta",
+    "run_batch",
+    "run_one",
+    "study_from_dict",
+]

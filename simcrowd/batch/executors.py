@@ -1,0 +1,302 @@
+"""Running episodes: one episode (:func:`run_one`), and the ways a batch runs many — in this process
+(``run_inline``), in worker processes of its own (``run_pool``: a hung worker is killed, a dead one
+replaced) or as Ray tasks (``run_ray``) — each handing every finished or failed episode to a
+``record`` callback in the parent process; and the progress bar.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import time
+import traceback
+from collections import deque
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from simcrowd.batch.study import Episode
+from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import load_scenario
+from simcrowd.video import frames_path, write_video
+
+
+def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Run one episode: its metrics, timings (s) and end reason."""
+    scenario = load_scenario(episode.scenario)
+    if episode.time_limit_s is not None:
+        scenario = dataclasses.replace(scenario, time_limit_s=episode.time_limit_s)
+    if episode.robot_awareness is not None:
+        if scenario.crowd.source == "replay":  # a hand-made Episode: the study refuses this at load
+            raise ConfigError(
+                f"{episode.scenario}: robot_awareness: replayed pedestrians follow their recording"
+            )
+        crowd = dataclasses.replace(scenario.crowd, robot_awareness=episode.robot_awareness)
+        scenario = dataclasses.replace(scenario, crowd=crowd)
+    planner = episode_planner(episode.planner, scenario, **dict(episode.options))
+    predictor = episode_predictor(episode.predictor, scenario)
+    rec = episode.record_to if episode.record_when != "none" else None
+    r = run_episode(scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec)
+    m = r.metrics
+    failure = m["collision"] > 0 or m["timeout"] > 0 or m["fallback_count"] > 0
+    if rec is not None and episode.record_when == "failures" and not failure:
+        Path(rec).unlink(missing_ok=True)  # a run that raised keeps its recording (run_episode wrote it)
+        frames_path(rec).unlink(missing_ok=True)
+    wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
+    if episode.video_to is not None and wanted:
+        write_video(r.log, episode.video_to)
+    return {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+
+
+# ---------------------------------------------------------------- workers
+
+
+def _worker_main(conn: Connection, data_dir: str | None) -> None:
+    """A worker process: one torch thread, then episodes until told to stop (None)."""
+    import torch
+
+    torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
+    try:
+        conn.send(("ready", None))
+        while (ep := conn.recv()) is not None:
+            t0 = time.perf_counter()
+            try:
+                result: tuple[str, Any] = ("done", (run_one(ep, data_dir), time.perf_counter() - t0))
+            except Exception:
+                result = ("failed", (traceback.format_exc(), time.perf_counter() - t0))
+            conn.send(result)
+    except (BrokenPipeError, EOFError, ConnectionResetError):
+        # The batch process is gone (killed): nobody to report to, and the next run redoes this episode.
+        return
+
+
+class _Worker:
+    """One worker process with a pipe; the deadline starts when an episode is sent to a ready worker,
+    so the worker's start-up (imports, ~1-2 s) never counts against the episode."""
+
+    def __init__(self, ctx: Any, data_dir: str | None) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir), daemon=True)
+        self.proc.start()
+        child.close()
+        self.ready = False
+        self.episode: Episode | None = None
+        self.sent_at = 0.0
+
+    def send(self, ep: Episode) -> None:
+        self.episode, self.sent_at = ep, time.perf_counter()
+        self.conn.send(ep)
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+
+# ---------------------------------------------------------------- progress
+
+
+class Progress:
+    """The bar: done/total, rate, ETA, and running success and collision rates of finished episodes."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not enabled, dynamic_ncols=True)
+        self.n = self.success = self.collision = self.failed = 0
+
+    def stored(self, metrics: list[dict[str, Any]]) -> None:
+        """Count the episodes a resumed batch finds done, so the rates are over all of them."""
+        for m in metrics:
+            self._count(m)
+        if metrics:
+            self._show()
+
+    def _count(self, m: dict[str, Any]) -> None:
+        self.n += 1
+        self.success += m.get("success", 0.0) == 1.0
+        self.collision += m.get("collision", 0.0) == 1.0
+
+    def add(self, status: str, result: dict[str, Any] | None) -> None:
+        if status == "done" and result is not None:
+            self._count(result["metrics"])
+        else:
+            self.failed += 1
+        self._show()
+        self.bar.update(1)
+
+    def _show(self) -> None:
+        n = max(self.n, 1)
+        self.bar.set_postfix(
+            success=f"{self.success / n:.0%}", collision=f"{self.collision / n:.0%}", failed=self.failed
+        )
+
+
+# ---------------------------------------------------------------- runners
+
+
+def _ray_episode(episode: Episode, data_dir: str | None) -> dict[str, Any]:
+    """One episode inside a Ray worker: one torch thread, as in the local workers."""
+    import torch
+
+    torch.set_num_threads(1)
+    return run_one(episode, data_dir)
+
+
+def run_ray(
+    todo: list[Episode],
+    n_workers: int,
+    data_dir: str | os.PathLike[str] | None,
+    timeout_s: float | None,
+    address: str | None,
+    record: Any,
+) -> None:
+    """The episodes as Ray tasks, at most ``n_workers`` in flight (so a task's clock starts about
+    when it runs); a task past ``timeout_s`` is cancelled and stored as failed."""
+    import ray  # lazily: only this backend needs it
+
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, num_cpus=None if address else n_workers, include_dashboard=False,
+                     log_to_driver=False, configure_logging=False)  # fmt: skip
+        except Exception as e:  # an unreachable address, a broken install: one line, not a traceback
+            raise ConfigError(
+                f"ray: cannot start or reach the cluster at {address or 'local'} ({e})"
+            ) from None
+    task = ray.remote(num_cpus=1, max_retries=0)(_ray_episode)
+    root = None if data_dir is None else str(Path(data_dir).resolve())
+    queue = list(todo)
+    pending: dict[Any, tuple[Episode, float]] = {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < n_workers:
+                ep = queue.pop(0)
+                pending[task.remote(ep, root)] = (ep, time.perf_counter())
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            for ref in ready:
+                ep, t0 = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayTaskError as e:  # the episode raised: its traceback
+                    record(ep, "failed", time.perf_counter() - t0, None, str(e))
+                except ray.exceptions.RayError as e:  # the worker died, the node went away
+                    record(ep, "failed", time.perf_counter() - t0, None, f"ray worker failed: {e}")
+                else:
+                    record(ep, "done", time.perf_counter() - t0, result, None)
+            if timeout_s is not None:
+                now = time.perf_counter()
+                for ref, (ep, t0) in list(pending.items()):
+                    if now - t0 > timeout_s:
+                        ray.cancel(ref, force=True)
+                        pending.pop(ref)
+                        record(ep, "failed", now - t0, None, f"timed out after {timeout_s:g} s")
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def run_inline(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+    import torch
+
+    # One thread, as in the workers and on Ray: torch's sums depend on the thread count, and an
+    # episode must give the same numbers wherever it runs.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _run_each(todo, data_dir, record)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_each(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+    for ep in todo:
+        t0 = time.perf_counter()
+        try:
+            result = run_one(ep, data_dir)
+        except Exception:
+            record(ep, "failed", time.perf_counter() - t0, None, traceback.format_exc())
+        else:
+            record(ep, "done", time.perf_counter() - t0, result, None)
+
+
+def run_pool(
+    todo: list[Episode],
+    n_workers: int,
+    data_dir: str | os.PathLike[str] | None,
+    timeout_s: float | None,
+    record: Any,
+) -> None:
+    """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
+    worker nor say which episode killed a broken pool (it fails every pending future)."""
+    # Workers fork from a server that imported the simulator once (no MuJoCo or torch state of
+    # this process leaks in, and a worker starts in milliseconds instead of seconds of imports).
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["simcrowd.runner"])
+    dd = None if data_dir is None else str(data_dir)
+    pending = deque(todo)
+    pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
+    try:
+        while pending or any(w.episode is not None for w in pool):
+            for w in pool:
+                if w.ready and w.episode is None and pending:
+                    w.send(pending.popleft())
+            timeout = None
+            if timeout_s is not None:
+                busy = [w.sent_at + timeout_s for w in pool if w.episode is not None]
+                timeout = max(min(busy) - time.perf_counter(), 0.0) if busy else None
+            wait([w.conn for w in pool] + [w.proc.sentinel for w in pool], timeout)
+            dead: set[int] = set()
+            for i, w in enumerate(pool):
+                replace = False
+                if w.conn.poll():
+                    try:
+                        kind, payload = w.conn.recv()
+                    except (EOFError, OSError):
+                        kind, payload = "died", None
+                    if kind == "ready":
+                        w.ready = True
+                    elif kind in ("done", "failed") and w.episode is not None:
+                        ep, w.episode = w.episode, None
+                        if kind == "done":
+                            record(ep, "done", payload[1], payload[0], None)
+                        else:
+                            record(ep, "failed", payload[1], None, payload[0])
+                    else:
+                        replace = True
+                elif not w.proc.is_alive():
+                    replace = True
+                elif w.episode is not None and timeout_s is not None:
+                    if time.perf_counter() - w.sent_at >= timeout_s:
+                        why = f"timed out: still running after {timeout_s:g} s; the worker was killed"
+                        record(w.episode, "failed", time.perf_counter() - w.sent_at, None, why)
+                        w.episode = None
+                        replace = True
+                if replace:
+                    w.kill()
+                    if w.episode is not None:
+                        code = w.proc.exitcode
+                        why = f"the worker process died (exit code {code}) running this episode"
+                        record(w.episode, "failed", time.perf_counter() - w.sent_at, None, why)
+                    elif not w.ready:  # died starting up: respawning would loop forever
+                        raise SimCrowdError(f"a batch worker failed to start (exit code {w.proc.exitcode})")
+                    dead.add(i)
+            # A dead worker is replaced only while there is work left for it.
+            pool = [
+                _Worker(ctx, dd) if i in dead else w for i, w in enumerate(pool) if pending or i not in dead
+            ]
+    finally:
+        for w in pool:
+            if w.proc.is_alive() and w.episode is None and w.ready:
+                try:
+                    w.conn.send(None)
+                except OSError:
+                    pass
+        for w in pool:
+            w.proc.join(2)
+            w.kill()
