@@ -58,6 +58,24 @@ class History:
         idx = np.where(last < 0, first[:, None], last)
         return np.take_along_axis(p, idx[:, :, None], axis=1)
 
+    def walked_in(self) -> np.ndarray:
+        """Positions ``(M, T, 2)`` as :meth:`filled`, but leading gaps extrapolated backward at the
+        velocity between the first two observations: someone who has just come into view was walking
+        there, not standing (one observation: standing, as in :meth:`filled`)."""
+        p, m = self.filled(), self.mask
+        t = np.arange(m.shape[1])
+        first = m.argmax(axis=1)
+        second = np.where(m & (t > first[:, None]), t, m.shape[1]).min(axis=1)
+        rows = np.flatnonzero((first > 0) & (second < m.shape[1]))
+        if not len(rows):
+            return p
+        f, s = first[rows], second[rows]
+        vel = (p[rows, s] - p[rows, f]) / (s - f)[:, None]  # per step
+        lead = t[None] < f[:, None]  # (R, T)
+        back = p[rows, f][:, None] + (t[None] - f[:, None])[..., None] * vel[:, None]
+        p[rows] = np.where(lead[..., None], back, p[rows])
+        return p
+
 
 @dataclass(frozen=True)
 class Forecast:

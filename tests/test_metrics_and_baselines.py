@@ -43,6 +43,23 @@ def test_history_fills_gaps_from_the_nearest_observation() -> None:
         History(pos, np.array([[True, True, True, True, False]]))
 
 
+def test_someone_just_in_view_was_walking_not_standing() -> None:
+    """Social-PEC's input: a track's leading gap is walked backward at its first observed velocity
+    (Social-PEC read a stand-then-walk track as someone starting off, slow, and the robot drove into
+    people who had just come into view); with one observation there is no velocity, so standing."""
+    pos = np.zeros((3, 6, 2))
+    pos[0, 3:, 0] = [1.0, 1.5, 2.0]
+    pos[1, 5] = [3.0, 3.0]
+    pos[2, :, 1] = np.arange(6.0)
+    mask = np.zeros((3, 6), bool)
+    mask[0, 3:] = mask[1, 5] = mask[2] = True
+    mask[2, 2] = False  # an inner gap keeps the last position before it
+    walked = History(pos, mask).walked_in()
+    np.testing.assert_allclose(walked[0, :, 0], [-0.5, 0.0, 0.5, 1.0, 1.5, 2.0])
+    np.testing.assert_array_equal(walked[1], np.full((6, 2), 3.0))
+    np.testing.assert_array_equal(walked[2], History(pos, mask).filled()[2])
+
+
 def test_constant_velocity_extrapolates_straight_lines() -> None:
     hist = History.full(
         np.stack([np.c_[np.arange(8.0), np.zeros(8)], np.c_[np.zeros(8), -0.5 * np.arange(8.0)]])

@@ -274,7 +274,10 @@ REFERENCE_WINDOWS = ("circle-20_30", "univ_30", "eth-across-high_20")
 def test_forecasts_equal_the_reference_code(fold: str, window: str) -> None:
     ref = np.load(REFERENCE)
     pred = SocialPEC.load(fold=fold)
-    hist = History(ref[f"{window}|pos"], ref[f"{window}|mask"])
+    # The reference code saw partial tracks filled (standing until they came into view); the
+    # predictor now walks them in (History.walked_in, tested on its own), so the arithmetic is
+    # compared on the reference's input.
+    hist = History.full(History(ref[f"{window}|pos"], ref[f"{window}|mask"]).filled())
     det = pred.forecast(hist, horizon=12, n_samples=0, rng=np.random.default_rng(0))
     np.testing.assert_allclose(det.mean, ref[f"{fold}|{window}|det_mean"], rtol=0, atol=1e-5)
     np.testing.assert_allclose(det.cov, ref[f"{fold}|{window}|det_cov"], rtol=1e-5, atol=1e-7)

@@ -44,6 +44,10 @@ class SocialPEC:
     the model's own; a checkpoint without calibration gives the raw covariances. With
     ``SocialPECConfig.noise_corr`` the samples' noise is correlated across nearby pedestrians who walk
     alike (``joint_noise``).
+
+    Someone who came into view within the observed window is walked backward at their first
+    observed velocity (``History.walked_in``): the model was trained on complete tracks, and a
+    stand-then-walk track reads as someone starting off, slowly.
     """
 
     net: SocialPECNet
@@ -78,7 +82,7 @@ class SocialPEC:
             raise ConfigError(f"{self.name}: needs {need} observed steps, found {found}")
         cfg = self.net.config
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        filled = history.filled()
+        filled = history.walked_in()
         hist = torch.from_numpy(filled).float()
         noise = None
         if n_samples and cfg.noise_corr:  # the normals rollout would draw, correlated across people
