@@ -7,21 +7,30 @@ each is printed beside its solve times, so the speed ratio is read at comparable
 
     python bench/mpc_speed.py --data ../shared/data/eth_ucy
     python bench/mpc_speed.py --planner mpc:candidates=1 --planner mpc --planner mpc:candidates=4
+    python bench/mpc_speed.py --baseline /tmp/old --planner mpc --repeat 2   # before / after
 
-A planner is ``NAME[:KEY=VALUE,...]``; the default runs the MPC with 1, 2 (its default) and 4
-homotopy candidates and the IPOPT reference (2 candidates), and prints the IPOPT / OSQP ratio of
-median solve times at 2 candidates.
+A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag); the
+default runs the MPC with 1, 2 (its default) and 4 homotopy candidates and the IPOPT reference (2
+candidates), and prints the IPOPT / OSQP ratio of median solve times at 2 candidates.
+
+``--baseline DIR`` times another checkout of the package (say the last commit, ``git archive
+HEAD | tar -x -C DIR``) in the same run: every episode runs in its own process, this tree's and
+the baseline's alternating (which goes first swaps from one scenario to the next), so a shared
+machine's load falls on both alike; a planner ending in ``!new`` runs on this tree only (an option
+the baseline lacks). ``--repeat`` runs each episode that many times.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
-
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
-from simcrowd.scenario import load_scenario
 
 SCENARIOS = (
     "zara1-along-medium",
@@ -30,12 +39,54 @@ SCENARIOS = (
     "hotel-along-high",
     "eth-along-high",
 )
+METRICS = ("success", "collision_count", "path_length_ratio", "slack_frac", "min_distance_m")
 
 
-def spec(text: str) -> tuple[str, dict[str, int]]:
-    """``NAME[:KEY=VALUE,...]`` with integer values (the options this bench varies)."""
+def spec(text: str) -> tuple[str, dict[str, int | bool]]:
+    """``NAME[:KEY=VALUE,...]`` with integer values, or ``true`` / ``false``."""
     name, _, rest = text.partition(":")
-    return name, {k: int(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+
+    def value(v: str) -> int | bool:
+        return v.lower() == "true" if v.lower() in ("true", "false") else int(v)
+
+    return name, {k: value(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+
+
+def episode(name: str, planner: str, data: str | None) -> dict[str, object]:
+    """One episode: per-step solve times (ms, all but the first step, which builds the solver),
+    fallback count, homotopy candidates solved per step and the closed-loop metrics."""
+    from simcrowd.runner import episode_planner, episode_predictor, run_episode
+    from simcrowd.scenario import load_scenario
+
+    torch.set_num_threads(1)
+    name_of, opts = spec(planner)
+    sc = load_scenario(name)
+    planner_obj, predictor = episode_planner(name_of, sc, **opts), episode_predictor("cv", sc)
+    res = run_episode(sc, planner_obj, predictor, data_dir=data, counterfactual=False)
+    return {
+        "times": [p.solve_time_s * 1e3 for p in res.log.plans[1:]],
+        "fallbacks": int(sum(p.status.is_fallback for p in res.log.plans)),
+        "candidates": [float(p.info.get("candidates", 1.0)) for p in res.log.plans[1:]],
+        "metrics": {k: float(res.metrics[k]) for k in METRICS},
+    }
+
+
+def episode_in(tree: str, name: str, planner: str, data: str | None) -> dict[str, object]:
+    """:func:`episode` in a fresh process importing the package from ``tree``."""
+    code = (
+        "import json, sys; sys.path.insert(0, sys.argv[1]); import simcrowd; "
+        "assert simcrowd.__file__.startswith(sys.argv[1]), simcrowd.__file__; "
+        "sys.path.insert(0, sys.argv[2]); import mpc_speed; "
+        "print(json.dumps(mpc_speed.episode(sys.argv[3], sys.argv[4], sys.argv[5] or None)))"
+    )
+    bench = str(Path(__file__).resolve().parent)
+    out = subprocess.run(
+        [sys.executable, "-c", code, tree, bench, name, planner, data or ""],
+        cwd=tree, env={**os.environ, "PYTHONPATH": tree}, capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    if out.returncode:
+        raise SystemExit(f"{planner} on {name} in {tree} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -43,39 +94,50 @@ def main() -> None:
     ap.add_argument("--data", help="ETH/UCY folder (default $SIMCROWD_DATA)")
     ap.add_argument("--scenario", action="append", help=f"scenarios (default {', '.join(SCENARIOS)})")
     ap.add_argument("--planner", action="append", help="planners (default mpc, mpc-ipopt)")
+    ap.add_argument("--baseline", help="another checkout of the package to time alongside, interleaved")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each episode")
     args = ap.parse_args()
     torch.set_num_threads(1)
     names = args.scenario or list(SCENARIOS)
     planners = args.planner or ["mpc:candidates=1", "mpc", "mpc:candidates=4", "mpc-ipopt"]
+    here = str(Path(__file__).resolve().parents[1])
+    trees = {"new": here, "old": str(Path(args.baseline).resolve())} if args.baseline else {"": ""}
+    runs: dict[tuple[str, str], list[dict[str, object]]] = {}
+    for rep in range(args.repeat):
+        for i, name in enumerate(names):
+            for planner in planners:
+                order = list(trees) if (rep + i) % 2 == 0 else list(trees)[::-1]
+                for label in order:
+                    if planner.endswith("!new") and label == "old":
+                        continue
+                    plain = planner.removesuffix("!new")
+                    if args.baseline:
+                        result = episode_in(trees[label], name, plain, args.data)
+                    else:
+                        result = episode(name, plain, args.data)
+                    runs.setdefault((planner, label), []).append(result)
+    print(f"N = 20 x 0.2 s, 10 pedestrian slots, 1 thread; episodes: {', '.join(names)} x {args.repeat}\n")
+    head = f"{'planner':<44} {'steps':>6} {'p50 ms':>7} {'p90':>7} {'p99':>7} {'max':>7} {'fallbacks':>9}"
+    print(head + "  closed loop: success, collisions, min distance m, path ratio, slack steps; solves/step")
     medians = {}
-    print(f"N = 20 x 0.2 s, 10 pedestrian slots, 1 thread; episodes: {', '.join(names)}\n")
-    head = f"{'planner':<18} {'steps':>6} {'p50 ms':>7} {'p90':>7} {'p99':>7} {'max':>7} {'fallbacks':>9}"
-    print(head + "  closed loop: success, collisions, min distance m, path ratio, slack steps")
-    for planner in planners:
-        times, fallbacks, quality = [], 0, []
-        name_of, opts = spec(planner)
-        for name in names:
-            sc = load_scenario(name)
-            res = run_episode(
-                sc, episode_planner(name_of, sc, **opts), episode_predictor("cv", sc), data_dir=args.data,
-                counterfactual=False,
-            )  # fmt: skip
-            times += [p.solve_time_s * 1e3 for p in res.log.plans[1:]]  # the first builds the solver
-            fallbacks += sum(p.status.is_fallback for p in res.log.plans)
-            quality.append(res.metrics)
-        t = np.array(times)
+    for (planner, label), results in runs.items():
+        t = np.concatenate([r["times"] for r in results])
         p50, p90, p99 = np.percentile(t, [50, 90, 99])
-        medians[planner] = p50
-        keys = ("success", "collision_count", "path_length_ratio", "slack_frac")
-        m = {k: np.nanmean([q[k] for q in quality]) for k in keys}
-        worst = min(q["min_distance_m"] for q in quality)
+        medians[(planner.removesuffix("!new"), label)] = p50
+        m = {k: np.nanmean([r["metrics"][k] for r in results]) for k in METRICS}
+        worst = min(r["metrics"]["min_distance_m"] for r in results)
+        solves = np.mean(np.concatenate([r["candidates"] for r in results]))
+        fallbacks = sum(r["fallbacks"] for r in results)
+        shown = f"{planner} ({label})" if label else planner
         print(
-            f"{planner:<18} {len(t):>6} {p50:7.2f} {p90:7.2f} {p99:7.2f} {t.max():7.1f} {fallbacks:>9}  "
+            f"{shown:<44} {len(t):>6} {p50:7.2f} {p90:7.2f} {p99:7.2f} {t.max():7.1f} {fallbacks:>9}  "
             f"{m['success']:.2f}, {m['collision_count']:.1f}, {worst:.2f}, {m['path_length_ratio']:.2f}, "
-            f"{m['slack_frac']:.2f}"
+            f"{m['slack_frac']:.2f}; {solves:.2f}"
         )
-    if "mpc" in medians and "mpc-ipopt" in medians:
-        print(f"\nmedian solve time: IPOPT / OSQP = {medians['mpc-ipopt'] / medians['mpc']:.1f}x")
+    for label in trees:
+        if ("mpc", label) in medians and ("mpc-ipopt", label) in medians:
+            ratio = medians[("mpc-ipopt", label)] / medians[("mpc", label)]
+            print(f"\nmedian solve time{f' ({label})' if label else ''}: IPOPT / OSQP = {ratio:.1f}x")
 
 
 if __name__ == "__main__":

@@ -324,3 +324,92 @@ def test_the_guesses_float_rk4_is_the_models_step() -> None:
         x, y, th, v, w = (float(c) for c in z)
         got = _rk4(x, y, th, v, w, float(u[0]), float(u[1]), 0.2)
         np.testing.assert_allclose(got, step_numpy(z, u, 0.2), rtol=0, atol=1e-12)
+
+
+def test_a_first_plan_clear_of_everyone_solves_no_other_class() -> None:
+    """A pedestrian 1.1 m off the line to the goal conflicts with the guess (within 1 m of its
+    constraint) but does not shape the plan: the first plan keeps its constraint more than
+    ``HOMOTOPY_CLEAR_M`` clear, so the other class is not solved (once the plan stays inside its
+    trust region); solving it
+    (``skip_clear_candidates=False``) leaves every plan the same (to rounding: the other solve
+    passes through the shared OSQP solver and leaves its state slightly different)."""
+    from simcrowd.planners.mpc_core import HOMOTOPY_CLEAR_M
+
+    obs, fc = one_ped((3.0, 1.1), 0.05)
+    runs = []
+    for skip in (True, False):
+        p = make_mpc(DIFF_DRIVE, 0.1, skip_clear_candidates=skip)
+        p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+        runs.append(closed_loop(p, obs, fc, 10)[0])
+    skipped, solved = runs
+    assert all(r.info["true_constraint_min_m"] > HOMOTOPY_CLEAR_M for r in skipped)
+    # The guess conflicts from step 2 on; at steps 2 and 3 the plan still runs to its trust region's edge
+    # (the robot sets off), so the other class is solved there.
+    assert [r.info["candidates"] for r in solved] == [1.0, 1.0] + [2.0] * 8
+    assert [r.info["candidates"] for r in skipped] == [1.0, 1.0, 2.0, 2.0] + [1.0] * 6
+    for a, b in zip(skipped, solved, strict=True):
+        assert b.info["homotopy"] == 0.0
+        np.testing.assert_allclose(a.path, b.path, rtol=0, atol=1e-9)
+
+
+def test_the_buffered_casadi_evaluation_gives_the_same_floats() -> None:
+    """``Evaluator`` (casadi's function on preallocated buffers, sparse outputs scattered to dense)
+    against the plain casadi call: the linearisation and the rollout, bit for bit."""
+    from simcrowd.planners.mpc_model import Evaluator, rollout_model
+
+    rng = np.random.default_rng(0)
+    lin, roll = linearised_model(0.2, 20), rollout_model(0.2, 20)
+    fast_lin, fast_roll = Evaluator(lin), Evaluator(roll)
+    for _ in range(10):
+        z, u, z0 = rng.normal(size=(20, 5)), rng.normal(size=(20, 2)), rng.normal(size=5)
+        for got, want in zip(fast_lin(z.T, u.T), lin(z.T, u.T), strict=True):
+            np.testing.assert_array_equal(got, np.asarray(want))
+        np.testing.assert_array_equal(fast_roll(z0, u.T)[0], np.asarray(roll(z0, u.T)))
+
+
+def test_the_direct_osqp_calls_match_the_wrapper() -> None:
+    """The backend calls osqp's compiled solver directly (``_Solver``); through osqp's Python
+    wrapper (the path taken where the installed osqp has no such solver) every plan is the same."""
+    from simcrowd.planners import mpc
+
+    obs, fc = one_ped((3.0, 0.15), 0.3)
+    paths = []
+    for direct in (True, False):
+        p = make_mpc(DIFF_DRIVE, 0.1)
+        p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+        if not direct:
+            init = mpc._Solver.__init__
+
+            def wrapper_only(self, *args, _init=init, **kwargs):
+                _init(self, *args, **kwargs)
+                self.ext = None
+
+            p.backend._solver_class = type("WrapperSolver", (mpc._Solver,), {"__init__": wrapper_only})
+        plans, _ = closed_loop(p, obs, fc, 20)
+        assert {r.status for r in plans} <= {PlanStatus.SOLVED, PlanStatus.INACCURATE}
+        paths.append(np.stack([r.path for r in plans]))
+    np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_the_slots_go_to_those_who_come_closest_to_the_plan() -> None:
+    """With more people in view than slots, a walker still far away who crosses the robot's path
+    takes a slot from nearer people who stay off it (in the univ scenes such a walker was left out
+    of the 10 nearest until the problem had no feasible point, and was then walked into)."""
+    cfg = MPCConfig()
+    n = cfg.horizon
+    standing = np.c_[np.linspace(-2.0, 3.0, cfg.max_peds + 2), np.full(cfg.max_peds + 2, 2.5)]
+    start, vel = np.array([3.0, -4.5]), np.array([0.0, 1.5])  # at (3, 0) at 3 s, with the robot
+    t = 0.4 * np.arange(1, 13)
+    now = np.vstack([standing, start])
+    mean = np.concatenate([np.repeat(standing[:, None], 12, 1), (start + vel * t[:, None])[None]])
+    cov = np.zeros((len(now), 12, 2, 2))
+    path = np.c_[cfg.dt_s * np.arange(1, n + 1), np.zeros(n)]  # 1 m/s along +x
+    crossing = start + vel * cfg.dt_s  # the walker's first MPC step
+
+    def has_walker(mu: np.ndarray, active: np.ndarray) -> bool:
+        return bool(np.isclose(mu[active, 0], crossing).all(axis=1).any())
+
+    mu, _, active = obstacles(now, mean, cov, 0.4, np.zeros(2), cfg, path=path)
+    assert active.sum() == cfg.max_peds and has_walker(mu, active)
+    mu, _, active = obstacles(now, mean, cov, 0.4, np.zeros(2), cfg)  # by distance now: left out
+    assert active.sum() == cfg.max_peds and not has_walker(mu, active)

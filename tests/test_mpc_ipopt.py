@@ -283,7 +283,7 @@ def test_the_two_backends_agree_on_the_same_problem() -> None:
     for p in (osqp_mpc, ipopt):
         p.reset(goal=goal, rng=np.random.default_rng(0))
     obs = observe([[3.0, 0.15]], twist=(0.8, 0.0))
-    step = osqp_mpc._step(obs, static_forecast([[3.0, 0.15]], sigma=0.2))
+    step, _ = osqp_mpc._step(obs, static_forecast([[3.0, 0.15]], sigma=0.2))
     guess = steer(step.z_now, [(1.6, np.array([3.0, -0.8])), (math.inf, goal)], osqp_mpc.lim, 0.2, 20)
     a, b = osqp_mpc.backend.solve(step, guess), ipopt.backend.solve(step, guess)
     assert a is not None and b is not None and a.accurate and b.accurate

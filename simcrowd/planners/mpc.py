@@ -16,6 +16,7 @@ data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
 
 import numpy as np
 import osqp
@@ -24,7 +25,7 @@ import scipy.sparse as sp
 from simcrowd.errors import ConfigError
 from simcrowd.options import Option, check_options, declared
 from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step
-from simcrowd.planners.mpc_model import NU, NZ, Limits, MPCConfig, linearised_model
+from simcrowd.planners.mpc_model import NU, NZ, Evaluator, Limits, MPCConfig, linearised_model
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 INF = np.inf
@@ -116,6 +117,8 @@ class Layout:
         self.dyn_csc = np.flatnonzero(dyn[self.order]).astype(np.int64)
         counts = np.bincount(self.cols, minlength=self.nvar)
         self.indptr = np.concatenate([[0], np.cumsum(counts)])
+        # The dynamics linearised over the horizon, casadi's function on preallocated buffers.
+        self.linearise = Evaluator(linearised_model(cfg.dt_s, n))
 
     def static_bounds(self, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
         """Fresh ``(lower, upper)`` with the rows that never change (limits, slack >= 0) filled."""
@@ -170,6 +173,15 @@ def cost_matrix(lay: Layout, cfg: MPCConfig) -> sp.csc_matrix:
     return (sp.diags(diag) + upper).tocsc()
 
 
+@lru_cache(maxsize=16)
+def _position_weights(n: int, w_ref: float, w_terminal: float) -> np.ndarray:
+    """The positions' weights in q, ``2 w_ref`` and ``2 (w_ref + w_terminal)`` at the last step."""
+    pos_w = np.full(n, 2 * w_ref)
+    pos_w[-1] += 2 * w_terminal
+    pos_w.flags.writeable = False
+    return pos_w
+
+
 def build_problem(
     lay: Layout,
     cfg: MPCConfig,
@@ -194,10 +206,10 @@ def build_problem(
     in standard deviations. Numpy and scipy only: testable without OSQP.
     """
     n, m = cfg.horizon, cfg.slots
-    fz, a_jac, b_jac = linearised_model(cfg.dt_s, n)(z_bar[:-1].T, u_bar.T)
-    fz = np.asarray(fz).T  # (n, 5)
-    a_k = np.asarray(a_jac).reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
-    b_k = np.asarray(b_jac).reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
+    fz, a_jac, b_jac = lay.linearise(z_bar[:-1].T, u_bar.T)
+    fz = fz.T  # (n, 5)
+    a_k = a_jac.reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
+    b_k = b_jac.reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
     c_k = fz - np.einsum("kij,kj->ki", a_k, z_bar[:-1]) - np.einsum("kij,kj->ki", b_k, u_bar)
     vals = lay.coo_vals.copy()
     vals[lay.a_idx : lay.a_idx + a_k.size] = -a_k.ravel()
@@ -210,7 +222,7 @@ def build_problem(
     hi[lay.r_trust : lay.r_trust + 2 * n] = (p_bar + cfg.trust_m).ravel()
     # Chance constraints, rows [k, j]: the normal from each slot's mean toward the plan's position.
     d = p_bar[None] - mu  # (m, n, 2)
-    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    dist = np.sqrt(np.add.reduce(d * d, axis=-1, keepdims=True))  # np.linalg.norm's floats, less overhead
     a = np.where(dist > 1e-6, d / np.maximum(dist, 1e-6), np.array([1.0, 0.0]))
     a = np.where(active[:, None, None], a, 0.0)
     sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov, a), 0.0))
@@ -219,8 +231,7 @@ def build_problem(
     vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
     lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
     q = np.zeros(lay.nvar)
-    pos_w = np.full(n, 2 * cfg.w_ref)
-    pos_w[-1] += 2 * cfg.w_terminal
+    pos_w = _position_weights(n, cfg.w_ref, cfg.w_terminal)
     q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
     q[lay.iz[1:, 1]] = -pos_w * ref[:, 1]
     q[lay.iu[0]] = -2 * cfg.w_du * u_prev
@@ -229,10 +240,52 @@ def build_problem(
     return Problem(P, q, vals[lay.order], lo, hi, a, np.where(active[:, None], margin, INF))
 
 
+class _Solver:
+    """One OSQP problem, set up once and then only its values updated. Through the compiled
+    solver of the installed osqp where it has one (``OSQP._solver``): osqp's Python wrapper costs
+    about 0.15 ms a solve (the bounds clipped through a module lookup, every info field copied,
+    the infeasibility certificates copied), a tenth of the step's budget; the same calls, the same
+    floats."""
+
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray,
+                 upper: np.ndarray, settings: dict[str, float]) -> None:  # fmt: skip
+        self.osqp = osqp.OSQP()
+        self.osqp.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True, **settings)
+        ext = getattr(self.osqp, "_solver", None)
+        names = ("update_data_vec", "update_data_mat", "warm_start", "solve", "info", "solution")
+        self.ext = ext if ext is not None and all(hasattr(ext, n) for n in names) else None
+        self.infty = float(osqp.constant("OSQP_INFTY"))
+
+    def update(
+        self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, ax: np.ndarray, ax_idx: np.ndarray
+    ) -> None:
+        """New ``q``, bounds and A's values at ``ax_idx`` (that refactors)."""
+        if self.ext is None:
+            self.osqp.update(q=q, l=lower, u=upper, Ax=ax, Ax_idx=ax_idx)
+            return
+        # As osqp's wrapper does: bounds beyond OSQP_INFTY are infinite.
+        self.ext.update_data_vec(q, np.maximum(lower, -self.infty), np.minimum(upper, self.infty))
+        self.ext.update_data_mat(None, None, ax, ax_idx)
+
+    def solve(self, x0: np.ndarray, y0: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, float, int]:
+        """``(status value, x, y, primal residual, iterations)`` from the warm start ``x0``, ``y0``."""
+        if self.ext is None:
+            self.osqp.warm_start(x=x0, y=y0)
+            res = self.osqp.solve(raise_error=False)
+            info = res.info
+            return info.status_val, res.x, res.y, info.prim_res, info.iter
+        self.ext.warm_start(x0, y0)
+        self.ext.solve()
+        info, sol = self.ext.info, self.ext.solution
+        return info.status_val, sol.x, sol.y, info.prim_res, info.iter
+
+
 class OsqpBackend:
     """The solve as one QP (real-time iteration): the problem linearised at the guess
     (``sqp_iterations`` times), OSQP warm started from the guess and, for the previous plan
     shifted, from that plan's duals. Tracking and evading keep a solver each (their P differ)."""
+
+    _solver_class: type[_Solver] = _Solver  # the tests swap in osqp's wrapper path
 
     def __init__(self, cfg: MPCConfig, lim: Limits, settings: dict[str, float]) -> None:
         self.cfg, self.lim, self.settings = cfg, lim, settings
@@ -243,7 +296,7 @@ class OsqpBackend:
 
     def reset(self) -> None:
         # Fresh solvers: no warm start leaks between episodes.
-        self._solver: dict[bool, osqp.OSQP | None] = {False: None, True: None}
+        self._solver: dict[bool, _Solver] = {}
         self._y: dict[bool, np.ndarray | None] = {False: None, True: None}
 
     def taken(self, solution: Solution | None) -> None:
@@ -256,25 +309,21 @@ class OsqpBackend:
         self, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, evade: bool
     ) -> tuple[int, np.ndarray | None, np.ndarray | None, int]:
         """One OSQP solve of ``prob`` (set up on first use, else only its values updated)."""
-        solver = self._solver[evade]
+        solver = self._solver.get(evade)
         if solver is None:
-            solver = self._solver[evade] = osqp.OSQP()
-            solver.setup(
-                P=prob.P, q=prob.q, A=self.lay.to_csc(prob.A_data), l=prob.lower, u=prob.upper,
-                verbose=False, warm_starting=True, **self.settings,
-            )  # fmt: skip
+            solver = self._solver[evade] = self._solver_class(
+                prob.P, prob.q, self.lay.to_csc(prob.A_data), prob.lower, prob.upper, self.settings
+            )
         else:
             dyn = self.lay.dyn_csc
-            solver.update(q=prob.q, l=prob.lower, u=prob.upper, Ax=prob.A_data[dyn], Ax_idx=dyn)
-        solver.warm_start(x=x0, y=np.zeros(self.lay.nrow) if y0 is None else y0)
-        res = solver.solve(raise_error=False)
-        status = res.info.status_val
+            solver.update(prob.q, prob.lower, prob.upper, prob.A_data[dyn], dyn)
+        status, x, y, prim_res, iters = solver.solve(x0, np.zeros(self.lay.nrow) if y0 is None else y0)
         # Out of iterations but nearly primal feasible: a usable, inaccurate plan (this bounds the
         # worst-case solve time; the core checks the exact constraint on the plan either way).
-        if status == _MAX_ITER and res.info.prim_res <= ACCEPT_PRIMAL_RESIDUAL:
+        if status == _MAX_ITER and prim_res <= ACCEPT_PRIMAL_RESIDUAL:
             status = _SOLVED[1]
-        ok = status in _SOLVED and res.x is not None and np.isfinite(res.x).all()
-        return status, (res.x if ok else None), (res.y if ok else None), res.info.iter
+        ok = status in _SOLVED and x is not None and np.isfinite(x).all()
+        return status, (x if ok else None), (y if ok else None), iters
 
     def solve(self, step: Step, guess: Guess, *, evade: bool = False) -> Solution | None:
         cfg, lay = self.cfg, self.lay

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -47,6 +48,7 @@ TIER_QP, TIER_RELAXED, TIER_PREVIOUS, TIER_EVADE, TIER_LEAST_VIOLATION, TIER_BRA
 HOMOTOPY_RANGE_M = 1.0  # a pedestrian whose constraint margin along the guess is below this conflicts
 HOMOTOPY_CLEARANCE_M = 0.3  # the via point's distance beyond the constraint's edge
 HYSTERESIS = 0.1  # another class must be this much cheaper (fraction of the cost) to switch to
+HOMOTOPY_CLEAR_M = 0.1  # a first plan this far inside every exact constraint needs no other class
 
 
 @dataclass
@@ -63,6 +65,7 @@ class Step:
     active: np.ndarray
     radius_m: float
     kappa_row: float
+    _min_cache: dict[bytes, float] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def margin(self, path: np.ndarray) -> np.ndarray:
         """The exact chance constraints along ``path (N, 2)``, ``(S_active, N)`` metres."""
@@ -70,8 +73,12 @@ class Step:
         return chance_margin(path, self.mu[a], self.cov[a], self.kappa_row, self.radius_m)
 
     def margin_min(self, path: np.ndarray) -> float:
-        """The smallest exact constraint value on ``path``; +inf without pedestrians."""
-        return float(self.margin(path).min()) if self.active.any() else math.inf
+        """The smallest exact constraint value on ``path``; +inf without pedestrians (remembered
+        per path: the choice between candidates and the returned plan's info both ask)."""
+        key = np.ascontiguousarray(path, dtype=np.float64).tobytes()
+        if key not in self._min_cache:
+            self._min_cache[key] = float(self.margin(path).min()) if self.active.any() else math.inf
+        return self._min_cache[key]
 
 
 @dataclass
@@ -162,25 +169,32 @@ def steer(z0: np.ndarray, targets: list[tuple[float, np.ndarray]], lim: Limits, 
     """A dynamically consistent guess: a heading controller drives the model through
     ``targets`` (``(time s, point)``, the last held), each target left when its time has passed
     or the robot is within 0.3 m of it, slowing down to stop at the last one."""
-    z, u = np.empty((n + 1, NZ)), np.zeros((n, NU))
-    z[0] = z0
+    # Plain floats throughout (numpy scalars would dominate the loop); the arrays are filled once.
+    times = [float(t) for t, _ in targets]
+    points = [(float(p[0]), float(p[1])) for _, p in targets]
+    gx, gy = points[-1]
+    last = len(targets) - 1
+    v_max, a_max, w_max, alpha_max = lim.v_max, lim.a_max, lim.w_max, lim.alpha_max
+    x, y, th, v, w = (float(c) for c in z0)
+    zs, us = [], []
     i = 0
     for k in range(n):
-        x, y, th, v, w = z[k]
-        while i < len(targets) - 1 and (
-            k * dt_s >= targets[i][0] or math.hypot(targets[i][1][0] - x, targets[i][1][1] - y) < 0.3
-        ):
+        while i < last and (k * dt_s >= times[i] or math.hypot(points[i][0] - x, points[i][1] - y) < 0.3):
             i += 1
-        tx, ty = targets[i][1]
-        dx, dy = tx - x, ty - y
-        err = wrap_angle(math.atan2(dy, dx) - th)
-        dist = math.hypot(*targets[-1][1] - z[k, :2]) if i == len(targets) - 1 else math.inf
-        v_des = min(lim.v_max, math.sqrt(2 * lim.a_max * dist)) * max(math.cos(err), 0.0)
-        w_des = min(max(2.0 * err, -lim.w_max), lim.w_max)
-        u[k, 0] = min(max((v_des - v) / dt_s, -lim.a_max), lim.a_max)
-        u[k, 1] = min(max((w_des - w) / dt_s, -lim.alpha_max), lim.alpha_max)
-        z[k + 1] = _rk4(x, y, th, v, w, u[k, 0], u[k, 1], dt_s)
-    return Guess(z, u)
+        tx, ty = points[i]
+        err = wrap_angle(math.atan2(ty - y, tx - x) - th)
+        dist = math.hypot(gx - x, gy - y) if i == last else math.inf
+        v_des = min(v_max, math.sqrt(2 * a_max * dist)) * max(math.cos(err), 0.0)
+        w_des = min(max(2.0 * err, -w_max), w_max)
+        a = min(max((v_des - v) / dt_s, -a_max), a_max)
+        al = min(max((w_des - w) / dt_s, -alpha_max), alpha_max)
+        us.append((a, al))
+        x, y, th, v, w = _rk4(x, y, th, v, w, a, al, dt_s)
+        zs.append((x, y, th, v, w))
+    z = np.empty((n + 1, NZ))
+    z[0] = z0
+    z[1:] = zs
+    return Guess(z, np.array(us, dtype=np.float64).reshape(n, NU))
 
 
 def homotopy_guesses(
@@ -306,26 +320,32 @@ class ChanceMPC:
 
     # -- the step's data ---------------------------------------------------------------------
 
-    def _step(self, observation: Observation, forecast: Forecast | None) -> Step:
+    def _step(self, observation: Observation, forecast: Forecast | None) -> tuple[Step, Guess]:
+        """The step's problem and the first guess, whose path ranks the pedestrians for the slots."""
         cfg, lim = self.config, self.lim
         v, w = clip_command(self.robot, float(observation.twist[0]), float(observation.twist[1]))
         pose = observation.pose
         z_now = np.array([pose[0], pose[1], pose[2], min(max(v, lim.v_min), lim.v_max),
                           min(max(w, -lim.w_max), lim.w_max)])  # fmt: skip
         robot_xy = z_now[:2]
+        first = self._first_guess(z_now)
+        path = first.z[1:, :2]
         if forecast is not None and observation.history.n_peds:
             now = observation.history.positions[:, -1]
             if cfg.modes > 1 and forecast.samples is not None:  # a mixture: one row per mode
                 mean_k, cov_k, weight = forecast.modes(cfg.modes)
-                mu, cov, active = obstacles(now, mean_k, cov_k, forecast.dt_s, robot_xy, cfg, weight)
+                mu, cov, active = obstacles(now, mean_k, cov_k, forecast.dt_s, robot_xy, cfg, weight, path)
             else:
-                mu, cov, active = obstacles(now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg)
+                mu, cov, active = obstacles(
+                    now, forecast.mean, forecast.cov, forecast.dt_s, robot_xy, cfg, path=path
+                )
         else:
             mu, cov, active = obstacles(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 2, 2)), 1.0,
                                         robot_xy, cfg)  # fmt: skip
         radius = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m
-        return Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max), mu, cov,
+        step = Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max), mu, cov,
                     active, radius, row_kappa(cfg, int(active.sum())))  # fmt: skip
+        return step, first
 
     def _first_guess(self, z_now: np.ndarray) -> Guess:
         """The previous plan one control period on (its heading on the measured yaw's branch),
@@ -352,34 +372,55 @@ class ChanceMPC:
         return (late[0] + 1) * self.config.dt_s if len(late) else math.inf
 
     def _best(
-        self, step: Step, guesses: list[Guess], info: dict[str, float]
+        self,
+        step: Step,
+        guesses: list[Guess],
+        info: dict[str, float],
+        more: Callable[[], list[Guess]] | None = None,
     ) -> tuple[Solution | None, Solution | None, bool]:
         """Solve from each guess: ``(the cheapest safe plan, the plan with the least slack, whether
-        the safe plan left the first guess's class)``."""
+        the safe plan left the first guess's class)``. ``more`` makes the guesses in other classes,
+        appended to ``guesses`` after the first solve unless that plan is clear (:meth:`_clear`)."""
         cfg = self.config
         best: tuple[float, Solution, int] | None = None
         least: tuple[float, Solution] | None = None
-        for i, guess in enumerate(guesses):
-            sol = self.backend.solve(step, guess)
-            if sol is None:
-                continue
-            info["iterations"] += sol.iterations
-            slack = float(sol.slack.max(initial=0.0))
-            if least is None or slack < least[0]:
-                least = (slack, sol)
-            if self._safe_within(sol) <= cfg.evade_within_s:
-                continue
-            cost = plan_cost(cfg, step, sol.z, sol.u, sol.slack) * (1.0 - HYSTERESIS if i == 0 else 1.0)
-            if best is None or cost < best[0]:
-                best = (cost, sol, i)
+        i = 0
+        while i < len(guesses):
+            sol = self.backend.solve(step, guesses[i])
+            info["candidates"] = max(info["candidates"], float(i + 1))
+            if sol is not None:
+                info["iterations"] += sol.iterations
+                slack = float(sol.slack.max(initial=0.0))
+                if least is None or slack < least[0]:
+                    least = (slack, sol)
+                if self._safe_within(sol) > cfg.evade_within_s:
+                    cost = plan_cost(cfg, step, sol.z, sol.u, sol.slack)
+                    cost *= 1.0 - HYSTERESIS if i == 0 else 1.0
+                    if best is None or cost < best[0]:
+                        best = (cost, sol, i)
+            if i == 0 and more is not None:
+                if not (cfg.skip_clear_candidates and self._clear(step, best, guesses[0])):
+                    guesses.extend(more())
+            i += 1
         return (best[1] if best else None), (least[1] if least else None), bool(best and best[2] > 0)
+
+    def _clear(self, step: Step, best: tuple[float, Solution, int] | None, guess: Guess) -> bool:
+        """Whether the plan solved from the first guess (``best``, if it came from that guess)
+        needs no other class: safe, every exact chance constraint at least ``HOMOTOPY_CLEAR_M``
+        clear (no pedestrian shapes it) and every position inside its trust region around
+        ``guess`` (not still on its way somewhere)."""
+        if best is None or best[2] != 0:
+            return False
+        path = best[1].z[1:, :2]
+        moved = float(np.abs(path - guess.z[1:, :2]).max())
+        return moved < 0.99 * self.config.trust_m and step.margin_min(path) >= HOMOTOPY_CLEAR_M
 
     # -- planning ------------------------------------------------------------------------------
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
         cfg = self.config
-        step = self._step(observation, forecast)
+        step, first = self._step(observation, forecast)
         info = {
             "cc_delta": cfg.delta,
             "cc_radius_m": step.radius_m,
@@ -396,10 +437,13 @@ class ChanceMPC:
             "solver_failed": 0.0,
             "evade": 0.0,
         }
-        first = self._first_guess(step.z_now)
-        guesses = [first, *homotopy_guesses(step, first, self.goal, self.lim, cfg, cfg.candidates - 1)]
-        info["candidates"] = float(len(guesses))
-        found, least, switched = self._best(step, guesses, info)
+        guesses = [first]  # the other classes' guesses join after the first solve, if it needs them
+        found, least, switched = self._best(
+            step,
+            guesses,
+            info,
+            lambda: homotopy_guesses(step, first, self.goal, self.lim, cfg, cfg.candidates - 1),
+        )
         if least is not None:
             info["slack_from_s"] = self._safe_within(least) if found is None else self._safe_within(found)
             info["infeasible"] = float((found or least).slack.max(initial=0.0) > cfg.slack_tol_m)

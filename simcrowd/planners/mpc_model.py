@@ -16,9 +16,8 @@ import casadi as ca
 import numpy as np
 
 from simcrowd.errors import ConfigError
-from simcrowd.options import check_fields, choice, integer, non_negative, number, positive
+from simcrowd.options import check_fields, choice, flag, integer, non_negative, number, positive
 from simcrowd.robots.diff_drive import DiffDriveParams
-from simcrowd.timebase import interp_uniform
 
 NZ, NU = 5, 2
 RISK_ALLOCATIONS = ("per-row", "union")
@@ -43,6 +42,9 @@ class MPCConfig:
     (1: never), and when that still needs slack it evades: a QP linearised around the braking rollout
     that pulls the plan (weight ``w_evade``) along the constraint normals of the rows whose margin
     is under ``evade_range_m``, with no pull toward the goal (``planners/mpc.py`` ``evade_cost``).
+    ``candidates``: homotopy candidates solved per step; with ``skip_clear_candidates`` the others
+    are not solved when the first plan is safe, keeps every exact chance constraint
+    ``HOMOTOPY_CLEAR_M`` clear and stays inside its trust region (``planners/mpc_core.py``).
     """
 
     # Each option's type and range, declared once (simcrowd/options.py): make_planner, --option and
@@ -70,6 +72,7 @@ class MPCConfig:
     fallback_steps: int = integer(3, lo=0, hi=1000, unit="steps")
     modes: int = integer(1, lo=1, hi=5, unit="mixture modes per pedestrian")
     candidates: int = integer(2, lo=1, hi=8, unit="homotopy candidates")
+    skip_clear_candidates: bool = flag(True)
 
     @property
     def slots(self) -> int:
@@ -116,6 +119,44 @@ def linearised_model(dt_s: float, horizon: int) -> ca.Function:
     zn = f(z, u)
     one = ca.Function("L1", [z, u], [zn, ca.jacobian(zn, z), ca.jacobian(zn, u)])
     return one.map(horizon)
+
+
+class Evaluator:
+    """A casadi function evaluated on preallocated numpy buffers (``Function.buffer``: no argument
+    conversion or allocation per call, the same floats as calling it). ``__call__`` takes each
+    input's values as an array (read in column-major order) and returns each output as a new
+    dense ``(rows, cols)`` array. Not thread-safe: one per user."""
+
+    def __init__(self, fun: ca.Function) -> None:
+        self._buffer, self._evaluate = fun.buffer()
+        self._args = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        self._res = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        for i, a in enumerate(self._args):
+            if fun.nnz_in(i) != fun.numel_in(i):
+                raise ValueError(f"{fun.name()}: input {i} is not dense")
+            self._buffer.set_arg(i, a.data)  # type: ignore[call-arg]  # the stub wants a size, casadi infers it
+        self._out = []
+        for i, r in enumerate(self._res):
+            self._buffer.set_res(i, r.data)  # type: ignore[call-arg]
+            sp_out = fun.sparsity_out(i)
+            rows, cols = sp_out.get_triplet()
+            # Each nonzero's place in the dense output, read row-major (numpy's order).
+            self._out.append(
+                ((sp_out.size1(), sp_out.size2()), np.asarray(rows) * sp_out.size2() + np.asarray(cols))
+            )
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        for buf, a in zip(self._args, args, strict=True):
+            buf[:] = np.ravel(a, order="F")
+        self._evaluate()
+        if self._buffer.ret() != 0:
+            raise RuntimeError("casadi evaluation failed")
+        out = []
+        for r, (shape, idx) in zip(self._res, self._out, strict=True):
+            dense = np.zeros(shape[0] * shape[1])
+            dense[idx] = r
+            out.append(dense.reshape(shape))
+        return out
 
 
 @lru_cache(maxsize=16)
@@ -171,6 +212,22 @@ class Limits:
         )
 
 
+@lru_cache(maxsize=64)
+def _slot_grid(
+    dt_s: float, horizon: int, forecast_dt_s: float, points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`~simcrowd.timebase.interp_uniform`'s indices and weights for reading ``points``
+    forecast points (the present first, ``forecast_dt_s`` apart) at the MPC's steps ``k dt_s``,
+    k = 1..N: ``(lo, hi, f (N, 1))``, the same floats, computed once."""
+    u = np.clip(dt_s * np.arange(1, horizon + 1) / forecast_dt_s, 0, points - 1)
+    lo = np.minimum(np.floor(u).astype(np.int64), max(points - 2, 0))
+    hi = np.minimum(lo + 1, points - 1)
+    f = (u - lo)[:, None]
+    for a in (lo, hi, f):
+        a.flags.writeable = False
+    return lo, hi, f
+
+
 def obstacles(
     history_now: np.ndarray,
     forecast_mean: np.ndarray,
@@ -179,12 +236,16 @@ def obstacles(
     robot_xy: np.ndarray,
     cfg: MPCConfig,
     weight: np.ndarray | None = None,
+    path: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pedestrians as the MPC's fixed slots, at its own steps.
 
     ``history_now (M, 2)`` present positions, ``forecast_mean (M, H, 2)`` / ``forecast_cov (M, H, 2,
     2)`` at ``forecast_dt_s`` steps, or a mixture: ``(M, K, H, 2)``, ``(M, K, H, 2, 2)`` and
-    ``weight (M, K)``, one slot per mode. The ``cfg.max_peds`` nearest fill the slots; each is
+    ``weight (M, K)``, one slot per mode. The ``cfg.max_peds`` who come closest fill the slots:
+    closest now, or to the robot's ``path (N, 2)`` (its positions at the MPC's steps) at the same
+    time over the horizon when it is given (in a crowd of more people than slots, the 10 nearest
+    left out walkers who crossed the path fast until the problem had no feasible point); each is
     interpolated linearly (mean and covariance, from the present with zero covariance) to the
     MPC's steps ``k * dt_s``, k = 1..N, held at the forecast's last step beyond it. Returns ``mu
     (S, N, 2)``, ``cov (S, N, 2, 2)`` and ``active (S,)`` with S = ``cfg.slots``; unused slots
@@ -203,18 +264,26 @@ def obstacles(
     k = forecast_mean.shape[1]
     if weight is None:
         weight = np.full((m, k), 1.0 / k)
-    near = np.argsort(np.linalg.norm(history_now - robot_xy, axis=1), kind="stable")[: cfg.max_peds]
     h = forecast_mean.shape[2]
+    lo, hi, f = _slot_grid(cfg.dt_s, n, float(forecast_dt_s), h + 1)  # interp_uniform's, cached
+    rel = history_now - robot_xy
+    gap = np.sqrt(np.add.reduce(rel * rel, axis=1))
+    if path is not None:
+        # How close each comes to the robot's path at the same times, any mode: someone far off
+        # now who walks across the path ranks before someone near who stays off it.
+        pts = np.concatenate([np.repeat(history_now[:, None, None], k, axis=1), forecast_mean], axis=2)
+        d = (1 - f) * pts[:, :, lo] + f * pts[:, :, hi] - path  # (M, K, N, 2)
+        gap = np.minimum(gap, np.sqrt(np.add.reduce(d * d, axis=-1)).min(axis=(1, 2)))
+    near = np.argsort(gap, kind="stable")[: cfg.max_peds]
     # Slots are (pedestrian, mode) pairs, the pedestrian's modes side by side.
     fm = forecast_mean[near, :k].reshape(-1, h, 2)
     fc = forecast_cov[near, :k].reshape(-1, h, 2, 2)
     now = np.repeat(history_now[near], k, axis=0)
     means = np.concatenate([now[:, None], fm], axis=1)  # (s', H + 1, 2)
     covs = np.concatenate([np.zeros((len(fm), 1, 2, 2)), fc], axis=1)
-    u = cfg.dt_s * np.arange(1, n + 1) / forecast_dt_s  # the MPC's steps on the forecast's grid
     used = len(fm)
-    mu[:used] = interp_uniform(means, u, axis=1)
-    cov[:used] = interp_uniform(covs, u, axis=1)
+    mu[:used] = (1 - f) * means[:, lo] + f * means[:, hi]
+    cov[:used] = (1 - f[..., None]) * covs[:, lo] + f[..., None] * covs[:, hi]
     active[:used] = weight[near, :k].reshape(-1) > 0  # an empty mode constrains nothing
     return mu, cov, active
 
