@@ -72,7 +72,8 @@ class MPCConfig:
     fallback_steps: int = integer(3, lo=0, hi=1000, unit="steps")
     modes: int = integer(1, lo=1, hi=5, unit="mixture modes per pedestrian")
     candidates: int = integer(2, lo=1, hi=8, unit="homotopy candidates")
-    skip_clear_candidates: bool = flag(True)
+    # Off: it saved 4 % of the median step but raised blind-replay robot-caused contacts 3 -> 7 %.
+    skip_clear_candidates: bool = flag(False)
 
     @property
     def slots(self) -> int:
