@@ -28,6 +28,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,7 +53,7 @@ def spec(text: str) -> tuple[str, dict[str, int | bool]]:
     return name, {k: value(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
 
 
-def episode(name: str, planner: str, data: str | None) -> dict[str, object]:
+def episode(name: str, planner: str, data: str | None) -> dict[str, Any]:
     """One episode: per-step solve times (ms, all but the first step, which builds the solver),
     fallback count, homotopy candidates solved per step and the closed-loop metrics."""
     from simcrowd.runner import episode_planner, episode_predictor, run_episode
@@ -71,7 +72,7 @@ def episode(name: str, planner: str, data: str | None) -> dict[str, object]:
     }
 
 
-def episode_in(tree: str, name: str, planner: str, data: str | None) -> dict[str, object]:
+def episode_in(tree: str, name: str, planner: str, data: str | None) -> dict[str, Any]:
     """:func:`episode` in a fresh process importing the package from ``tree``."""
     code = (
         "import json, sys; sys.path.insert(0, sys.argv[1]); import simcrowd; "
@@ -102,7 +103,7 @@ def main() -> None:
     planners = args.planner or ["mpc:candidates=1", "mpc", "mpc:candidates=4", "mpc-ipopt"]
     here = str(Path(__file__).resolve().parents[1])
     trees = {"new": here, "old": str(Path(args.baseline).resolve())} if args.baseline else {"": ""}
-    runs: dict[tuple[str, str], list[dict[str, object]]] = {}
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for rep in range(args.repeat):
         for i, name in enumerate(names):
             for planner in planners:
