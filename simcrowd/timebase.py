@@ -22,12 +22,18 @@ def interp_uniform(values: np.ndarray, u: np.ndarray, axis: int = 0) -> np.ndarr
     result has ``values``' shape with ``axis`` of length K. The last point is read as the end of the
     last interval (weight 1), as every caller did before this helper: the same floats.
     """
-    n = values.shape[axis]
+    lo, hi, f = uniform_weights(u, values.shape[axis])
+    f = f.reshape(f.shape + (1,) * (values.ndim - axis - 1))
+    return (1 - f) * np.take(values, lo, axis=axis) + f * np.take(values, hi, axis=axis)
+
+
+def uniform_weights(u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`interp_uniform`'s reading of ``n`` grid points at positions ``u (K,)``: the indices
+    ``lo``, ``hi (K,)`` and the weight ``f (K,)`` of ``hi``, for a caller that reuses them."""
     u = np.clip(np.asarray(u, dtype=np.float64), 0, n - 1)
     lo = np.minimum(np.floor(u).astype(np.int64), max(n - 2, 0))
     hi = np.minimum(lo + 1, n - 1)
-    f = (u - lo).reshape(u.shape + (1,) * (values.ndim - axis - 1))
-    return (1 - f) * np.take(values, lo, axis=axis) + f * np.take(values, hi, axis=axis)
+    return lo, hi, u - lo
 
 
 def whole_steps(period_s: float, dt_s: float) -> int | None:

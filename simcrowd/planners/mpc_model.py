@@ -18,6 +18,7 @@ import numpy as np
 from simcrowd.errors import ConfigError
 from simcrowd.options import check_fields, choice, flag, integer, non_negative, number, positive
 from simcrowd.robots.diff_drive import DiffDriveParams
+from simcrowd.timebase import uniform_weights
 
 NZ, NU = 5, 2
 RISK_ALLOCATIONS = ("per-row", "union")
@@ -220,10 +221,8 @@ def _slot_grid(
     """:func:`~simcrowd.timebase.interp_uniform`'s indices and weights for reading ``points``
     forecast points (the present first, ``forecast_dt_s`` apart) at the MPC's steps ``k dt_s``,
     k = 1..N: ``(lo, hi, f (N, 1))``, the same floats, computed once."""
-    u = np.clip(dt_s * np.arange(1, horizon + 1) / forecast_dt_s, 0, points - 1)
-    lo = np.minimum(np.floor(u).astype(np.int64), max(points - 2, 0))
-    hi = np.minimum(lo + 1, points - 1)
-    f = (u - lo)[:, None]
+    lo, hi, f = uniform_weights(dt_s * np.arange(1, horizon + 1) / forecast_dt_s, points)
+    f = f[:, None]
     for a in (lo, hi, f):
         a.flags.writeable = False
     return lo, hi, f
