@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import sys
 import time
 import traceback
 from collections import deque
@@ -234,10 +235,15 @@ def run_pool(
 ) -> None:
     """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
     worker nor say which episode killed a broken pool (it fails every pending future)."""
-    # Workers fork from a server that imported the simulator once (no MuJoCo or torch state of
-    # this process leaks in, and a worker starts in milliseconds instead of seconds of imports).
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["simcrowd.runner"])
+    # On Linux workers fork from this process, which has imported the simulator already: a worker
+    # starts in milliseconds, where a fork server first spends ~4 s importing torch and MuJoCo again
+    # (2-worker speed-up on 30 short episodes 1.62x -> 1.93x). Forking after torch is safe here
+    # because each worker runs torch on one thread, so no OpenMP pool inherited mid-use is touched.
+    if sys.platform == "linux":
+        ctx = multiprocessing.get_context("fork")
+    else:  # macOS's fork is unsafe with system frameworks loaded
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["simcrowd.runner"])
     dd = None if data_dir is None else str(data_dir)
     pending = deque(todo)
     pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
