@@ -75,7 +75,8 @@ class CrowdSpec:
     ``source``: "replay" (recorded tracks of ``scene`` from ``start_s``; a scene name of the ETH/UCY
     folder, or any scene file's path ending in .txt, relative to the scenario file), "social-pec" (the model
     moves everyone: from a recorded window when ``spawn.kind == "window"`` — recorded pedestrians
-    are replayed for their first 8 steps, then the model takes over — or from a synthetic spawn),
+    are replayed for their first 8 steps, then the model takes over, at once for one who comes
+    within ``handover_distance_m`` of the robot — or from a synthetic spawn),
     or "hand-over" (replay until the robot comes within ``handover_distance_m`` of a pedestrian,
     which then continues under Social-PEC). ``sampling``: draw each step from Social-PEC's Gaussian
     with the episode's generator (its standard deviations times the checkpoint's calibrated
@@ -201,8 +202,12 @@ def _crowd(t: Table) -> CrowdSpec:
         raise ConfigError(f"{t.where}: key 'pedestrians.spawn': only 'social-pec' spawns pedestrians")
     if scene is not None and not needs_scene:
         raise ConfigError(f"{t.where}: key 'pedestrians.scene': a synthetic spawn uses no recorded scene")
-    if "handover_distance_m" in t.data and source != "hand-over":
-        raise ConfigError(f"{t.where}: key 'pedestrians.handover_distance_m': only for source = 'hand-over'")
+    window = source == "social-pec" and spawn is not None and spawn.kind == "window"
+    if "handover_distance_m" in t.data and source != "hand-over" and not window:
+        raise ConfigError(
+            f"{t.where}: key 'pedestrians.handover_distance_m': only for source = 'hand-over' "
+            "or a 'social-pec' window (spawn kind 'window')"
+        )
     if spec.start_s < 0:
         raise t.fail("start_s", "a non-negative number", spec.start_s)
     return spec

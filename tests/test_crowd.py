@@ -85,6 +85,29 @@ def test_social_pec_crowd_is_seeded_and_reacts_to_the_robot() -> None:
     assert np.nanmax(np.abs(a - without)) > 0.05  # in the middle of them: they react
 
 
+def test_a_window_newcomer_near_the_robot_stops_replaying_at_once() -> None:
+    """Pedestrian 2 enters at tick 10 and would be replayed, blind, until tick 18. With the robot
+    1.5 m ahead of it at tick 12 the model takes it over there (and its path leaves the recording);
+    far from the robot, its replay runs the full 8 ticks."""
+    slot2 = 1
+    far = np.full((8, 2), -100.0)
+    near, scene = crowd_of("social-pec", spawn=SpawnSpec(kind="window", count=0), sampling="mean")
+    alone, _ = crowd_of("social-pec", spawn=SpawnSpec(kind="window", count=0), sampling="mean")
+    for _ in range(12):
+        near.step(far)
+        alone.step(far)
+    ahead = near.ticks()[-1, slot2] + [0.0, 1.5]
+    near.step(np.repeat(ahead[None], 8, axis=0))
+    alone.step(far)
+    assert near.handed_over_at[slot2] == pytest.approx(12 * DT_S) and near.model_from[slot2] == 12
+    assert np.isnan(alone.handed_over_at).all() and alone.model_from[slot2] == 10 + PRE
+    for _ in range(3):
+        near.step(far)
+        alone.step(far)
+    np.testing.assert_allclose(alone.ticks()[10:16, slot2], scene.pos[10:16, 1])  # still replayed
+    assert np.abs(near.ticks()[13:16, slot2] - scene.pos[13:16, 1]).max() > 1e-3  # the model's
+
+
 def test_hand_over_replays_until_the_robot_comes_close() -> None:
     crowd, scene = crowd_of("hand-over", handover_distance_m=2.0)
     slot1 = 0

@@ -29,7 +29,10 @@ def build_crowd(
     spec: CrowdSpec = scenario.crowd
     n_ticks = math.ceil(scenario.time_limit_s / DT_S) + PRED_LEN + 2
     clearance = robot_radius_m + spec.radius_m + 0.3
-    handover = spec.handover_distance_m if spec.source == "hand-over" else None
+    # A window's newcomers are replayed for their first 8 ticks (the model's history), blind to the
+    # robot: one who comes near it is handed over early, or people entering 2-3 m behind or beside
+    # a robot walk straight into it (every Social-PEC-window contact of the MPC was one of them).
+    handover = spec.handover_distance_m if spec.source in ("hand-over", "social-pec") else None
     if spec.spawn is not None and spec.spawn.kind != "window":
         pos, visible, known, goal, speed = synthetic_crowd(
             spec.spawn, scenario=scenario, clearance_m=clearance, rng=rng, n_ticks=n_ticks
