@@ -32,8 +32,9 @@ def build_crowd(
     # A window's newcomers are replayed for their first 8 ticks (the model's history), blind to the
     # robot: one who comes near it is handed over early, or people entering 2-3 m behind or beside
     # a robot walk straight into it (every Social-PEC-window contact of the MPC was one of them).
-    handover = spec.handover_distance_m if spec.source in ("hand-over", "social-pec") else None
-    if spec.spawn is not None and spec.spawn.kind != "window":
+    window = spec.spawn is not None and spec.spawn.kind == "window"
+    handover = spec.handover_distance_m if spec.source == "hand-over" or window else None
+    if spec.spawn is not None and not window:
         pos, visible, known, goal, speed = synthetic_crowd(
             spec.spawn, scenario=scenario, clearance_m=clearance, rng=rng, n_ticks=n_ticks
         )
