@@ -2,8 +2,11 @@
 
 Runs each planner on every scenario x seed and prints, per scenario group and planner: success,
 collision and robot-caused collision rates (``collision_robot_caused``: the robot approached at the
-contact's onset), the mean path-length ratio over successes, the smallest distance, solve time per
-control step (p50 / p99 over every step but each episode's first, which builds the solver), and the
+contact's onset), on blind replay the rate of episodes with a robot-caused contact that some motion
+within the robot's limits could have avoided (``feasibility.contact_avoidable``; "-" where the
+crowd reacts, so its logged future says nothing of what it would have done), the mean path-length
+ratio over successes, the smallest distance, solve time per control step (p50 / p99 over every
+step but each episode's first, which builds the solver), and the
 fractions of steps with a fallback status, with the QP reporting no feasible point
 (``info["infeasible"]``), evading (``info["evade"]``) and taking another homotopy class than the
 previous plan's (``info["homotopy"]``), and the in-loop chance-constraint violation rate beside
@@ -40,8 +43,12 @@ import torch
 from tqdm import tqdm
 
 from simcrowd.errors import ScenarioError
+from simcrowd.feasibility import contact_avoidable
+from simcrowd.metrics import CAUSES, contact_onsets
+from simcrowd.robots.diff_drive import make_robot
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
+from simcrowd.types import EpisodeLog
 
 PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "stop-and-wait", "go-to-goal")
 GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")
@@ -117,7 +124,24 @@ def episode(
             for p in res.log.plans[1:]
         ]
     ).reshape(-1, 5)
-    return res.metrics, steps
+    metrics = dict(res.metrics)
+    if group(sc) == "blind replay":
+        metrics["avoidable_robot_caused"] = avoidable_robot_caused(sc, res.log)
+    return metrics, steps
+
+
+def avoidable_robot_caused(sc: Scenario, log: EpisodeLog) -> float:
+    """1.0 if a robot-caused contact (as ``collision_robot_caused`` counts them) could have been
+    avoided: some motion within the robot's limits, from 2 s before its onset (or from when the
+    pedestrian came into view), keeps clear of everyone to 1 s after it."""
+    on = contact_onsets(log)
+    robot = make_robot(sc.robot.model)
+    for i in np.flatnonzero(~on.appeared_near & (on.cause != CAUSES.index("pedestrian"))):
+        onset_s = float(on.time_s[i] - log.time_s[0])
+        ped, seen_within = int(on.ped[i]), sc.sensing_radius_m
+        if contact_avoidable(log, robot, onset_s, ped=ped, sensing_radius_m=seen_within).avoidable:
+            return 1.0
+    return 0.0
 
 
 def main() -> None:
@@ -173,18 +197,21 @@ def main() -> None:
         print(f"skipped (cannot start): {reason}")
     print()
     print(
-        "| group | planner | episodes | success | collision | robot-caused | path ratio | min dist m "
-        "| solve p50 / p99 ms | fallback | infeasible | evade | homotopy switch | cc violation (delta) |"
+        "| group | planner | episodes | success | collision | robot-caused | avoidable | path ratio "
+        "| min dist m | solve p50 / p99 ms | fallback | infeasible | evade | homotopy switch "
+        "| cc violation (delta) |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     order = [*GROUPS, "all reactive", "all blind replay"]
     for key in sorted(rows, key=lambda k: (order.index(k[0]), planners.index(k[1]))):
         ms, st = rows[key], np.concatenate(steps[key])
         p50, p99 = np.percentile(st[:, 0], [50, 99]) if len(st) else (math.nan, math.nan)
         frac = st[:, 1:].mean(0) if len(st) else np.full(4, math.nan)
+        blind = [m["avoidable_robot_caused"] for m in ms if "avoidable_robot_caused" in m]
+        avoidable = f"{np.mean(blind):.2f}" if len(blind) == len(ms) else "-"
         print(
             f"| {key[0]} | {key[1]} | {len(ms)} | {mean(ms, 'success'):.2f} | {mean(ms, 'collision'):.2f} "
-            f"| {mean(ms, 'collision_robot_caused'):.2f} | {mean(ms, 'path_length_ratio'):.2f} "
+            f"| {mean(ms, 'collision_robot_caused'):.2f} | {avoidable} | {mean(ms, 'path_length_ratio'):.2f} "
             f"| {np.min([m['min_distance_m'] for m in ms]):.2f} | {p50:.2f} / {p99:.2f} "
             f"| {frac[0]:.3f} | {frac[1]:.3f} | {frac[2]:.3f} | {frac[3]:.3f} "
             f"| {mean(ms, 'cc_violation_rate'):.4f} ({mean(ms, 'cc_nominal_delta'):.2f}) |"

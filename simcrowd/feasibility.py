@@ -54,9 +54,11 @@ import numpy as np
 
 from simcrowd.crowd import Crowd
 from simcrowd.data import DT_S, OBS_LEN
+from simcrowd.errors import ConfigError
 from simcrowd.robots.diff_drive import DiffDriveParams, unicycle_step, wrap_angle
 from simcrowd.runner import prepare
 from simcrowd.scenario import Scenario
+from simcrowd.types import EpisodeLog
 
 SAMPLE_DT_S = 0.1  # contact and goal checks
 SAMPLES = round(DT_S / SAMPLE_DT_S)  # per primitive (4)
@@ -248,13 +250,16 @@ class _Crowd:
         return out, out_slots
 
 
-def _primitives(robot: DiffDriveParams, wheels: np.ndarray, cfg: SearchConfig) -> np.ndarray:
+def _primitives(
+    robot: DiffDriveParams, wheels: np.ndarray, cfg: SearchConfig, reverse: bool = False
+) -> np.ndarray:
     """Rim-speed targets ``(n, C, 2)`` [m/s], left and right, of every primitive from rim speeds
-    ``wheels (n, 2)``, each command clipped as ``clip_command`` does (one factor on both wheels)."""
+    ``wheels (n, 2)``, each command clipped as ``clip_command`` does (one factor on both wheels).
+    Forward only unless ``reverse`` (then -inf asks for the top speed backward)."""
     vmax, dv = robot.max_speed_m_s, robot.max_accel_m_s2 * DT_S
     steps = np.array(cfg.speed_steps)
     steps = np.where(np.isfinite(steps), steps, np.sign(steps) * 1e6)
-    v_cmd = np.clip(wheels.mean(axis=1)[:, None] + steps * dv, 0.0, vmax)  # forward only
+    v_cmd = np.clip(wheels.mean(axis=1)[:, None] + steps * dv, -vmax if reverse else 0.0, vmax)
     v = np.repeat(v_cmd, len(cfg.turn_rates_rad_s), axis=1)  # (n, C)
     w = np.tile(np.array(cfg.turn_rates_rad_s), (len(wheels), len(steps)))
     half = 0.5 * robot.wheel_base_m * w
@@ -615,3 +620,134 @@ def check_scenario(
         wall_s=time.perf_counter() - t_wall,
         notes=tuple(notes),
     )
+
+
+# --------------------------------------------------------------------------- one contact
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    """Whether the robot could have avoided a contact (:func:`contact_avoidable`).
+
+    ``from_s`` and ``until_s``: the window searched, in episode time (from the log's first
+    sample); ``clear_until_s``: how long the best motion stayed clear of everyone (``until_s``
+    when ``avoidable``); ``path (N, 3)``: its poses every 0.1 s from ``from_s``.
+    """
+
+    avoidable: bool
+    from_s: float
+    until_s: float
+    clear_until_s: float
+    path: np.ndarray
+
+
+def contact_avoidable(
+    log: EpisodeLog,
+    robot: DiffDriveParams,
+    onset_s: float,
+    *,
+    ped: int | None = None,
+    lookback_s: float = 2.0,
+    after_s: float = 1.0,
+    sensing_radius_m: float = math.inf,
+    config: SearchConfig | None = None,
+) -> Avoidance:
+    """Could any motion within the robot's limits have kept clear of every pedestrian from
+    ``lookback_s`` before a contact's onset (``onset_s``, episode time) to ``after_s`` past it?
+
+    The search starts from the logged robot state (pose, measured twist as rim speeds) at the
+    latest of the onset minus ``lookback_s``, the log's start and, with ``ped`` (a column of
+    ``log.ped_positions``), the moment that pedestrian last came within ``sensing_radius_m``: a
+    contact with someone the robot could not yet see is not held against it. The pedestrians are
+    the logged ones, so this holds only for a crowd that does not react to the robot (blind
+    replay; a crowd that reacts would have moved otherwise), and is refused where the log shows a
+    crowd that reacts (a counterfactual crowd, or someone handed over to the model).
+    Motions: the survival beam of :func:`check_scenario` (``config``, by default with no margin),
+    reversing included (the wheels are symmetric), the robot kept inside ``log.bounds``.
+    Pedestrians already in contact at the start are left out (that contact is another one's).
+    """
+    if log.ped_ticks_without_robot is not None or np.isfinite(log.handed_over_at_s).any():
+        raise ConfigError(
+            f"{log.scenario}: contact_avoidable: the crowd reacts to the robot, so its logged "
+            "future does not say where it would have walked; expected a blind replay"
+        )
+    cfg = config or SearchConfig(margin_m=0.0)
+    t, dt = log.time_s - log.time_s[0], log.physics_dt_s
+    from_s = max(onset_s - lookback_s, 0.0)
+    if ped is not None and math.isfinite(sensing_radius_m):
+        d = np.hypot(*(log.ped_positions[:, ped] - log.robot_pose[:, :2]).T)
+        seen = np.flatnonzero((t <= onset_s) & ~(d <= sensing_radius_m))  # NaN (absent): not seen
+        if len(seen):
+            from_s = max(from_s, float(t[seen[-1]]) + dt)
+    s0 = min(round(from_s / dt), len(t) - 1)
+    from_s = float(t[s0])
+    n_levels = max(1, math.ceil((min(onset_s + after_s, float(t[-1])) - from_s) / DT_S - 1e-9))
+    idx = np.minimum(
+        s0 + np.round(SAMPLE_DT_S * np.arange(n_levels * SAMPLES + 1) / dt).astype(int), len(t) - 1
+    )
+    peds = log.ped_positions[idx].copy()  # (J + 1, P, 2), NaN while absent
+    contact_m = log.robot_radius_m + log.ped_radius_m + cfg.margin_m
+    pose = log.robot_pose[s0][None].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        peds[:, np.hypot(*(peds[0] - pose[0, :2]).T) < contact_m] = np.nan
+    v, w = log.robot_twist[s0]
+    wheels = np.array([[v - 0.5 * robot.wheel_base_m * w, v + 0.5 * robot.wheel_base_m * w]])
+    lo, hi = log.bounds
+    levels: list[tuple[np.ndarray, np.ndarray]] = []  # per level: parent of each kept node, its samples
+    for k in range(n_levels):
+        targets = _primitives(robot, wheels, cfg, reverse=True)
+        c = targets.shape[1]
+        samples, end = _rollout(robot, pose.repeat(c, 0), wheels.repeat(c, 0), targets.reshape(-1, 2))
+        xy = np.concatenate([pose[:, None, :2].repeat(c, 0), samples[..., :2]], axis=1)  # (n c, S + 1, 2)
+        window = peds[k * SAMPLES : (k + 1) * SAMPLES + 1]
+        hit = segment_contacts(xy, window[None], contact_m).any(axis=(-1, -2))
+        inside = ((samples[..., :2] >= lo) & (samples[..., :2] <= hi)).all(axis=(-1, -2))
+        live = np.flatnonzero(~hit & inside)
+        if not len(live):
+            return Avoidance(
+                False,
+                from_s,
+                from_s + n_levels * DT_S,
+                from_s + k * DT_S,
+                _trace(levels, pose0=log.robot_pose[s0]),
+            )
+        end_pose = samples[live, -1]
+        with np.errstate(invalid="ignore"):
+            gap = np.fmin.reduce(
+                np.hypot(*(end_pose[:, None, :2] - window[-1][None]).transpose(2, 0, 1)), axis=1, initial=10.0
+            )
+        order = live[np.argsort(-gap, kind="stable")]
+        keep = _diverse(order, samples[order, -1], end[order].mean(-1), pose[0], cfg)
+        levels.append((keep // c, samples[keep]))
+        pose, wheels = samples[keep, -1], end[keep]
+    until = from_s + n_levels * DT_S
+    return Avoidance(True, from_s, until, until, _trace(levels, pose0=log.robot_pose[s0]))
+
+
+def _diverse(
+    rows: np.ndarray, pose: np.ndarray, v: np.ndarray, origin: np.ndarray, cfg: SearchConfig
+) -> np.ndarray:
+    """Of ``rows`` (best first) with end poses ``(m, 3)`` and speeds ``(m,)``: the first of each
+    state cell, at most ``per_cell`` per position cell, ``survival_beam`` in all."""
+    cell = np.floor((pose[:, :2] - origin[:2]) / cfg.cell_m).astype(np.int64) + 10_000
+    ih = np.floor((pose[:, 2] + np.pi) * cfg.heading_bins / (2 * np.pi)).astype(np.int64) % cfg.heading_bins
+    iv = np.round(v / cfg.speed_bin_m_s).astype(np.int64) + 100
+    pos_key = cell[:, 0] * 20_000 + cell[:, 1]
+    _, first = np.unique(np.column_stack([pos_key, ih, iv]), axis=0, return_index=True)
+    first = np.sort(first)
+    _, inverse = np.unique(pos_key[first], return_inverse=True)
+    rank = np.zeros(len(first), np.int64)
+    counts: dict[int, int] = {}
+    for j, key in enumerate(inverse.tolist()):
+        rank[j] = counts.get(key, 0)
+        counts[key] = rank[j] + 1
+    return rows[first[rank < cfg.per_cell][: cfg.survival_beam]]
+
+
+def _trace(levels: list[tuple[np.ndarray, np.ndarray]], pose0: np.ndarray) -> np.ndarray:
+    """The poses every 0.1 s of the first node kept at the last level, back to the start."""
+    parts, node = [], 0
+    for parent, samples in reversed(levels):
+        parts.append(samples[node])
+        node = int(parent[node])
+    return np.concatenate([pose0[None], *reversed(parts)]) if parts else pose0[None].copy()

@@ -6,13 +6,18 @@ import numpy as np
 import pytest
 import torch
 from conftest import write_scene
+from test_metrics import R_PED, R_ROBOT, make_log
 
 from simcrowd import feasibility
 from simcrowd.cli import main
+from simcrowd.errors import ConfigError
 from simcrowd.feasibility import FeasibilityResult, SearchConfig, check_scenario, segment_contacts
+from simcrowd.metrics import contact_onsets
+from simcrowd.robots.diff_drive import make_robot
 from simcrowd.runner import prepare
 from simcrowd.scenario import Scenario, load_scenario, read_scenario, scenario_names
 from simcrowd.timebase import DT_S, OBS_LEN
+from simcrowd.types import EpisodeLog
 
 SCENARIO = """description = "{what}"
 time_limit_s = 12.0
@@ -242,3 +247,57 @@ def test_every_shipped_scenario_is_feasible(real_data: Path) -> None:
             continue
         verify_path(sc, r, real_data)
     assert failed == {}, failed
+
+
+# --------------------------------------------------------------------------- one contact
+
+
+def head_on(gap_m: float, ped_speed: float, *, appear_at_s: float | None = None) -> EpisodeLog:
+    """The robot driving at 1 m/s along +x into a pedestrian walking at it, starting ``gap_m``
+    apart, logged every 0.02 s for 6 s (the pedestrian absent before ``appear_at_s``)."""
+    t = 0.02 * np.arange(301)
+    robot = np.column_stack([t, np.zeros_like(t)])
+    ped = np.column_stack([gap_m - ped_speed * t, np.zeros_like(t)])[:, None]
+    if appear_at_s is not None:
+        ped[t < appear_at_s - 1e-9] = np.nan
+    return make_log(robot, ped, dt=0.02)
+
+
+def first_onset_s(log: EpisodeLog) -> float:
+    return float(contact_onsets(log).time_s[0] - log.time_s[0])
+
+
+def test_a_walker_seen_from_afar_could_have_been_avoided_and_the_witness_is_clear() -> None:
+    log = head_on(6.0, 1.0)
+    onset = first_onset_s(log)
+    found = feasibility.contact_avoidable(log, make_robot("diff-drive"), onset)
+    assert found.avoidable and found.from_s == pytest.approx(onset - 2.0, abs=0.02)
+    assert found.clear_until_s == found.until_s >= onset + 1.0 - 0.4
+    # The witness, checked on its own against the logged pedestrian at the same times.
+    idx = np.round((found.from_s + 0.1 * np.arange(len(found.path))) / log.physics_dt_s).astype(int)
+    assert not segment_contacts(found.path[:, :2], log.ped_positions[idx], R_ROBOT + R_PED).any()
+    assert np.hypot(*(found.path[-1, :2] - found.path[0, :2])) > 0.5  # it moved, not a stale pose
+
+
+def test_a_walker_who_appears_just_ahead_could_not_have_been_avoided() -> None:
+    log = head_on(3.2, 1.5, appear_at_s=0.8)  # appears 1.2 m ahead, closing at 2.5 m/s
+    onset = first_onset_s(log)
+    found = feasibility.contact_avoidable(log, make_robot("diff-drive"), onset, ped=0, sensing_radius_m=8.0)
+    assert not found.avoidable
+    assert found.from_s == pytest.approx(0.8, abs=0.021)  # from when it came into view
+    assert found.clear_until_s < onset
+
+
+def test_what_the_robot_could_not_yet_see_is_not_held_against_it() -> None:
+    log, robot = head_on(6.0, 1.0), make_robot("diff-drive")
+    onset = first_onset_s(log)
+    assert feasibility.contact_avoidable(log, robot, onset, ped=0).avoidable
+    late = feasibility.contact_avoidable(log, robot, onset, ped=0, sensing_radius_m=1.0)
+    assert not late.avoidable and late.from_s == pytest.approx((6.0 - 1.0) / 2.0, abs=0.03)
+
+
+def test_avoidability_is_refused_for_a_crowd_that_reacts() -> None:
+    log = head_on(6.0, 1.0)
+    log.ped_ticks_without_robot = log.ped_ticks.copy()
+    with pytest.raises(ConfigError, match="reacts to the robot"):
+        feasibility.contact_avoidable(log, make_robot("diff-drive"), first_onset_s(log))
