@@ -308,3 +308,28 @@ def test_inference_pools_before_the_last_tanh_as_training_after_it() -> None:
     net.eval()
     b, _ = rollout(net, hist, horizon=4, n_samples=0)
     assert torch.equal(a, b)
+
+
+def test_someone_observed_once_is_forecast_with_an_unknown_velocitys_spread() -> None:
+    """Seen once, a walker's velocity is unknown: the model alone reads them as standing, sure of
+    it; the forecast adds the spread of a 1 m/s-per-axis velocity. Seen twice or more: untouched."""
+    pred = SocialPEC.load()
+    rng = np.random.default_rng(0)
+    t = 0.4 * np.arange(8)
+    walkers = np.stack([np.column_stack([1.3 * t, np.zeros(8)]), np.column_stack([4.0 - 1.3 * t, 3 + 0 * t])])
+    mask = np.ones((3, 8), bool)
+    mask[2, :7] = False  # the third came into view at the last step
+    pos = np.concatenate([walkers, np.full((1, 8, 2), 2.0)])
+    hist = History(np.where(mask[..., None], pos, 0.0), mask)
+    fc = pred.forecast(hist, horizon=12, n_samples=0, rng=rng)
+    model_alone = dataclasses.replace(pred, newcomer_speed_std_m_s=0.0)
+    raw = model_alone.forecast(hist, horizon=12, n_samples=0, rng=rng)
+    np.testing.assert_array_equal(fc.mean, raw.mean)
+    np.testing.assert_array_equal(fc.cov[:2], raw.cov[:2])
+    added = (1.0 * 0.4 * np.arange(1, 13)) ** 2
+    np.testing.assert_allclose(fc.cov[2] - raw.cov[2], added[:, None, None] * np.eye(2), atol=1e-9)
+    assert np.sqrt(raw.cov[2, 2, 0, 0]) < 0.3  # what the model alone says 1.2 s ahead
+    smp = pred.forecast(hist, horizon=12, n_samples=8, rng=np.random.default_rng(0))
+    smp_raw = model_alone.forecast(hist, horizon=12, n_samples=8, rng=np.random.default_rng(0))
+    np.testing.assert_allclose(smp.cov[2] - smp_raw.cov[2], added[:, None, None] * np.eye(2), atol=1e-9)
+    np.testing.assert_array_equal(smp.cov[:2], smp_raw.cov[:2])

@@ -47,12 +47,18 @@ class SocialPEC:
 
     Someone who came into view within the observed window is walked backward at their first
     observed velocity (``History.walked_in``): the model was trained on complete tracks, and a
-    stand-then-walk track reads as someone starting off, slowly.
+    stand-then-walk track reads as someone starting off, slowly. Someone observed once has no
+    velocity yet: the model reads them as standing, and its covariance says so with confidence (a
+    standard deviation of 7-17 cm a second ahead, while they walk 1.3 m/s). Their covariance gets
+    ``(newcomer_speed_std_m_s * t)^2`` per axis added, the spread of an unknown velocity: 1.0 m/s,
+    the per-axis RMS velocity of the ETH/UCY training splits' people over their first 0.4 s (1.02
+    m/s over 1794 tracks). A full observed window, as in the evaluation protocol, is untouched.
     """
 
     net: SocialPECNet
     name: str = "social-pec"
     info: dict[str, Any] = field(default_factory=dict)
+    newcomer_speed_std_m_s: float = 1.0
 
     @classmethod
     def load(
@@ -98,13 +104,24 @@ class SocialPEC:
             rot = ego_frames(hist[:, -cfg.obs_len :], cfg.still_m)[1].double().numpy()
         if n_samples:
             fc = Forecast.from_samples(paths.permute(1, 0, 2, 3).double().numpy(), history.dt_s)
-            if not len(scale):
-                return fc
-            cov = scale_cov(fc.cov, rot, scale * math.sqrt(finite_k_factor(n_samples)))
-            return Forecast(fc.mean, cov, fc.samples, history.dt_s)
+            cov = fc.cov
+            if len(scale):
+                cov = scale_cov(cov, rot, scale * math.sqrt(finite_k_factor(n_samples)))
+            return Forecast(fc.mean, self._newcomers(history, cov), fc.samples, history.dt_s)
         cov = step_cov[0].cumsum(1).double().numpy()
         cov = 0.5 * (cov + cov.swapaxes(-1, -2))  # exactly symmetric despite float32 rotations
-        return Forecast(paths[0].double().numpy(), scale_cov(cov, rot, scale), None, history.dt_s)
+        cov = self._newcomers(history, scale_cov(cov, rot, scale))
+        return Forecast(paths[0].double().numpy(), cov, None, history.dt_s)
+
+    def _newcomers(self, history: History, cov: np.ndarray) -> np.ndarray:
+        """``cov (M, H, 2, 2)`` with an unknown velocity's spread added for those observed once."""
+        once = history.mask.sum(axis=1) == 1
+        if not once.any() or self.newcomer_speed_std_m_s == 0:
+            return cov
+        t = history.dt_s * np.arange(1, cov.shape[1] + 1)
+        cov = cov.copy()
+        cov[once] += (self.newcomer_speed_std_m_s * t)[:, None, None] ** 2 * np.eye(2)
+        return cov
 
 
 PREDICTORS: dict[str, Callable[..., Predictor]] = {
