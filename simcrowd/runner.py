@@ -213,21 +213,14 @@ def prepare(
     return robot, crowd, bounds, streams
 
 
-def _observe(
-    crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float, sensor_dt_s: float
-) -> tuple[np.ndarray, History]:
-    """Who is in view and their history at the data's 0.4 s steps; their velocity as the sensor
-    measures it over one control period (NaN for someone not present then): someone who came into
-    view since the last 0.4 s step has no velocity in the history yet, but the sensor has one."""
+def _observe(crowd: Crowd, t: float, pose: np.ndarray, sensing_radius_m: float) -> tuple[np.ndarray, History]:
     times = t - DT_S * np.arange(OBS_LEN - 1, -1, -1)
     hist = crowd.at_times(np.maximum(times, -PRE * DT_S))  # (T, P, 2)
     now = hist[-1]
     seen = np.flatnonzero(np.linalg.norm(now - pose[:2], axis=1) <= sensing_radius_m)
-    before = crowd.at_times(np.array([max(t - sensor_dt_s, -PRE * DT_S)]))[0, seen]
     p = hist[:, seen].transpose(1, 0, 2)
     mask = np.isfinite(p[..., 0])
-    velocity = (now[seen] - before) / sensor_dt_s
-    return seen, History(np.where(mask[..., None], p, 0.0), mask, velocity=velocity)
+    return seen, History(np.where(mask[..., None], p, 0.0), mask)
 
 
 class Episode:
@@ -351,7 +344,7 @@ class Episode:
                 timings["crowd"] += time.perf_counter() - t0
             if s % ctrl_n == 0:  # apply() moves past this step, so each is observed once
                 t0 = time.perf_counter()
-                seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m, ctrl_n * self.dt)
+                seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
                 obs = Observation(
                     t, read_only(pose), read_only(self.twists[-1][-1]), read_only(self.goal), crowd.ids[seen],
                     hist, self.robot.radius_m, crowd.radius_m,

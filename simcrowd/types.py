@@ -17,16 +17,12 @@ class History:
     """Observed positions of M pedestrians over the last T steps of ``dt_s`` seconds.
 
     ``positions (M, T, 2)`` metres in the world frame, ``mask (M, T)`` True where observed; the last
-    column is the present. Values where ``mask`` is False are ignored. ``velocity (M, 2)`` m/s,
-    optional: what the sensor measured at the present over its own, shorter period (NaN rows: not
-    measured); it gives a velocity to someone observed once at ``dt_s`` (:meth:`walked_in`,
-    :meth:`velocity_known`).
+    column is the present. Values where ``mask`` is False are ignored.
     """
 
     positions: np.ndarray
     mask: np.ndarray
     dt_s: float = DT_S
-    velocity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p, m = self.positions, self.mask
@@ -38,9 +34,6 @@ class History:
             raise ConfigError("History.mask: every pedestrian must be observed at the last step")
         if not np.isfinite(p[m]).all():
             raise ConfigError("History.positions: NaN or infinite value at an observed step")
-        v = self.velocity
-        if v is not None and v.shape != (p.shape[0], 2):
-            raise ConfigError(f"History.velocity: expected shape ({p.shape[0]}, 2), found {v.shape}")
 
     @classmethod
     def full(cls, positions: np.ndarray, dt_s: float = DT_S) -> History:
@@ -68,33 +61,20 @@ class History:
     def walked_in(self) -> np.ndarray:
         """Positions ``(M, T, 2)`` as :meth:`filled`, but leading gaps extrapolated backward at the
         velocity between the first two observations: someone who has just come into view was walking
-        there, not standing. Observed once: at the sensor's ``velocity`` where it measured one, else
-        standing, as in :meth:`filled`."""
+        there, not standing (one observation: standing, as in :meth:`filled`)."""
         p, m = self.filled(), self.mask
         t = np.arange(m.shape[1])
         first = m.argmax(axis=1)
         second = np.where(m & (t > first[:, None]), t, m.shape[1]).min(axis=1)
         rows = np.flatnonzero((first > 0) & (second < m.shape[1]))
-        f, s = first[rows], second[rows]
-        vel = (p[rows, s] - p[rows, f]) / (s - f)[:, None]  # per step
-        if self.velocity is not None:
-            measured = np.isfinite(self.velocity).all(axis=1)
-            once = np.flatnonzero((first > 0) & (second == m.shape[1]) & measured)
-            rows, f = np.r_[rows, once], np.r_[f, first[once]]
-            vel = np.concatenate([vel, self.velocity[once] * self.dt_s])
         if not len(rows):
             return p
+        f, s = first[rows], second[rows]
+        vel = (p[rows, s] - p[rows, f]) / (s - f)[:, None]  # per step
         lead = t[None] < f[:, None]  # (R, T)
         back = p[rows, f][:, None] + (t[None] - f[:, None])[..., None] * vel[:, None]
         p[rows] = np.where(lead[..., None], back, p[rows])
         return p
-
-    def velocity_known(self) -> np.ndarray:
-        """``(M,)`` bool: observed at two steps or more, or given a measured ``velocity``."""
-        known = self.mask.sum(axis=1) >= 2
-        if self.velocity is not None:
-            known |= np.isfinite(self.velocity).all(axis=1)
-        return known
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import pytest
 from simcrowd.cli import main
 from simcrowd.errors import ConfigError, ScenarioError
 from simcrowd.planners import PLANNERS
-from simcrowd.runner import Episode, episode_planner, episode_predictor, run_episode
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import load_scenario, read_scenario, scenario_names
 
 REPLAY_TOML = """
@@ -206,36 +206,3 @@ def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
     sc.write_text(sc.read_text().replace('scene = "biwi_eth"', 'scene = "mine.txt"'))
     r = run(read_scenario(sc), "stop-and-wait")
     assert r.metrics["collision"] == 0.0 and len(r.log.ped_ids) == 3
-
-
-def test_someone_who_just_came_into_view_comes_with_the_sensors_velocity(blocked) -> None:
-    """The history holds 0.4 s steps, so for 0.4 s after someone appears it has one position; the
-    sensor sees them move over the control period (0.1 s), and the observation says how fast."""
-    sc, data = blocked
-    walker = "".join(f"{10 * f}\t4\t{2.0 - 0.5 * (f - 5):.4f}\t2.0\n" for f in range(5, 60))
-    with (data / "all_data" / "biwi_eth.txt").open("a") as f:
-        f.write(walker)
-    scenario = read_scenario(sc)
-    ep = Episode(scenario, episode_predictor("cv", scenario), data_dir=data)
-    planner = episode_planner("stop-and-wait", scenario)
-    planner.reset(goal=ep.goal, rng=ep.plan_rng)
-    sightings = []  # the walker's: (observed steps, sensed velocity, known, history)
-    while (obs := ep.next_observation()) is not None and obs.time_s < 8.0:
-        hist, ids = obs.history, list(obs.ped_ids)
-        assert hist.velocity is not None
-        if 4 in ids:
-            row = ids.index(4)
-            sightings.append((hist.mask[row].sum(), hist.velocity[row], hist.velocity_known()[row], hist))
-        if obs.time_s > 0:  # at the first step the recording has no earlier sighting of anyone
-            np.testing.assert_allclose(hist.velocity[ids.index(1)], 0.0, atol=1e-9)  # standing
-        ep.apply(planner.plan(obs, ep.forecast(obs)), None)
-    once = [s for s in sightings if s[0] == 1]
-    assert len(once) == 4  # one 0.4 s step, four control steps
-    assert not once[0][2] and np.isnan(once[0][1]).all()  # the moment it appears: no velocity
-    later = next(s[3] for s in sightings if s[0] >= 2)
-    row = list(later.positions[:, -1, 1]).index(2.0)
-    walking = (later.positions[row, -1] - later.positions[row, -2]) / later.dt_s
-    assert walking[0] < -0.5
-    for _, velocity, known, _ in once[1:]:
-        assert known
-        np.testing.assert_allclose(velocity, walking, atol=1e-6)

@@ -58,17 +58,6 @@ def test_someone_just_in_view_was_walking_not_standing() -> None:
     np.testing.assert_allclose(walked[0, :, 0], [-0.5, 0.0, 0.5, 1.0, 1.5, 2.0])
     np.testing.assert_array_equal(walked[1], np.full((6, 2), 3.0))
     np.testing.assert_array_equal(walked[2], History(pos, mask).filled()[2])
-    # The sensor's velocity walks in someone observed once; the others keep their own.
-    velocity = np.array([[9.0, 9.0], [1.25, -2.5], [np.nan, np.nan]])
-    sensed = History(pos, mask, velocity=velocity)
-    np.testing.assert_allclose(sensed.walked_in()[1, :, 0], 3.0 + 0.5 * np.arange(-5, 1))
-    np.testing.assert_allclose(sensed.walked_in()[1, :, 1], 3.0 - 1.0 * np.arange(-5, 1))
-    np.testing.assert_array_equal(sensed.walked_in()[[0, 2]], walked[[0, 2]])
-    np.testing.assert_array_equal(History(pos, mask).velocity_known(), [True, False, True])
-    np.testing.assert_array_equal(sensed.velocity_known(), [True, True, True])
-    unsensed = History(pos, mask, velocity=np.full((3, 2), np.nan))
-    np.testing.assert_array_equal(unsensed.walked_in(), walked)
-    np.testing.assert_array_equal(unsensed.velocity_known(), [True, False, True])
 
 
 def test_constant_velocity_extrapolates_straight_lines() -> None:

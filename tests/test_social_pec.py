@@ -333,11 +333,3 @@ def test_someone_observed_once_is_forecast_with_an_unknown_velocitys_spread() ->
     smp_raw = model_alone.forecast(hist, horizon=12, n_samples=8, rng=np.random.default_rng(0))
     np.testing.assert_allclose(smp.cov[2] - smp_raw.cov[2], added[:, None, None] * np.eye(2), atol=1e-9)
     np.testing.assert_array_equal(smp.cov[:2], smp_raw.cov[:2])
-    # A velocity the sensor measured is a velocity: walked in at it, no spread added.
-    velocity = np.full((3, 2), np.nan)
-    velocity[2] = [-1.3, 0.0]
-    sensed = History(hist.positions, hist.mask, velocity=velocity)
-    fc_sensed = pred.forecast(sensed, horizon=12, n_samples=0, rng=rng)
-    raw_sensed = model_alone.forecast(sensed, horizon=12, n_samples=0, rng=rng)
-    np.testing.assert_array_equal(fc_sensed.cov, raw_sensed.cov)
-    assert fc_sensed.mean[2, -1, 0] < 2.0 - 3.0  # walking on at about 1.3 m/s, not standing

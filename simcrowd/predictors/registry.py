@@ -114,9 +114,8 @@ class SocialPEC:
         return Forecast(paths[0].double().numpy(), cov, None, history.dt_s)
 
     def _newcomers(self, history: History, cov: np.ndarray) -> np.ndarray:
-        """``cov (M, H, 2, 2)`` with an unknown velocity's spread added for those observed once
-        whose velocity the sensor did not measure either."""
-        once = ~history.velocity_known()
+        """``cov (M, H, 2, 2)`` with an unknown velocity's spread added for those observed once."""
+        once = history.mask.sum(axis=1) == 1
         if not once.any() or self.newcomer_speed_std_m_s == 0:
             return cov
         t = history.dt_s * np.arange(1, cov.shape[1] + 1)
