@@ -536,17 +536,24 @@ def _survival_search(pb: _Problem) -> tuple[int, int, np.ndarray]:
         end_wheels = ex.end_wheels.reshape(-1, 2)[live]
         order = np.argsort(-ex.clearance.ravel()[live], kind="stable")
         key = pb.keys(end_pose[order], end_wheels[order].mean(-1), np.zeros(len(order), np.int64))
-        _, first_of = np.unique(key, return_index=True)
-        kept = order[np.sort(first_of)]  # one per state cell, farthest from pedestrians first
-        cell = pb.position_cells(end_pose[kept])
-        rank = np.zeros(len(kept), np.int64)
-        by_cell = np.argsort(cell, kind="stable")
-        cs = cell[by_cell]
-        starts = np.r_[0, np.flatnonzero(np.diff(cs)) + 1]
-        rank[by_cell] = np.arange(len(cs)) - np.repeat(starts, np.diff(np.r_[starts, len(cs)]))
-        kept = kept[rank < cfg.per_cell][: cfg.survival_beam]
+        kept = order[_beam(key, pb.position_cells(end_pose[order]), cfg)]
         pose, wheels = end_pose[kept], end_wheels[kept]
     return pb.n_ticks - 1, expanded, blocks
+
+
+def _beam(state: np.ndarray, cell: np.ndarray, cfg: SearchConfig) -> np.ndarray:
+    """Which of the nodes, best first, with state cells ``state (m,)`` and position cells
+    ``cell (m,)`` the survival beam keeps: the first of each state cell, at most ``per_cell`` per
+    position cell, ``survival_beam`` in all. Indices, best first."""
+    _, first_of = np.unique(state, return_index=True)
+    kept = np.sort(first_of)  # one per state cell, the best first
+    cs_kept = cell[kept]
+    rank = np.zeros(len(kept), np.int64)  # place within its position cell
+    by_cell = np.argsort(cs_kept, kind="stable")
+    cs = cs_kept[by_cell]
+    starts = np.r_[0, np.flatnonzero(np.diff(cs)) + 1]
+    rank[by_cell] = np.arange(len(cs)) - np.repeat(starts, np.diff(np.r_[starts, len(cs)]))
+    return kept[rank < cfg.per_cell][: cfg.survival_beam]
 
 
 def _blame(counts: np.ndarray, k_at: int, ids: np.ndarray) -> int | None:
@@ -717,31 +724,25 @@ def contact_avoidable(
                 np.hypot(*(end_pose[:, None, :2] - window[-1][None]).transpose(2, 0, 1)), axis=1, initial=10.0
             )
         order = live[np.argsort(-gap, kind="stable")]
-        keep = _diverse(order, samples[order, -1], end[order].mean(-1), pose[0], cfg)
+        state, cell = _local_cells(samples[order, -1], end[order].mean(-1), pose[0], cfg)
+        keep = order[_beam(state, cell, cfg)]
         levels.append((keep // c, samples[keep]))
         pose, wheels = samples[keep, -1], end[keep]
     until = from_s + n_levels * DT_S
     return Avoidance(True, from_s, until, until, _trace(levels, pose0=log.robot_pose[s0]))
 
 
-def _diverse(
-    rows: np.ndarray, pose: np.ndarray, v: np.ndarray, origin: np.ndarray, cfg: SearchConfig
-) -> np.ndarray:
-    """Of ``rows`` (best first) with end poses ``(m, 3)`` and speeds ``(m,)``: the first of each
-    state cell, at most ``per_cell`` per position cell, ``survival_beam`` in all."""
-    cell = np.floor((pose[:, :2] - origin[:2]) / cfg.cell_m).astype(np.int64) + 10_000
+def _local_cells(
+    pose: np.ndarray, v: np.ndarray, origin: np.ndarray, cfg: SearchConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """State and position cells ``(m,)`` of poses ``(m, 3)`` and speeds ``(m,)`` on a grid around
+    ``origin`` (a log's bounds may be infinite, so not on :class:`_Problem`'s grid over them; only
+    cells of one level are compared, so any origin will do)."""
+    ix, iy = (np.floor((pose[:, :2] - origin[:2]) / cfg.cell_m).astype(np.int64) + 10_000).T
     ih = np.floor((pose[:, 2] + np.pi) * cfg.heading_bins / (2 * np.pi)).astype(np.int64) % cfg.heading_bins
     iv = np.round(v / cfg.speed_bin_m_s).astype(np.int64) + 100
-    pos_key = cell[:, 0] * 20_000 + cell[:, 1]
-    _, first = np.unique(np.column_stack([pos_key, ih, iv]), axis=0, return_index=True)
-    first = np.sort(first)
-    _, inverse = np.unique(pos_key[first], return_inverse=True)
-    rank = np.zeros(len(first), np.int64)
-    counts: dict[int, int] = {}
-    for j, key in enumerate(inverse.tolist()):
-        rank[j] = counts.get(key, 0)
-        counts[key] = rank[j] + 1
-    return rows[first[rank < cfg.per_cell][: cfg.survival_beam]]
+    cell = ix * 20_000 + iy
+    return (cell * cfg.heading_bins + ih) * 1000 + iv, cell
 
 
 def _trace(levels: list[tuple[np.ndarray, np.ndarray]], pose0: np.ndarray) -> np.ndarray:
