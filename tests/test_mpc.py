@@ -258,6 +258,39 @@ def test_with_no_safe_plan_it_evades_instead_of_parking() -> None:
     assert min(r.command[0] for r in plans) >= -1e-9
 
 
+@pytest.mark.parametrize(("offset_m", "spread_m_s"), [(0.3, 1.0), (0.5, 0.5)])
+def test_evading_escapes_the_imminent_contact_before_a_wide_spread_ahead(offset_m, spread_m_s) -> None:
+    """The robot at 1.2 m/s meets a walker head-on 3 m ahead (``offset_m`` off its line, 1.3 m/s),
+    while a second walker 4 m ahead and 1 m to the side walks the same way at 1 m/s, forecast with
+    a newcomer's spread (``spread_m_s`` x t per axis). No plan keeps every row, so the robot evades.
+    With the slack weighted by how soon each row comes (``evade_slack_decay_s`` = 1 s) it clears
+    the first walker; with uniform weights (the planner before) the rows 2-4 s ahead under the
+    spread outweighed the imminent ones: contacts of -0.34 and -0.25 m."""
+    peds = np.array([[3.0, offset_m], [4.0, -1.0]])
+    vels = np.array([[-1.3, 0.0], [-1.0, 0.0]])
+    t_f = 0.4 * np.arange(1, 13)
+    sd = np.stack([0.05 + 0.05 * t_f, spread_m_s * t_f])  # a tracked walker's spread, a newcomer's
+    cov = sd[:, :, None, None] ** 2 * np.eye(2)
+    p = make_mpc(DIFF_DRIVE, 0.1, candidates=1)  # one class: no way round to find
+    p.reset(goal=np.array([8.0, 0.0]), rng=np.random.default_rng(0))
+    pose, twist = np.zeros(3), np.array([1.2, 0.0])
+    dmin, evading = np.full(2, np.inf), 0
+    for k in range(30):
+        t = 0.1 * k
+        hist = History.full(peds[:, None] + vels[:, None] * (t + 0.4 * np.arange(-7, 1))[None, :, None])
+        fc = Forecast(hist.positions[:, -1:] + vels[:, None] * t_f[None, :, None], cov)
+        obs = Observation(t, pose, twist, np.array([8.0, 0.0]), np.arange(2), hist, 0.3, 0.3)
+        res = p.plan(obs, fc)
+        evading += res.info["evade"] == 1.0
+        for s in range(10):
+            pose = unicycle_step(pose, res.command[0], res.command[1], 0.01)
+            gap = np.linalg.norm(pose[:2] - peds - vels * (t + 0.01 * (s + 1)), axis=1) - 0.6
+            dmin = np.minimum(dmin, gap)
+        twist = res.command
+    assert evading > 0
+    assert dmin.min() > 0.0, dmin
+
+
 def test_reversing_changes_bounds_not_the_pattern() -> None:
     lays = [
         Layout(MPCConfig(v_min_m_s=v), Limits.of(DIFF_DRIVE, MPCConfig(v_min_m_s=v))) for v in (0.0, -0.5)

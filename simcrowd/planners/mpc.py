@@ -6,7 +6,8 @@ shifted by one control period and re-simulated from the measured state, the line
 chance constraints of Zhu & Alonso-Mora (RA-L 2019), the reference and the bounds. OSQP is warm
 started from the shifted primal and the previous dual solution. The slack penalty is exact, so
 slack means the QP has no feasible point; then a relaxed back-off, and when no safe plan exists an
-evasive QP with the same rows (:func:`evade_cost`) maximises clearance (see :class:`MPC`).
+evasive QP with the same rows maximises clearance (``mpc_core.evade_targets``), its slack
+weighted by how soon each row comes (``mpc_core.evade_slack_scale``).
 
 Variables, in this order: states ``z_k = (x, y, theta, v, w)`` for k = 0..N, inputs ``u_k = (a,
 alpha)`` for k = 0..N-1, slacks ``s_jk`` for slot j and k = 1..N. ``build_problem`` makes the QP
@@ -24,7 +25,7 @@ import scipy.sparse as sp
 
 from simcrowd.errors import ConfigError
 from simcrowd.options import Option, check_options, declared
-from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step
+from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
 from simcrowd.planners.mpc_model import NU, NZ, Evaluator, Limits, MPCConfig, linearised_model
 from simcrowd.robots.diff_drive import DiffDriveParams
 
@@ -154,8 +155,9 @@ class Problem:
     margin: np.ndarray  # (S, N) the linearised rows' value at the linearisation point (m)
 
 
-def cost_matrix(lay: Layout, cfg: MPCConfig) -> sp.csc_matrix:
-    """The constant, upper-triangular P (the weights never change between steps)."""
+def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = None) -> sp.csc_matrix:
+    """The constant, upper-triangular P (the weights never change between steps); ``slack_scale
+    (N,)`` scales each step's slack weight (the evasive problem's, ``evade_slack_scale``)."""
     n = cfg.horizon
     diag = np.zeros(lay.nvar)
     pos_w = np.full(n, 2 * cfg.w_ref)
@@ -165,7 +167,7 @@ def cost_matrix(lay: Layout, cfg: MPCConfig) -> sp.csc_matrix:
     du = np.full(n, 4 * cfg.w_du)
     du[-1] = 2 * cfg.w_du  # the last input has one neighbour
     diag[lay.iu] = (2 * cfg.w_u + du)[:, None]
-    diag[lay.islack] = 2 * cfg.w_slack2
+    diag[lay.islack] = 2 * cfg.w_slack2 * (1.0 if slack_scale is None else slack_scale[:, None])
     diag += 1e-6  # strictly convex in every variable, so OSQP's solution is unique
     off_r = lay.iu[:-1].ravel()
     off_c = lay.iu[1:].ravel()
@@ -290,8 +292,9 @@ class OsqpBackend:
     def __init__(self, cfg: MPCConfig, lim: Limits, settings: dict[str, float]) -> None:
         self.cfg, self.lim, self.settings = cfg, lim, settings
         self.lay = Layout(cfg, lim)
-        self.P = {False: cost_matrix(self.lay, cfg),
-                  True: cost_matrix(self.lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0))}  # fmt: skip
+        self.evade_slack = evade_slack_scale(cfg)
+        evade_cfg = replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0)
+        self.P = {False: cost_matrix(self.lay, cfg), True: cost_matrix(self.lay, evade_cfg, self.evade_slack)}
         self.reset()
 
     def reset(self) -> None:
@@ -339,6 +342,7 @@ class OsqpBackend:
             if evade:  # pulled toward the targets; the terminal weight is 0 in this P
                 prob.q[lay.iz[1:, 0]] = -2 * cfg.w_evade * step.ref[:, 0]
                 prob.q[lay.iz[1:, 1]] = -2 * cfg.w_evade * step.ref[:, 1]
+                prob.q[lay.islack] = cfg.w_slack1 * self.evade_slack[:, None]  # the soonest rows lead
             x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
             status, x, y, it = self._qp(prob, x0, y0, evade)
             iters += it

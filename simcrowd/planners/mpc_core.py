@@ -254,6 +254,14 @@ def evade_targets(step: Step, cfg: MPCConfig, p_bar: np.ndarray) -> np.ndarray:
     return p_bar + cfg.trust_m * push / np.maximum(size, 1.0)
 
 
+def evade_slack_scale(cfg: MPCConfig) -> np.ndarray:
+    """``(N,)`` the evasive problem's slack weights per step, relative to the tracking problem's:
+    ``exp(-(t_k - dt) / evade_slack_decay_s)``, 1 at the first step. With no safe plan, the rows
+    that need slack soonest are the contact to escape; rows seconds ahead are re-planned before
+    then, and under a newcomer's spread they outweighed the imminent ones."""
+    return np.exp(-cfg.dt_s * np.arange(cfg.horizon) / cfg.evade_slack_decay_s)
+
+
 @dataclass
 class ChanceMPC:
     """The chance-constrained MPC behind the Planner interface; ``backend`` solves.

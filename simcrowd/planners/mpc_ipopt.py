@@ -24,7 +24,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step
+from simcrowd.planners.mpc_core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
 from simcrowd.planners.mpc_model import NU, NZ, Limits, MPCConfig, discrete_model
 from simcrowd.planners.mpc_model import chance_margin as _chance_margin
 from simcrowd.timebase import interp_uniform
@@ -74,7 +74,7 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
     x = ``[vec Z (5 (N+1)), vec U (2 N), vec S (M N)]`` (column-major: step by step);
     g = ``[z_0 - z0 (5), dynamics (5 N), wheel speeds (2 N), chance rows (M N, step-major)]``;
     p = ``[z0 (5), u_prev (2), reference (2 N), mu (2 M N), cov xx/xy/yy (3 M N), kappa, r, w_ref,
-    w_terminal]``.
+    w_terminal, slack scale (N)]``.
     Inactive slots keep their rows, with ``lbg = -inf`` and the slack fixed at 0 by its bounds, so
     the structure never changes.
     """
@@ -89,6 +89,7 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
     cov = ca.SX.sym("cov", 3, m * n)
     kap, r = ca.SX.sym("kappa"), ca.SX.sym("r")
     w_ref, w_terminal = ca.SX.sym("w_ref"), ca.SX.sym("w_terminal")  # parameters: evading re-weights
+    slack_scale = ca.SX.sym("slack_scale", n)  # and scales each step's slack (evade_slack_scale)
 
     cost = ca.SX(0)
     for k in range(1, n + 1):
@@ -98,7 +99,8 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
     for k in range(n):
         du = u[:, k] - (u_prev if k == 0 else u[:, k - 1])
         cost += cfg.w_u * ca.sumsqr(u[:, k]) + cfg.w_du * ca.sumsqr(du)
-    cost += cfg.w_slack1 * ca.sum1(ca.vec(s)) + cfg.w_slack2 * ca.sumsqr(s)
+    for k in range(n):
+        cost += slack_scale[k] * (cfg.w_slack1 * ca.sum1(s[:, k]) + cfg.w_slack2 * ca.sumsqr(s[:, k]))
 
     dyn = [z[:, 0] - z0] + [z[:, k + 1] - f(z[:, k], u[:, k]) for k in range(n)]
     hb = lim.half_base
@@ -116,7 +118,7 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
 
     x = ca.vertcat(ca.vec(z), ca.vec(u), ca.vec(s))
     g = ca.vertcat(*dyn, *wheel, *rows)
-    p = ca.vertcat(z0, u_prev, ca.vec(ref), ca.vec(mu), ca.vec(cov), kap, r, w_ref, w_terminal)
+    p = ca.vertcat(z0, u_prev, ca.vec(ref), ca.vec(mu), ca.vec(cov), kap, r, w_ref, w_terminal, slack_scale)
     prob: dict[str, ca.SX] = {"x": x, "f": cost, "g": g, "p": p}
     cold = ca.nlpsol("mpc_ipopt_cold", "ipopt", prob, IPOPT_OPTIONS)
     warm = ca.nlpsol("mpc_ipopt_warm", "ipopt", prob, {**IPOPT_OPTIONS, **IPOPT_WARM_OPTIONS})
@@ -195,7 +197,7 @@ class IpoptBackend:
         p = np.concatenate([
             step.z_now, step.u_prev, step.ref.ravel(),
             step.mu.transpose(1, 0, 2).ravel(), cov3.transpose(1, 0, 2).ravel(),  # step-major, as the rows
-            [step.kappa_row, step.radius_m], weights,
+            [step.kappa_row, step.radius_m], weights, evade_slack_scale(cfg) if evade else np.ones(n),
         ])  # fmt: skip
         lbx, ubx, lbg, ubg = self._bounds(step.active)
         x0 = np.concatenate([guess.z.T.ravel("F"), guess.u.T.ravel("F"), np.zeros(m * n)])

@@ -42,7 +42,8 @@ class MPCConfig:
     ``evade_within_s`` needs slack the planner first scales the back-off by ``backoff_relaxed``
     (1: never), and when that still needs slack it evades: a QP linearised around the braking rollout
     that pulls the plan (weight ``w_evade``) along the constraint normals of the rows whose margin
-    is under ``evade_range_m``, with no pull toward the goal (``planners/mpc.py`` ``evade_cost``).
+    is under ``evade_range_m``, with no pull toward the goal (``mpc_core.evade_targets``); its slack
+    penalty is weighted by ``exp(-(t_k - dt) / evade_slack_decay_s)``, so the soonest rows lead.
     ``candidates``: homotopy candidates solved per step; with ``skip_clear_candidates`` the others
     are not solved when the first plan is safe, keeps every exact chance constraint
     ``HOMOTOPY_CLEAR_M`` clear and stays inside its trust region (``planners/mpc_core.py``).
@@ -68,6 +69,7 @@ class MPCConfig:
     w_evade: float = non_negative(1.0)
     evade_range_m: float = positive(1.0)
     evade_within_s: float = positive(2.0)
+    evade_slack_decay_s: float = positive(1.0, unit="s")
     backoff_relaxed: float = number(0.5, lo=0.0, hi=1.0, what="a fraction of the back-off")
     sqp_iterations: int = integer(1, lo=1, hi=100, unit="iterations")
     fallback_steps: int = integer(3, lo=0, hi=1000, unit="steps")
