@@ -214,27 +214,31 @@ def test_planning_across_the_heading_wrap_never_falls_back() -> None:
     assert np.linalg.norm(pose[:2] - goal) < np.linalg.norm(goal) - 3.0
 
 
-def walker_loop(planner, start, vel, steps: int = 40) -> tuple[float, list]:
-    """The robot at rest at the origin facing +x, goal (8, 0); one pedestrian walking from
-    ``start`` at ``vel`` (blind), constant-velocity forecasts. Returns the smallest surface distance
-    over 10 ms substeps and the plans."""
+def walker_loop(planner, start, vel, steps: int = 40, *, speed=0.0, sd=None) -> tuple[float, list]:
+    """The robot at the origin facing +x at ``speed``, goal (8, 0); pedestrians walking from
+    ``start (2,)`` or ``(P, 2)`` at ``vel`` (blind), constant-velocity forecasts with standard
+    deviations ``sd (P, 12)`` per axis (None: zero). Returns the smallest surface distance to any
+    of them over 10 ms substeps, and the plans."""
     planner.reset(goal=np.array([8.0, 0.0]), rng=np.random.default_rng(0))
-    pose, twist = np.zeros(3), np.zeros(2)
-    start, vel = np.asarray(start, float), np.asarray(vel, float)
+    pose, twist = np.zeros(3), np.array([speed, 0.0])
+    start, vel = np.atleast_2d(np.asarray(start, float)), np.atleast_2d(np.asarray(vel, float))
+    cov = (
+        np.zeros((len(start), 12, 2, 2)) if sd is None else np.asarray(sd)[:, :, None, None] ** 2 * np.eye(2)
+    )
     dmin, plans = np.inf, []
     for k in range(steps):
         t = 0.1 * k
-        hist = History.full((start + vel * t + 0.4 * vel * np.arange(-7, 1)[:, None])[None])
-        fc = Forecast(
-            hist.positions[:, -1:] + vel * 0.4 * np.arange(1, 13)[None, :, None], np.zeros((1, 12, 2, 2))
+        hist = History.full(
+            start[:, None] + vel[:, None] * t + 0.4 * vel[:, None] * np.arange(-7, 1)[None, :, None]
         )
-        res = planner.plan(
-            Observation(t, pose, twist, np.array([8.0, 0.0]), np.array([1]), hist, 0.3, 0.3), fc
-        )
+        fc = Forecast(hist.positions[:, -1:] + vel[:, None] * 0.4 * np.arange(1, 13)[None, :, None], cov)
+        obs = Observation(t, pose, twist, np.array([8.0, 0.0]), np.arange(len(start)), hist, 0.3, 0.3)
+        res = planner.plan(obs, fc)
         plans.append(res)
         for s in range(10):
             pose = unicycle_step(pose, res.command[0], res.command[1], 0.01)
-            dmin = min(dmin, float(np.linalg.norm(pose[:2] - start - vel * (t + 0.01 * (s + 1)))) - 0.6)
+            gap = np.linalg.norm(pose[:2] - start - vel * (t + 0.01 * (s + 1)), axis=1) - 0.6
+            dmin = min(dmin, float(gap.min()))
         twist = res.command
     return dmin, plans
 
@@ -266,29 +270,14 @@ def test_evading_escapes_the_imminent_contact_before_a_wide_spread_ahead(offset_
     With the slack weighted by how soon each row comes (``evade_slack_decay_s`` = 1 s) it clears
     the first walker; with uniform weights (the planner before) the rows 2-4 s ahead under the
     spread outweighed the imminent ones: contacts of -0.34 and -0.25 m."""
-    peds = np.array([[3.0, offset_m], [4.0, -1.0]])
-    vels = np.array([[-1.3, 0.0], [-1.0, 0.0]])
     t_f = 0.4 * np.arange(1, 13)
     sd = np.stack([0.05 + 0.05 * t_f, spread_m_s * t_f])  # a tracked walker's spread, a newcomer's
-    cov = sd[:, :, None, None] ** 2 * np.eye(2)
     p = make_mpc(DIFF_DRIVE, 0.1, candidates=1)  # one class: no way round to find
-    p.reset(goal=np.array([8.0, 0.0]), rng=np.random.default_rng(0))
-    pose, twist = np.zeros(3), np.array([1.2, 0.0])
-    dmin, evading = np.full(2, np.inf), 0
-    for k in range(30):
-        t = 0.1 * k
-        hist = History.full(peds[:, None] + vels[:, None] * (t + 0.4 * np.arange(-7, 1))[None, :, None])
-        fc = Forecast(hist.positions[:, -1:] + vels[:, None] * t_f[None, :, None], cov)
-        obs = Observation(t, pose, twist, np.array([8.0, 0.0]), np.arange(2), hist, 0.3, 0.3)
-        res = p.plan(obs, fc)
-        evading += res.info["evade"] == 1.0
-        for s in range(10):
-            pose = unicycle_step(pose, res.command[0], res.command[1], 0.01)
-            gap = np.linalg.norm(pose[:2] - peds - vels * (t + 0.01 * (s + 1)), axis=1) - 0.6
-            dmin = np.minimum(dmin, gap)
-        twist = res.command
-    assert evading > 0
-    assert dmin.min() > 0.0, dmin
+    dmin, plans = walker_loop(
+        p, [[3.0, offset_m], [4.0, -1.0]], [[-1.3, 0.0], [-1.0, 0.0]], 30, speed=1.2, sd=sd
+    )
+    assert any(r.info["evade"] == 1.0 for r in plans)
+    assert dmin > 0.0, dmin
 
 
 def test_reversing_changes_bounds_not_the_pattern() -> None:
