@@ -53,6 +53,39 @@ def test_pec_matches_its_definition() -> None:
                 assert abs(float(psi[b, t, j]) - want) < 1e-4
 
 
+def test_pec_weights_kept_between_forecasts_follow_every_change_of_the_patterns() -> None:
+    """Inference keeps the distance product's weights between calls; an optimiser step, a loaded
+    state or a replaced parameter must each be seen at the next call, as a fresh operator sees it."""
+    torch.manual_seed(0)
+    pec, phi = PEC(7, 2, 1e-3), torch.randn(5, 8, 2) * 3
+
+    def fresh() -> torch.Tensor:
+        other = PEC(7, 2, 1e-3)
+        other.load_state_dict(pec.state_dict())
+        with torch.no_grad():
+            return other(phi)
+
+    with torch.inference_mode():
+        before = pec(phi)
+    opt = torch.optim.SGD(pec.parameters(), lr=0.5)
+    pec(phi).sum().backward()  # with gradients: computed afresh, nothing kept
+    opt.step()
+    with torch.no_grad():
+        after_step = pec(phi)
+    assert not torch.equal(after_step, before)
+    assert torch.equal(after_step, fresh())
+    pec.load_state_dict({k: v + 0.25 for k, v in pec.state_dict().items()})
+    want = fresh()
+    with torch.inference_mode():
+        assert torch.equal(pec(phi), want)
+    pec.patterns = torch.nn.Parameter(torch.randn(7, 2, 2))
+    want = fresh()
+    with torch.inference_mode():
+        assert torch.equal(pec(phi), want)
+        made_here = PEC(7, 2, 1e-3)  # inference tensors: no version counter, so never kept
+        assert torch.equal(made_here(phi), made_here(phi))
+
+
 def test_paper_sizes_and_empty_context() -> None:
     net = SocialPECNet()
     assert net.config.encoded_len == 3

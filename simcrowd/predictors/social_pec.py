@@ -182,6 +182,26 @@ class PEC(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n_patterns))
         self.eps_m = eps_m
 
+    def _distance_weights(self) -> Tensor:
+        """The ``(4, L * N)`` right-hand side of the distance product; kept between calls while the
+        patterns are unchanged and no gradient is asked for (a forecast asks for it 12 times)."""
+        # The key holds the patterns tensor itself (a replaced one is another object) and its
+        # version counter (every in-place change, an optimiser step or load_state_dict, bumps it);
+        # patterns made in inference mode have no counter, so they are never kept.
+        keep = not torch.is_grad_enabled() and not self.patterns.is_inference()
+        key = (self.patterns, self.patterns._version, self.eps_m) if keep else None
+        cached = self.__dict__.get("_w_cache")
+        if key is not None and cached is not None:
+            (p0, v0, e0), w0 = cached
+            if p0 is key[0] and v0 == key[1] and e0 == key[2]:
+                return w0
+        n, length, _ = self.patterns.shape
+        p = self.patterns.transpose(0, 1).reshape(length * n, 2)  # row k * N + n is P[n, k]
+        w = torch.cat([-2 * p.T, p.new_ones(1, length * n), p.square().sum(1)[None] + self.eps_m**2])
+        if key is not None:
+            self.__dict__["_w_cache"] = (key, w)
+        return w
+
     def summed_distances(self, phi: Tensor) -> Tensor:
         """``sum_k ||phi[b, t+k] - P[n, k]||_eps``, shape (B, T - L + 1, N)."""
         n, length, _ = self.patterns.shape
@@ -190,8 +210,7 @@ class PEC(nn.Module):
         eps2 = self.eps_m**2
         # Features (x, |x|^2, 1) against rows (-2 p, 1, |p|^2 + eps^2) give |x - p|^2 + eps^2, for
         # every step and every (k, n) in one matrix product.
-        p = self.patterns.transpose(0, 1).reshape(length * n, 2)  # row k * N + n is P[n, k]
-        w = torch.cat([-2 * p.T, p.new_ones(1, length * n), p.square().sum(1)[None] + eps2])
+        w = self._distance_weights()
         a = torch.cat([phi, phi.square().sum(-1, keepdim=True), torch.ones_like(phi[..., :1])], -1)
         # The clamp only catches float cancellation; in exact arithmetic a @ w >= eps^2.
         d = torch.mm(a.view(b * t, 4), w).clamp_min_(eps2).sqrt_().view(b, t, length * n)
@@ -443,7 +462,9 @@ def scene_pairs(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(owner), np.concatenate(neigh)
 
 
-@torch.no_grad()
+# Inference mode rather than no_grad: no version counters or view records on the step's many small
+# tensors, about a sixth of an in-episode forecast (the same floats).
+@torch.inference_mode()
 def rollout(
     net: SocialPECNet,
     hist: Tensor,
