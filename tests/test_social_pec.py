@@ -55,15 +55,16 @@ def test_pec_matches_its_definition() -> None:
 
 def test_pec_weights_kept_between_forecasts_follow_every_change_of_the_patterns() -> None:
     """Inference keeps the distance product's weights between calls; an optimiser step, a loaded
-    state or a replaced parameter must each be seen at the next call, as a fresh operator sees it."""
+    state, new data, a dtype change or a replaced parameter must each be seen at the next call, as
+    a fresh operator sees it."""
     torch.manual_seed(0)
     pec, phi = PEC(7, 2, 1e-3), torch.randn(5, 8, 2) * 3
 
-    def fresh() -> torch.Tensor:
-        other = PEC(7, 2, 1e-3)
+    def fresh(dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        other = PEC(7, 2, 1e-3).to(dtype)
         other.load_state_dict(pec.state_dict())
         with torch.no_grad():
-            return other(phi)
+            return other(phi.to(dtype))
 
     with torch.inference_mode():
         before = pec(phi)
@@ -78,6 +79,12 @@ def test_pec_weights_kept_between_forecasts_follow_every_change_of_the_patterns(
     want = fresh()
     with torch.inference_mode():
         assert torch.equal(pec(phi), want)
+    with torch.no_grad():
+        pec.patterns.data = pec.patterns.data * 1.5  # new storage, the version counter untouched
+        assert torch.equal(pec(phi), fresh())
+        pec.double()
+        assert torch.equal(pec(phi.double()), fresh(torch.float64))
+        pec.float()
     pec.patterns = torch.nn.Parameter(torch.randn(7, 2, 2))
     want = fresh()
     with torch.inference_mode():

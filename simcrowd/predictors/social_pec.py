@@ -185,22 +185,27 @@ class PEC(nn.Module):
     def _distance_weights(self) -> Tensor:
         """The ``(4, L * N)`` right-hand side of the distance product; kept between calls while the
         patterns are unchanged and no gradient is asked for (a forecast asks for it 12 times)."""
-        # The key holds the patterns tensor itself (a replaced one is another object) and its
-        # version counter (every in-place change, an optimiser step or load_state_dict, bumps it);
-        # patterns made in inference mode have no counter, so they are never kept.
-        keep = not torch.is_grad_enabled() and not self.patterns.is_inference()
-        key = (self.patterns, self.patterns._version, self.eps_m) if keep else None
+        # Kept with the patterns tensor (a replaced parameter is another object), its version
+        # counter (bumped by every in-place change: an optimiser step, load_state_dict) and its
+        # storage (new on `.data =`, `.double()`, `.to()`, which leave the counter alone; the
+        # cache holds a view of the old storage, so its address cannot come back). Patterns made
+        # in inference mode have no counter, so they are never kept.
+        pat = self.patterns
+        if torch.is_grad_enabled() or pat.is_inference():
+            return self._compute_distance_weights()
         cached = self.__dict__.get("_w_cache")
-        if key is not None and cached is not None:
-            (p0, v0, e0), w0 = cached
-            if p0 is key[0] and v0 == key[1] and e0 == key[2]:
+        if cached is not None:
+            p0, v0, view0, e0, w0 = cached
+            if p0 is pat and v0 == pat._version and view0.data_ptr() == pat.data_ptr() and e0 == self.eps_m:
                 return w0
+        w = self._compute_distance_weights()
+        self.__dict__["_w_cache"] = (pat, pat._version, pat.detach(), self.eps_m, w)
+        return w
+
+    def _compute_distance_weights(self) -> Tensor:
         n, length, _ = self.patterns.shape
         p = self.patterns.transpose(0, 1).reshape(length * n, 2)  # row k * N + n is P[n, k]
-        w = torch.cat([-2 * p.T, p.new_ones(1, length * n), p.square().sum(1)[None] + self.eps_m**2])
-        if key is not None:
-            self.__dict__["_w_cache"] = (key, w)
-        return w
+        return torch.cat([-2 * p.T, p.new_ones(1, length * n), p.square().sum(1)[None] + self.eps_m**2])
 
     def summed_distances(self, phi: Tensor) -> Tensor:
         """``sum_k ||phi[b, t+k] - P[n, k]||_eps``, shape (B, T - L + 1, N)."""
