@@ -108,13 +108,8 @@ def scene_fold(scene: str | None) -> str:
 
 def episode_predictor(name: str, scenario: Scenario) -> Predictor:
     """The predictor ``name`` for ``scenario``: Social-PEC with the weights that never saw the
-    replayed scene; the oracle only where a recording is the truth."""
+    replayed scene; the oracle (the recording, or a look ahead in the crowd that reacts)."""
     if name == "oracle":
-        if scenario.crowd.source != "replay":
-            raise ScenarioError(
-                f"{scenario.name}: the oracle predictor needs replayed pedestrians (source is "
-                f"{scenario.crowd.source!r})"
-            )
         return Oracle()
     if name == "social-pec":
         return _social_pec(scene_fold(scenario.crowd.scene))
@@ -361,11 +356,9 @@ class Episode:
         t0 = time.perf_counter()
         oracle = isinstance(self.predictor, Oracle)
         if isinstance(self.predictor, Oracle):
-            self.predictor.crowd, self.predictor.slots, self.predictor.now_s = (
-                self.crowd,
-                self._seen,
-                obs.time_s,
-            )
+            o = self.predictor
+            o.crowd, o.slots, o.now_s = self.crowd, self._seen, obs.time_s
+            o.robot_ticks, o.robot_state = np.array(self.robot_ticks), np.r_[obs.pose, obs.twist]
         fc = None
         tick = self.s // self.tick_n
         last = self._last_forecast

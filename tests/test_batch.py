@@ -103,7 +103,6 @@ def test_shipped_risk_sweep_loads() -> None:
         (('["cv"]', '["cvv"]'), "key 'predictors': unknown predictor 'cvv'"),
         (('["circle-5"]', '["circle-55"]'), "unknown scenario 'circle-55'"),
         (("{count = 2}", "[0, -1]"), "key 'seeds'"),
-        (('["cv"]', '["oracle"]'), "'oracle' needs replayed pedestrians"),
         (("time_limit_s", "time_limt_s"), "did you mean 'time_limit_s'?"),
     ],
 )

@@ -12,6 +12,7 @@ from simcrowd.errors import ConfigError, ScenarioError
 from simcrowd.planners import PLANNERS
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import load_scenario, read_scenario, scenario_names
+from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 REPLAY_TOML = """
 description = "a standing pedestrian in the robot's way"
@@ -77,6 +78,36 @@ def test_oracle_forecasts_are_exact_in_replay(blocked) -> None:
     assert r.metrics["forecast_points"] > 0 and r.metrics["forecast_ade_m"] == pytest.approx(0.0, abs=1e-9)
 
 
+class StandStillWatching:
+    """A planner that asks for forecasts and stands still: its robot holds its speed (zero)."""
+
+    name = "stand-still-watching"
+    uses_forecast = True
+
+    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
+        pass
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
+        return PlanResult(PlanStatus.SOLVED, np.zeros(2))
+
+
+def test_the_oracle_of_a_crowd_that_reacts_is_its_future_while_the_robot_holds_its_speed() -> None:
+    """No recording is the truth of a reacting crowd; the oracle looks ahead in a fork of it (same
+    model, same draws), so while the robot holds its speed and turn rate the forecast is what the
+    crowd then does, and looking ahead leaves the episode's crowd as it would have been."""
+    sc = dataclasses.replace(load_scenario("circle-10-sampled"), time_limit_s=8.0)  # noisy steps
+    watched = run_episode(sc, StandStillWatching(), episode_predictor("oracle", sc), seed=1)
+    assert watched.metrics["forecast_points"] > 500
+    assert watched.metrics["forecast_ade_m"] < 1e-9 and watched.metrics["forecast_fde_m"] < 1e-9
+    # CV forecasts of the same crowd are wrong by far more, and the crowd did not notice the oracle.
+    cv = run_episode(sc, StandStillWatching(), episode_predictor("cv", sc), seed=1)
+    assert cv.metrics["forecast_ade_m"] > 0.05
+    np.testing.assert_array_equal(watched.log.ped_ticks, cv.log.ped_ticks)
+    # A robot that changes its speed is not foreseen exactly: the oracle holds today's.
+    mpc = run_episode(sc, episode_planner("mpc", sc), episode_predictor("oracle", sc), seed=1)
+    assert mpc.metrics["forecast_ade_m"] > 1e-6
+
+
 def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
     sc, data = blocked
     scenario = read_scenario(sc)
@@ -89,8 +120,6 @@ def test_bad_setups_are_refused_with_one_line(blocked, tmp_path: Path) -> None:
     odd = dataclasses.replace(load_scenario("circle-5"), control_rate_hz=7.0)
     with pytest.raises(ConfigError, match="whole multiple of the physics step"):
         run(odd)
-    with pytest.raises(ScenarioError, match="oracle predictor needs replayed"):
-        episode_predictor("oracle", load_scenario("circle-5"))
 
 
 @pytest.mark.parametrize(

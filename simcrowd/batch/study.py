@@ -206,13 +206,6 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
             )
     if not predictors or len(set(predictors)) != len(predictors):
         raise top.fail("predictors", "a non-empty list of distinct predictor names", list(predictors))
-    if "oracle" in predictors:  # the oracle needs a recording as the truth
-        synthetic = [n for n, sc in scenarios.items() if sc.crowd.source != "replay"]
-        if synthetic:
-            raise ConfigError(
-                f"{where}: key 'predictors': 'oracle' needs replayed pedestrians; scenario "
-                f"{synthetic[0]!r} has source {scenarios[synthetic[0]].crowd.source!r}"
-            )
     study = Study(
         name=top.get("name", "string", name),
         scenarios=tuple(scenarios),

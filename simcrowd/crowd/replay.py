@@ -9,7 +9,8 @@ import numpy as np
 from simcrowd.crowd.state import PRE, WALKING_M_S, Crowd
 from simcrowd.data import Scene
 from simcrowd.errors import ScenarioError
-from simcrowd.timebase import DT_S, PRED_LEN
+from simcrowd.robots import unicycle_step
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.types import Forecast, History
 
 
@@ -62,15 +63,22 @@ def walking_speed(pos: np.ndarray, present: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Oracle:
-    """The recorded future as a :class:`Predictor` (replay only): exact means, zero covariance.
+    """The true future as a :class:`Predictor`: exact means, zero covariance.
 
-    The runner binds it to the episode's crowd and the observed slots before each call.
+    In a blind replay that is the recording. A crowd that reacts to the robot has no recorded
+    future, so the oracle runs a copy of the episode's crowd forward (the same model and the same
+    random draws, :meth:`Crowd.fork`) with the robot holding its measured speed and turn rate: the
+    forecast is exact for as long as the robot does. The runner binds it to the episode's crowd,
+    the observed slots and the robot (``robot_ticks``, its positions at ticks ``0 .. crowd.tick - 1``;
+    ``robot_state``, x, y, heading, v, w now) before each call.
     """
 
     name: str = "oracle"
     crowd: Crowd | None = None
     slots: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     now_s: float = 0.0
+    robot_ticks: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    robot_state: np.ndarray = field(default_factory=lambda: np.zeros(5))
 
     def forecast(
         self,
@@ -82,9 +90,31 @@ class Oracle:
         groups: np.ndarray | None = None,
     ) -> Forecast:
         if self.crowd is None or len(self.slots) != history.n_peds:
-            raise ScenarioError("the oracle predictor only works inside a replayed episode")
+            raise ScenarioError("the oracle predictor only works inside an episode")
         times = self.now_s + DT_S * np.arange(1, horizon + 1)
-        mean = self.crowd.recorded_future(self.slots, times)
+        if self.crowd.reacts:
+            mean = self._simulated_future(times)
+        else:
+            mean = self.crowd.recorded_future(self.slots, times)
         cov = np.zeros((*mean.shape, 2))
         samples = np.repeat(mean[:, None], n_samples, axis=1) if n_samples else None
         return Forecast(mean, cov, samples, DT_S)
+
+    def _simulated_future(self, times: np.ndarray) -> np.ndarray:
+        """``(M, H, 2)`` the observed slots at ``times`` in a fork of the crowd, the robot on its arc;
+        held where they were last seen once they leave (as the recorded future is)."""
+        assert self.crowd is not None
+        sim = self.crowd.fork()
+        pose, (v, w) = self.robot_state[:3], self.robot_state[3:]
+        track = [np.asarray(p, float) for p in self.robot_ticks]
+        last = min(int(np.ceil(times[-1] / DT_S - 1e-9)), sim.n_ticks - 1)
+        while sim.tick < last:  # the step to tick k + 1 sees the robot at ticks k - 7 .. k
+            track.append(unicycle_step(pose, v, w, sim.tick * DT_S - self.now_s)[:2])
+            sim.step(np.array(([track[0]] * OBS_LEN + track)[-OBS_LEN:]))
+        now = self.crowd.at_times(np.array([self.now_s]))[0, self.slots]
+        p = sim.at_times(np.minimum(times, last * DT_S))[:, self.slots]  # (H, M, 2)
+        out = np.empty_like(p)
+        prev = now
+        for h in range(len(times)):
+            prev = out[h] = np.where(np.isfinite(p[h]), p[h], prev)
+        return out.transpose(1, 0, 2)

@@ -19,6 +19,7 @@ same crowd with or without the robot (the counterfactual that disturbance is mea
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 
@@ -152,6 +153,20 @@ class Crowd:
             tick=0,
             handed_over_at=np.full(self.n_slots, np.nan),
             rng=rng,
+        )
+
+    def fork(self) -> Crowd:
+        """An independent copy at this tick that will draw the same random numbers: stepped with the
+        same robot, it walks exactly as this crowd will (the oracle's look ahead)."""
+        return dataclasses.replace(
+            self,
+            pos=self.pos.copy(),
+            visible=self.visible.copy(),
+            known=self.known.copy(),
+            model_from=self.model_from.copy(),
+            recorded_end=self.recorded_end.copy(),
+            handed_over_at=self.handed_over_at.copy(),
+            rng=copy.deepcopy(self.rng),
         )
 
     def step(self, robot_track: np.ndarray | None) -> None:
