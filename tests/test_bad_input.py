@@ -318,8 +318,25 @@ def test_a_scenario_error_from_the_episode_names_the_file(tmp_path: Path) -> Non
         str(tmp_path / "r.json"),
         match=(f"{crowded}: could not place",),
     )
+    # Raised once the episode builds its world: a robot that starts inside a recorded pedestrian.
+    data = tmp_path / "data"
+    (data / "all_data").mkdir(parents=True)
+    standing = [f"{10 * f}\t1\t0.0\t0.0\n" for f in range(100)]  # and two who set the bounds
+    (data / "all_data" / "biwi_eth.txt").write_text(
+        "".join([*standing, "0\t2\t-6.0\t-3.0\n", "0\t3\t6.0\t3.0\n"])
+    )
+    inside = tmp_path / "inside.toml"
+    inside.write_text(
+        "time_limit_s = 10.0\n\n[robot]\nstart = [0.2, 0.0]\ngoal = [4.0, 0.0]\n\n"
+        '[pedestrians]\nsource = "replay"\nscene = "biwi_eth"\n'
+    )
     refused(
-        "run", str(CIRCLE5), "--predictor", "oracle", "--quiet", match=(f"{CIRCLE5}: the oracle predictor",)
+        "run",
+        str(inside),
+        "--data",
+        str(data),
+        "--quiet",
+        match=(f"{inside}: ", "the robot starts inside pedestrian 1"),
     )
 
 
