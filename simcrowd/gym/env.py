@@ -107,7 +107,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
     """A simcrowd scenario as a Gymnasium environment (see the module docstring for the spaces).
 
     ``scenario``: a shipped name, a ``.toml`` path or a Scenario. ``predictor``: None, a predictor
-    name (``social-pec``, ``cv``, ..., ``oracle`` in replay) or a Predictor, adds its forecasts to the
+    name (``social-pec``, ``cv``, ..., ``oracle``) or a Predictor, adds its forecasts to the
     observation (``n_samples`` samples each). ``k``: pedestrian slots. ``time_limit_s``: replaces the
     scenario's. ``record``: a folder; each finished episode is written there as a rerun recording
     (``<scenario>_s<seed>.rrd``, with the frames for ``simcrowd render``). ``counterfactual``: run the
