@@ -358,7 +358,7 @@ class Episode:
         if isinstance(self.predictor, Oracle):
             o = self.predictor
             o.crowd, o.slots, o.now_s = self.crowd, self._seen, obs.time_s
-            o.robot_ticks, o.robot_state = np.array(self.robot_ticks), np.r_[obs.pose, obs.twist]
+            o.robot_ticks, o.robot_state = self.robot_ticks, np.r_[obs.pose, obs.twist]
         fc = None
         tick = self.s // self.tick_n
         last = self._last_forecast

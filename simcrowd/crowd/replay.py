@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,7 +78,7 @@ class Oracle:
     crowd: Crowd | None = None
     slots: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     now_s: float = 0.0
-    robot_ticks: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    robot_ticks: Sequence[np.ndarray] = ()
     robot_state: np.ndarray = field(default_factory=lambda: np.zeros(5))
 
     def forecast(
@@ -106,7 +107,7 @@ class Oracle:
         assert self.crowd is not None
         sim = self.crowd.fork()
         pose, (v, w) = self.robot_state[:3], self.robot_state[3:]
-        track = [np.asarray(p, float) for p in self.robot_ticks]
+        track = list(self.robot_ticks)
         last = min(int(np.ceil(times[-1] / DT_S - 1e-9)), sim.n_ticks - 1)
         while sim.tick < last:  # the step to tick k + 1 sees the robot at ticks k - 7 .. k
             track.append(unicycle_step(pose, v, w, sim.tick * DT_S - self.now_s)[:2])

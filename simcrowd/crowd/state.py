@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -143,21 +144,15 @@ class Crowd:
 
     def reset(self, rng: np.random.Generator) -> Crowd:
         """A fresh copy at tick 0 drawing from ``rng``."""
-        return dataclasses.replace(
-            self,
-            pos=self.pos.copy(),
-            visible=self.visible.copy(),
-            known=self.known.copy(),
-            model_from=self.model_from.copy(),
-            recorded_end=self.recorded_end.copy(),
-            tick=0,
-            handed_over_at=np.full(self.n_slots, np.nan),
-            rng=rng,
-        )
+        return self._copy(tick=0, handed_over_at=np.full(self.n_slots, np.nan), rng=rng)
 
     def fork(self) -> Crowd:
         """An independent copy at this tick that will draw the same random numbers: stepped with the
         same robot, it walks exactly as this crowd will (the oracle's look ahead)."""
+        return self._copy(handed_over_at=self.handed_over_at.copy(), rng=copy.deepcopy(self.rng))
+
+    def _copy(self, **changes: Any) -> Crowd:
+        """A copy with its own arrays of what :meth:`step` writes, and ``changes``."""
         return dataclasses.replace(
             self,
             pos=self.pos.copy(),
@@ -165,8 +160,7 @@ class Crowd:
             known=self.known.copy(),
             model_from=self.model_from.copy(),
             recorded_end=self.recorded_end.copy(),
-            handed_over_at=self.handed_over_at.copy(),
-            rng=copy.deepcopy(self.rng),
+            **changes,
         )
 
     def step(self, robot_track: np.ndarray | None) -> None:
