@@ -50,7 +50,7 @@ from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
 from simcrowd.types import EpisodeLog
 
-PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "stop-and-wait", "go-to-goal")
+PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "social-force", "stop-and-wait", "go-to-goal")
 GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")
 
 

@@ -10,11 +10,13 @@ from simcrowd.planners import (
     PLANNERS,
     GoToGoal,
     PlannerConformanceError,
+    SocialForce,
     StandStill,
     StopAndWait,
     check_planner,
     make_planner,
 )
+from simcrowd.planners.social_force import repulsion
 from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.robots import DIFF_DRIVE
 from simcrowd.robots.diff_drive import unicycle_step
@@ -181,8 +183,44 @@ def test_dwa_samples_only_the_dynamic_window() -> None:
         ("dwa", {"v_samples": 1}, "v_samples: expected 2 to 200 samples"),
         ("dwa", {"clearance_weight": -1.0}, "clearance_weight: expected a non-negative number"),
         ("dwa", {"sim_time_s": 0.0}, "sim_time_s: expected a positive number"),
+        ("social-force", {"sigma_m": 0.0}, "sigma_m: expected a positive number"),
+        ("social-force", {"fov_deg": 400.0}, "fov_deg: expected an angle in"),
+        ("social-force", {"v_min_m_s": -2.0}, r"v_min_m_s: expected a speed in \[-1.2, 0\]"),
     ],
 )
 def test_baseline_options_that_cannot_work_are_refused(name, options, message) -> None:
     with pytest.raises(ConfigError, match=message):
         make_planner(name, robot=DIFF_DRIVE, control_dt_s=0.1, **options)
+
+
+@pytest.mark.parametrize(
+    ("ped_start", "ped_vel"),
+    [
+        ((3.0, 0.1), (0.0, 0.0)),
+        ((7.0, 0.2), (-1.0, 0.0)),
+        ((8.0, 0.0), (-1.0, 0.0)),
+        ((4.0, -3.0), (0.0, 1.0)),
+    ],
+    ids=["standing", "head-on", "dead-ahead", "crossing"],
+)
+def test_social_force_gets_past_a_pedestrian_without_contact(ped_start, ped_vel) -> None:
+    p = make_planner("social-force", robot=DIFF_DRIVE, control_dt_s=0.1)
+    dmin, pose = walk_past(p, ped_start, ped_vel, steps=200)
+    assert dmin > 0.0
+    assert np.hypot(pose[0] - 8.0, pose[1]) < 0.3  # slowed where the forces balance, but there in 20 s
+
+
+def test_social_force_pushes_away_most_from_who_walks_at_the_robot_and_is_in_view() -> None:
+    r = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])  # the robot 1 m along +x of each pedestrian
+    steps = np.array([[0.8, 0.0], [0.0, 0.0], [-0.8, 0.0]])  # walking at it, standing, walking away
+    f = repulsion(r, steps, 0.6, 2.1, 0.3)
+    assert (f[:, 0] > 0).all() and np.allclose(f[:, 1], 0.0)  # straight away from the pedestrian
+    assert f[0, 0] > f[1, 0] > f[2, 0]
+    # Standing, b is the centre distance: V0 / sigma exp(-(d - clearance) / sigma).
+    assert f[1, 0] == pytest.approx(2.1 / 0.3 * np.exp(-(1.0 - 0.6) / 0.3))
+    p = SocialForce(robot=DIFF_DRIVE, control_dt_s=0.1)
+    p.reset(goal=np.array([10.0, 0.0]), rng=np.random.default_rng(0))
+    _, ahead = p.forces(obs_with((1.5, 0.0), (0.0, 0.0)))
+    _, behind = p.forces(obs_with((-1.5, 0.0), (0.0, 0.0)))
+    assert ahead[0] < 0 < behind[0]  # pushed back from who is ahead, on from who is behind
+    assert behind[0] == pytest.approx(-0.5 * ahead[0])  # out of the 200-degree view: half

@@ -16,6 +16,7 @@ from simcrowd.planners.mpc import MPC, MPC_OPTIONS, make_mpc
 from simcrowd.planners.mpc_ipopt import IpoptMPC
 from simcrowd.planners.mpc_model import Limits, MPCConfig
 from simcrowd.planners.orca import ORCA
+from simcrowd.planners.social_force import SocialForce
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 
@@ -41,6 +42,7 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "mpc-ipopt": make_mpc_ipopt,
     "orca": ORCA,
     "dwa": DWA,
+    "social-force": SocialForce,
 }
 MPC_CONFIG_OPTIONS = declared(MPCConfig)
 # Each planner's options, as declared beside their fields (simcrowd/options.py). The label (``name``)
@@ -55,6 +57,7 @@ OPTIONS: dict[str, dict[str, Option]] = {
     "mpc-ipopt": _MPC,
     "orca": declared(ORCA),
     "dwa": declared(DWA),
+    "social-force": declared(SocialForce),
 }
 
 
@@ -106,6 +109,7 @@ __all__ = [
     "GoToGoal",
     "IpoptMPC",
     "PlannerConformanceError",
+    "SocialForce",
     "StandStill",
     "StopAndWait",
     "check_planner",

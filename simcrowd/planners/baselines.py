@@ -82,8 +82,7 @@ class GoToGoal:
         dx, dy = float(self.goal[0]) - float(pose[0]), float(self.goal[1]) - float(pose[1])
         dist = math.hypot(dx, dy)
         err = wrap_angle(math.atan2(dy, dx) - float(pose[2]))
-        stop_speed = math.sqrt(2 * self.robot.max_accel_m_s2 * max(dist - 0.05, 0.0))
-        v = min(self.robot.max_speed_m_s, stop_speed) * max(math.cos(err), 0.0)
+        v = goal_speed(self.robot, dist) * max(math.cos(err), 0.0)
         return clip_command(self.robot, v, self.heading_gain * err)
 
     def rollout(self, pose: np.ndarray, command: tuple[float, float]) -> np.ndarray:
@@ -150,6 +149,37 @@ class StopAndWait(GoToGoal):
         return PlanResult(
             PlanStatus.SOLVED, np.array([v, w]), path, time.perf_counter() - t0, info={"waiting": 0.0}
         )
+
+
+def goal_speed(robot: DiffDriveParams, dist_m: float) -> float:
+    """The preferred speed ``dist_m`` from the goal: the speed limit, or slower where braking at
+    ``max_accel`` must stop the robot on it (within 5 cm)."""
+    return min(robot.max_speed_m_s, math.sqrt(2 * robot.max_accel_m_s2 * max(dist_m - 0.05, 0.0)))
+
+
+def preferred_velocity(robot: DiffDriveParams, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """``(2,)`` toward the goal at :func:`goal_speed` (0 on it)."""
+    to_goal = goal - pos
+    dist = float(np.hypot(*to_goal))
+    return to_goal / dist * goal_speed(robot, dist) if dist > 1e-9 else np.zeros(2)
+
+
+def follow_velocity(
+    robot: DiffDriveParams, pose: np.ndarray, velocity: np.ndarray, heading_gain: float, v_min_m_s: float
+) -> tuple[float, float]:
+    """The differential-drive ``(v, w)`` that follows a holonomic ``velocity (2,)``: turn toward it
+    (``heading_gain``, 1/s), forward speed its projection on the heading, at least ``v_min_m_s``
+    (0: no reversing, turn in place; negative: back along it, turning the tail toward it)."""
+    speed = float(np.hypot(*velocity))
+    if speed < 1e-9:
+        return 0.0, 0.0
+    err = wrap_angle(math.atan2(velocity[1], velocity[0]) - float(pose[2]))
+    proj = speed * math.cos(err)  # the velocity along the heading
+    if proj < 0 and v_min_m_s < 0:
+        err = wrap_angle(err + math.pi)
+    v = min(max(proj, v_min_m_s), robot.max_speed_m_s)
+    w = max(-robot.max_turn_rate_rad_s, min(robot.max_turn_rate_rad_s, heading_gain * err))
+    return clip_command(robot, v, w)
 
 
 def arc_positions(pose: np.ndarray, v: np.ndarray, w: np.ndarray, t_s: np.ndarray) -> np.ndarray:

@@ -20,8 +20,15 @@ import numpy as np
 
 from simcrowd.crowd.avoidance import AvoidanceParams, avoid
 from simcrowd.options import check_fields, integer, non_negative, number, positive
-from simcrowd.planners.baselines import PATH_DT_S, arc_positions, observed_velocity, require, wrap_angle
-from simcrowd.robots.diff_drive import DiffDriveParams, clip_command
+from simcrowd.planners.baselines import (
+    PATH_DT_S,
+    arc_positions,
+    follow_velocity,
+    observed_velocity,
+    preferred_velocity,
+    require,
+)
+from simcrowd.robots.diff_drive import DiffDriveParams
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
 
@@ -71,12 +78,7 @@ class ORCA:
         pose, twist = observation.pose, observation.twist
         pos = np.asarray(pose[:2], dtype=np.float64)
         vel = float(twist[0]) * np.array([math.cos(pose[2]), math.sin(pose[2])])
-        to_goal = self.goal - pos
-        dist = float(np.hypot(*to_goal))
-        speed = min(
-            self.robot.max_speed_m_s, math.sqrt(2 * self.robot.max_accel_m_s2 * max(dist - 0.05, 0.0))
-        )
-        v_pref = to_goal / dist * speed if dist > 1e-9 else np.zeros(2)
+        v_pref = preferred_velocity(self.robot, pos, self.goal)
         m = observation.history.n_peds
         if m == 0:
             return v_pref
@@ -90,16 +92,7 @@ class ORCA:
 
     def command(self, pose: np.ndarray, velocity: np.ndarray) -> tuple[float, float]:
         """The differential-drive ``(v, w)`` that follows the holonomic ``velocity (2,)``."""
-        speed = float(np.hypot(*velocity))
-        if speed < 1e-9:
-            return 0.0, 0.0
-        err = wrap_angle(math.atan2(velocity[1], velocity[0]) - float(pose[2]))
-        proj = speed * math.cos(err)  # the velocity along the heading
-        if proj < 0 and self.v_min_m_s < 0:  # behind: back along it, turning the tail toward it
-            err = wrap_angle(err + math.pi)
-        v = min(max(proj, self.v_min_m_s), self.robot.max_speed_m_s)
-        w = max(-self.robot.max_turn_rate_rad_s, min(self.robot.max_turn_rate_rad_s, self.heading_gain * err))
-        return clip_command(self.robot, v, w)
+        return follow_velocity(self.robot, pose, velocity, self.heading_gain, self.v_min_m_s)
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
