@@ -6,7 +6,7 @@ study each time:
 
 - 1 worker in-process: the overhead is the batch's wall time not spent inside episodes (expansion,
   keys, SQLite writes, progress) as a share of the whole;
-- 2 worker processes (spawned, one torch thread each): the speed-up over 1 worker, in episodes per
+- 2 worker processes (forked on Linux, one torch thread each): the speed-up over 1 worker, in episodes per
   second, start-up of the workers included.
 
     python bench/batch_speed.py --seeds 15

@@ -482,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--planner",
         default="go-to-goal",
-        help="go-to-goal (default), stand-still, stop-and-wait, mpc, mpc-mean, mpc-ipopt",
+        help="go-to-goal (default), stand-still, stop-and-wait, orca, dwa, social-force, mpc, mpc-mean, "
+        "mpc-ipopt",
     )
     r.add_argument(
         "--option", action="append", metavar="KEY=VALUE",

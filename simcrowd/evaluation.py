@@ -401,14 +401,16 @@ def evaluate(
     results: dict[str, Any] = {}
     for name in names:
         per: dict[str, Any] = {}
-        for i, fold in enumerate(fold_list):
+        for fold in fold_list:
             if name == "social-pec":
                 pred: Predictor = SocialPEC.load(fold_weights(weights, fold), fold=fold, precision=precision)
             else:
                 pred = make_predictor(name)
             bar.set_description(f"{name} {fold}")
             t0 = time.perf_counter()
-            rng = np.random.default_rng([seed, i])
+            # Keyed by the fold, not its place in fold_list: `--fold zara1` alone draws what zara1
+            # draws in the five-fold table.
+            rng = np.random.default_rng([seed, FOLDS.index(fold)])
             per[fold] = evaluate_windows(
                 pred, tests[fold], n_samples=n_samples, rng=rng, bar=bar, extras=True
             )

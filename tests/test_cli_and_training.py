@@ -27,6 +27,21 @@ def test_every_command_has_help(cmd: list[str]) -> None:
     assert r.returncode == 0 and "usage: simcrowd" in r.stdout
 
 
+def test_run_help_names_every_planner_and_predictor() -> None:
+    from simcrowd.cli import build_parser
+    from simcrowd.planners import PLANNERS
+    from simcrowd.predictors.registry import PREDICTORS
+
+    run = next(a for a in build_parser()._actions if a.dest == "command").choices["run"]
+    helps = {a.dest: a.help or "" for a in run._actions}
+
+    def named(text: str) -> set[str]:  # "go-to-goal (default), stand-still, ..." -> the names
+        return {n.strip().split(" ")[0] for n in text.split(",")}
+
+    assert named(helps["planner"]) == set(PLANNERS)
+    assert named(helps["predictor"]) == set(PREDICTORS) | {"oracle"}
+
+
 def test_bad_input_is_one_line_and_exit_2(tiny_data: Path, tmp_path: Path) -> None:
     r = run_cli("predict", "evaluate", "--data", str(tiny_data), "--predictor", "cv-headng", "--quiet")
     assert r.returncode == 2

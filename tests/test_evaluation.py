@@ -51,16 +51,22 @@ def test_evaluation_is_reproducible_and_seed_dependent(tiny_data: Path, tmp_path
     save_checkpoint(tmp_path / "w.safetensors", SocialPECNet(SMALL))
     args = ["predict", "evaluate", "--data", str(tiny_data), "--weights", str(tmp_path / "w.safetensors")]
 
-    def run(*extra: str) -> dict:
-        assert main([*args, "--json", "--quiet", "--fold", "eth", "--fold", "zara1", *extra]) == 0
+    def run(*extra: str, folds: tuple[str, ...] = ("eth", "zara1")) -> dict:
+        fold_args = [a for f in folds for a in ("--fold", f)]
+        assert main([*args, "--json", "--quiet", *fold_args, *extra]) == 0
         return json.loads(capsys.readouterr().out)["results"]["social-pec"]
 
     first, again, other = run(), run(), run("--seed", "1")
+    metrics = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll")
     for f in ("eth", "zara1"):
-        for k in ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll"):
+        for k in metrics:
             assert first[f][k] == again[f][k]
     assert first["eth"]["ade_ped"] != other["eth"]["ade_ped"]
     assert "average" not in first  # only over all five folds
+    # A fold draws the same samples whichever folds run beside it: one fold reproduces its row of
+    # a five-fold table.
+    alone = run(folds=("zara1",))["zara1"]
+    assert all(alone[k] == first["zara1"][k] for k in metrics)
 
 
 def test_more_samples_never_hurt_best_of_k(tiny_data: Path) -> None:

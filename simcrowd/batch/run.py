@@ -60,7 +60,7 @@ def run_batch(
     those with a collision, a timeout or a solver fallback ("failures"), or none. ``videos``: the same
     choice for top-down videos, ``outdir/videos/KEY.mp4``.
 
-    ``workers`` > 1 runs them in that many spawned worker processes (one torch thread each); 1 runs
+    ``workers`` > 1 runs them in that many worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
     to kill. An episode that raises, a worker that dies and an episode past its timeout are each
     stored as 'failed' with the reason, and the batch goes on; failed episodes are retried by the
