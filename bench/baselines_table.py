@@ -13,6 +13,9 @@ to goal over successes, the minimum surface distance and the discomfort fraction
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import collections
 import math

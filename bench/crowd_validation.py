@@ -10,6 +10,9 @@ from each pedestrian's first 8 recorded steps toward its recorded exit; see
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import json
 import time

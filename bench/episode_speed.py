@@ -14,6 +14,9 @@ per 0.4 s tick, shifted in between: ``forecast_clock="ticks"``).
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import dataclasses
 import statistics

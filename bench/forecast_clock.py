@@ -10,6 +10,9 @@ outcome and metrics, then the means and the mean absolute per-seed difference of
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import dataclasses
 import statistics

@@ -9,6 +9,9 @@ over the repeats per environment, with and without a predictor in the observatio
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels; registers the envs
+
+# isort: split
 import argparse
 import statistics
 import time
@@ -16,8 +19,6 @@ from typing import Any
 
 import gymnasium
 import torch
-
-import simcrowd  # noqa: F401  (registers the environments)
 
 
 def steps_per_s(env_id: str, steps: int, seed: int, **kwargs: Any) -> float:

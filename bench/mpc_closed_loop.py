@@ -30,6 +30,9 @@ Episodes run without the robot-free counterfactual crowd, on ``--workers`` proce
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import collections
 import concurrent.futures

@@ -22,6 +22,9 @@ the baseline lacks). ``--repeat`` runs each episode that many times.
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import json
 import os

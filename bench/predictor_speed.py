@@ -11,6 +11,9 @@ product on the same threads.
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import dataclasses
 import itertools

@@ -12,6 +12,9 @@ relative to the robot's path, so that scene keeps its start.
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import dataclasses
 

@@ -9,6 +9,9 @@ the shipped weights' own logs recorded.
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import argparse
 import json
 import tempfile

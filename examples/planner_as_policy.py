@@ -10,6 +10,9 @@ are measured by the same code.
 
 from __future__ import annotations
 
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels; registers the envs
+
+# isort: split
 import argparse
 from collections.abc import Callable
 from typing import Any
@@ -18,7 +21,6 @@ import gymnasium
 import numpy as np
 import torch
 
-import simcrowd  # noqa: F401  (registers the simcrowd/... environments)
 from simcrowd.gym.env import PlannerPolicy
 
 COLUMNS = ("success", "collision", "timeout", "time_to_goal_s", "path_length_ratio", "min_distance_m")

@@ -14,6 +14,10 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+# First, before gymnasium below loads numpy: importing it pins the numeric libraries' kernels to
+# AVX2, for the same floats on every host (simcrowd/kernels.py).
+from simcrowd import kernels as _kernels  # noqa: F401  # isort: split
+
 __version__ = "0.1.0"
 
 # Gymnasium ids simcrowd/<scenario>-v0 and simcrowd/Scenario-v0: entry-point strings only, so this

@@ -1,3 +1,6 @@
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+
+# isort: split
 import os
 from pathlib import Path
 

@@ -32,7 +32,9 @@ def test_run_help_names_every_planner_and_predictor() -> None:
     from simcrowd.planners import PLANNERS
     from simcrowd.predictors.registry import PREDICTORS
 
-    run = next(a for a in build_parser()._actions if a.dest == "command").choices["run"]
+    commands = next(a for a in build_parser()._actions if a.dest == "command").choices
+    assert isinstance(commands, dict)
+    run = commands["run"]
     helps = {a.dest: a.help or "" for a in run._actions}
 
     def named(text: str) -> set[str]:  # "go-to-goal (default), stand-still, ..." -> the names

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from simcrowd.batch.study import Episode
 from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.kernels import kernel_pins
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import load_scenario
 from simcrowd.video import frames_path, write_video
@@ -162,8 +163,11 @@ def run_ray(
     started = not ray.is_initialized()
     if started:
         try:
+            # A cluster's workers do not inherit this process's environment: hand them the kernel
+            # pins (simcrowd/kernels.py), so they compute the floats a local run does.
             ray.init(address=address, num_cpus=None if address else n_workers, include_dashboard=False,
-                     log_to_driver=False, configure_logging=False)  # fmt: skip
+                     log_to_driver=False, configure_logging=False,
+                     runtime_env={"env_vars": kernel_pins()})  # fmt: skip
         except Exception as e:  # an unreachable address, a broken install: one line, not a traceback
             raise ConfigError(
                 f"ray: cannot start or reach the cluster at {address or 'local'} ({e})"

@@ -1,0 +1,59 @@
+"""The same floats on every x86 host: the numeric libraries' kernels pinned to AVX2.
+
+numpy picks its float64 ``exp``, ``log``, ``arctan2``, ``power`` ... kernels by CPU when it is
+imported, and its AVX-512 ones round differently from its AVX2 ones (by an ulp or so). A closed
+loop amplifies that: on an AVX-512 host a seeded MPC episode took 38.3 s where it takes 25.3 s on
+an AVX2 one (``bench/forecast_clock.py``, corridor-20, seed 0). OpenBLAS and MKL choose their
+kernels by CPU too. So before any of them loads, ``simcrowd`` asks for the AVX2 kernels, which
+every x86-64 host this runs on has; an environment variable the user set wins. A library loaded
+before ``import simcrowd`` keeps the kernels it chose: :func:`float_kernels` says which numpy runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from importlib import metadata
+
+
+def _numpy_avx512_features() -> str:
+    """numpy's names for its AVX-512 dispatch targets (renamed to x86-64 levels in numpy 2.4)."""
+    try:
+        major, minor = (int(p) for p in metadata.version("numpy").split(".")[:2])
+    except (metadata.PackageNotFoundError, ValueError):
+        return ""
+    if (major, minor) >= (2, 4):
+        return "X86_V4 AVX512_ICL AVX512_SPR"
+    return "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR"
+
+
+def pin_float_kernels() -> None:
+    """Ask numpy, OpenBLAS and MKL for their AVX2 kernels, where they have not loaded yet."""
+    if "numpy" not in sys.modules:
+        features = _numpy_avx512_features()
+        if features:
+            os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", features)
+        os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # numpy's BLAS, loaded with it
+    if "torch" not in sys.modules:
+        os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # torch's matrix products
+
+
+PIN_VARIABLES = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", "MKL_ENABLE_INSTRUCTIONS")
+
+
+def kernel_pins() -> dict[str, str]:
+    """The pins this process runs with, for worker processes that do not inherit its environment."""
+    return {k: os.environ[k] for k in PIN_VARIABLES if k in os.environ}
+
+
+def float_kernels() -> str:
+    """``"avx512"`` where numpy runs its AVX-512 kernels, else ``"avx2"`` (or older)."""
+    import numpy
+
+    core = "numpy._core" if int(numpy.__version__.split(".")[0]) >= 2 else "numpy.core"
+    features = importlib.import_module(f"{core}._multiarray_umath").__cpu_features__
+    return "avx512" if features.get("X86_V4", features.get("AVX512_SKX")) else "avx2"
+
+
+pin_float_kernels()  # on import: `import simcrowd` imports this module first

@@ -1,0 +1,51 @@
+"""The AVX2 kernel pins of simcrowd/kernels.py, each case in a fresh interpreter (numpy chooses its
+kernels once, when it loads)."""
+
+import json
+import os
+import subprocess
+import sys
+
+from simcrowd.kernels import PIN_VARIABLES
+
+# float64 functions whose AVX-512 and AVX2 kernels round differently, on inputs a closed loop sees.
+PROBE = """
+import hashlib, json, os
+{first}
+import numpy as np
+from simcrowd.kernels import float_kernels
+x = np.random.default_rng(0).uniform(-10.0, 10.0, 100_000)
+y = np.concatenate([np.exp(x), np.log(np.abs(x) + 0.1), np.arctan2(x, x[::-1]), np.power(np.abs(x), 1.3)])
+print(json.dumps({{"digest": hashlib.sha256(y.tobytes()).hexdigest(), "kernels": float_kernels(),
+                  "env": {{k: os.environ.get(k) for k in {pins!r}}}}}))
+"""
+
+
+def probe(first: str, **env: str) -> dict:
+    clean = {k: v for k, v in os.environ.items() if k not in PIN_VARIABLES}
+    code = PROBE.format(first=first, pins=PIN_VARIABLES)
+    out = subprocess.run([sys.executable, "-c", code], env={**clean, **env}, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def test_import_simcrowd_first_gives_numpys_avx2_floats() -> None:
+    pinned = probe("import simcrowd")
+    assert pinned["kernels"] == "avx2"
+    assert pinned["env"]["MKL_ENABLE_INSTRUCTIONS"] == "AVX2"
+    # The same floats as numpy told directly to leave AVX-512 out.
+    told = probe("", NPY_DISABLE_CPU_FEATURES=pinned["env"]["NPY_DISABLE_CPU_FEATURES"])
+    assert told["kernels"] == "avx2" and told["digest"] == pinned["digest"]
+    unpinned = probe("")  # numpy first: the kernels of this CPU
+    if unpinned["kernels"] == "avx512":  # only an AVX-512 host shows the difference
+        assert unpinned["digest"] != pinned["digest"]
+
+
+def test_a_users_own_setting_wins_and_numpy_loaded_first_keeps_its_kernels() -> None:
+    mine = probe("import simcrowd", NPY_DISABLE_CPU_FEATURES="", MKL_ENABLE_INSTRUCTIONS="AVX512")
+    assert (
+        mine["env"]["NPY_DISABLE_CPU_FEATURES"] == "" and mine["env"]["MKL_ENABLE_INSTRUCTIONS"] == "AVX512"
+    )
+    late = probe("import numpy, simcrowd")
+    assert late["env"]["NPY_DISABLE_CPU_FEATURES"] is None  # too late to ask numpy; left alone
+    assert late["kernels"] == probe("")["kernels"]
