@@ -1,5 +1,7 @@
 """Baseline planners: stand-still (the robot does nothing), go-to-goal (ignores people) and
-stop-and-wait (brakes when someone is near the path ahead)."""
+stop-and-wait (brakes when someone is near the path ahead); the helpers every baseline shares, and
+:class:`VelocityFollower`, the frame of the planners that choose a holonomic velocity (ORCA,
+social force)."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.errors import ConfigError
-from simcrowd.options import check_fields, non_negative, positive
+from simcrowd.options import check_fields, non_negative, number, positive
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 from simcrowd.timebase import interp_uniform
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
@@ -180,6 +182,60 @@ def follow_velocity(
     v = min(max(proj, v_min_m_s), robot.max_speed_m_s)
     w = max(-robot.max_turn_rate_rad_s, min(robot.max_turn_rate_rad_s, heading_gain * err))
     return clip_command(robot, v, w)
+
+
+@dataclass
+class VelocityFollower:
+    """A planner that chooses a holonomic velocity each control step (:meth:`velocity`) and drives it
+    as a differential drive (:func:`follow_velocity`): ORCA and social force.
+
+    ``safety_m`` is added to the combined radius; ``heading_gain`` (1/s) turns the heading error
+    into a turn rate; ``v_min_m_s`` the slowest forward speed (negative: reversing along the
+    heading allowed); ``horizon_s`` only shapes the reported path (the command held). Its
+    ``info`` holds the velocity as ``{name}_vx`` and ``{name}_vy`` (``INFO_PREFIX``).
+    """
+
+    robot: DiffDriveParams
+    control_dt_s: float
+    safety_m: float = non_negative(0.05, hi=5.0, unit="m")
+    heading_gain: float = positive(3.0, hi=100.0, unit="1/s")
+    v_min_m_s: float = number(0.0, hi=0.0, what="a speed", unit="m/s (negative: reversing allowed)")
+    horizon_s: float = positive(4.0, hi=60.0, unit="s")
+    name: str = "velocity-follower"
+    goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
+    INFO_PREFIX = "velocity"
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.name)  # a subclass's own options too
+        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
+        v_top = self.robot.max_speed_m_s
+        require(-v_top <= self.v_min_m_s <= 0, self.name, "v_min_m_s", f"a speed in [-{v_top:g}, 0] m/s",
+                self.v_min_m_s)  # fmt: skip
+
+    @property
+    def uses_forecast(self) -> bool:
+        return False
+
+    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
+        self.goal = np.asarray(goal, dtype=np.float64)
+
+    def velocity(self, observation: Observation) -> np.ndarray:
+        """The velocity ``(2,)`` in the world frame to drive this step."""
+        raise NotImplementedError
+
+    def command(self, pose: np.ndarray, velocity: np.ndarray) -> tuple[float, float]:
+        """The differential-drive ``(v, w)`` that follows the holonomic ``velocity (2,)``."""
+        return follow_velocity(self.robot, pose, velocity, self.heading_gain, self.v_min_m_s)
+
+    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
+        t0 = time.perf_counter()
+        vel = self.velocity(observation)
+        v, w = self.command(observation.pose, vel)
+        steps = max(1, round(self.horizon_s / PATH_DT_S))
+        path = arc_positions(np.asarray(observation.pose), np.array([v]), np.array([w]),
+                             PATH_DT_S * np.arange(1, steps + 1))[0]  # fmt: skip
+        info = {f"{self.INFO_PREFIX}_vx": float(vel[0]), f"{self.INFO_PREFIX}_vy": float(vel[1])}
+        return PlanResult(PlanStatus.SOLVED, np.array([v, w]), path, time.perf_counter() - t0, info=info)
 
 
 def arc_positions(pose: np.ndarray, v: np.ndarray, w: np.ndarray, t_s: np.ndarray) -> np.ndarray:

@@ -24,22 +24,13 @@ driven as a differential drive, as ORCA's is.
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from simcrowd.options import check_fields, non_negative, number, positive
-from simcrowd.planners.baselines import (
-    PATH_DT_S,
-    arc_positions,
-    follow_velocity,
-    observed_velocity,
-    preferred_velocity,
-    require,
-)
-from simcrowd.robots.diff_drive import DiffDriveParams
-from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.options import non_negative, number, positive
+from simcrowd.planners.baselines import VelocityFollower, observed_velocity, preferred_velocity
+from simcrowd.types import Observation
 
 
 def repulsion(
@@ -58,44 +49,23 @@ def repulsion(
 
 
 @dataclass
-class SocialForce:
+class SocialForce(VelocityFollower):
     """The social force model for the robot (see the module docstring).
 
     ``tau_s`` the relaxation time toward the preferred velocity; ``strength`` (m^2/s^2) and
     ``sigma_m`` the repulsive potential; ``step_s`` the pedestrians' step in the elliptical
-    distance; ``fov_deg`` and ``behind_weight`` the field of view; ``safety_m`` is added to the
-    combined radius; ``heading_gain`` (1/s) and ``v_min_m_s`` drive the velocity as ORCA does;
-    ``horizon_s`` only shapes the reported path (the command held).
+    distance; ``fov_deg`` and ``behind_weight`` the field of view; the rest as
+    :class:`~simcrowd.planners.baselines.VelocityFollower`'s.
     """
 
-    robot: DiffDriveParams
-    control_dt_s: float
     tau_s: float = positive(0.5, hi=60.0, unit="s")
     strength: float = non_negative(2.1, hi=1000.0, unit="m^2/s^2")
     sigma_m: float = positive(0.3, hi=100.0, unit="m")
     step_s: float = non_negative(2.0, hi=60.0, unit="s")
     fov_deg: float = number(200.0, lo=0.0, hi=360.0, what="an angle", unit="degrees")
     behind_weight: float = number(0.5, lo=0.0, hi=1.0, what="a weight")
-    safety_m: float = non_negative(0.05, hi=5.0, unit="m")
-    heading_gain: float = positive(3.0, hi=100.0, unit="1/s")
-    v_min_m_s: float = number(0.0, hi=0.0, what="a speed", unit="m/s (negative: reversing allowed)")
-    horizon_s: float = positive(4.0, hi=60.0, unit="s")
     name: str = "social-force"
-    goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
-
-    def __post_init__(self) -> None:
-        check_fields(self, self.name)
-        require(self.control_dt_s > 0, self.name, "control_dt_s", "a positive period", self.control_dt_s)
-        v_top = self.robot.max_speed_m_s
-        require(-v_top <= self.v_min_m_s <= 0, self.name, "v_min_m_s", f"a speed in [-{v_top:g}, 0] m/s",
-                self.v_min_m_s)  # fmt: skip
-
-    @property
-    def uses_forecast(self) -> bool:
-        return False
-
-    def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
-        self.goal = np.asarray(goal, dtype=np.float64)
+    INFO_PREFIX = "sf"
 
     def forces(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
         """``(goal, social)`` accelerations ``(2,)`` in the world frame for this step."""
@@ -123,13 +93,3 @@ class SocialForce:
         new = vel + self.control_dt_s * (goal + social)
         speed = float(np.hypot(*new))
         return new * (self.robot.max_speed_m_s / speed) if speed > self.robot.max_speed_m_s else new
-
-    def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
-        t0 = time.perf_counter()
-        vel = self.velocity(observation)
-        v, w = follow_velocity(self.robot, observation.pose, vel, self.heading_gain, self.v_min_m_s)
-        steps = max(1, round(self.horizon_s / PATH_DT_S))
-        path = arc_positions(np.asarray(observation.pose), np.array([v]), np.array([w]),
-                             PATH_DT_S * np.arange(1, steps + 1))[0]  # fmt: skip
-        info = {"sf_vx": float(vel[0]), "sf_vy": float(vel[1])}
-        return PlanResult(PlanStatus.SOLVED, np.array([v, w]), path, time.perf_counter() - t0, info=info)
