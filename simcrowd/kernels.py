@@ -3,16 +3,20 @@
 numpy picks its float64 ``exp``, ``log``, ``arctan2``, ``power`` ... kernels by CPU when it is
 imported, and its AVX-512 ones round differently from its AVX2 ones (by an ulp or so). A closed
 loop amplifies that: on an AVX-512 host a seeded MPC episode took 38.3 s where it takes 25.3 s on
-an AVX2 one (``bench/forecast_clock.py``, corridor-20, seed 0). OpenBLAS and MKL choose their
-kernels by CPU too. So before any of them loads, ``simcrowd`` asks for the AVX2 kernels, which
-every x86-64 host this runs on has; an environment variable the user set wins. A library loaded
-before ``import simcrowd`` keeps the kernels it chose: :func:`float_kernels` says which numpy runs.
+an AVX2 one (``bench/forecast_clock.py``, corridor-20, seed 0). OpenBLAS, torch and MKL choose
+their kernels by CPU too (torch's differ in ``softmax`` there, which nothing here uses yet). So
+before any of them loads, ``simcrowd`` asks for the AVX2 kernels, which every x86-64 host this runs
+on has; an environment variable the user set wins (``NPY_DISABLE_CPU_FEATURES=""`` turns the
+numpy pin off, as a numpy built with AVX-512 in its baseline needs: it refuses to disable those).
+A library loaded before ``import simcrowd`` keeps the kernels it chose: :func:`float_kernels` says
+which numpy runs.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import platform
 import sys
 from importlib import metadata
 
@@ -29,17 +33,27 @@ def _numpy_avx512_features() -> str:
 
 
 def pin_float_kernels() -> None:
-    """Ask numpy, OpenBLAS and MKL for their AVX2 kernels, where they have not loaded yet."""
-    if "numpy" not in sys.modules:
+    """Ask numpy, OpenBLAS, torch and MKL for their AVX2 kernels, where they have not loaded yet
+    (x86 only: the names are x86's)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return
+    # numpy refuses a disable list beside the user's own enable list.
+    if "numpy" not in sys.modules and not os.environ.get("NPY_ENABLE_CPU_FEATURES"):
         features = _numpy_avx512_features()
         if features:
             os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", features)
         os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # numpy's BLAS, loaded with it
     if "torch" not in sys.modules:
-        os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # torch's matrix products
+        os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")  # torch's element-wise kernels
+        os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # its matrix products
 
 
-PIN_VARIABLES = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", "MKL_ENABLE_INSTRUCTIONS")
+PIN_VARIABLES = (
+    "NPY_DISABLE_CPU_FEATURES",
+    "OPENBLAS_CORETYPE",
+    "ATEN_CPU_CAPABILITY",
+    "MKL_ENABLE_INSTRUCTIONS",
+)
 
 
 def kernel_pins() -> dict[str, str]:

@@ -32,7 +32,9 @@ def probe(first: str, **env: str) -> dict:
 def test_import_simcrowd_first_gives_numpys_avx2_floats() -> None:
     pinned = probe("import simcrowd")
     assert pinned["kernels"] == "avx2"
-    assert pinned["env"]["MKL_ENABLE_INSTRUCTIONS"] == "AVX2"
+    assert (
+        pinned["env"]["MKL_ENABLE_INSTRUCTIONS"] == "AVX2" and pinned["env"]["ATEN_CPU_CAPABILITY"] == "avx2"
+    )
     # The same floats as numpy told directly to leave AVX-512 out.
     told = probe("", NPY_DISABLE_CPU_FEATURES=pinned["env"]["NPY_DISABLE_CPU_FEATURES"])
     assert told["kernels"] == "avx2" and told["digest"] == pinned["digest"]
@@ -46,6 +48,9 @@ def test_a_users_own_setting_wins_and_numpy_loaded_first_keeps_its_kernels() -> 
     assert (
         mine["env"]["NPY_DISABLE_CPU_FEATURES"] == "" and mine["env"]["MKL_ENABLE_INSTRUCTIONS"] == "AVX512"
     )
+    # numpy takes an enable list or a disable list, never both: the user's enable list stands alone.
+    enabled = probe("import simcrowd", NPY_ENABLE_CPU_FEATURES="X86_V3")
+    assert enabled["env"]["NPY_DISABLE_CPU_FEATURES"] is None
     late = probe("import numpy, simcrowd")
     assert late["env"]["NPY_DISABLE_CPU_FEATURES"] is None  # too late to ask numpy; left alone
     assert late["kernels"] == probe("")["kernels"]

@@ -185,6 +185,7 @@ def test_dwa_samples_only_the_dynamic_window() -> None:
         ("dwa", {"sim_time_s": 0.0}, "sim_time_s: expected a positive number"),
         ("social-force", {"sigma_m": 0.0}, "sigma_m: expected a positive number"),
         ("social-force", {"fov_deg": 400.0}, "fov_deg: expected an angle in"),
+        ("social-force", {"tau_s": 0.05}, r"tau_s: expected at least the control period \(0.1 s\)"),
         ("social-force", {"v_min_m_s": -2.0}, r"v_min_m_s: expected a speed in \[-1.2, 0\]"),
     ],
 )
@@ -200,8 +201,9 @@ def test_baseline_options_that_cannot_work_are_refused(name, options, message) -
         ((7.0, 0.2), (-1.0, 0.0)),
         ((8.0, 0.0), (-1.0, 0.0)),
         ((4.0, -3.0), (0.0, 1.0)),
+        ((2.5, 0.0), (-1.4, 0.0)),  # the robot already on the stretch they walk in step_s
     ],
-    ids=["standing", "head-on", "dead-ahead", "crossing"],
+    ids=["standing", "head-on", "dead-ahead", "crossing", "on-its-line"],
 )
 def test_social_force_gets_past_a_pedestrian_without_contact(ped_start, ped_vel) -> None:
     p = make_planner("social-force", robot=DIFF_DRIVE, control_dt_s=0.1)
@@ -218,6 +220,12 @@ def test_social_force_pushes_away_most_from_who_walks_at_the_robot_and_is_in_vie
     assert f[0, 0] > f[1, 0] > f[2, 0]
     # Standing, b is the centre distance: V0 / sigma exp(-(d - clearance) / sigma).
     assert f[1, 0] == pytest.approx(2.1 / 0.3 * np.exp(-(1.0 - 0.6) / 0.3))
+    # On the stretch they will walk in step_s (the ellipse's core, where the gradient of b cancels):
+    # pushed square to their way, to their left, so that robot and pedestrian each keep right.
+    (on_line,) = repulsion(np.array([[1.0, 0.0]]), np.array([[2.0, 0.0]]), 0.6, 2.1, 0.3)
+    assert on_line[0] == pytest.approx(0.0, abs=1e-12) and on_line[1] == pytest.approx(
+        2.1 / 0.3 * np.exp(2.0)
+    )
     p = SocialForce(robot=DIFF_DRIVE, control_dt_s=0.1)
     p.reset(goal=np.array([10.0, 0.0]), rng=np.random.default_rng(0))
     _, ahead = p.forces(obs_with((1.5, 0.0), (0.0, 0.0)))

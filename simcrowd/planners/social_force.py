@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simcrowd.options import non_negative, number, positive
-from simcrowd.planners.baselines import VelocityFollower, observed_velocity, preferred_velocity
+from simcrowd.planners.baselines import VelocityFollower, observed_velocity, preferred_velocity, require
 from simcrowd.types import Observation
 
 
@@ -44,7 +44,15 @@ def repulsion(
     ns2 = np.einsum("ij,ij->i", step, step)
     b = 0.5 * np.sqrt(np.maximum((nr + nq) ** 2 - ns2, 0.0))
     # d(2b)/dr = (|r| + |q|) (r/|r| + q/|q|) / (2b): away from the pedestrian and their step.
-    grad_b = ((nr + nq) / (4 * np.maximum(b, 1e-9)))[:, None] * (r / nr[:, None] + q / nq[:, None])
+    toward = r / nr[:, None] + q / nq[:, None]
+    grad_b = ((nr + nq) / (4 * np.maximum(b, 1e-9)))[:, None] * toward
+    # On the segment the pedestrian will walk (the ellipse's degenerate core, b = 0) the two unit
+    # vectors cancel and the gradient vanishes, though b grows fastest sideways there (at unit rate
+    # midway): push square to their step, to their left, so the robot keeps to its right.
+    on_path = np.linalg.norm(toward, axis=1) < 1e-9
+    if on_path.any():
+        side = np.stack([-step[:, 1], step[:, 0]], -1) / np.maximum(np.sqrt(ns2), 1e-9)[:, None]
+        grad_b = np.where(on_path[:, None], side, grad_b)
     return (strength / sigma_m * np.exp(-(b - clearance_m) / sigma_m))[:, None] * grad_b
 
 
@@ -66,6 +74,12 @@ class SocialForce(VelocityFollower):
     behind_weight: float = number(0.5, lo=0.0, hi=1.0, what="a weight")
     name: str = "social-force"
     INFO_PREFIX = "sf"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        # One Euler step of the relaxation a control period: past tau it would overshoot.
+        require(self.tau_s >= self.control_dt_s, self.name, "tau_s",
+                f"at least the control period ({self.control_dt_s:g} s)", self.tau_s)  # fmt: skip
 
     def forces(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
         """``(goal, social)`` accelerations ``(2,)`` in the world frame for this step."""
