@@ -16,10 +16,11 @@ here ``b`` is measured between the bodies (less the two radii and ``safety_m``),
 is bigger than the people the parameters were fitted to. A pedestrian outside the robot's field
 of view (``fov_deg`` about its direction to the goal) pushes with weight ``behind_weight``. On the
 stretch a pedestrian will walk in ``step_s`` the ellipse is degenerate and the gradient cancels;
-there the push is square to their way, to their left. The defaults are the paper's: ``strength`` 2.1 m^2/s^2, ``sigma_m`` 0.3 m, ``step_s`` 2 s, ``tau_s``
-0.5 s, a 200-degree view, 0.5 behind. (Kreiss's socialforce package takes a 0.4 s step; here that
-brings the robot into contact with someone walking straight at it.) The velocity, holonomic, is
-driven as a differential drive, as ORCA's is.
+there the push is square to their way, to their left. The defaults are the paper's: ``strength``
+2.1 m^2/s^2, ``sigma_m`` 0.3 m, ``step_s`` 2 s, ``tau_s`` 0.5 s, a 200-degree view, 0.5 behind.
+(Kreiss's socialforce package takes a 0.4 s step; here that brings the robot into contact with
+someone walking straight at it.) The velocity, holonomic, is driven as a differential drive, as
+ORCA's is.
 """
 
 from __future__ import annotations
