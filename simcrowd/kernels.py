@@ -32,6 +32,15 @@ def _numpy_avx512_features() -> str:
     return "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR"
 
 
+def _has_avx2() -> bool:
+    """Whether this Linux host's CPU flags list AVX2 (False where they cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and " avx2" in line for line in f)
+    except OSError:
+        return False
+
+
 def pin_float_kernels() -> None:
     """Ask numpy, OpenBLAS, torch and MKL for their AVX2 kernels, where they have not loaded yet
     (x86 only: the names are x86's)."""
@@ -42,7 +51,8 @@ def pin_float_kernels() -> None:
         features = _numpy_avx512_features()
         if features:
             os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", features)
-        os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # numpy's BLAS, loaded with it
+        if _has_avx2():  # a forced Haswell core on a CPU without AVX2 would die on its first product
+            os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # numpy's BLAS, loaded with it
     if "torch" not in sys.modules:
         os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")  # torch's element-wise kernels
         os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # its matrix products
