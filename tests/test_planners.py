@@ -228,7 +228,7 @@ def test_social_force_pushes_away_most_from_who_walks_at_the_robot_and_is_in_vie
     )
     p = SocialForce(robot=DIFF_DRIVE, control_dt_s=0.1)
     p.reset(goal=np.array([10.0, 0.0]), rng=np.random.default_rng(0))
-    _, ahead = p.forces(obs_with((1.5, 0.0), (0.0, 0.0)))
-    _, behind = p.forces(obs_with((-1.5, 0.0), (0.0, 0.0)))
+    _, ahead = p.forces(obs_with((1.5, 0.0), (0.0, 0.0)), np.zeros(2))  # the robot at rest
+    _, behind = p.forces(obs_with((-1.5, 0.0), (0.0, 0.0)), np.zeros(2))
     assert ahead[0] < 0 < behind[0]  # pushed back from who is ahead, on from who is behind
     assert behind[0] == pytest.approx(-0.5 * ahead[0])  # out of the 200-degree view: half

@@ -259,6 +259,12 @@ def pedestrians_at(observation: Observation, forecast: Forecast | None, t_s: np.
     return now[:, None] + observed_velocity(observation)[:, None] * t_s[None, :, None]
 
 
+def own_velocity(observation: Observation) -> np.ndarray:
+    """``(2,)`` the robot's velocity in the world frame: its forward speed along its heading."""
+    pose = observation.pose
+    return float(observation.twist[0]) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+
+
 def observed_velocity(observation: Observation) -> np.ndarray:
     """``(M, 2)`` each pedestrian's velocity over its last observed step (0 when seen once)."""
     hist = observation.history

@@ -12,14 +12,13 @@ projection on the heading (at least ``v_min_m_s``, 0 by default: no reversing, t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from simcrowd.crowd.avoidance import AvoidanceParams, avoid
 from simcrowd.options import integer, number, positive
-from simcrowd.planners.baselines import VelocityFollower, observed_velocity, preferred_velocity
+from simcrowd.planners.baselines import VelocityFollower, observed_velocity, own_velocity, preferred_velocity
 from simcrowd.types import Observation
 
 
@@ -47,9 +46,8 @@ class ORCA(VelocityFollower):
 
     def velocity(self, observation: Observation) -> np.ndarray:
         """The ORCA velocity ``(2,)`` in the world frame for this step."""
-        pose, twist = observation.pose, observation.twist
-        pos = np.asarray(pose[:2], dtype=np.float64)
-        vel = float(twist[0]) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        pos = np.asarray(observation.pose[:2], dtype=np.float64)
+        vel = own_velocity(observation)
         v_pref = preferred_velocity(self.robot, pos, self.goal)
         m = observation.history.n_peds
         if m == 0:

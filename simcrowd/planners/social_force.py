@@ -31,7 +31,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from simcrowd.options import non_negative, number, positive
-from simcrowd.planners.baselines import VelocityFollower, observed_velocity, preferred_velocity, require
+from simcrowd.planners.baselines import (
+    VelocityFollower,
+    observed_velocity,
+    own_velocity,
+    preferred_velocity,
+    require,
+)
 from simcrowd.types import Observation
 
 
@@ -83,11 +89,10 @@ class SocialForce(VelocityFollower):
         require(self.tau_s >= self.control_dt_s, self.name, "tau_s",
                 f"at least the control period ({self.control_dt_s:g} s)", self.tau_s)  # fmt: skip
 
-    def forces(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
-        """``(goal, social)`` accelerations ``(2,)`` in the world frame for this step."""
-        pose, twist = observation.pose, observation.twist
-        pos = np.asarray(pose[:2], dtype=np.float64)
-        vel = float(twist[0]) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    def forces(self, observation: Observation, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(goal, social)`` accelerations ``(2,)`` in the world frame for this step, the robot
+        moving at ``vel (2,)``."""
+        pos = np.asarray(observation.pose[:2], dtype=np.float64)
         v_pref = preferred_velocity(self.robot, pos, self.goal)
         goal = (v_pref - vel) / self.tau_s
         if observation.history.n_peds == 0:
@@ -103,9 +108,8 @@ class SocialForce(VelocityFollower):
 
     def velocity(self, observation: Observation) -> np.ndarray:
         """The velocity ``(2,)`` the forces give after one control period, within the speed limit."""
-        pose, twist = observation.pose, observation.twist
-        vel = float(twist[0]) * np.array([math.cos(pose[2]), math.sin(pose[2])])
-        goal, social = self.forces(observation)
+        vel = own_velocity(observation)
+        goal, social = self.forces(observation, vel)
         new = vel + self.control_dt_s * (goal + social)
         speed = float(np.hypot(*new))
         return new * (self.robot.max_speed_m_s / speed) if speed > self.robot.max_speed_m_s else new
