@@ -302,6 +302,7 @@ def test_reversing_changes_bounds_not_the_pattern() -> None:
         ({"slack_tol_m": 0.0}, "slack_tol_m: expected a positive number"),
         ({"backoff_relaxed": 1.5}, r"backoff_relaxed: expected a fraction of the back-off in \[0, 1\]"),
         ({"horizon": 0}, "horizon: expected 1 to 200"),
+        ({"candidates": 0}, "candidates: expected 1 to 8 homotopy candidates"),
         ({"n_samples": -1}, "n_samples: expected 0 to 1000"),
     ],
 )
