@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
-from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
 from simcrowd.paths import check_output_path
 
 if TYPE_CHECKING:  # imported lazily at run time: `simcrowd --help` stays fast
@@ -177,12 +177,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.metrics import format_metrics
     from simcrowd.planners import parse_options
     from simcrowd.recording import viewer_command
-    from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode
+    from simcrowd.runner import (
+        FORECAST_CLOCKS,
+        episode_outcome,
+        episode_planner,
+        episode_predictor,
+        run_episode,
+    )
     from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
     from simcrowd.video import check_video_path, episode_frames, frames_path, save_frames, write_video
 
     _threads(args.threads)
     # Everything the episode needs is checked before it starts: options, then every output path.
+    if args.forecast_clock not in FORECAST_CLOCKS:
+        raise ConfigError(
+            f"--forecast-clock: {UnknownNameError('forecast clock', args.forecast_clock, FORECAST_CLOCKS)}"
+        )
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     if args.record is not None:
@@ -207,6 +217,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             record=args.record,
             n_samples=args.samples,
             progress=not args.quiet,
+            forecast_clock=args.forecast_clock,
         )
     except ScenarioError as e:
         raise _in_file(scenario, e) from None
@@ -224,6 +235,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         "planner": result.planner,
         "predictor": result.predictor,
         "seed": result.seed,
+        "forecast_clock": args.forecast_clock,
+        "predictor_calls": result.predictor_calls,
         "end": result.log.end_reason,
         "outcome": outcome,
         "metrics": _json_safe(result.metrics),
@@ -496,6 +509,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--samples", type=_count(0, 1000), default=None, help="forecast samples (default: the planner's)"
     )
+    r.add_argument(
+        "--forecast-clock", default="control",
+        help="control (default): a forecast at every control step; ticks: one per 0.4 s crowd tick, "
+        "shifted to the present in between (fewer forecasts, a slightly different closed loop)",
+    )  # fmt: skip
     r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
     r.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a top-down video of the episode")
     r.add_argument("--json", action="store_true", help="print JSON instead of a table")

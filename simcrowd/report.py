@@ -2,8 +2,8 @@
 
 Reads ``OUTDIR/results.sqlite`` (written by :mod:`simcrowd.batch`) read-only through its store
 (:mod:`simcrowd.batch.store`, the schema's one owner), keeps the finished ('done') episodes, groups
-them by planner, predictor, swept planner options and the crowd's swept robot awareness (over
-scenarios and seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table),
+them by planner, predictor, swept planner options, the crowd's swept robot awareness and the
+forecast clock (over scenarios and seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table),
 ``results.csv`` (one line per episode), ``results.parquet`` where pyarrow is installed, and PNG
 plots — the co-design trade-off curve (collision rate against path-length ratio across delta),
 solve-time distributions, the empirical against nominal chance-constraint violation rate and, for a
@@ -54,6 +54,7 @@ RATES: frozenset[str] = frozenset({"success", "collision"})  # 0/1 per episode: 
 _NAN = float("nan")
 _CONFIG_COLUMNS = ("key", "scenario", "planner", "predictor", "seed", "time_limit_s")
 AWARENESS = "robot_awareness"  # the column, where any row has a swept value
+CLOCK = "forecast_clock"  # the column, where any row has the "ticks" clock
 _TAIL_COLUMNS = ("end_reason", "wall_s", "finished_at", "code_version")
 
 
@@ -64,8 +65,9 @@ def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The finished episodes of ``outdir/results.sqlite``, opened read-only, in key order.
 
     Each row: key, scenario, planner, options (dict), predictor, seed, time_limit_s,
-    robot_awareness (None for episodes of a study that does not sweep it), metrics (``{key:
-    float}``, null read back as NaN), timings_s, end_reason, wall_s, finished_at, code_version.
+    robot_awareness (None for episodes of a study that does not sweep it), forecast_clock
+    ("control" or "ticks"), metrics (``{key: float}``, null read back as NaN), timings_s,
+    end_reason, wall_s, finished_at, code_version.
     Raises ConfigError (one line) when the folder or database is missing, unreadable or holds no
     finished episode.
     """
@@ -94,6 +96,7 @@ def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
                 "seed": cfg["seed"],
                 "time_limit_s": cfg.get("time_limit_s"),
                 AWARENESS: cfg.get(AWARENESS),
+                CLOCK: cfg.get(CLOCK, "control"),
                 "metrics": {k: _float(v) for k, v in ep.metrics.items()},
                 "timings_s": {k: _float(v) for k, v in ep.timings_s.items()},
                 "end_reason": ep.end_reason,
@@ -118,6 +121,11 @@ def study_name(outdir: str | os.PathLike[str]) -> str | None:
 def _awareness_values(rows: Iterable[Mapping[str, Any]]) -> list[float]:
     """The distinct swept robot-awareness values of ``rows`` (rows or summary groups), sorted."""
     return sorted({float(v) for r in rows if (v := r.get(AWARENESS)) is not None})
+
+
+def _on_ticks(rows: Iterable[Mapping[str, Any]]) -> bool:
+    """Whether any of ``rows`` (rows or summary groups) forecast on the ticks clock."""
+    return any(r.get(CLOCK, "control") != "control" for r in rows)
 
 
 # ---------------------------------------------------------------- statistics
@@ -191,7 +199,7 @@ def _as_written(v: float) -> float:
     return float(f"{v:.12g}") if math.isfinite(v) else v
 
 
-_GroupKey = tuple[str, str, tuple[tuple[str, Any], ...], float | None]
+_GroupKey = tuple[str, str, tuple[tuple[str, Any], ...], float | None, str]
 
 
 def _group_key(row: Mapping[str, Any]) -> _GroupKey:
@@ -201,14 +209,15 @@ def _group_key(row: Mapping[str, Any]) -> _GroupKey:
         row["predictor"],
         tuple(sorted(row["options"].items())),
         None if aware is None else float(aware),
+        row.get(CLOCK, "control"),
     )
 
 
 def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One dict per (planner, predictor, planner options, robot awareness) over scenarios and seeds,
-    sorted by those.
+    """One dict per (planner, predictor, planner options, robot awareness, forecast clock) over
+    scenarios and seeds, sorted by those.
 
-    Keys: planner, predictor, options (dict), robot_awareness (None where not swept), n
+    Keys: planner, predictor, options (dict), robot_awareness (None where not swept), forecast_clock, n
     (episodes), scenarios, seeds (counts), metrics
     (``{metric: {n, mean, lo, hi}}`` for :data:`SUMMARY_METRICS` and solve_time_p99_ms, 95%
     intervals: Wilson for the rates, bootstrap otherwise) and nominal_delta (the study's ``delta``
@@ -219,7 +228,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for row in rows:
         groups.setdefault(_group_key(row), []).append(row)
     out = []
-    for (planner, predictor, options, aware), members in sorted(
+    for (planner, predictor, options, aware, clock), members in sorted(
         groups.items(), key=lambda kv: _sort_key(kv[0])
     ):
         metrics = {
@@ -235,6 +244,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "predictor": predictor,
                 "options": dict(options),
                 AWARENESS: aware,
+                CLOCK: clock,
                 "n": len(members),
                 "scenarios": len({r["scenario"] for r in members}),
                 "seeds": len({r["seed"] for r in members}),
@@ -250,9 +260,9 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _sort_key(key: _GroupKey) -> tuple[str, str, str, bool, float]:
-    planner, predictor, options, aware = key
-    return planner, predictor, json.dumps([[k, v] for k, v in options]), aware is None, aware or 0.0
+def _sort_key(key: _GroupKey) -> tuple[str, str, str, bool, float, str]:
+    planner, predictor, options, aware, clock = key
+    return planner, predictor, json.dumps([[k, v] for k, v in options]), aware is None, aware or 0.0, clock
 
 
 # ---------------------------------------------------------------- table and exports
@@ -272,7 +282,8 @@ def _options_text(options: Mapping[str, Any]) -> str:
 
 def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
     """The summary as a markdown table: mean [lo, hi] (95% interval) per metric, a header line first;
-    a robot_awareness column after the options where any group has a swept value."""
+    a robot_awareness column after the options where any group has a swept value, and a
+    forecast_clock column where any group forecast on the ticks clock."""
     lines = [
         f"Mean over episodes (scenarios x seeds) with its {CONFIDENCE:.0%} confidence interval as "
         "[lo, hi]: Wilson score interval for the success and collision rates, bootstrap percentile for "
@@ -281,8 +292,15 @@ def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
         "nominal δ is the chance constraint's risk bound.",
         "",
     ]
-    aware = bool(_awareness_values(summary))
-    config = ["planner", "predictor", "options", *([AWARENESS] if aware else []), "n"]
+    aware, ticks = bool(_awareness_values(summary)), _on_ticks(summary)
+    config = [
+        "planner",
+        "predictor",
+        "options",
+        *([AWARENESS] if aware else []),
+        *([CLOCK] if ticks else []),
+        "n",
+    ]
     head = [*config, *SUMMARY_METRICS, "nominal δ"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join(["---"] * (len(config) - 1) + ["---:"] * (len(head) - len(config) + 1)) + "|")
@@ -290,6 +308,8 @@ def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
         cells = [g["planner"], g["predictor"], _options_text(g["options"])]
         if aware:
             cells.append("–" if g.get(AWARENESS) is None else f"{g[AWARENESS]:g}")
+        if ticks:
+            cells.append(g[CLOCK])
         cells.append(str(g["n"]))
         for m in SUMMARY_METRICS:
             s = g["metrics"][m]
@@ -313,10 +333,14 @@ def _columns(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[str], l
 
 
 def _records(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[Any]]]:
-    """Flat columns: config (robot_awareness too where any row has it), ``option.NAME``, every
-    metric, ``timing_s.NAME``, the rest."""
+    """Flat columns: config (robot_awareness too where any row has it, forecast_clock where any row
+    is on the ticks clock), ``option.NAME``, every metric, ``timing_s.NAME``, the rest."""
     options, metrics, timings = _columns(rows)
-    config = (*_CONFIG_COLUMNS, AWARENESS) if _awareness_values(rows) else _CONFIG_COLUMNS
+    config = (
+        *_CONFIG_COLUMNS,
+        *((AWARENESS,) if _awareness_values(rows) else ()),
+        *((CLOCK,) if _on_ticks(rows) else ()),
+    )
     header = [
         *config,
         *(f"option.{k}" for k in options),
@@ -344,7 +368,8 @@ def _tidy(metric: str, v: float) -> float:
 
 
 def write_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
-    """One line per episode: config columns (robot_awareness where swept), ``option.NAME`` per
+    """One line per episode: config columns (robot_awareness where swept, forecast_clock where
+    any is "ticks"), ``option.NAME`` per
     swept option, every metric of :data:`METRICS` (empty where the episode has no value),
     ``timing_s.NAME``, end reason and more."""
     path = Path(path)
@@ -393,16 +418,22 @@ def _ok(s: Mapping[str, float]) -> bool:
     return math.isfinite(s["mean"])
 
 
-def _aware_text(g: Mapping[str, Any]) -> str:
-    """ "awareness=A" for a group of a robot-awareness sweep, "" otherwise."""
-    return "" if g.get(AWARENESS) is None else f"awareness={g[AWARENESS]:g}"
+def _aware_text(g: Mapping[str, Any], *, awareness: bool = True) -> str:
+    """ "awareness=A" for a group of a robot-awareness sweep (where ``awareness``), "ticks clock" for
+    one forecast on the ticks, both joined by a comma; "" for neither."""
+    parts = []
+    if awareness and g.get(AWARENESS) is not None:
+        parts.append(f"awareness={g[AWARENESS]:g}")
+    if g.get(CLOCK, "control") != "control":
+        parts.append(f"{g[CLOCK]} clock")
+    return ", ".join(parts)
 
 
 def _label(g: Mapping[str, Any], *, awareness: bool = True) -> str:
-    """ "planner, predictor (options[, awareness=A])": one legend entry per group."""
+    """ "planner, predictor (options[, awareness=A][, ticks clock])": one legend entry per group."""
     extra = [x for x in (_options_text(g["options"]) if g["options"] else "",) if x]
-    if awareness and _aware_text(g):
-        extra.append(_aware_text(g))
+    if _aware_text(g, awareness=awareness):
+        extra.append(_aware_text(g, awareness=awareness))
     return f"{g['planner']}, {g['predictor']}" + (f" ({', '.join(extra)})" if extra else "")
 
 

@@ -26,7 +26,8 @@ import simcrowd.batch.executors
 import simcrowd.batch.study
 from simcrowd.batch import DB_NAME, Episode, code_digest, code_version, expand, load_study, run_batch, run_one
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.scenario import Scenario
+from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -432,6 +433,77 @@ def test_the_batch_stores_the_awareness(tmp_path: Path) -> None:
     assert meta["study"] == "study"
     again = run_batch(write(tmp_path, AWARE), out, progress=False)
     assert (again["skipped"], again["done"]) == (2, 0)
+
+
+# ---------------------------------------------------------------- the forecast clock
+
+TICKS = """
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = [0]
+time_limit_s = 3.0
+forecast_clock = "ticks"
+
+[[planners]]
+name = "stop-and-wait"
+"""
+
+
+def test_the_forecast_clock_is_read_and_keyed(tmp_path: Path) -> None:
+    """ "ticks" reaches every episode and its key; a study without the key is on the control clock
+    with the keys it always had (``test_keys_without_awareness_are_unchanged`` pins that hash)."""
+    (ep,) = expand(load_study(write(tmp_path, TICKS)))
+    assert ep.forecast_clock == "ticks" and ep.config()["forecast_clock"] == "ticks"
+    (plain,) = expand(load_study(write(tmp_path, TICKS.replace('forecast_clock = "ticks"\n', ""), "c.toml")))
+    assert plain.forecast_clock == "control" and "forecast_clock" not in plain.config()
+    assert ep.key != plain.key
+    assert dataclasses.replace(ep, forecast_clock="control").key == plain.key
+
+
+@pytest.mark.parametrize(("value", "expected"), [('"tick"', "did you mean 'ticks'?"), ("1", "a string")])
+def test_a_bad_forecast_clock_is_refused(tmp_path: Path, value: str, expected: str) -> None:
+    path = write(tmp_path, TICKS.replace('"ticks"', value))
+    with pytest.raises(ConfigError) as err:
+        load_study(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: key 'forecast_clock': ") and expected in msg and "\n" not in msg
+
+
+def test_run_one_forecasts_on_the_study_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On the ticks clock the predictor is asked about once per 0.4 s tick instead of every 0.1 s
+    control step; the stored metrics are those of run_episode on that clock."""
+    calls: list[int] = []
+    real = simcrowd.batch.executors.run_episode
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        r = real(*args, **kwargs)
+        calls.append(r.predictor_calls)
+        return r
+
+    monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
+    control = run_one(Episode("circle-5", "stop-and-wait", (), "cv", 0, 3.0))
+    ticks = run_one(Episode("circle-5", "stop-and-wait", (), "cv", 0, 3.0, forecast_clock="ticks"))
+    assert calls[0] == 30 and 8 <= calls[1] <= 12  # 3 s: 30 control steps, 8 ticks (+ newcomers)
+    monkeypatch.undo()
+    sc = dataclasses.replace(load_scenario("circle-5"), time_limit_s=3.0)
+    direct = run_episode(sc, episode_planner("stop-and-wait", sc), episode_predictor("cv", sc), seed=0,
+                         forecast_clock="ticks")  # fmt: skip
+
+    def steady(m: dict[str, float]) -> str:  # all but the wall-clock solve times
+        return json.dumps({k: v for k, v in m.items() if not k.startswith("solve_time")})
+
+    assert steady(ticks["metrics"]) == steady(direct.metrics)
+    assert set(control["metrics"]) == set(ticks["metrics"])
+
+
+def test_the_batch_stores_the_forecast_clock(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    s = run_batch(write(tmp_path, TICKS), out, progress=False)
+    assert (s["total"], s["done"], s["failed"]) == (1, 1, 0)
+    with sqlite3.connect(out / DB_NAME) as db:
+        (config,) = [json.loads(c) for (c,) in db.execute("SELECT config FROM episodes")]
+    db.close()
+    assert config["forecast_clock"] == "ticks"
 
 
 def test_shipped_awareness_sweep_loads() -> None:

@@ -288,6 +288,39 @@ def test_summarise_groups_by_awareness_hand_made() -> None:
     assert "| go-to-goal | cv | – | – | 1 |" in markdown_table(summary)
 
 
+def test_a_ticks_clock_study_groups_apart_and_says_so(
+    tmp_path: Path, outdir: Path, written: dict[str, Any]
+) -> None:
+    """A study on the ticks clock gets a forecast_clock column (table and CSV) and its own groups
+    and legend entries; a study on the control clock (the module's) has neither column."""
+    study = tmp_path / "ticks.toml"
+    study.write_text(STUDY.replace("time_limit_s = 3.0\n", 'time_limit_s = 3.0\nforecast_clock = "ticks"\n'))
+    out = tmp_path / "out"
+    assert run_batch(study, out, progress=False)["done"] == 6
+    ticks = report(out)
+    assert {g["forecast_clock"] for g in ticks["summary"]} == {"ticks"}
+    lines = [ln for ln in ticks["table"].splitlines() if ln.startswith("| ")]
+    cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+    assert cells[0][:5] == ["planner", "predictor", "options", "forecast_clock", "n"]
+    assert [c[3] for c in cells[1:]] == ["ticks"] * 3
+    with ticks["paths"]["csv"].open(newline="") as f:
+        assert [ln["forecast_clock"] for ln in csv.DictReader(f)] == ["ticks"] * 6
+    with written["paths"]["csv"].open(newline="") as f:
+        assert "forecast_clock" not in next(csv.reader(f))
+    assert "forecast_clock" not in written["table"]
+    # Both clocks in one store (a study rerun into the same folder on the other clock): apart.
+    both = summarise([*load_results(outdir), *load_results(out)])
+    assert [(g["planner"], g["options"], g["forecast_clock"]) for g in both][:2] == [
+        ("go-to-goal", {}, "control"),
+        ("go-to-goal", {}, "ticks"),
+    ]
+    assert len(both) == 6
+    fig = tradeoff_figure(both)
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "go-to-goal, cv (ticks clock)" in legend and "go-to-goal, cv" in legend
+    assert "chance-constrained MPC (mpc), cv (ticks clock)" in legend
+
+
 def test_plot_awareness_draws_each_planner(tmp_path: Path) -> None:
     """A hand-made summary of three planners over four values: a valid, non-blank PNG."""
     import matplotlib.image

@@ -130,3 +130,29 @@ def test_ticks_clock_asks_the_predictor_once_per_tick_and_shifts_between() -> No
 def test_unknown_forecast_clock_is_refused() -> None:
     with pytest.raises(UnknownNameError):
         Episode(short(), ConstantVelocity(), forecast_clock="sometimes")
+
+
+def test_run_on_the_ticks_clock_from_the_command_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``simcrowd run --forecast-clock ticks``: the JSON says which clock and how many forecasts;
+    a misspelt clock is refused in one line, naming the flag and the closest clock."""
+    text = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
+    sc = tmp_path / "short.toml"
+    sc.write_text(re.sub(r"(?m)^time_limit_s = .*$", "time_limit_s = 3.0", text))
+    calls = {}
+    for clock in ("control", "ticks"):
+        out = tmp_path / f"{clock}.json"
+        argv = ["run", str(sc), "--planner", "stop-and-wait", "--predictor", "cv", "--quiet"]
+        assert main([*argv, "--forecast-clock", clock, "--json-out", str(out)]) == 0
+        d = json.loads(out.read_text())
+        assert d["forecast_clock"] == clock
+        calls[clock] = d["predictor_calls"]
+    assert calls["control"] == 30 and 8 <= calls["ticks"] < 15  # 3 s: 30 control steps, 8 ticks
+    capsys.readouterr()
+    assert main(["run", str(sc), "--forecast-clock", "tick"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(
+        "--forecast-clock: unknown forecast clock 'tick'; did you mean 'ticks'? (valid: control, ticks)"
+    )
+    assert "\n" not in err

@@ -42,7 +42,10 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     planner = episode_planner(episode.planner, scenario, **dict(episode.options))
     predictor = episode_predictor(episode.predictor, scenario)
     rec = episode.record_to if episode.record_when != "none" else None
-    r = run_episode(scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec)
+    r = run_episode(
+        scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec,
+        forecast_clock=episode.forecast_clock,
+    )  # fmt: skip
     m = r.metrics
     failure = m["collision"] > 0 or m["timeout"] > 0 or m["fallback_count"] > 0
     if rec is not None and episode.record_when == "failures" and not failure:

@@ -1,8 +1,8 @@
 """Study files and their episodes: a study (TOML, validated on load like scenario files) is
 scenarios x planners (with option grids) x predictors x seeds, and optionally x the simulated crowd's
-``robot_awareness``; it expands to :class:`Episode` s, each with a stable key from its full
-configuration, the scenario file's content and a digest of the code as it is on disk
-(:func:`code_version`).
+``robot_awareness``, with one ``forecast_clock`` for all; it expands to :class:`Episode` s, each
+with a stable key from its full configuration, the scenario file's content and a digest of the code
+as it is on disk (:func:`code_version`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from simcrowd.errors import ConfigError, DataError, SimCrowdError, UnknownNameEr
 from simcrowd.planners import PLANNERS, planner_options, validate_planner
 from simcrowd.predictors.registry import shipped_weights
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import EPISODE_PREDICTORS, scene_fold
+from simcrowd.runner import EPISODE_PREDICTORS, FORECAST_CLOCKS, scene_fold
 from simcrowd.scenario import (
     MAX_SEED,
     MAX_TIME_LIMIT_S,
@@ -63,7 +63,9 @@ class PlannerSpec:
 class Study:
     """A parsed, validated study file. ``time_limit_s`` (s) overrides every scenario's when set;
     ``robot_awareness``, when set, sweeps the simulated crowd's awareness of the robot (each value
-    in [0, 1] replaces every scenario's ``pedestrians.robot_awareness``)."""
+    in [0, 1] replaces every scenario's ``pedestrians.robot_awareness``); ``forecast_clock``:
+    "control" (a forecast at every control step) or "ticks" (one per 0.4 s crowd tick, shifted in
+    between: ``run_episode``'s option of that name), for every episode."""
 
     name: str
     scenarios: tuple[str, ...]
@@ -74,6 +76,7 @@ class Study:
     description: str = ""
     path: Path | None = None
     robot_awareness: tuple[float, ...] | None = None
+    forecast_clock: str = "control"
 
 
 def _planner(t: Table) -> PlannerSpec:
@@ -216,6 +219,7 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
         description=top.get("description", "string", ""),
         path=path,
         robot_awareness=_awareness(top, scenarios),
+        forecast_clock=top.get("forecast_clock", "string", "control", choices=FORECAST_CLOCKS),
     )
     top.done()
     n = len(study.scenarios) * len(study.predictors) * len(study.seeds)
@@ -317,7 +321,8 @@ def _scenario_digest(scenario: str) -> str:
 class Episode:
     """One episode of a study. ``options``: sorted (name, value) pairs for the planner;
     ``time_limit_s`` (s): the study's override, None for the scenario's own; ``robot_awareness``:
-    the study's value for the simulated crowd, None for the scenario's own."""
+    the study's value for the simulated crowd, None for the scenario's own; ``forecast_clock``: when
+    the predictor is asked ("control" or "ticks", see ``run_episode``)."""
 
     scenario: str
     planner: str
@@ -326,6 +331,7 @@ class Episode:
     seed: int
     time_limit_s: float | None = None
     robot_awareness: float | None = None
+    forecast_clock: str = "control"
     # Where and when to record (not part of the configuration or the key): set by run_batch.
     record_to: str | None = field(default=None, compare=False)
     record_when: str = field(default="none", compare=False)
@@ -334,8 +340,9 @@ class Episode:
     video_when: str = field(default="none", compare=False)
 
     def config(self) -> dict[str, Any]:
-        """The configuration (stored, and hashed into the key). ``robot_awareness`` only when set,
-        so the keys of studies without the sweep are those they always had (their stores resume)."""
+        """The configuration (stored, and hashed into the key). ``robot_awareness`` only when set and
+        ``forecast_clock`` only when not "control", so the keys of studies that set neither are
+        those they always had (their stores resume)."""
         config: dict[str, Any] = {
             "scenario": self.scenario,
             "planner": self.planner,
@@ -346,6 +353,8 @@ class Episode:
         }
         if self.robot_awareness is not None:
             config["robot_awareness"] = self.robot_awareness
+        if self.forecast_clock != "control":
+            config["forecast_clock"] = self.forecast_clock
         return config
 
     @property
@@ -365,7 +374,7 @@ def expand(study: Study) -> list[Episode]:
     """Every episode of ``study``: scenario-major, then robot awareness (when swept), planner (grid
     point), predictor, seed."""
     return [
-        Episode(sc, p.name, opts, pred, seed, study.time_limit_s, robot_awareness=aware)
+        Episode(sc, p.name, opts, pred, seed, study.time_limit_s, aware, study.forecast_clock)
         for sc in study.scenarios
         for aware in study.robot_awareness or (None,)
         for p in study.planners
