@@ -149,11 +149,17 @@ def test_the_reward_is_configurable(tmp_path: Path) -> None:
     assert CrowdNavReward(progress=2.0)(seen[0]) == pytest.approx(2.0 * seen[0].progress_m)
 
 
-def test_a_planner_as_policy_is_scored_as_run_episode_scores_it() -> None:
+@pytest.mark.parametrize("clock", ["control", "ticks"])
+def test_a_planner_as_policy_is_scored_as_run_episode_scores_it(clock: str) -> None:
     sc = load_scenario("circle-10")
     for planner, predictor in (("stop-and-wait", "cv"), ("go-to-goal", None)):
-        want = run_episode(sc, episode_planner(planner, sc), episode_predictor(predictor or "cv", sc), seed=2)
-        env = SimcrowdEnv(sc, predictor=predictor, policy_name=planner, terminate_on_collision=False)
+        want = run_episode(
+            sc, episode_planner(planner, sc), episode_predictor(predictor or "cv", sc), seed=2,
+            forecast_clock=clock,
+        )  # fmt: skip
+        env = SimcrowdEnv(
+            sc, predictor=predictor, policy_name=planner, terminate_on_collision=False, forecast_clock=clock
+        )
         policy = PlannerPolicy(env, planner)
         env.reset(seed=2)
         policy.reset()
@@ -167,6 +173,12 @@ def test_a_planner_as_policy_is_scored_as_run_episode_scores_it() -> None:
                 m.pop(k)
         assert json.dumps(got, sort_keys=True) == json.dumps(want.metrics, sort_keys=True), planner
         assert env.result is not None and np.array_equal(env.result.log.robot_pose, want.log.robot_pose)
+        assert env.result.predictor_calls == want.predictor_calls
+        if predictor is not None:  # every step on the control clock; once a tick (and for newcomers)
+            steps = len(want.log.control_time_s)
+            assert (
+                want.predictor_calls == steps if clock == "control" else 0 < want.predictor_calls < steps / 2
+            )
 
 
 def test_two_sub_environments_step_together_and_reset_on_their_own() -> None:
@@ -203,6 +215,8 @@ def test_bad_input_is_refused_in_one_line() -> None:
         gymnasium.make(ANY_SCENARIO_ID, scenario="corridr")
     with pytest.raises(ConfigError, match="give scenario="):
         gymnasium.make(ANY_SCENARIO_ID)
+    with pytest.raises(UnknownNameError, match="unknown forecast clock 'tick'; did you mean 'ticks'"):
+        SimcrowdEnv("circle-5", forecast_clock="tick")
     env = SimcrowdEnv("circle-5", time_limit_s=SHORT_S)
     env.reset(seed=0)
     with pytest.raises(ConfigError, match="two finite numbers"):

@@ -55,10 +55,17 @@ import numpy as np
 from gymnasium import spaces
 
 from simcrowd.data import OBS_LEN, PRED_LEN
-from simcrowd.errors import ConfigError
+from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import Episode, EpisodeResult, episode_planner, episode_predictor, load_episode_scene
+from simcrowd.runner import (
+    FORECAST_CLOCKS,
+    Episode,
+    EpisodeResult,
+    episode_planner,
+    episode_predictor,
+    load_episode_scene,
+)
 from simcrowd.scenario import Scenario, load_scenario
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
@@ -112,6 +119,8 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
     scenario's. ``record``: a folder; each finished episode is written there as a rerun recording
     (``<scenario>_s<seed>.rrd``, with the frames for ``simcrowd render``). ``counterfactual``: run the
     crowd without the robot at the end, for the disturbance metrics (as run_episode does).
+    ``forecast_clock``: "control" (a forecast at every step) or "ticks" (one per 0.4 s crowd tick,
+    shifted in between), as in run_episode.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (as gymnasium.Env declares it)
@@ -129,6 +138,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         data_dir: str | os.PathLike[str] | None = None,
         record: str | os.PathLike[str] | None = None,
         counterfactual: bool = True,
+        forecast_clock: str = "control",
         render_mode: str | None = None,
         render_size_px: int = 480,
         policy_name: str = "policy",
@@ -144,6 +154,8 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
                     f"time_limit_s: expected a positive number of seconds, found {time_limit_s}"
                 )
             sc = dataclasses.replace(sc, time_limit_s=float(time_limit_s))
+        if forecast_clock not in FORECAST_CLOCKS:
+            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode: expected None or 'rgb_array', found {render_mode!r}")
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
@@ -157,6 +169,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self.reward_fn = reward if reward is not None else CrowdNavReward()
         self.terminate_on_collision = terminate_on_collision
         self.data_dir, self.record, self.counterfactual = data_dir, record, counterfactual
+        self.forecast_clock = forecast_clock
         self.render_mode, self.render_size_px, self.policy_name = render_mode, render_size_px, policy_name
         self.robot = make_robot(sc.robot.model)
         hi = np.array([self.robot.max_speed_m_s, self.robot.max_turn_rate_rad_s], dtype=np.float32)
@@ -194,6 +207,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self.episode = Episode(
             self.scenario, self.predictor, seed=episode_seed, data_dir=self.data_dir,
             n_samples=self.n_samples, planner_name=self.policy_name, scene=self.scene,
+            forecast_clock=self.forecast_clock,
         )  # fmt: skip
         self.result, self._renderer = None, None
         if not self._observe():  # a robot that starts at its goal: refused by the scenario check
