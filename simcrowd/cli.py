@@ -292,20 +292,20 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    from simcrowd.batch import check_study, load_study, run_batch
+    from simcrowd.batch import check_batch, load_study, run_batch
 
     _threads(1)
     study = load_study(args.study)
     out = args.out or str(Path("runs") / "studies" / study.name)
+    given = {
+        "workers": args.workers, "data_dir": args.data, "episode_timeout_s": args.timeout,
+        "backend": args.backend, "recordings": args.record, "videos": args.video,
+    }  # fmt: skip
     if args.check:  # validated whole, as run_batch does first, and nothing run
-        n = check_study(study, out, data_dir=args.data)
+        n = check_batch(study, out, **given)
         print(f"{study.name}: {n} episodes, valid (results would go to {out})")
         return 0
-    summary = run_batch(
-        study, out, workers=args.workers, data_dir=args.data, progress=not args.quiet,
-        episode_timeout_s=args.timeout, backend=args.backend, address=args.address, recordings=args.record,
-        videos=args.video,
-    )  # fmt: skip
+    summary = run_batch(study, out, progress=not args.quiet, address=args.address, **given)
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
 

@@ -227,6 +227,24 @@ def test_check_validates_the_whole_study_and_runs_nothing(tmp_path: Path) -> Non
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("flag", "value", "expected"),
+    [
+        ("--backend", "rya", "unknown backend 'rya'; did you mean 'ray'?"),
+        ("--record", "failurs", "unknown recordings mode 'failurs'; did you mean 'failures'?"),
+        ("--video", "al", "unknown videos mode 'al'; did you mean 'all'?"),
+    ],
+)
+def test_check_refuses_the_flags_the_run_would_refuse(
+    tmp_path: Path, flag: str, value: str, expected: str
+) -> None:
+    """``--check`` answers for the whole command: a flag the batch would refuse is refused there too."""
+    out = tmp_path / "out"
+    refused("batch", str(study(tmp_path)), "--out", str(out), "--check", flag, value, match=(expected,))
+    refused("batch", str(study(tmp_path)), "--out", str(out), "--quiet", flag, value, match=(expected,))
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("damage", ["overwritten", "truncated", "foreign"])
 def test_a_damaged_store_is_refused_and_left_as_it_is(tmp_path: Path, damage: str) -> None:
     out = tmp_path / "out"

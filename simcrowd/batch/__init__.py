@@ -17,7 +17,7 @@ store, the one owner of its schema; the report reads through it too).
 from __future__ import annotations
 
 from simcrowd.batch.executors import run_one
-from simcrowd.batch.run import BACKENDS, LOCK_NAME, RECORD_MODES, run_batch
+from simcrowd.batch.run import BACKENDS, LOCK_NAME, RECORD_MODES, check_batch, run_batch
 from simcrowd.batch.store import DB_NAME, Store, StoredEpisode, check_store, read_finished, read_meta
 from simcrowd.batch.study import (
     CODE_SUFFIXES,
@@ -49,6 +49,7 @@ __all__ = [
     "Store",
     "StoredEpisode",
     "Study",
+    "check_batch",
     "check_store",
     "check_study",
     "code_digest",

@@ -38,6 +38,34 @@ def _lock(outdir: Path) -> int:
     return fd
 
 
+def check_batch(
+    study: Study,
+    outdir: str | os.PathLike[str],
+    *,
+    workers: int = 1,
+    data_dir: str | os.PathLike[str] | None = None,
+    episode_timeout_s: float | None = None,
+    backend: str = "local",
+    recordings: str = "none",
+    videos: str = "none",
+) -> int:
+    """Refuse in one line what :func:`run_batch` would refuse before its first episode: its own
+    arguments, then the study whole (:func:`check_study`). Returns the number of episodes."""
+    if workers < 1:
+        raise ConfigError(f"workers: expected a positive integer, found {workers}")
+    if backend not in BACKENDS:
+        raise UnknownNameError("backend", backend, BACKENDS)
+    if recordings not in RECORD_MODES:
+        raise UnknownNameError("recordings mode", recordings, RECORD_MODES)
+    if videos not in RECORD_MODES:
+        raise UnknownNameError("videos mode", videos, RECORD_MODES)
+    if episode_timeout_s is not None and not episode_timeout_s > 0:
+        raise ConfigError(
+            f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
+        )
+    return check_study(study, outdir, data_dir=data_dir)
+
+
 def run_batch(
     study: Study | str | os.PathLike[str],
     outdir: str | os.PathLike[str],
@@ -68,19 +96,10 @@ def run_batch(
     """
     if not isinstance(study, Study):
         study = load_study(study)
-    if workers < 1:
-        raise ConfigError(f"workers: expected a positive integer, found {workers}")
-    if backend not in BACKENDS:
-        raise UnknownNameError("backend", backend, BACKENDS)
-    if recordings not in RECORD_MODES:
-        raise UnknownNameError("recordings mode", recordings, RECORD_MODES)
-    if videos not in RECORD_MODES:
-        raise UnknownNameError("videos mode", videos, RECORD_MODES)
-    if episode_timeout_s is not None and not episode_timeout_s > 0:
-        raise ConfigError(
-            f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
-        )
-    check_study(study, outdir, data_dir=data_dir)  # before any episode runs, or any file is made
+    check_batch(
+        study, outdir, workers=workers, data_dir=data_dir, episode_timeout_s=episode_timeout_s,
+        backend=backend, recordings=recordings, videos=videos,
+    )  # fmt: skip  # before any episode runs, or any file is made
     out = Path(outdir)
     try:
         out.mkdir(parents=True, exist_ok=True)
