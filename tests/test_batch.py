@@ -435,6 +435,21 @@ def test_the_batch_stores_the_awareness(tmp_path: Path) -> None:
     assert (again["skipped"], again["done"]) == (2, 0)
 
 
+def test_grids_of_one_planner_that_share_a_point_are_refused(tmp_path: Path) -> None:
+    """Each episode once: two tables of a planner may split its grid, not repeat a point of it."""
+    two = TINY.replace('name = "stop-and-wait"', 'name = "go-to-goal"\ngrid = { heading_gain = [3.0, 2.0] }')
+    path = write(tmp_path, two)
+    with pytest.raises(ConfigError) as err:
+        load_study(path)
+    assert str(err.value) == (
+        f"{path}: key 'planners[1]': repeats the 'go-to-goal' episodes of 'planners[0]' at "
+        "heading_gain = 2.0; give each grid point once"
+    )
+    split = load_study(write(tmp_path, two.replace("[3.0, 2.0]", "[3.0]"), "split.toml"))
+    eps = expand(split)
+    assert len(eps) == 3 * 2 and len({e.key for e in eps}) == len(eps)
+
+
 # ---------------------------------------------------------------- the forecast clock
 
 TICKS = """

@@ -125,6 +125,24 @@ def _check_grid(where: str, index: int, spec: PlannerSpec, scenarios: dict[str, 
                 raise ConfigError(f"{where}: key 'planners[{index}]' ({at}): {e}") from None
 
 
+def _check_overlap(where: str, planners: tuple[PlannerSpec, ...]) -> None:
+    """Two tables of one planner whose grids share a point would run its episodes twice (and count
+    them twice): refused, naming both tables and the point."""
+    seen: dict[tuple[str, tuple[tuple[str, OptionValue], ...]], int] = {}
+    names = [p.name for p in planners]
+    for i, spec in enumerate(planners):
+        if names.count(spec.name) < 2:
+            continue
+        for opts in spec.option_sets():
+            j = seen.setdefault((spec.name, opts), i)
+            if j != i:
+                at = ", ".join(f"{k} = {v!r}" for k, v in opts) or "its defaults"
+                raise ConfigError(
+                    f"{where}: key 'planners[{i}]': repeats the {spec.name!r} episodes of "
+                    f"'planners[{j}]' at {at}; give each grid point once"
+                )
+
+
 def _seeds(top: Table) -> tuple[int, ...]:
     top.read.add("seeds")
     raw = top.data.get("seeds", [0])
@@ -200,6 +218,7 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
         raise top.fail("planners", "distinct [[planners]] tables", [p.name for p in planners])
     for i, spec in enumerate(planners):
         _check_grid(where, i, spec, scenarios)
+    _check_overlap(where, planners)
 
     predictors = top.get("predictors", "strings")
     for p in predictors:
