@@ -54,8 +54,9 @@ def pin_float_kernels() -> None:
         if _has_avx2():  # a forced Haswell core on a CPU without AVX2 would die on its first product
             os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # numpy's BLAS, loaded with it
     if "torch" not in sys.modules:
-        os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")  # torch's element-wise kernels
-        os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # its matrix products
+        if _has_avx2():  # torch takes the capability as given, without asking the CPU
+            os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")  # torch's element-wise kernels
+        os.environ.setdefault("MKL_ENABLE_INSTRUCTIONS", "AVX2")  # its matrix products (a ceiling)
 
 
 PIN_VARIABLES = (

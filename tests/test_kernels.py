@@ -54,3 +54,25 @@ def test_a_users_own_setting_wins_and_numpy_loaded_first_keeps_its_kernels() -> 
     late = probe("import numpy, simcrowd")
     assert late["env"]["NPY_DISABLE_CPU_FEATURES"] is None  # too late to ask numpy; left alone
     assert late["kernels"] == probe("")["kernels"]
+
+
+def test_a_cpu_without_avx2_gets_no_avx2_pin_that_would_fault() -> None:
+    """OpenBLAS's Haswell core and torch's AVX2 capability are taken as given, without asking the
+    CPU: where /proc/cpuinfo lists no avx2 neither is set (the MKL ceiling is harmless)."""
+    code = """
+import json, os, sys
+import simcrowd.kernels as k
+for name in k.PIN_VARIABLES:
+    os.environ.pop(name, None)
+for name in ("numpy", "torch"):  # as before they load: the pins apply
+    sys.modules.pop(name, None)
+k._has_avx2 = lambda: False
+k.pin_float_kernels()
+print(json.dumps({name: os.environ.get(name) for name in k.PIN_VARIABLES}))
+"""
+    clean = {k: v for k, v in os.environ.items() if k not in PIN_VARIABLES}
+    out = subprocess.run([sys.executable, "-c", code], env=clean, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    env = json.loads(out.stdout)
+    assert env["OPENBLAS_CORETYPE"] is None and env["ATEN_CPU_CAPABILITY"] is None
+    assert env["MKL_ENABLE_INSTRUCTIONS"] == "AVX2"
