@@ -253,8 +253,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(format_metrics(result.metrics))
         if args.record:
             print(f"recording: {args.record} (open with: {viewer_command(args.record)})")
+    clock_suffix = "" if args.forecast_clock == "control" else f"_{args.forecast_clock}"  # both kept
     json_out = Path(
-        args.json_out or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}.json"
+        args.json_out
+        or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}{clock_suffix}.json"
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     frames = episode_frames(result.log)  # kept beside the result: `simcrowd render` redraws it
@@ -512,14 +514,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--forecast-clock", default="control",
         help="control (default): a forecast at every control step; ticks: one per 0.4 s crowd tick, "
-        "shifted to the present in between (fewer forecasts, a slightly different closed loop)",
+        "shifted to the present in between (fewer forecasts, a slightly different closed loop; the "
+        "oracle, which reads the recording, is asked at every step on either clock)",
     )  # fmt: skip
     r.add_argument("--record", help="write a rerun recording (.rrd) of the episode")
     r.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a top-down video of the episode")
     r.add_argument("--json", action="store_true", help="print JSON instead of a table")
     r.add_argument(
         "--json-out",
-        help="where to write the JSON result (default runs/SCENARIO_PLANNER_PREDICTOR_sSEED.json)",
+        help="where to write the JSON result (default runs/SCENARIO_PLANNER_PREDICTOR_sSEED.json, "
+        "_ticks before .json on the ticks clock)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")

@@ -133,7 +133,7 @@ def test_unknown_forecast_clock_is_refused() -> None:
 
 
 def test_run_on_the_ticks_clock_from_the_command_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``simcrowd run --forecast-clock ticks``: the JSON says which clock and how many forecasts;
     a misspelt clock is refused in one line, naming the flag and the closest clock."""
@@ -149,6 +149,14 @@ def test_run_on_the_ticks_clock_from_the_command_line(
         assert d["forecast_clock"] == clock
         calls[clock] = d["predictor_calls"]
     assert calls["control"] == 30 and 8 <= calls["ticks"] < 15  # 3 s: 30 control steps, 8 ticks
+    monkeypatch.chdir(tmp_path)  # the default result files: one per clock, neither overwrites the other
+    for clock in ("control", "ticks"):
+        argv = ["run", str(sc), "--planner", "stop-and-wait", "--predictor", "cv", "--quiet"]
+        assert main([*argv, "--forecast-clock", clock, "--seed", "0"]) == 0
+    assert sorted(p.name for p in (tmp_path / "runs").glob("*.json")) == [
+        "short_stop-and-wait_cv_s0.json",
+        "short_stop-and-wait_cv_s0_ticks.json",
+    ]
     capsys.readouterr()
     assert main(["run", str(sc), "--forecast-clock", "tick"]) == 2
     err = capsys.readouterr().err.strip()
