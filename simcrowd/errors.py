@@ -25,9 +25,9 @@ class DataError(SimCrowdError):
 class UnknownNameError(SimCrowdError, KeyError):
     """A name that is not registered; the message suggests the closest valid one."""
 
-    def __init__(self, kind: str, name: str, valid: Iterable[str]) -> None:
+    def __init__(self, kind: str, name: object, valid: Iterable[str]) -> None:
         valid = sorted(valid)
-        close = difflib.get_close_matches(name, valid, n=1)
+        close = difflib.get_close_matches(name, valid, n=1) if isinstance(name, str) else []
         hint = f"; did you mean {close[0]!r}?" if close else ""
         super().__init__(f"unknown {kind} {name!r}{hint} (valid: {', '.join(valid)})")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 import os
 import time
 import zlib
@@ -48,6 +49,19 @@ EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
 # When the predictor runs: at every control step ("control"), or once per 0.4 s crowd tick with the
 # last forecast shifted to the control step's time in between ("ticks", :func:`shift_forecast`).
 FORECAST_CLOCKS = ("control", "ticks")
+MAX_SAMPLES = 1000  # forecast samples an episode may ask for (the MPC's n_samples option, the CLI's)
+
+
+def check_sample_count(n_samples: object) -> None:
+    """Refuse, in one line, a forecast sample count that is not a whole number from 0 to MAX_SAMPLES."""
+    whole = isinstance(n_samples, numbers.Integral) and not isinstance(n_samples, bool)
+    if not (whole and 0 <= n_samples <= MAX_SAMPLES):  # type: ignore[operator]  # Integral compares
+        raise ConfigError(
+            f"n_samples: expected a whole number of forecast samples from 0 to {MAX_SAMPLES}, "
+            f"found {n_samples!r}"
+        )
+
+
 # The parts of an episode's wall time in ``EpisodeResult.timings_s`` (seconds): MuJoCo physics, the
 # crowd (its ticks, the interpolation to the physics rate, observing it), the predictor, the
 # planner, the robot-free counterfactual crowd, the metrics and, when asked, writing the recording.
@@ -247,6 +261,9 @@ class Episode:
         scene: Scene | None = None,
         forecast_clock: str = "control",
     ) -> None:
+        if forecast_clock not in FORECAST_CLOCKS:  # before the world is built
+            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
+        check_sample_count(n_samples)
         self.scenario, self.predictor = scenario, predictor
         self.seed = scenario.seed if seed is None else seed
         self.planner_name = planner_name
@@ -271,8 +288,6 @@ class Episode:
         )
         self.world.reset(np.array([*start, heading]))
         self.timings = dict.fromkeys(TIMING_PARTS, 0.0)
-        if forecast_clock not in FORECAST_CLOCKS:
-            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
         self.forecast_clock = forecast_clock
         # The last forecast the predictor made (ticks clock): its crowd tick, time, ids and forecast.
         self._last_forecast: tuple[int, float, np.ndarray, Forecast] | None = None

@@ -217,6 +217,11 @@ def test_bad_input_is_refused_in_one_line() -> None:
         gymnasium.make(ANY_SCENARIO_ID)
     with pytest.raises(UnknownNameError, match="unknown forecast clock 'tick'; did you mean 'ticks'"):
         SimcrowdEnv("circle-5", forecast_clock="tick")
+    with pytest.raises(UnknownNameError, match=r"unknown forecast clock None \(valid: control, ticks\)"):
+        SimcrowdEnv("circle-5", forecast_clock=None)  # type: ignore[arg-type]
+    for bad in (-1, 2.7, True, 1001):
+        with pytest.raises(ConfigError, match=f"n_samples: expected a whole number .* found {bad!r}$"):
+            SimcrowdEnv("circle-5", predictor="cv", n_samples=bad)  # type: ignore[arg-type]
     env = SimcrowdEnv("circle-5", time_limit_s=SHORT_S)
     env.reset(seed=0)
     with pytest.raises(ConfigError, match="two finite numbers"):

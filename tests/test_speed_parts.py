@@ -5,6 +5,7 @@ import json
 import re
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -127,9 +128,19 @@ def test_ticks_clock_asks_the_predictor_once_per_tick_and_shifts_between() -> No
         np.testing.assert_allclose(entry[1].mean, shift_forecast(first[1], 0.1).mean, atol=1e-12)
 
 
-def test_unknown_forecast_clock_is_refused() -> None:
-    with pytest.raises(UnknownNameError):
+def test_unknown_forecast_clock_and_bad_sample_counts_are_refused() -> None:
+    with pytest.raises(UnknownNameError, match="unknown forecast clock 'sometimes'"):
         Episode(short(), ConstantVelocity(), forecast_clock="sometimes")
+    with pytest.raises(UnknownNameError, match="unknown forecast clock 3 "):
+        Episode(short(), ConstantVelocity(), forecast_clock=3)  # type: ignore[arg-type]
+    sc = short()
+    for bad in (-1, 2.5):
+        with pytest.raises(ConfigError, match="n_samples: expected a whole number of forecast samples"):
+            run_episode(sc, episode_planner("stop-and-wait", sc), ConstantVelocity(), n_samples=bad)  # type: ignore[arg-type]
+    numpy_int: Any = np.int64(2)  # a numpy integer is a whole number too
+    assert run_episode(
+        sc, episode_planner("stop-and-wait", sc), ConstantVelocity(), n_samples=numpy_int
+    ).metrics
 
 
 def test_run_on_the_ticks_clock_from_the_command_line(

@@ -62,6 +62,7 @@ from simcrowd.runner import (
     FORECAST_CLOCKS,
     Episode,
     EpisodeResult,
+    check_sample_count,
     episode_planner,
     episode_predictor,
     load_episode_scene,
@@ -156,6 +157,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
             sc = dataclasses.replace(sc, time_limit_s=float(time_limit_s))
         if forecast_clock not in FORECAST_CLOCKS:
             raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
+        check_sample_count(n_samples)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode: expected None or 'rgb_array', found {render_mode!r}")
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
@@ -165,7 +167,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self.scenario = sc
         self.scene = load_episode_scene(sc, data_dir)  # once: every reset replays the same recording
         self.predictor = episode_predictor(predictor, sc) if isinstance(predictor, str) else predictor
-        self.n_samples, self.k = int(n_samples), k
+        self.n_samples, self.k = n_samples, k
         self.reward_fn = reward if reward is not None else CrowdNavReward()
         self.terminate_on_collision = terminate_on_collision
         self.data_dir, self.record, self.counterfactual = data_dir, record, counterfactual
