@@ -121,6 +121,12 @@ def test_goal_collision_and_time_limit_end_the_episode_as_gymnasium_says(tmp_pat
     assert terminated and info["end_reason"] == "collision" and info["collision"]
     assert rewards[-1] == -0.25 and any(r < 0 for r in rewards[:-1])  # discomfort on the way in
     assert info["metrics"]["collision"] == 1.0 and info["metrics"]["success"] == 0.0
+    # A time limit at that very step: still a collision (terminated), not a timeout (truncated).
+    last = SimcrowdEnv(scenario_file(tmp_path, (-4.0, 0.0), limit_s=round(0.1 * len(rewards), 1)))
+    cut, terminated, truncated, info = drive(last, [1.0, 0.0])
+    assert len(cut) == len(rewards) and cut[-1] == -0.25
+    assert terminated and not truncated and info["end_reason"] == "collision"
+    assert info["metrics"]["collision"] == 1.0  # (its log ran to the limit: the timeout metric says so too)
 
     through = SimcrowdEnv(scenario_file(tmp_path, (-4.0, 0.0)), terminate_on_collision=False)
     rewards, terminated, _, info = drive(through, [1.0, 0.0])

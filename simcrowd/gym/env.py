@@ -239,9 +239,12 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
             gap = np.linalg.norm(peds - pose[:, None, :2], axis=-1) - ep.robot.radius_m - ep.crowd.radius_m
         d_min = float(np.nanmin(gap)) if np.isfinite(gap).any() else float("inf")
         collision = d_min < 0
-        if going and collision and self.terminate_on_collision:
-            ep.stop("collision")
-            self.raw_observation, going = None, False
+        if collision and self.terminate_on_collision:
+            if going:
+                ep.stop("collision")
+                self.raw_observation, going = None, False
+            else:  # the same step reached the time limit or the goal: a collision, as in CrowdNav
+                ep.end_reason = "collision"
         outcome = StepOutcome(
             reached_goal=ep.end_reason == "goal" and not going,
             collision=collision,
