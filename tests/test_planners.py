@@ -90,6 +90,21 @@ def test_stop_and_wait_stops_for_someone_ahead_not_behind() -> None:
     assert behind.command[0] > 0 and behind.info["waiting"] == 0.0
     far = p.plan(obs_with((0.0, 5.0), (0.0, 1.0)), None)
     assert far.command[0] > 0
+    standing = p.plan(obs_with((-0.6, 0.0), (0.0, 0.0)), None)  # 0.1 m behind, surface to surface
+    assert standing.command[0] > 0 and standing.info["waiting"] == 0.0
+    touching = p.plan(obs_with((0.5, 0.0), (0.0, 0.0)), None)  # ahead and already in contact
+    assert touching.command[0] == 0.0
+
+
+def test_stop_and_wait_looks_as_far_as_its_lookahead_past_its_horizon() -> None:
+    """Someone standing 6.5 m ahead: within a 6 s look-ahead (path to 7.2 m) even with the reported
+    path 4 s long; not within the default 2 s."""
+    obs = obs_with((6.5, 0.0), (0.0, 0.0))
+    for lookahead, waits in ((2.0, 0.0), (6.0, 1.0)):
+        p = StopAndWait(robot=DIFF_DRIVE, control_dt_s=0.1, lookahead_s=lookahead)
+        p.reset(goal=np.array([10.0, 0.0]), rng=np.random.default_rng(0))
+        res = p.plan(obs, None)
+        assert res.info["waiting"] == waits and res.path.shape == (20, 2)  # horizon_s: 4 s of 0.2 s
 
 
 def test_go_to_goal_turns_toward_the_goal_and_brakes_on_it() -> None:

@@ -87,12 +87,15 @@ class GoToGoal:
         v = goal_speed(self.robot, dist) * max(math.cos(err), 0.0)
         return clip_command(self.robot, v, self.heading_gain * err)
 
-    def rollout(self, pose: np.ndarray, command: tuple[float, float]) -> np.ndarray:
-        """Positions ``(N, 2)`` the robot would follow re-planning this way, at ``PATH_DT_S`` steps.
+    def rollout(
+        self, pose: np.ndarray, command: tuple[float, float], horizon_s: float | None = None
+    ) -> np.ndarray:
+        """Positions ``(N, 2)`` the robot would follow re-planning this way, at ``PATH_DT_S`` steps,
+        over ``horizon_s`` (default the planner's own).
 
         Plain floats and Euler steps: this runs at every control step and only shapes the drawn path.
         """
-        steps = max(1, round(self.horizon_s / PATH_DT_S))
+        steps = max(1, round((self.horizon_s if horizon_s is None else horizon_s) / PATH_DT_S))
         path = np.empty((steps, 2))
         x, y, th = (float(c) for c in pose)
         v, w = command
@@ -112,9 +115,9 @@ class GoToGoal:
 @dataclass
 class StopAndWait(GoToGoal):
     """Go-to-goal that brakes while a pedestrian is within ``stop_distance_m`` (surface to
-    surface) of the path it would drive over the next ``lookahead_s`` — checked against where the
-    forecast puts each pedestrian at the same time (or the present position without a forecast).
-    While waiting it may still turn in place toward the goal."""
+    surface) of the path it would drive over the next ``lookahead_s``, ahead of it — checked
+    against where the forecast puts each pedestrian at the same time (or the present position
+    without a forecast). While waiting it may still turn in place toward the goal."""
 
     stop_distance_m: float = non_negative(0.5, hi=20.0, unit="m")
     lookahead_s: float = positive(2.0, hi=60.0, unit="s")
@@ -125,6 +128,8 @@ class StopAndWait(GoToGoal):
         return True
 
     def blocked(self, observation: Observation, forecast: Forecast | None, path: np.ndarray) -> bool:
+        """Whether someone ahead of the robot (along its heading) comes within ``stop_distance_m`` of
+        ``path`` (from the next step on, over ``lookahead_s``) at the same time."""
         if observation.history.n_peds == 0:
             return False
         n = max(1, min(len(path), round(self.lookahead_s / PATH_DT_S)))
@@ -135,16 +140,21 @@ class StopAndWait(GoToGoal):
         else:  # the forecast at the path's times, from the present position at t = 0
             fm = np.concatenate([now[:, None], forecast.mean], axis=1)  # (M, H + 1, 2) from t = 0
             peds = interp_uniform(fm, t / forecast.dt_s, axis=1)
-        # The path ahead only: someone close behind, or beside and walking away, is no reason to stop.
+        # The way ahead only: someone behind the robot (whom stopping would have walk into it), or
+        # beside and walking away, is no reason to stop.
         r = observation.robot_radius_m + observation.ped_radius_m
+        th = float(observation.pose[2])
+        ahead = (peds - observation.pose[:2]) @ np.array([math.cos(th), math.sin(th)]) >= 0.0
         gap = np.linalg.norm(peds - path[None, :n], axis=-1) - r
-        return bool((gap < self.stop_distance_m).any())
+        return bool(((gap < self.stop_distance_m) & ahead).any())
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
         v, w = self.command(observation.pose)
-        path = self.rollout(observation.pose, (v, w))
-        if self.blocked(observation, forecast, path):
+        path = self.rollout(observation.pose, (v, w), max(self.horizon_s, self.lookahead_s))
+        blocked = self.blocked(observation, forecast, path)
+        path = path[: max(1, round(self.horizon_s / PATH_DT_S))]  # the reported path: horizon_s long
+        if blocked:
             cmd = np.array([0.0, w])
             path = np.repeat(observation.pose[None, :2], len(path), axis=0)
             return PlanResult(PlanStatus.SOLVED, cmd, path, time.perf_counter() - t0, info={"waiting": 1.0})
