@@ -36,6 +36,7 @@ from simcrowd.data import (
 from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.metrics import episode_metrics, metric_series
+from simcrowd.paths import check_output_path
 from simcrowd.planners import PLANNERS, make_planner
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECNet
@@ -593,14 +594,14 @@ def run_episode(
     progress: bool = False,
     forecast_clock: str = "control",
 ) -> EpisodeResult:
-    """Run one episode headless and measure it; ``record`` also writes a rerun file (kept, with
-    whatever was logged, when the episode fails midway). ``n_samples``: forecast samples (default:
-    the planner's ``n_samples`` attribute, else 0). ``counterfactual``: also run a simulated crowd
-    without the robot, for the disturbance metrics. ``progress``: a bar over simulated time.
-    ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
+    """Run one episode headless and measure it; ``record`` also writes a rerun file (its folder made
+    if missing; kept, with whatever was logged, when the episode fails midway). ``n_samples``:
+    forecast samples (default: the planner's ``n_samples`` attribute, else 0). ``counterfactual``:
+    also run a simulated crowd without the robot, for the disturbance metrics. ``progress``: a bar
+    over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
     t_start = time.perf_counter()
-    if record is not None and not Path(record).parent.is_dir():
-        raise ConfigError(f"{record}: the folder to record into does not exist")
+    if record is not None:  # its folder made, as the command line does; refused now if unwritable
+        check_output_path(record, "recording")
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
     ep = Episode(
         scenario, predictor, seed=seed, data_dir=data_dir, n_samples=samples, planner_name=planner.name,

@@ -198,7 +198,7 @@ def test_a_recorded_episode_has_one_frame_per_control_step(tmp_path: Path) -> No
     from test_recording import read_rrd
 
     sc = short(load_scenario("circle-5"), 4.0)
-    path = tmp_path / "ep.rrd"
+    path = tmp_path / "runs" / "ep.rrd"  # a folder not made yet: made, as the command line makes it
     res = run(sc, "stop-and-wait", "social-pec", record=path)
     _, rows = read_rrd(path)
     robot_times = {t for t, _ in rows["/world/robot"] if t is not None}
