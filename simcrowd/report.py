@@ -1,13 +1,14 @@
 """Reports of batch runs: summary tables with 95% confidence intervals, CSV/parquet export, plots.
 
 Reads ``OUTDIR/results.sqlite`` (written by :mod:`simcrowd.batch`) read-only through its store
-(:mod:`simcrowd.batch.store`, the schema's one owner), keeps the finished ('done') episodes, groups
-them by planner, predictor, swept planner options, the crowd's swept robot awareness and the
-forecast clock (over scenarios and seeds) and writes ``OUTDIR/report/``: ``report.md`` (the table),
-``results.csv`` (one line per episode), ``results.parquet`` where pyarrow is installed, and PNG
-plots — the co-design trade-off curve (collision rate against path-length ratio across delta),
-solve-time distributions, the empirical against nominal chance-constraint violation rate and, for a
-study that sweeps ``robot_awareness``, collision and success rates against it.
+(:mod:`simcrowd.batch.store`, the schema's one owner), keeps the finished ('done') episodes, each
+configuration's newest, groups them by planner, predictor, swept planner options, the crowd's swept
+robot awareness, the forecast clock and the time limit (over scenarios and seeds) and writes
+``OUTDIR/report/``: ``report.md`` (the table), ``results.csv`` (one line per episode),
+``results.parquet`` where pyarrow is installed, and PNG plots — the co-design trade-off curve
+(collision rate against path-length ratio across delta), solve-time distributions, the empirical
+against nominal chance-constraint violation rate and, for a study that sweeps ``robot_awareness``,
+collision and success rates against it.
 
 Confidence intervals: the Wilson score interval for the 0/1 rates (success, collision), a bootstrap
 percentile interval (:data:`BOOTSTRAP` resamples, seeded) for the means of the other metrics, so no
@@ -108,6 +109,21 @@ def load_results(outdir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return rows
 
 
+def latest(rows: Sequence[Mapping[str, Any]]) -> tuple[list[Mapping[str, Any]], int]:
+    """Each configuration's newest finished episode, in the order of ``rows``, and how many older
+    ones were left out. A store keeps an episode of every code version it ran (editing the code
+    gives the same configuration a new key); pooled, one seed would count as two samples."""
+    newest: dict[str, Mapping[str, Any]] = {}
+    for r in rows:
+        cfg = json.dumps(
+            {k: r.get(k) for k in (*_CONFIG_COLUMNS[1:], AWARENESS, CLOCK, "options")}, sort_keys=True
+        )
+        if cfg not in newest or str(r.get("finished_at")) > str(newest[cfg].get("finished_at")):
+            newest[cfg] = r
+    kept = {id(r) for r in newest.values()}
+    return [r for r in rows if id(r) in kept], len(rows) - len(newest)
+
+
 def _float(v: Any) -> float:
     return _NAN if v is None else float(v)
 
@@ -199,7 +215,7 @@ def _as_written(v: float) -> float:
     return float(f"{v:.12g}") if math.isfinite(v) else v
 
 
-_GroupKey = tuple[str, str, tuple[tuple[str, Any], ...], float | None, str]
+_GroupKey = tuple[str, str, tuple[tuple[str, Any], ...], float | None, str, float | None]
 
 
 def _group_key(row: Mapping[str, Any]) -> _GroupKey:
@@ -210,14 +226,16 @@ def _group_key(row: Mapping[str, Any]) -> _GroupKey:
         tuple(sorted(row["options"].items())),
         None if aware is None else float(aware),
         row.get(CLOCK, "control"),
+        row.get("time_limit_s"),
     )
 
 
 def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One dict per (planner, predictor, planner options, robot awareness, forecast clock) over
-    scenarios and seeds, sorted by those.
+    """One dict per (planner, predictor, planner options, robot awareness, forecast clock, time limit)
+    over scenarios and seeds, sorted by those.
 
-    Keys: planner, predictor, options (dict), robot_awareness (None where not swept), forecast_clock, n
+    Keys: planner, predictor, options (dict), robot_awareness (None where not swept), forecast_clock,
+    time_limit_s (the study's, None for the scenarios' own), n
     (episodes), scenarios, seeds (counts), metrics
     (``{metric: {n, mean, lo, hi}}`` for :data:`SUMMARY_METRICS` and solve_time_p99_ms, 95%
     intervals: Wilson for the rates, bootstrap otherwise) and nominal_delta (the study's ``delta``
@@ -228,7 +246,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for row in rows:
         groups.setdefault(_group_key(row), []).append(row)
     out = []
-    for (planner, predictor, options, aware, clock), members in sorted(
+    for (planner, predictor, options, aware, clock, limit), members in sorted(
         groups.items(), key=lambda kv: _sort_key(kv[0])
     ):
         metrics = {
@@ -245,6 +263,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "options": dict(options),
                 AWARENESS: aware,
                 CLOCK: clock,
+                "time_limit_s": limit,
                 "n": len(members),
                 "scenarios": len({r["scenario"] for r in members}),
                 "seeds": len({r["seed"] for r in members}),
@@ -260,9 +279,10 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _sort_key(key: _GroupKey) -> tuple[str, str, str, bool, float, str]:
-    planner, predictor, options, aware, clock = key
-    return planner, predictor, json.dumps([[k, v] for k, v in options]), aware is None, aware or 0.0, clock
+def _sort_key(key: _GroupKey) -> tuple[str, str, str, bool, float, str, bool, float]:
+    planner, predictor, options, aware, clock, limit = key
+    opts = json.dumps([[k, v] for k, v in options])
+    return planner, predictor, opts, aware is None, aware or 0.0, clock, limit is None, limit or 0.0
 
 
 # ---------------------------------------------------------------- table and exports
@@ -282,8 +302,9 @@ def _options_text(options: Mapping[str, Any]) -> str:
 
 def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
     """The summary as a markdown table: mean [lo, hi] (95% interval) per metric, a header line first;
-    a robot_awareness column after the options where any group has a swept value, and a
-    forecast_clock column where any group forecast on the ticks clock."""
+    a robot_awareness column after the options where any group has a swept value, a forecast_clock
+    column where any group forecast on the ticks clock, and a time_limit_s column where the groups'
+    time limits differ (a study rerun into the same folder with another)."""
     lines = [
         f"Mean over episodes (scenarios x seeds) with its {CONFIDENCE:.0%} confidence interval as "
         "[lo, hi]: Wilson score interval for the success and collision rates, bootstrap percentile for "
@@ -293,12 +314,14 @@ def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
         "",
     ]
     aware, ticks = bool(_awareness_values(summary)), _on_ticks(summary)
+    limits = len({g.get("time_limit_s") for g in summary}) > 1
     config = [
         "planner",
         "predictor",
         "options",
         *([AWARENESS] if aware else []),
         *([CLOCK] if ticks else []),
+        *(["time_limit_s"] if limits else []),
         "n",
     ]
     head = [*config, *SUMMARY_METRICS, "nominal δ"]
@@ -310,6 +333,8 @@ def markdown_table(summary: Sequence[Mapping[str, Any]]) -> str:
             cells.append("–" if g.get(AWARENESS) is None else f"{g[AWARENESS]:g}")
         if ticks:
             cells.append(g[CLOCK])
+        if limits:
+            cells.append("–" if g.get("time_limit_s") is None else f"{g['time_limit_s']:g}")
         cells.append(str(g["n"]))
         for m in SUMMARY_METRICS:
             s = g["metrics"][m]
@@ -728,10 +753,12 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     pyarrow), tradeoff.png, solve_times.png, violation.png, and awareness.png where the episodes
     sweep the crowd's robot awareness over more than one value (``paths["awareness"]`` only then).
 
-    Returns ``{"table": markdown, "summary": [...], "episodes": n, "paths": {name: path}, "skipped":
-    [why, ...]}``; ``paths["parquet"]`` is None (and ``skipped`` says so) without pyarrow.
+    Each configuration is reported by its newest episode (:func:`latest`; ``skipped`` counts those
+    left out). Returns ``{"table": markdown, "summary": [...], "episodes": n, "paths": {name:
+    path}, "skipped": [why, ...]}``; ``paths["parquet"]`` is None (and ``skipped`` says so) without
+    pyarrow.
     """
-    rows = load_results(outdir)
+    rows, superseded = latest(load_results(outdir))
     summary = summarise(rows)
     table = markdown_table(summary)
     folder = Path(outdir) / REPORT_DIR
@@ -741,7 +768,8 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"{folder}: cannot make the report folder ({e.strerror})") from None
     md = folder / "report.md"
     title = study_name(outdir) or Path(outdir).resolve().name  # an old store without meta: the folder
-    md.write_text(f"# {title}\n\n{len(rows)} finished episodes.\n\n{table}")
+    older = f" ({superseded} superseded by a later run of their configuration left out)" if superseded else ""
+    md.write_text(f"# {title}\n\n{len(rows)} finished episodes{older}.\n\n{table}")
     paths: dict[str, Path | None] = {
         "markdown": md,
         "csv": write_csv(rows, folder / "results.csv"),
@@ -753,4 +781,9 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     if len(_awareness_values(rows)) > 1:
         paths["awareness"] = plot_awareness(summary, folder / "awareness.png", study=study_name(outdir))
     skipped = [] if paths["parquet"] is not None else ["results.parquet: pyarrow is not installed"]
+    if superseded:
+        skipped.append(
+            f"{superseded} superseded episodes: their configuration finished again later (with other "
+            "code or an edited scenario file), and only its newest episode is reported"
+        )
     return {"table": table, "summary": summary, "episodes": len(rows), "paths": paths, "skipped": skipped}

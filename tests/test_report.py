@@ -20,6 +20,7 @@ from simcrowd.metrics import METRICS
 from simcrowd.report import (
     SUMMARY_METRICS,
     bootstrap_interval,
+    latest,
     load_results,
     markdown_table,
     plot_awareness,
@@ -319,6 +320,51 @@ def test_a_ticks_clock_study_groups_apart_and_says_so(
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "go-to-goal, cv (ticks clock)" in legend and "go-to-goal, cv" in legend
     assert "chance-constrained MPC (mpc), cv (ticks clock)" in legend
+
+
+def test_a_configuration_run_again_is_reported_once_by_its_newest_episode(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Edited code gives the same configuration a new key; the store keeps both episodes, the
+    report counts the newest alone (and says so). Another time limit is another group."""
+    import simcrowd.batch.study
+
+    study = tmp_path / "tiny.toml"
+    study.write_text(AWARE_STUDY.replace("robot_awareness = [0.0, 1.0]\n", ""))
+    out = tmp_path / "out"
+    for version in ("0+old", "0+new"):
+        monkeypatch.setattr(simcrowd.batch.study, "code_version", lambda v=version: v)
+        assert run_batch(study, out, progress=False)["done"] == 1
+    assert len(load_results(out)) == 2  # both kept in the store
+    written = report(out)
+    (group,) = written["summary"]
+    assert group["n"] == 1 and written["episodes"] == 1
+    assert any(note.startswith("1 superseded episodes") for note in written["skipped"])
+    newest = max(load_results(out), key=lambda r: r["finished_at"])
+    with written["paths"]["csv"].open(newline="") as f:
+        assert [ln["key"] for ln in csv.DictReader(f)] == [newest["key"]]
+    assert "1 finished episodes (1 superseded" in written["paths"]["markdown"].read_text()
+    # A time limit of its own: kept, and grouped apart, with the column the table then needs.
+    study.write_text(AWARE_STUDY.replace("robot_awareness = [0.0, 1.0]\n", "").replace("2.0", "3.0"))
+    assert run_batch(study, out, progress=False)["done"] == 1
+    written = report(out)
+    assert [(g["time_limit_s"], g["n"]) for g in written["summary"]] == [(2.0, 1), (3.0, 1)]
+    header = next(ln for ln in written["table"].splitlines() if ln.startswith("| planner"))
+    assert header.startswith("| planner | predictor | options | time_limit_s | n |")
+
+
+def test_latest_keeps_each_configurations_newest_row() -> None:
+    def row(seed: int, version: str, at: str, **cfg: Any) -> dict[str, Any]:
+        base = {"scenario": "s", "planner": "p", "predictor": "cv", "seed": seed, "time_limit_s": None,
+                "robot_awareness": None, "forecast_clock": "control", "options": {}}  # fmt: skip
+        return {**base, **cfg, "code_version": version, "finished_at": at, "key": version + str(seed)}
+
+    rows = [
+        row(0, "b", "2026-01-02"), row(0, "a", "2026-01-01"), row(1, "a", "2026-01-01"),
+        row(0, "a", "2026-01-01", forecast_clock="ticks"), row(0, "a", "2026-01-01", options={"x": 1}),
+    ]  # fmt: skip
+    kept, left_out = latest(rows)
+    assert left_out == 1 and [r["key"] for r in kept] == ["b0", "a1", "a0", "a0"]
 
 
 def test_plot_awareness_draws_each_planner(tmp_path: Path) -> None:
