@@ -79,7 +79,7 @@ class Option:
             return False
         if self.kind is int and not isinstance(value, int):
             return False
-        if not math.isfinite(value):
+        if isinstance(value, float) and not math.isfinite(value):  # an int is finite however long
             return False
         if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
             return False

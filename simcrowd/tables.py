@@ -29,6 +29,21 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
 
 
+# The largest coordinate a scene may use (m): past it MuJoCo's float positions lose the millimetres
+# contacts are measured in, and a typo of a few zeros should fail on load, not in the physics.
+MAX_COORD_M = 1e4
+
+
+def is_finite_number(v: Any) -> bool:
+    """A real number (not a bool) that a float holds finitely (a 400-digit TOML integer does not)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 class Table:
     """One TOML table being read: every access names file and key on failure; unread keys are
     reported with the closest valid name."""
@@ -41,7 +56,10 @@ class Table:
         return f"{self.prefix}{key}"
 
     def fail(self, key: str, expected: str, found: Any) -> ConfigError:
-        return ConfigError(f"{self.where}: key {self.qualified(key)!r}: expected {expected}, found {found!r}")
+        text = repr(found)
+        if len(text) > 80:  # a 400-digit integer is one line too, but not a readable one
+            text = text[:60] + f"... ({len(text)} characters)"
+        return ConfigError(f"{self.where}: key {self.qualified(key)!r}: expected {expected}, found {text}")
 
     def get(self, key: str, kind: str, default: Any = ..., *, choices: tuple[str, ...] = ()) -> Any:
         self.read.add(key)
@@ -63,14 +81,13 @@ class Table:
                 raise self.fail(key, "an integer", v)
             return v
         if kind == "number":
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            if not is_finite_number(v):
                 raise self.fail(key, "a finite number", v)
             return float(v)
         if kind == "point":
             ok = isinstance(v, list) and len(v) == 2
-            ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-            if not ok or not all(math.isfinite(x) for x in v):
-                raise self.fail(key, "a point [x, y] in metres", v)
+            if not (ok and all(is_finite_number(x) and abs(x) <= MAX_COORD_M for x in v)):
+                raise self.fail(key, f"a point [x, y] in metres, each within +-{MAX_COORD_M:g}", v)
             return (float(v[0]), float(v[1]))
         if kind == "strings":
             if not isinstance(v, list) or not all(isinstance(x, str) for x in v):

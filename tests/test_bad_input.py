@@ -68,6 +68,7 @@ def refused(*argv: str, match: tuple[str, ...] = ()) -> str:
         ("mpc-mean", "delta=0.1", "0 (the mean-only MPC"),
         ("mpc-ipopt", "n_samples=abc", "0 to 1000 forecast samples (an integer)"),
         ("mpc-ipopt", "horizon=0", "1 to 200 steps"),
+        ("mpc", "horizon=1" + "0" * 400, "1 to 200 steps"),  # no float holds it: compared as an int
         ("go-to-goal", "heading_gain=abc", "a positive number"),
         ("go-to-goal", "horizon_s=abc", "a positive number"),
         ("go-to-goal", "heading_gain=nan", "a positive number"),

@@ -68,6 +68,14 @@ def test_a_good_file_round_trips(tmp_path: Path) -> None:
         (("goal = [5.0, 0.0]", ""), r"missing key 'robot.goal'"),
         (("time_limit_s = 20.0", "time_limit_s = -3"), r"'time_limit_s': expected a number in \(0, 3600\]"),
         (("time_limit_s = 20.0", "time_limit_s = 1e9"), r"'time_limit_s': expected a number in \(0, 3600\]"),
+        (  # an integer no float holds: refused as a number, its 401 digits cut short
+            ("time_limit_s = 20.0", "time_limit_s = 1" + "0" * 400),
+            r"'time_limit_s': expected a finite number, found 1000000000\d*\.\.\. \(401 characters\)$",
+        ),
+        (
+            ("goal = [5.0, 0.0]", "goal = [1e12, 0.0]"),
+            r"'robot.goal': expected a point \[x, y\] in metres, each within \+-10000, found \[1000",
+        ),
         (
             ("time_limit_s = 20.0", "physics_dt_s = 0.1"),
             r"'physics_dt_s': expected a number in \[0.0001, 0.02\]",

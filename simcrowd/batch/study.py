@@ -168,7 +168,7 @@ def _awareness(top: Table, scenarios: dict[str, Scenario]) -> tuple[float, ...] 
     raw = top.data["robot_awareness"]
     ok = isinstance(raw, list) and bool(raw)
     ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw)
-    ok = ok and all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in raw)
+    ok = ok and all(0.0 <= v <= 1.0 for v in raw)  # NaN fails it; an int of any length compares
     if not ok or len({float(v) for v in raw}) != len(raw):
         raise top.fail("robot_awareness", "a non-empty list of distinct numbers in [0, 1]", raw)
     replay = [n for n, sc in scenarios.items() if sc.crowd.source == "replay"]
