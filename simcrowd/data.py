@@ -91,6 +91,10 @@ def read_scene_file(path: str | os.PathLike[str]) -> np.ndarray:
                 raise DataError(f"{path}:{lineno}: non-numeric value in {line.strip()!r}") from None
             if not all(math.isfinite(v) for v in vals):
                 raise DataError(f"{path}:{lineno}: NaN or infinite value in {line.strip()!r}")
+            if not (vals[1].is_integer() and abs(vals[1]) < 2**53):  # ids are compared as integers
+                raise DataError(
+                    f"{path}:{lineno}: expected a whole-number pedestrian id below 2^53, found {fields[1]}"
+                )
             key = (vals[0], vals[1])
             if key in seen:
                 raise DataError(

@@ -72,6 +72,12 @@ def test_time_is_indexed_by_unique_frames_not_frame_numbers() -> None:
         ("1\t1\t2.0\tabc\n", "non-numeric", 2),
         ("1\t1\t2.0\tnan\n", "NaN or infinite", 2),
         ("1\t1\t2.0\tinf\n", "NaN or infinite", 2),
+        (
+            "1\t1.5\t2.0\t3.0\n",
+            "expected a whole-number pedestrian id below 2^53, found 1.5",
+            2,
+        ),  # it would merge with 1
+        ("1\t1e19\t2.0\t3.0\n", "pedestrian id below 2^53, found 1e19", 2),
         ("1\t1\t2.0\t3.0\n1\t1\t2.5\t3.0\n", "duplicate row for frame 1, pedestrian 1 (first at line 2)", 3),
         ("", "empty file", 0),
     ],
