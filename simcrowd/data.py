@@ -252,8 +252,15 @@ def load_split(
     seq_len: int = OBS_LEN + PRED_LEN,
     min_peds: int = 2,
 ) -> Windows:
-    """Windows of one fold's split, e.g. ``load_split(dir, 'eth', 'test')``."""
+    """Windows of one fold's split, e.g. ``load_split(dir, 'eth', 'test')``; DataError (one line)
+    when its files hold none (nothing to train, select or score on)."""
     root = resolve_data_dir(data_dir)
-    return windows_from_scenes(
-        [load_scene(p) for p in split_files(root, fold, split)], seq_len=seq_len, min_peds=min_peds
-    )
+    files = split_files(root, fold, split)
+    w = windows_from_scenes([load_scene(p) for p in files], seq_len=seq_len, min_peds=min_peds)
+    if w.n_windows == 0:
+        names = ", ".join(str(p) for p in files)
+        raise DataError(
+            f"{names}: no {seq_len}-frame window with {min_peds} or more pedestrians "
+            f"(fold {fold!r}, {split} split)"
+        )
+    return w

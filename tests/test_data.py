@@ -126,3 +126,25 @@ def test_eth_replays_at_real_walking_speed_and_the_others_as_they_are() -> None:
     assert len(eth.frames) == round(39 * REAL_FRAME_S["biwi_eth"] / DT_S) + 1
     zara = scene_from_rows("crowds_zara01", rows)
     assert at_real_speed(zara) is zara
+
+
+def test_a_split_without_a_window_is_refused_in_one_line(
+    tiny_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A held-out scene too short for one 20-frame window: nothing to score, said before the work."""
+    import shutil
+
+    from simcrowd.cli import main
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_data, data)
+    hotel = data / "all_data" / "biwi_hotel.txt"
+    hotel.write_text("\n".join(hotel.read_text().splitlines()[:2]) + "\n")
+    with pytest.raises(DataError, match=r"biwi_hotel.txt: no 20-frame window with 2 or more pedestrians"):
+        load_split(data, "hotel", "test")
+    assert (
+        main(["predict", "evaluate", "--data", str(data), "--fold", "hotel", "--predictor", "cv", "--quiet"])
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert "no 20-frame window" in err and "\n" not in err and "Traceback" not in err
