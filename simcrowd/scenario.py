@@ -259,12 +259,21 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
             f"({robot.goal_tolerance_m:g}): the episode would succeed before it began"
         )
     dt = scenario.physics_dt_s or ROBOTS[robot.model].timestep_s
-    for key, period in (("control_rate_hz", 1.0 / scenario.control_rate_hz), ("(pedestrian tick)", DT_S)):
+    step = f"physics_dt_s = {dt:g} s" if scenario.physics_dt_s else f"the {robot.model} robot's {dt:g} s step"
+    for what, period in (
+        ("the control period", 1.0 / scenario.control_rate_hz),
+        ("the pedestrian tick", DT_S),
+    ):
         if whole_steps(period, dt) is None:
-            what = "the control period" if key == "control_rate_hz" else "the 0.4 s pedestrian tick"
+            # The key to change: the step where the file set it, else the rate (the tick is fixed).
+            key = (
+                "physics_dt_s"
+                if scenario.physics_dt_s or what == "the pedestrian tick"
+                else "control_rate_hz"
+            )
             raise ConfigError(
-                f"{where}: key {key if key.startswith('(') else repr(key)}: {what} ({period:g} s) must be a "
-                f"whole number of physics steps (physics_dt_s = {dt:g} s)"
+                f"{where}: key {key!r}: {what} ({period:g} s) must be a whole number of physics steps "
+                f"({step})"
             )
     if bounds is not None:
         for key, p in (("robot.start", robot.start), ("robot.goal", robot.goal)):

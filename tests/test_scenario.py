@@ -82,11 +82,15 @@ def test_a_good_file_round_trips(tmp_path: Path) -> None:
         ),
         (
             ("time_limit_s = 20.0", "control_rate_hz = 7.0"),
-            r"'control_rate_hz': the control period .* whole number",
+            r"'control_rate_hz': the control period .* \(the diff-drive robot's 0.005 s step\)$",
         ),
         (
             ("time_limit_s = 20.0", "physics_dt_s = 0.017857142857142856\ncontrol_rate_hz = 8.0"),
-            r"the 0.4 s pedestrian tick .* whole number",
+            r"key 'physics_dt_s': the pedestrian tick \(0.4 s\) must be a whole number",
+        ),
+        (  # the step the file set is the key to change, though the control period is what misses it
+            ("time_limit_s = 20.0", "physics_dt_s = 0.003"),
+            r"key 'physics_dt_s': the control period \(0.1 s\) .* \(physics_dt_s = 0.003 s\)$",
         ),
         (
             ("goal = [5.0, 0.0]", "goal = [-5.0, 0.2]"),
