@@ -129,6 +129,15 @@ class Scenario:
 # ---------------------------------------------------------------- validation
 
 
+# The keys each synthetic spawn kind reads beside these (a window takes everything from the scene).
+_SPAWN_COMMON = frozenset({"kind", "count", "speed_m_s", "speed_std_m_s", "jitter_m", "enter_over_s"})
+_SPAWN_KEYS = {
+    "circle": frozenset({"radius_m", "center"}),
+    "corridor": frozenset({"length_m", "width_m", "center"}),
+    "groups": frozenset({"n_groups", "radius_m"}),  # placed along the robot's path, not at a centre
+}
+
+
 def _spawn(t: Table) -> SpawnSpec:
     d = {f.name: f.default for f in fields(SpawnSpec)}
     spec = SpawnSpec(
@@ -150,6 +159,14 @@ def _spawn(t: Table) -> SpawnSpec:
         raise ConfigError(
             f"{t.where}: key {t.qualified(extra[0])!r}: a window spawn takes its pedestrians from the scene"
         )
+    if spec.kind != "window":
+        unused = sorted(set(t.data) - _SPAWN_COMMON - _SPAWN_KEYS[spec.kind])
+        if unused:
+            uses = ", ".join(sorted(_SPAWN_KEYS[spec.kind]))
+            raise ConfigError(
+                f"{t.where}: key {t.qualified(unused[0])!r}: a {spec.kind} spawn does not use it "
+                f"(its own keys: {uses})"
+            )
     if spec.kind != "window" and not 1 <= spec.count <= MAX_PEDS:
         raise t.fail("count", f"an integer from 1 to {MAX_PEDS}", spec.count)
     if spec.kind == "groups" and not 1 <= spec.n_groups <= spec.count:
@@ -187,12 +204,17 @@ def _crowd(t: Table) -> CrowdSpec:
     t.done()
     if not 0.0 <= spec.robot_awareness <= 1.0:
         raise t.fail("robot_awareness", "a number in [0, 1]", spec.robot_awareness)
-    for key in ("model", "robot_awareness"):
+    for key in ("model", "robot_awareness", "weights", "sampling", "noise_scale"):
         if key in t.data and source == "replay":
             raise ConfigError(
                 f"{t.where}: key 'pedestrians.{key}': replayed pedestrians follow their recording "
                 "(only for source = 'social-pec' or 'hand-over')"
             )
+    if "noise_scale" in t.data and spec.sampling != "sample":
+        raise ConfigError(
+            f"{t.where}: key 'pedestrians.noise_scale': only for sampling = 'sample' "
+            f"(sampling = {spec.sampling!r} walks each step's mean)"
+        )
     needs_scene = source in ("replay", "hand-over") or (spawn is not None and spawn.kind == "window")
     if needs_scene and scene is None:
         raise ConfigError(f"{t.where}: key 'pedestrians.scene': {source!r} needs a recorded scene")

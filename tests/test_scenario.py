@@ -63,6 +63,22 @@ def test_a_good_file_round_trips(tmp_path: Path) -> None:
         (("count = 4", "count = 4.5"), r"'pedestrians.spawn.count': expected an integer"),
         (('kind = "circle"', 'kind = "circel"'), r"did you mean 'circle'"),
         (('source = "social-pec"', 'source = "socialpec"'), r"did you mean 'social-pec'"),
+        (  # a key the chosen spawn kind never reads: refused, not ignored
+            ("count = 4", "count = 4\nlength_m = 12.0"),
+            r"'pedestrians.spawn.length_m': a circle spawn does not use it \(its own keys: center, radius_m",
+        ),
+        (
+            ('kind = "circle"', 'kind = "groups"\ncenter = [1.0, 1.0]'),
+            r"'pedestrians.spawn.center': a groups spawn does not use it",
+        ),
+        (
+            ('source = "social-pec"', 'source = "social-pec"\nsampling = "mean"\nnoise_scale = 2.0'),
+            r"'pedestrians.noise_scale': only for sampling = 'sample'",
+        ),
+        (
+            ('source = "social-pec"', 'source = "replay"\nscene = "biwi_eth"\nweights = "hotel"'),
+            r"'pedestrians.weights': replayed pedestrians follow their recording",
+        ),
         (("time_limit_s = 20.0", "time_limt_s = 20.0"), r"did you mean 'time_limit_s'"),
         (("goal = [5.0, 0.0]", 'goal = "far"'), r"'robot.goal': expected a point"),
         (("goal = [5.0, 0.0]", ""), r"missing key 'robot.goal'"),
