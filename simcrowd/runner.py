@@ -117,7 +117,10 @@ def _social_pec(fold: str) -> SocialPEC:
 
 def scene_fold(scene: str | None) -> str:
     """The leave-one-out fold whose weights never saw ``scene`` ('all' for synthetic crowds and
-    the training-only scenes)."""
+    the training-only scenes). A scene file is known by its stem: ``.../biwi_eth.txt`` is ETH's
+    recording, named by path, and the weights that never saw it are those of fold eth."""
+    if scene is not None and scene.endswith(".txt"):
+        scene = Path(scene).stem
     return held_out_fold(scene) or "all"
 
 
@@ -167,7 +170,7 @@ def _load_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None) -> 
         return None
     if scenario.crowd.scene.endswith(".txt"):  # a file of its own, beside the scenario or absolute
         base = scenario.path.parent if scenario.path is not None else Path.cwd()
-        return load_scene(base / scenario.crowd.scene)
+        return at_real_speed(load_scene(base / scenario.crowd.scene))  # by its stem, as by name
     root = resolve_data_dir(data_dir)
     return at_real_speed(load_scene(root / "all_data" / f"{scenario.crowd.scene}.txt"))
 

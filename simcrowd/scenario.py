@@ -84,9 +84,10 @@ class CrowdSpec:
     ``model``: how simulated pedestrians move, one of ``CROWD_MODELS`` ("reactive": Social-PEC's
     intent, a pull to the goal and ORCA avoidance); ``robot_awareness`` in [0, 1]: their share of
     avoiding the robot (0 ignores it as replayed people do, 0.5 treats it as a pedestrian, 1 gives
-    way completely). ``weights``: the shipped fold to load. ``start_s`` counts 0.4 s per recorded
-    frame, as the usual ETH/UCY loaders index time (ETH and Hotel drop frames, so it can differ from
-    their clock).
+    way completely). ``weights``: the shipped fold to load. ``start_s``: seconds into the
+    recording on the replay's clock, 0.4 s per recorded frame as the usual ETH/UCY loaders index
+    time, but ETH's real 0.667 s (``data.at_real_speed``; a scene file is known by its stem, so
+    ``.../biwi_eth.txt`` is ETH too). Hotel drops frames, so its clock can differ from real time.
     """
 
     source: str

@@ -235,3 +235,22 @@ def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
     sc.write_text(sc.read_text().replace('scene = "biwi_eth"', 'scene = "mine.txt"'))
     r = run(read_scenario(sc), "stop-and-wait")
     assert r.metrics["collision"] == 0.0 and len(r.log.ped_ids) == 3
+
+
+def test_a_recording_named_by_path_replays_as_named_by_scene(real_data: Path) -> None:
+    """``scene = ".../biwi_eth.txt"`` is ETH's recording: at its real frame rate, scored by the
+    weights that never saw it, the episode the same as ``scene = "biwi_eth"`` gives."""
+    from simcrowd.runner import load_episode_scene, scene_fold
+
+    by_name = short(load_scenario("eth-along-low"), 6.0)
+    path = str((real_data / "all_data" / "biwi_eth.txt").resolve())
+    by_path = dataclasses.replace(by_name, crowd=dataclasses.replace(by_name.crowd, scene=path))
+    a, b = load_episode_scene(by_name, real_data), load_episode_scene(by_path, real_data)
+    assert a is not None and b is not None
+    np.testing.assert_array_equal(a.frames, b.frames)
+    np.testing.assert_array_equal(a.pos, b.pos)
+    assert scene_fold(path) == scene_fold("biwi_eth") == "eth"
+    ra, rb = (run(sc, "stop-and-wait", "social-pec", data_dir=real_data, seed=0) for sc in (by_name, by_path))
+    assert np.array_equal(ra.log.robot_pose, rb.log.robot_pose)
+    steady = [{k: v for k, v in r.metrics.items() if not k.startswith("solve_time")} for r in (ra, rb)]
+    assert json.dumps(steady[0]) == json.dumps(steady[1])
