@@ -372,10 +372,13 @@ def cmd_scenarios_check(args: argparse.Namespace) -> int:
         try:
             r = check_scenario(sc, data_dir=args.data)
         except SimCrowdError as e:  # one broken scenario does not hide the others
-            rows.append({"scenario": sc.name, "file": str(where), "feasible": False, "error": str(e)})
-            problems.append(f"{where}: {e}")
+            msg = str(e)  # named once: the runner's errors start with the scenario's name
+            while msg.startswith(f"{sc.name}: "):
+                msg = msg.removeprefix(f"{sc.name}: ")
+            rows.append({"scenario": sc.name, "file": str(where), "feasible": False, "error": msg})
+            problems.append(f"{where}: {msg}")
             if not args.json:
-                print(f"{sc.name:<{width}}  ERROR  {e}", flush=True)
+                print(f"{sc.name:<{width}}  ERROR  {msg}", flush=True)
             continue
         rows.append(_json_safe(r.to_dict()))
         if not args.json:

@@ -209,6 +209,15 @@ def prepare(
     extent = np.concatenate([crowd.pos[crowd.visible], crowd.goal])  # where they are and are going
     bounds = _bounds(scenario, scene, extent)
     crowd.bounds = bounds
+    spawn = scenario.crowd.spawn
+    if spawn is not None and spawn.kind != "window":  # the crowd drops whoever leaves the bounds
+        out = ~((bounds[0] <= extent) & (extent <= bounds[1])).all(axis=1)
+        if out.any():
+            raise ScenarioError(
+                f"{scenario.name}: pedestrians.spawn ({spawn.kind}) starts or sends people outside the "
+                f"bounds {bounds.round(2).tolist()}, e.g. at {extent[out][0].round(2).tolist()}: widen "
+                "[bounds] or bring the spawn in"
+            )
     for key, p in (("robot.start", scenario.robot.start), ("robot.goal", scenario.robot.goal)):
         if not ((bounds[0] <= p).all() and (p <= bounds[1]).all()):
             raise ScenarioError(

@@ -366,3 +366,25 @@ def test_predictor_keywords_go_through_the_same_check() -> None:
         make_predictor("social-pec", fold="ehh")
     with pytest.raises(ConfigError, match=r"^cv: takes no options, found 'x'$"):
         make_predictor("cv", x=1)
+
+
+def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Path) -> None:
+    """The crowd drops whoever leaves the bounds, so a spawn that starts people outside them would
+    quietly lose them: refused by run and by scenarios check, the scenario named once."""
+    path = tmp_path / "outside.toml"
+    path.write_text(
+        '[robot]\nstart = [-4.0, 0.0]\ngoal = [4.0, 0.0]\n[pedestrians]\nsource = "social-pec"\n'
+        '[pedestrians.spawn]\nkind = "circle"\ncount = 10\nradius_m = 6.0\n'
+        "[bounds]\nmin = [-5.0, -5.0]\nmax = [5.0, 5.0]\n"
+    )
+    line = refused(
+        "run", str(path), "--quiet", match=("pedestrians.spawn (circle) starts or sends people outside",)
+    )
+    assert line.startswith(f"simcrowd: error: {path}: pedestrians.spawn")
+    rc, out, err = cli("scenarios", "check", str(path))
+    assert rc == 2 and "outside  ERROR  pedestrians.spawn (circle)" in out
+    assert f"{path}: pedestrians.spawn (circle)" in out + err and "outside: " not in out + err
+    wide = path.read_text().replace("5.0, 5.0]", "12.0, 12.0]").replace("[-5.0, -5.0]", "[-12.0, -12.0]")
+    path.write_text(wide)
+    rc, out, _ = cli("scenarios", "check", str(path))
+    assert "ERROR" not in out
