@@ -42,15 +42,26 @@ def _seed() -> Callable[[str], int]:
     return _count(0, MAX_SEED, hi_text="2**63 - 1")
 
 
-def _seconds(text: str) -> float:
-    """An argparse type: a finite positive number of seconds."""
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
-    return v
+def _positive(unit: str) -> Callable[[str], float]:
+    """An argparse type: a finite positive number of ``unit``."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"expected a positive number of {unit}, found {text!r}")
+        return v
+
+    return parse
+
+
+_seconds = _positive("seconds")
+
+
+# What matplotlib writes (a plot path ending otherwise fails only after the work that draws it).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
 def _folder(p: Path, what: str) -> Path:
@@ -92,7 +103,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         flip=not args.no_flip,
         model=model_config(args.model),
     )
-    out = Path(args.out or f"social_pec_{args.fold}.safetensors")
+    # Checked (and its folder made) before training, not when the first epoch's checkpoint is written.
+    out = check_output_path(
+        args.out or f"social_pec_{args.fold}.safetensors", "checkpoint", suffixes=(".safetensors",)
+    )
     summary = train(cfg, args.data, out, progress=not args.quiet)
     print(json.dumps(summary, indent=2))
     return 0
@@ -100,12 +114,22 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from simcrowd.data import load_split, subset_windows
+    from simcrowd.predictors.checkpoint import read_checkpoint
     from simcrowd.training import TrainConfig, calibrate_checkpoint
 
     _threads(args.threads)
     cfg = TrainConfig(fold=args.fold)
     if args.keep_sample_scale and args.scales:
         raise ConfigError("--scales and --keep-sample-scale: give one or the other")
+    bad = [v for v in args.scales or () if not (math.isfinite(v) and v > 0)]
+    if bad:  # before the fit, not after it
+        raise ConfigError(f"--scales: expected positive finite scales, found {bad[0]}")
+    trained = read_checkpoint(args.weights)[1].get("train", {}).get("fold")
+    if trained is not None and trained != cfg.fold:  # another fold's validation split holds its test scene
+        raise ConfigError(
+            f"{args.weights}: --fold {cfg.fold}: this checkpoint was trained on fold {trained!r}; "
+            f"calibrate it on its own fold's validation split (--fold {trained})"
+        )
     val_all = load_split(args.data, cfg.fold, "val")  # the validation split only, never a test fold
     scale, table, cov = calibrate_checkpoint(
         args.weights,
@@ -128,7 +152,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     # A bad path fails before the long evaluation.
-    plot_path = check_output_path(args.plot, "reliability plot") if args.plot is not None else None
+    plot_path = None
+    if args.plot is not None:
+        plot_path = check_output_path(args.plot, "reliability plot", suffixes=PLOT_SUFFIXES)
     if args.weights is not None and not Path(args.weights).exists():  # before the progress bar starts
         raise ConfigError(f"{args.weights}: --weights: no such checkpoint file or folder")
     result = evaluate(
@@ -196,7 +222,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     if args.record is not None:
-        check_output_path(args.record, "recording")
+        check_output_path(args.record, "recording", suffixes=(".rrd",))
     video = check_video_path(args.video) if args.video else None
     if args.json_out:
         check_output_path(args.json_out, "JSON result")
@@ -281,7 +307,9 @@ def cmd_render(args: argparse.Namespace) -> int:
             saved = json.loads(src.read_text(encoding="utf-8")).get("frames")
         except (OSError, ValueError, AttributeError) as e:
             raise ConfigError(f"{src}: not a run result of `simcrowd run` ({e})") from None
-        where = Path(saved) if saved else frames_path(src)
+        # The frames sit beside the result (saved under the name it records, relative to where the
+        # run was made): found from any folder.
+        where = src.parent / Path(saved).name if saved else frames_path(src)
     elif src.suffix == ".rrd":
         where = frames_path(src)
     elif src.name.endswith(".frames.npz"):
@@ -303,6 +331,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
         "workers": args.workers, "data_dir": args.data, "episode_timeout_s": args.timeout,
         "backend": args.backend, "recordings": args.record, "videos": args.video,
     }  # fmt: skip
+    if args.address is not None and args.backend != "ray":
+        raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
     if args.check:  # validated whole, as run_batch does first, and nothing run
         n = check_batch(study, out, **given)
         print(f"{study.name}: {n} episodes, valid (results would go to {out})")
@@ -330,7 +360,9 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     from simcrowd.scenario import CROWD_MODELS
 
     _threads(args.threads)
-    plot_path = check_output_path(args.plot, "plot") if args.plot is not None else None
+    plot_path = (
+        check_output_path(args.plot, "plot", suffixes=PLOT_SUFFIXES) if args.plot is not None else None
+    )
     result = validate(
         data_dir=args.data,
         scenes=args.scene or TEST_SCENES,
@@ -340,7 +372,7 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     if plot_path is not None:
         plot(result, plot_path)
     if args.json:
-        print(json.dumps({k: v for k, v in result.items() if k != "histograms"}, indent=2))
+        print(json.dumps(_json_safe({k: v for k, v in result.items() if k != "histograms"}), indent=2))
     else:
         print(format_table(result))
         if plot_path is not None:
@@ -352,6 +384,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     from simcrowd.scenario import list_scenarios
 
     rows = list_scenarios(args.tag)
+    if args.tag is not None and not rows:
+        known = {t for sc in list_scenarios() for t in sc.tags}
+        raise UnknownNameError("scenario tag", args.tag, known)
     width = max((len(s.name) for s in rows), default=4)
     for s in rows:
         print(f"{s.name:<{width}}  {','.join(s.tags):<40}  {s.description}")
@@ -418,7 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
     t = psub.add_parser("train", parents=[common], help="train Social-PEC on one leave-one-out fold")
     t.add_argument("--fold", required=True, help="eth, hotel, univ, zara1, zara2, or all (every scene)")
     t.add_argument("--epochs", type=int, default=150, help="epochs (default 150, the paper's)")
-    t.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that crosses this")
+    t.add_argument(
+        "--max-minutes",
+        type=_positive("minutes"),
+        default=None,
+        help="stop after the epoch that crosses this (minutes)",
+    )
     t.add_argument("--no-flip", action="store_true", help="no mirror augmentation (the paper's recipe)")
     t.add_argument(
         "--model",

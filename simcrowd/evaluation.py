@@ -388,6 +388,8 @@ def evaluate(
     ``calibration`` maps a form of ``FORMS`` to per-step lists (see :func:`calibration`) or None.
     The average is over the five folds and only given when all five were evaluated.
     """
+    if folds and "all" in folds and list(folds) != ["all"]:
+        raise ConfigError(f"folds: 'all' is every fold; give it alone or name the folds, found {list(folds)}")
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name before any work

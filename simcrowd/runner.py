@@ -613,7 +613,7 @@ def run_episode(
     over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
     t_start = time.perf_counter()
     if record is not None:  # its folder made, as the command line does; refused now if unwritable
-        check_output_path(record, "recording")
+        check_output_path(record, "recording", suffixes=(".rrd",))
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
     ep = Episode(
         scenario, predictor, seed=seed, data_dir=data_dir, n_samples=samples, planner_name=planner.name,

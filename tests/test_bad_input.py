@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import shutil
 import sqlite3
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
@@ -388,3 +389,48 @@ def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Pat
     path.write_text(wide)
     rc, out, _ = cli("scenarios", "check", str(path))
     assert "ERROR" not in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (
+            ["predict", "evaluate", "--fold", "eth", "--predictor", "cv", "--plot", "out.txtx"],
+            "must end in .png",
+        ),
+        (["crowd", "validate", "--plot", "out.txtx"], "a plot must end in .png"),
+        (["run", "circle-5", "--record", "x.mp4"], "a recording must end in .rrd"),
+        (
+            ["predict", "train", "--fold", "hotel", "--out", "model.pt"],
+            "a checkpoint must end in .safetensors",
+        ),
+        (["predict", "train", "--fold", "hotel", "--max-minutes", "nan"], "a positive number of minutes"),
+        (["predict", "evaluate", "--fold", "all", "--fold", "eth"], "'all' is every fold; give it alone"),
+        (["scenarios", "list", "--tag", "replayy"], "unknown scenario tag 'replayy'; did you mean 'replay'?"),
+    ],
+)
+def test_flags_are_refused_before_the_work(
+    argv: list[str], expected: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each refused in one line, before any episode, epoch or evaluation (each would run minutes)."""
+    monkeypatch.chdir(tmp_path)
+    refused(*argv, match=(expected,))
+    assert not (tmp_path / "x.mp4").exists() and not (tmp_path / "model.pt").exists()
+
+
+def test_batch_address_needs_the_ray_backend(tmp_path: Path) -> None:
+    refused("batch", str(study(tmp_path)), "--address", "10.0.0.1:6379", "--check", match=("--backend ray",))
+
+
+def test_calibrate_refuses_another_folds_checkpoint_and_bad_scales(tmp_path: Path) -> None:
+    """Another fold's validation split holds the checkpoint's own test scene."""
+    ckpt = tmp_path / "hotel.safetensors"
+    shutil.copy(REPO / "simcrowd" / "weights" / "social_pec_hotel.safetensors", ckpt)
+    before = ckpt.read_bytes()
+    refused(
+        "predict", "calibrate", "--fold", "eth", "--weights", str(ckpt),
+        match=("trained on fold 'hotel'", "--fold hotel"),
+    )  # fmt: skip
+    refused("predict", "calibrate", "--fold", "hotel", "--weights", str(ckpt), "--scales", "1", "nan",
+            match=("--scales: expected positive finite scales, found nan",))  # fmt: skip
+    assert ckpt.read_bytes() == before  # refused before anything was rewritten

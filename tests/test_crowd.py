@@ -317,7 +317,10 @@ def test_crowd_validate_through_the_cli(real_data, capsys, tmp_path) -> None:
 
     rc = main(["crowd", "validate", "--data", str(real_data), "--scene", "biwi_hotel", "--model", "cv",
                "--json", "--quiet", "--plot", str(tmp_path / "h.png")])  # fmt: skip
-    out = json.loads(capsys.readouterr().out)
+    def strict(name: str) -> None:  # NaN is not JSON: a strict parser refuses it
+        raise ValueError(f"bare {name} in the JSON")
+
+    out = json.loads(capsys.readouterr().out, parse_constant=strict)
     assert rc == 0 and set(out["models"]) == {"recorded", "cv"}
     assert set(METRICS) <= set(out["models"]["cv"])
     assert out["models"]["cv"]["speed_w1_m_s"] < 0.2  # constant velocity keeps the recorded speeds

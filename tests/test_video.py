@@ -110,6 +110,24 @@ def test_cli_run_says_how_it_ended_writes_a_video_and_render_redraws_it(tmp_path
     assert "no saved frames" in capsys.readouterr().err
 
 
+def test_render_finds_the_frames_beside_a_result_made_in_another_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The result records its frames relative to the folder the run was made in; render reads them
+    from beside the result, wherever it is called from."""
+    made, elsewhere = tmp_path / "made", tmp_path / "elsewhere"
+    made.mkdir()
+    elsewhere.mkdir()
+    monkeypatch.chdir(made)
+    argv = ["run", "circle-5", "--planner", "go-to-goal", "--predictor", "cv", "--quiet", "--seed", "0"]
+    assert main(argv) == 0  # runs/circle-5_go-to-goal_cv_s0.json, frames beside it
+    result = made / "runs" / "circle-5_go-to-goal_cv_s0.json"
+    assert not Path(json.loads(result.read_text())["frames"]).is_absolute()
+    monkeypatch.chdir(elsewhere)
+    assert main(["render", str(result), "--video", "again.gif"]) == 0
+    assert count_video_frames(elsewhere / "again.gif") == episode_frames_count(json.loads(result.read_text()))
+
+
 def episode_frames_count(result: dict) -> int:
     return round(result["metrics"]["duration_s"] * 10) + 1
 
