@@ -17,10 +17,10 @@ def check_output_path(
     writing now (and removed again where it was not there), so that a path that cannot be written
     fails before the work, not after. ConfigError (one line) otherwise."""
     p = Path(path)
-    if suffixes and p.suffix.lower() not in suffixes:
-        raise ConfigError(f"{p}: a {what} must end in {' or '.join(suffixes)}")
     if p.is_dir():
         raise ConfigError(f"{p}: the {what} must be a file name, found a folder")
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise ConfigError(f"{p}: a {what} must end in {' or '.join(suffixes)}")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
