@@ -452,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = psub.add_parser("train", parents=[common], help="train Social-PEC on one leave-one-out fold")
     t.add_argument("--fold", required=True, help="eth, hotel, univ, zara1, zara2, or all (every scene)")
-    t.add_argument("--epochs", type=int, default=150, help="epochs (default 150, the paper's)")
+    t.add_argument("--epochs", type=_count(1, 100_000), default=150, help="epochs (default 150, the paper's)")
     t.add_argument(
         "--max-minutes",
         type=_positive("minutes"),

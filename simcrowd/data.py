@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from simcrowd.errors import ConfigError, DataError, UnknownNameError
+from simcrowd.tables import MAX_COORD_M
 from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN  # also importable from here, as before
 
 # The real time between two frames where it is not DT_S (see at_real_speed).
@@ -91,6 +92,10 @@ def read_scene_file(path: str | os.PathLike[str]) -> np.ndarray:
                 raise DataError(f"{path}:{lineno}: non-numeric value in {line.strip()!r}") from None
             if not all(math.isfinite(v) for v in vals):
                 raise DataError(f"{path}:{lineno}: NaN or infinite value in {line.strip()!r}")
+            if max(abs(vals[2]), abs(vals[3])) > MAX_COORD_M:  # as a scenario's points: a typo, not a scene
+                raise DataError(
+                    f"{path}:{lineno}: expected positions within +-{MAX_COORD_M:g} m, found {line.strip()!r}"
+                )
             if not (vals[1].is_integer() and abs(vals[1]) < 2**53):  # ids are compared as integers
                 raise DataError(
                     f"{path}:{lineno}: expected a whole-number pedestrian id below 2^53, found {fields[1]}"

@@ -405,6 +405,7 @@ def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Pat
             "a checkpoint must end in .safetensors",
         ),
         (["predict", "train", "--fold", "hotel", "--max-minutes", "nan"], "a positive number of minutes"),
+        (["predict", "train", "--fold", "hotel", "--epochs", "0"], "--epochs: expected an integer from 1 to"),
         (["predict", "evaluate", "--fold", "all", "--fold", "eth"], "'all' is every fold; give it alone"),
         (["scenarios", "list", "--tag", "replayy"], "unknown scenario tag 'replayy'; did you mean 'replay'?"),
     ],

@@ -72,6 +72,7 @@ def test_time_is_indexed_by_unique_frames_not_frame_numbers() -> None:
         ("1\t1\t2.0\tabc\n", "non-numeric", 2),
         ("1\t1\t2.0\tnan\n", "NaN or infinite", 2),
         ("1\t1\t2.0\tinf\n", "NaN or infinite", 2),
+        ("1\t1\t2.0\t1e300\n", "expected positions within +-10000 m", 2),
         (
             "1\t1.5\t2.0\t3.0\n",
             "expected a whole-number pedestrian id below 2^53, found 1.5",
