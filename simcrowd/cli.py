@@ -64,6 +64,11 @@ _seconds = _positive("seconds")
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
+def _plot_path(path: str | None, what: str) -> Path | None:
+    """``--plot``'s file, checked before the work that draws it; None when not asked for."""
+    return None if path is None else check_output_path(path, what, suffixes=PLOT_SUFFIXES)
+
+
 def _folder(p: Path, what: str) -> Path:
     """A folder for outputs, made if missing and writable, checked before the work that fills it."""
     if p.exists() and not p.is_dir():
@@ -152,9 +157,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     # A bad path fails before the long evaluation.
-    plot_path = None
-    if args.plot is not None:
-        plot_path = check_output_path(args.plot, "reliability plot", suffixes=PLOT_SUFFIXES)
+    plot_path = _plot_path(args.plot, "reliability plot")
     if args.weights is not None and not Path(args.weights).exists():  # before the progress bar starts
         raise ConfigError(f"{args.weights}: --weights: no such checkpoint file or folder")
     result = evaluate(
@@ -204,7 +207,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.planners import parse_options
     from simcrowd.recording import viewer_command
     from simcrowd.runner import (
-        FORECAST_CLOCKS,
+        check_forecast_clock,
         episode_outcome,
         episode_planner,
         episode_predictor,
@@ -215,10 +218,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     # Everything the episode needs is checked before it starts: options, then every output path.
-    if args.forecast_clock not in FORECAST_CLOCKS:
-        raise ConfigError(
-            f"--forecast-clock: {UnknownNameError('forecast clock', args.forecast_clock, FORECAST_CLOCKS)}"
-        )
+    try:
+        check_forecast_clock(args.forecast_clock)
+    except UnknownNameError as e:
+        raise ConfigError(f"--forecast-clock: {e}") from None
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     if args.record is not None:
@@ -360,9 +363,7 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     from simcrowd.scenario import CROWD_MODELS
 
     _threads(args.threads)
-    plot_path = (
-        check_output_path(args.plot, "plot", suffixes=PLOT_SUFFIXES) if args.plot is not None else None
-    )
+    plot_path = _plot_path(args.plot, "plot")
     result = validate(
         data_dir=args.data,
         scenes=args.scene or TEST_SCENES,

@@ -443,7 +443,7 @@ def _ok(s: Mapping[str, float]) -> bool:
     return math.isfinite(s["mean"])
 
 
-def _aware_text(g: Mapping[str, Any], *, awareness: bool = True) -> str:
+def _group_text(g: Mapping[str, Any], *, awareness: bool = True) -> str:
     """ "awareness=A" for a group of a robot-awareness sweep (where ``awareness``), "ticks clock" for
     one forecast on the ticks, both joined by a comma; "" for neither."""
     parts = []
@@ -457,8 +457,8 @@ def _aware_text(g: Mapping[str, Any], *, awareness: bool = True) -> str:
 def _label(g: Mapping[str, Any], *, awareness: bool = True) -> str:
     """ "planner, predictor (options[, awareness=A][, ticks clock])": one legend entry per group."""
     extra = [x for x in (_options_text(g["options"]) if g["options"] else "",) if x]
-    if _aware_text(g, awareness=awareness):
-        extra.append(_aware_text(g, awareness=awareness))
+    if _group_text(g, awareness=awareness):
+        extra.append(_group_text(g, awareness=awareness))
     return f"{g['planner']}, {g['predictor']}" + (f" ({', '.join(extra)})" if extra else "")
 
 
@@ -515,14 +515,14 @@ def tradeoff_figure(summary: Sequence[Mapping[str, Any]], *, study: str | None =
     colors: dict[tuple[str, str], Any] = {}
 
     def color(g: Mapping[str, Any]) -> Any:  # one per predictor (and swept robot awareness)
-        return colors.setdefault((g["predictor"], _aware_text(g)), f"C{len(colors) % 10}")
+        return colors.setdefault((g["predictor"], _group_text(g)), f"C{len(colors) % 10}")
 
     curves: dict[tuple[str, str], list[tuple[float, Mapping[str, Any]]]] = {}
     mean_only: list[Mapping[str, Any]] = []
     others = []
     for g in summary:
         opts = dict(g["options"])
-        aware = _aware_text(g)  # a robot-awareness sweep: one curve per value
+        aware = _group_text(g)  # a robot-awareness sweep, the ticks clock: one curve each
         if g["planner"] == "mpc" and "delta" in opts:
             delta = float(opts.pop("delta"))
             extra = ", ".join(x for x in (_options_text(opts) if opts else "", aware) if x)
@@ -549,7 +549,7 @@ def tradeoff_figure(summary: Sequence[Mapping[str, Any]], *, study: str | None =
         x, y = g["metrics"]["path_length_ratio"], g["metrics"]["collision"]
         if not (_ok(x) and _ok(y)):
             continue
-        aware = _aware_text(g)
+        aware = _group_text(g)
         ax.errorbar(
             [x["mean"]], [y["mean"]], xerr=_err([x]), yerr=_err([y]), marker="s", markersize=8,
             markerfacecolor="white", linestyle="none", capsize=3, color=color(g),
@@ -652,7 +652,7 @@ def plot_violation(summary: Sequence[Mapping[str, Any]], path: str | os.PathLike
     for g in summary:
         s = g["metrics"]["cc_violation_rate"]
         if math.isfinite(g["nominal_delta"]) and _ok(s):
-            key = (g["planner"], g["predictor"], _aware_text(g))
+            key = (g["planner"], g["predictor"], _group_text(g))
             series.setdefault(key, []).append((g["nominal_delta"], s))
     top = 0.0
     for i, ((planner, predictor, aware), pts) in enumerate(sorted(series.items())):

@@ -53,6 +53,12 @@ FORECAST_CLOCKS = ("control", "ticks")
 MAX_SAMPLES = 1000  # forecast samples an episode may ask for (the MPC's n_samples option, the CLI's)
 
 
+def check_forecast_clock(clock: object) -> None:
+    """Refuse, in one line with the closest name, a clock not in FORECAST_CLOCKS."""
+    if clock not in FORECAST_CLOCKS:
+        raise UnknownNameError("forecast clock", clock, FORECAST_CLOCKS)
+
+
 def check_sample_count(n_samples: object) -> None:
     """Refuse, in one line, a forecast sample count that is not a whole number from 0 to MAX_SAMPLES."""
     whole = isinstance(n_samples, numbers.Integral) and not isinstance(n_samples, bool)
@@ -274,8 +280,7 @@ class Episode:
         scene: Scene | None = None,
         forecast_clock: str = "control",
     ) -> None:
-        if forecast_clock not in FORECAST_CLOCKS:  # before the world is built
-            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
+        check_forecast_clock(forecast_clock)  # before the world is built
         check_sample_count(n_samples)
         self.scenario, self.predictor = scenario, predictor
         self.seed = scenario.seed if seed is None else seed

@@ -55,13 +55,13 @@ import numpy as np
 from gymnasium import spaces
 
 from simcrowd.data import OBS_LEN, PRED_LEN
-from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.errors import ConfigError
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.robots.diff_drive import make_robot
 from simcrowd.runner import (
-    FORECAST_CLOCKS,
     Episode,
     EpisodeResult,
+    check_forecast_clock,
     check_sample_count,
     episode_planner,
     episode_predictor,
@@ -155,8 +155,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
                     f"time_limit_s: expected a positive number of seconds, found {time_limit_s}"
                 )
             sc = dataclasses.replace(sc, time_limit_s=float(time_limit_s))
-        if forecast_clock not in FORECAST_CLOCKS:
-            raise UnknownNameError("forecast clock", forecast_clock, FORECAST_CLOCKS)
+        check_forecast_clock(forecast_clock)
         check_sample_count(n_samples)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode: expected None or 'rgb_array', found {render_mode!r}")

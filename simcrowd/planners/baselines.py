@@ -20,6 +20,11 @@ from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 PATH_DT_S = 0.2  # step of the drawn path
 
 
+def path_steps(horizon_s: float) -> int:
+    """Steps of ``PATH_DT_S`` in a drawn path ``horizon_s`` long (at least one)."""
+    return max(1, round(horizon_s / PATH_DT_S))
+
+
 @dataclass
 class StandStill:
     """Command zero (v = 0, w = 0) throughout: the baseline of "the robot does nothing".
@@ -47,7 +52,7 @@ class StandStill:
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
-        steps = max(1, round(self.horizon_s / PATH_DT_S))
+        steps = path_steps(self.horizon_s)
         path = np.repeat(np.asarray(observation.pose, dtype=np.float64)[None, :2], steps, axis=0)
         return PlanResult(PlanStatus.SOLVED, np.zeros(2), path, time.perf_counter() - t0)
 
@@ -95,7 +100,7 @@ class GoToGoal:
 
         Plain floats and Euler steps: this runs at every control step and only shapes the drawn path.
         """
-        steps = max(1, round((self.horizon_s if horizon_s is None else horizon_s) / PATH_DT_S))
+        steps = path_steps(self.horizon_s if horizon_s is None else horizon_s)
         path = np.empty((steps, 2))
         x, y, th = (float(c) for c in pose)
         v, w = command
@@ -153,7 +158,7 @@ class StopAndWait(GoToGoal):
         v, w = self.command(observation.pose)
         path = self.rollout(observation.pose, (v, w), max(self.horizon_s, self.lookahead_s))
         blocked = self.blocked(observation, forecast, path)
-        path = path[: max(1, round(self.horizon_s / PATH_DT_S))]  # the reported path: horizon_s long
+        path = path[: path_steps(self.horizon_s)]  # the reported path: horizon_s long
         if blocked:
             cmd = np.array([0.0, w])
             path = np.repeat(observation.pose[None, :2], len(path), axis=0)
@@ -241,7 +246,7 @@ class VelocityFollower:
         t0 = time.perf_counter()
         vel = self.velocity(observation)
         v, w = self.command(observation.pose, vel)
-        steps = max(1, round(self.horizon_s / PATH_DT_S))
+        steps = path_steps(self.horizon_s)
         path = arc_positions(np.asarray(observation.pose), np.array([v]), np.array([w]),
                              PATH_DT_S * np.arange(1, steps + 1))[0]  # fmt: skip
         info = {f"{self.INFO_PREFIX}_vx": float(vel[0]), f"{self.INFO_PREFIX}_vy": float(vel[1])}

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.options import check_fields, flag, integer, non_negative, number, positive
-from simcrowd.planners.baselines import PATH_DT_S, arc_positions, pedestrians_at, require
+from simcrowd.planners.baselines import PATH_DT_S, arc_positions, path_steps, pedestrians_at, require
 from simcrowd.robots.diff_drive import DiffDriveParams, wrap_angle
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
@@ -143,7 +143,7 @@ class DWA:
             best = int(np.argmax(np.where(admissible, score, -np.inf)))
         else:  # nothing safe: the sample that keeps farthest from everyone
             best = int(np.argmax(clearance + 1e-6 * score))
-        steps = max(1, round(self.sim_time_s / PATH_DT_S))
+        steps = path_steps(self.sim_time_s)
         path = arc_positions(np.asarray(observation.pose, dtype=np.float64), v[best : best + 1],
                              w[best : best + 1], PATH_DT_S * np.arange(1, steps + 1))[0]  # fmt: skip
         info = {"admissible": float(admissible.any()), "samples": float(len(v)),
