@@ -2,9 +2,10 @@
 targets checked, written as a docs page, and the histograms as a plot.
 
 Every held-out ETH/UCY test scene is simulated whole by each crowd model (leave-one-out weights),
-from each pedestrian's first 8 recorded steps toward its recorded exit; then a scripted robot walks
-straight through the synthetic and Social-PEC-window scenes (``--robot-seeds`` seeds each) for
-herding, passing behind, and the synthetic crowds' own statistics. See
+from each pedestrian's first 8 recorded steps on (the reactive crowd heading for its recorded
+position 2 s on); then a scripted robot walks straight through the synthetic and Social-PEC-window
+scenes (``--robot-seeds`` seeds each) for herding, passing behind, and the synthetic crowds' own
+statistics. See
 ``simcrowd/crowd/validation.py`` and ``simcrowd/encounters.py`` for the measures.
 
     python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/crowd-validation.png \\

@@ -12,8 +12,8 @@ sampled, K samples, the moment-matched Gaussian of them):
 (a') the recording on the simulation's ticks (``run.recorded``: biwi_eth resampled to real time by
      ``at_real_speed``; the other scenes as in (a)), windowed and scored the same way;
 (b)  simulated windows: the scene simulated whole by the reactive crowd (``simulate_scene``: each
-     pedestrian replayed for its first 8 ticks, then simulated toward its recorded exit, the fold's
-     weights driving it; ``run.simulated``), windowed and scored the same way;
+     pedestrian replayed for its first 8 ticks, then simulated heading for its recorded position
+     2 s on, the fold's weights driving it; ``run.simulated``), windowed and scored the same way;
 (c)  in the loop: episodes of the reactive-crowd scenarios, once per predictor, paired by
      (scenario, seed), scored by ``forecast_ade_m`` and ``forecast_nll``
      (``simcrowd.metrics.forecast``). With ``mpc`` the robot acts on the forecasts, so each

@@ -6,7 +6,7 @@ import pytest
 
 from simcrowd.crowd import PRE, Oracle, build_crowd
 from simcrowd.crowd.avoidance import AvoidanceParams
-from simcrowd.crowd.state import CrowdModel
+from simcrowd.crowd.state import GOAL_REACHED_M, CrowdModel
 from simcrowd.crowd.validation import METRICS, Tally, simulate_scene, standing, validate, validate_scenes
 from simcrowd.data import DT_S, load_scene, scene_from_rows
 from simcrowd.errors import ConfigError, UnknownNameError
@@ -242,6 +242,58 @@ def test_synthetic_pedestrians_cross_the_circle_and_leave() -> None:
         crowd.step(None)
     assert not crowd.visible[PRE + crowd.tick].any()  # everyone reached the far side and left
     assert np.isfinite(crowd.ticks()[10]).all()  # and they were all walking at 4 s
+
+
+def test_a_simulated_recorded_walker_keeps_to_its_recorded_curve() -> None:
+    """A walker recorded on a quarter circle of 8 m, simulated from its ninth tick: heading for its
+    own recorded position 2 s on, it keeps to the arc (its exit alone would have it cut the corner,
+    2.3 m inside at the middle) and is still walking until the recording comes within a metre of
+    the exit (where it leaves)."""
+    angle = np.linspace(0.0, np.pi / 2, 60)
+    rows = [(10.0 * f, 1.0, 8 * np.cos(a), 8 * np.sin(a)) for f, a in enumerate(angle)]
+    scene = scene_from_rows("arc", np.array(rows))
+    run = simulate_scene(scene, CrowdModel("reactive"), _social_pec("all").net)
+    both = np.isfinite(run.simulated[:, 0, 0]) & np.isfinite(run.recorded[:, 0, 0])
+    off = np.linalg.norm(run.simulated[both, 0] - run.recorded[both, 0], axis=-1)
+    assert off.max() < 0.5, off.max()
+    rec = run.recorded[:, 0]
+    walking = np.linalg.norm(rec - rec[np.isfinite(rec[:, 0])][-1], axis=-1) > GOAL_REACHED_M
+    assert both.sum() >= walking.sum()
+
+
+def test_synthetic_walkers_wander_as_recorded_people_turn() -> None:
+    """Far apart, nobody avoids anybody: what turns them is their wander, whose tick-to-tick turns
+    are of the recordings' size (their 90th percentile 7-14 deg in the five scenes), and the same
+    for the same seed."""
+    from simcrowd.crowd.validation import CrowdStats
+
+    spawn = SpawnSpec(kind="circle", count=6, radius_m=40.0, speed_m_s=1.2)
+    runs = []
+    for seed in (0, 0, 1):
+        crowd, _ = crowd_of("social-pec", spawn=spawn, sampling="mean", seed=seed)
+        for _ in range(40):
+            crowd.step(None)
+        runs.append(crowd.ticks())
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2], equal_nan=True)
+    stats = CrowdStats()
+    stats.add(runs[0], np.ones(runs[0].shape[:2], bool))
+    assert 5.0 < stats.metrics()["turn_p90_deg"] < 20.0
+
+
+def test_turn_and_speed_change_are_measured_between_walked_steps() -> None:
+    from simcrowd.crowd.validation import CrowdStats
+
+    heading = np.radians(10.0) * np.arange(11)
+    speed = np.r_[np.full(6, 1.0), np.full(5, 1.2)]
+    step = DT_S * speed[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    pos = np.concatenate([np.zeros((1, 2)), np.cumsum(step, axis=0)])[:, None]  # (12, 1, 2)
+    slow = np.repeat(pos[:1], 12, axis=0)  # someone standing: no heading to turn
+    stats = CrowdStats()
+    stats.add(np.concatenate([pos, slow], axis=1), np.ones((12, 2), bool))
+    m = stats.metrics()
+    assert m["turn_p90_deg"] == pytest.approx(10.0)
+    assert m["speed_change_p90_m_s"] == pytest.approx(0.2 * 0.9 + 0.0, abs=0.2)
 
 
 def test_crowd_models_and_awareness_are_checked() -> None:

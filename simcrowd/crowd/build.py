@@ -34,7 +34,7 @@ def build_crowd(
     # a robot walk straight into it (every Social-PEC-window contact of the MPC was one of them).
     window = spec.spawn is not None and spec.spawn.kind == "window"
     handover = spec.handover_distance_m if spec.source == "hand-over" or window else None
-    stands = None
+    stands = recorded = None
     if spec.spawn is not None and not window:
         pos, visible, known, goal, speed = synthetic_crowd(
             spec.spawn, scenario=scenario, clearance_m=clearance, rng=rng, n_ticks=n_ticks
@@ -51,8 +51,9 @@ def build_crowd(
         except ScenarioError as e:  # name the scenario and the keys to change
             raise ScenarioError(f"{scenario.name}: {e} (pedestrians.start_s, time_limit_s)") from None
         known = visible.copy()
-        if spec.source != "replay":  # simulated, they stand when the recording does
-            stands = standing(np.where(visible[..., None], pos, np.nan))
+        if spec.source != "replay":  # simulated, they follow the recording and stand when it does
+            recorded = np.where(visible[..., None], pos, np.nan)
+            stands = standing(recorded)
         if spec.source == "social-pec":  # replay each pedestrian's first 8 ticks, then the model
             first = visible.argmax(axis=0) - PRE
             model_from = np.maximum(first + PRE, 0)
@@ -81,4 +82,5 @@ def build_crowd(
         pref_speed=speed,
         robot_radius_m=robot_radius_m,
         stands=stands,
+        recorded=recorded,
     )

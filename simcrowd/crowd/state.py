@@ -58,6 +58,16 @@ STEP_ASIDE_M_S = 0.5  # someone standing, or a slow walker, can still step aside
 GROUP_DISTANCE_M = 1.2
 GROUP_VELOCITY_M_S = 0.3
 GROUP_MIN_TICKS = 4
+# A recorded pedestrian, simulated, heads for its own recorded position this many ticks (2 s) on:
+# it keeps the recording's turns, pauses and pace, and rejoins its path after stepping aside. Its
+# exit alone would have it walk a straight line, easier to forecast than any recorded person.
+LOOKAHEAD_TICKS = 5
+# A synthetic pedestrian's heading and pace wander (an Ornstein-Uhlenbeck offset from the straight
+# line to its goal, at WANDER_TAU_S), sized so that the robot-free synthetic scenes turn and change
+# speed from tick to tick as the recorded people do (validation's turn_p90_deg, speed_change_p90_m_s).
+WANDER_TAU_S = 2.0
+WANDER_HEADING_RAD = 0.22
+WANDER_SPEED = 0.12
 
 
 @dataclass(frozen=True)
@@ -141,7 +151,10 @@ class Crowd:
     (NEVER: replayed throughout); ``recorded_end (P,)`` its last recorded tick; ``stands (PRE + K,
     P)`` whether the recording has the pedestrian standing then (None: nobody is recorded), which a
     simulated one does too, wherever it is;
-    ``traits``: who each one is (:class:`simcrowd.crowd.people.Traits`, drawn at :meth:`reset`).
+    ``traits``: who each one is (:class:`simcrowd.crowd.people.Traits`, drawn at :meth:`reset`);
+    ``recorded (PRE + K, P, 2)`` the recording (NaN where there is none), which simulated recorded
+    pedestrians follow (LOOKAHEAD_TICKS); ``wander (P, 2)`` each one's heading offset (rad) and log
+    pace factor now (WANDER_TAU_S).
     """
 
     ids: np.ndarray
@@ -164,10 +177,14 @@ class Crowd:
     robot_radius_m: float = 0.3
     stands: np.ndarray | None = None
     traits: Traits = field(default_factory=lambda: Traits.uniform(0))
+    recorded: np.ndarray | None = None
+    wander: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def __post_init__(self) -> None:
         if len(self.traits.attentive) != self.n_slots:
             self.traits = Traits.uniform(self.n_slots)
+        if self.wander.shape != (self.n_slots, 2):
+            self.wander = np.zeros((self.n_slots, 2))
 
     @property
     def n_slots(self) -> int:
@@ -185,7 +202,10 @@ class Crowd:
     def reset(self, rng: np.random.Generator) -> Crowd:
         """A fresh copy at tick 0 drawing from ``rng``, its people's traits first."""
         traits = Traits.draw(self.n_slots, self.model.inattentive_share, rng)
-        return self._copy(tick=0, handed_over_at=np.full(self.n_slots, np.nan), rng=rng, traits=traits)
+        wander = rng.standard_normal((self.n_slots, 2)) * [WANDER_HEADING_RAD, WANDER_SPEED]
+        return self._copy(
+            tick=0, handed_over_at=np.full(self.n_slots, np.nan), rng=rng, traits=traits, wander=wander
+        )
 
     def fork(self) -> Crowd:
         """An independent copy at this tick that will draw the same random numbers: stepped with the
@@ -194,6 +214,7 @@ class Crowd:
 
     def _copy(self, **changes: Any) -> Crowd:
         """A copy with its own arrays of what :meth:`step` writes, and ``changes``."""
+        changes = {"wander": self.wander.copy(), **changes}
         return dataclasses.replace(
             self,
             pos=self.pos.copy(),
@@ -202,6 +223,7 @@ class Crowd:
             model_from=self.model_from.copy(),
             recorded_end=self.recorded_end.copy(),
             stands=None if self.stands is None else self.stands.copy(),
+            recorded=None if self.recorded is None else self.recorded.copy(),
             **changes,
         )
 
@@ -211,7 +233,11 @@ class Crowd:
         k, i = self.tick, PRE + self.tick
         if i + 1 >= self.pos.shape[0]:
             raise ScenarioError(f"the crowd has only {self.n_ticks} ticks; the episode ran past them")
-        noise = self.rng.standard_normal((self.n_slots, 2))  # fixed shape: same draws with or without robot
+        # Fixed shapes: the same draws with or without the robot.
+        noise = self.rng.standard_normal((self.n_slots, 2))
+        a = np.exp(-DT_S / WANDER_TAU_S)
+        kick = self.rng.standard_normal((self.n_slots, 2)) * [WANDER_HEADING_RAD, WANDER_SPEED]
+        self.wander = a * self.wander + np.sqrt(1 - a * a) * kick
         vis = self.visible[i]
         replayed = vis & (self.model_from > k)
         if self.handover_distance_m is not None and robot_track is not None:
@@ -246,7 +272,7 @@ class Crowd:
         entering = self.visible[i + 1] & ~self.visible[i] & (self.model_from > i + 1 - PRE)
         entering &= np.linalg.norm(self.pos[i + 1] - robot_xy, axis=1) < ENTRY_CLEARANCE_M
         for j in np.flatnonzero(entering):
-            for a in (self.pos, self.visible, self.known, self.stands):
+            for a in (self.pos, self.visible, self.known, self.stands, self.recorded):
                 if a is not None:
                     a[i + 1 :, j] = a[i:-1, j].copy()
             if self.model_from[j] != NEVER:
@@ -271,9 +297,7 @@ class Crowd:
         stands = np.zeros(len(p), bool) if self.stands is None else self.stands[i, driven]
         if m.name == "cv":
             return np.where(stands[:, None], p, p + DT_S * vel[driven])
-        to_goal = self.goal[driven] - p
-        dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
-        v_goal = to_goal / np.maximum(dist, 1e-9) * self.pref_speed[driven, None]
+        v_goal = self._toward_goal(i, driven, p)
         if m.name == "orca":
             v_pref = v_goal
         else:
@@ -291,6 +315,37 @@ class Crowd:
             clearance = self.traits.passing_m[driven] + self.robot_radius_m - self.radius_m
             v_pref[aware] = give_way(p[aware], v_pref[aware], robot_p, robot_v, clearance[aware])
         return self._avoid(i, driven, p, vel, v_pref, v_max, robot_track, aware)
+
+    def following(self, i: int) -> np.ndarray:
+        """``(P,)`` whether each slot has a recording beyond row ``i`` to follow (or be replayed by)."""
+        if self.recorded is None:
+            return np.zeros(self.n_slots, bool)
+        return np.isfinite(self.recorded[min(i + 1, self.recorded.shape[0] - 1), :, 0])
+
+    def _toward_goal(self, i: int, driven: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``(n, 2)`` where the ``driven`` slots at ``p`` would walk on their own: a recorded one
+        toward its recorded position LOOKAHEAD_TICKS on, in that time (at most speed_margin times
+        its preferred speed); past its recording, and for synthetic ones, straight to the goal at the
+        preferred speed, a synthetic one's heading and pace wandering about that line."""
+        idx = np.flatnonzero(driven)
+        speed = self.pref_speed[idx]
+        to_goal = self.goal[idx] - p
+        v = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1), 1e-9)[:, None] * speed[:, None]
+        own = np.zeros(len(idx), bool)
+        if self.recorded is not None:
+            last = np.minimum(self.recorded_end[idx] + PRE, self.recorded.shape[0] - 1)
+            r = np.minimum(i + LOOKAHEAD_TICKS, last)
+            target = self.recorded[r, idx]
+            own = (r > i) & np.isfinite(target[:, 0])
+            v_own = (target - p) / (np.maximum(r - i, 1) * DT_S)[:, None]
+            cap = self.model.speed_margin * np.maximum(speed, STEP_ASIDE_M_S)
+            v_own *= np.minimum(1.0, cap / np.maximum(np.linalg.norm(v_own, axis=1), 1e-9))[:, None]
+            v[own] = v_own[own]
+        synthetic = self.recorded_end[idx] >= NEVER // 4
+        th, pace = self.wander[idx, 0], np.exp(self.wander[idx, 1])
+        c, s = np.cos(th), np.sin(th)
+        turned = np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1) * pace[:, None]
+        return np.where((synthetic & ~own)[:, None], turned, v)
 
     def _aware_of_robot(
         self, driven: np.ndarray, p: np.ndarray, robot_track: np.ndarray | None
@@ -335,6 +390,9 @@ class Crowd:
         passing = self.traits.passing_m[rows]
         pair = np.minimum(passing[me, None], passing[None, :]) - m.avoidance.passing_offset_m
         extra = np.maximum(pair - stranger[None, :], 0.0)
+        # Two people who both follow their recordings already pass as they were recorded passing.
+        follows = self.following(i)[rows]
+        extra[follows[me, None] & follows[None, :]] = 0.0
         stranger_ij = stranger[None, :] + facing * extra
         radius = np.where(grouped, m.avoidance.group_gap_m, stranger_ij)
         radius[np.arange(len(me)), me] = np.nan  # not oneself

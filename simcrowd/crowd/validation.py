@@ -1,8 +1,9 @@
 """The simulated crowd against the recordings it imitates.
 
 Each held-out ETH/UCY test scene is simulated whole, at real walking speed (``at_real_speed``):
-every recorded pedestrian is replayed for its first 8 ticks, then simulated toward its recorded
-exit by a crowd model, with the leave-one-out Social-PEC weights that never saw the scene.
+every recorded pedestrian is replayed for its first 8 ticks, then simulated by a crowd model (the
+reactive one heading for its own recorded position 2 s on), with the leave-one-out Social-PEC
+weights that never saw the scene.
 Whenever the recording has someone standing (under 0.2 m/s for at least 2 s), the simulated one
 stands too. The result is measured as the recording is, on the data's 0.4 s ticks:
 
@@ -20,7 +21,11 @@ stands too. The result is measured as the recording is, on the data's 0.4 s tick
 - ``head_on_below_0.6m``, ``head_on_median_m``: of the head-on encounters that start on a collision
   course (:func:`head_on_closest`), the share whose closest centre distance is below 0.6 m, and its
   median;
-- ``standing_share``: of the pedestrian ticks, the share within a stretch of standing.
+- ``standing_share``: of the pedestrian ticks, the share within a stretch of standing;
+- ``turn_p90_deg``, ``speed_change_p90_m_s``: the 90th percentiles of the change of heading and of
+  speed from one tick to the next, over consecutive steps both walked at 0.5 m/s or more (below it
+  a heading is mostly tracker noise); the median is no measure here, since the annotators of Zara
+  and Univ interpolated straight lines between key frames.
 """
 
 from __future__ import annotations
@@ -69,7 +74,10 @@ METRICS = (
     "head_on_below_0.6m",
     "head_on_median_m",
     "standing_share",
+    "turn_p90_deg",
+    "speed_change_p90_m_s",
 )
+TURN_MIN_SPEED_M_S = 0.5
 # Which way is better for each metric: toward the recorded value, or lower.
 TOWARD_RECORDED = ("pairs_within_0.6m", "encounters_reaching_0.6m")
 
@@ -106,7 +114,8 @@ def scene_crowd(scene: Scene, model: CrowdModel, net: Any) -> tuple[Crowd, np.nd
     """The whole of ``scene`` as a crowd at tick 0 (first recorded frame) and ``stand (T, P)``."""
     n_ticks = len(scene.frames) + PRED_LEN + 1  # room for pedestrians who leave late
     ids, pos, visible, goal, end = recorded_crowd(scene, start_s=0.0, n_ticks=n_ticks)
-    stand = standing(np.where(visible[..., None], pos, np.nan))
+    recorded = np.where(visible[..., None], pos, np.nan)
+    stand = standing(recorded)
     model_from = visible.argmax(axis=0).astype(
         np.int64
     )  # replay 8 ticks (to row = tick + PRE), then simulate
@@ -126,6 +135,7 @@ def scene_crowd(scene: Scene, model: CrowdModel, net: Any) -> tuple[Crowd, np.nd
         model=model,
         pref_speed=walking_speed(pos, visible),
         stands=stand,
+        recorded=recorded,
     )
     return crowd.reset(np.random.default_rng(0)), stand[PRE:]
 
@@ -176,6 +186,18 @@ def _standing_contact(pos: np.ndarray, stand: np.ndarray) -> tuple[int, int]:
     return int((min_d < ENCOUNTER_M).sum()), int((min_d < CONTACT_M).sum())
 
 
+def _turns(pos: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The heading changes (degrees) and speed changes (m/s) between consecutive steps of ``pos (T,
+    P, 2)`` both walked at TURN_MIN_SPEED_M_S or more, over steps whose ends ``mask (T, P)`` allows."""
+    v = np.diff(pos, axis=0) / DT_S
+    speed = np.linalg.norm(v, axis=-1)
+    heading = np.arctan2(v[..., 1], v[..., 0])
+    turn = np.abs((np.diff(heading, axis=0) + np.pi) % (2 * np.pi) - np.pi)
+    ok = mask[2:] & mask[1:-1] & mask[:-2] & (speed[1:] >= TURN_MIN_SPEED_M_S)
+    ok &= speed[:-1] >= TURN_MIN_SPEED_M_S
+    return np.degrees(turn[ok]), np.abs(np.diff(speed, axis=0))[ok]
+
+
 def _speeds(pos: np.ndarray, mask: np.ndarray) -> np.ndarray:
     v = np.linalg.norm(np.diff(pos, axis=0), axis=-1) / DT_S
     ok = mask[1:] & mask[:-1] & np.isfinite(v)
@@ -201,6 +223,8 @@ class CrowdStats:
 
     speeds: list[np.ndarray] = dataclasses.field(default_factory=list)
     head_on: list[np.ndarray] = dataclasses.field(default_factory=list)
+    turns: list[np.ndarray] = dataclasses.field(default_factory=list)
+    speed_changes: list[np.ndarray] = dataclasses.field(default_factory=list)
     ticks: int = 0
     standing_ticks: int = 0
 
@@ -208,6 +232,9 @@ class CrowdStats:
         """``pos (T, P, 2)`` (NaN absent); ``speed_mask (T, P)``: the ticks whose speeds count."""
         present = np.isfinite(pos[..., 0])
         self.speeds.append(_speeds(pos, speed_mask & present))
+        turn, dv = _turns(pos, speed_mask & present)
+        self.turns.append(turn)
+        self.speed_changes.append(dv)
         self.head_on.append(head_on_closest(pos))
         self.ticks += int(present.sum())
         self.standing_ticks += int((standing(pos) & present).sum())
@@ -216,6 +243,11 @@ class CrowdStats:
         speeds = np.concatenate(self.speeds) if self.speeds else np.zeros(0)
         p10, p50, p90 = np.quantile(speeds, [0.1, 0.5, 0.9]) if len(speeds) else [float("nan")] * 3
         head_on = np.concatenate(self.head_on) if self.head_on else np.zeros(0)
+
+        def q90(xs: list[np.ndarray]) -> float:
+            x = np.concatenate(xs) if xs else np.zeros(0)
+            return float(np.quantile(x, 0.9)) if len(x) else float("nan")
+
         return {
             "speed_p10_m_s": float(p10),
             "speed_p50_m_s": float(p50),
@@ -223,6 +255,8 @@ class CrowdStats:
             "head_on_below_0.6m": _share(int((head_on < CONTACT_M).sum()), len(head_on)),
             "head_on_median_m": float(np.median(head_on)) if len(head_on) else float("nan"),
             "standing_share": _share(self.standing_ticks, self.ticks),
+            "turn_p90_deg": q90(self.turns),
+            "speed_change_p90_m_s": q90(self.speed_changes),
             "head_on_encounters": float(len(head_on)),
         }
 
@@ -421,6 +455,8 @@ ROBOT_METRICS = (
     "head_on_below_0.6m",
     "head_on_median_m",
     "standing_share",
+    "turn_p90_deg",
+    "speed_change_p90_m_s",
 )
 
 
