@@ -16,7 +16,7 @@ class Predictor(Protocol):
     ``n_samples = 0`` asks for the deterministic forecast (mean and covariance only); K > 0 for K
     joint samples of the scene as well. ``groups (M,)``, sorted labels, marks independent scenes
     stacked in one call (pedestrians of different groups never see each other); None is one scene.
-    All randomness comes from ``rng``.
+    All randomness comes from ``rng``. ``name`` and ``forecast`` are all the runner reads.
     """
 
     @property
@@ -40,7 +40,9 @@ class Planner(Protocol):
     a new episode. A failed solve comes back as a :class:`PlanResult` status, never an exception.
 
     ``forecast`` covers ``observation.ped_ids`` in order, at 0.4 s steps from the observation's
-    time; it is None when ``uses_forecast`` is False.
+    time; it is None when ``uses_forecast`` is False. ``n_samples``: the forecast samples the
+    planner reads (``Forecast.samples``; 0 for the deterministic forecast, what every planner that
+    does not read samples declares). These four attributes and two methods are all the runner reads.
     """
 
     @property
@@ -48,6 +50,9 @@ class Planner(Protocol):
 
     @property
     def uses_forecast(self) -> bool: ...
+
+    @property
+    def n_samples(self) -> int: ...
 
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None: ...
 

@@ -37,8 +37,8 @@ from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNa
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.metrics import episode_metrics, metric_series
 from simcrowd.paths import check_output_path
-from simcrowd.planners import PLANNERS, make_planner
-from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
+from simcrowd.planners import make_planner
+from simcrowd.predictors.registry import SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, make_robot, wheel_ramp, wheel_speeds
 from simcrowd.scenario import Scenario
@@ -46,7 +46,6 @@ from simcrowd.timebase import whole_steps
 from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
 from simcrowd.world import World
 
-EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
 # When the predictor runs: at every control step ("control"), or once per 0.4 s crowd tick with the
 # last forecast shifted to the control step's time in between ("ticks", :func:`shift_forecast`).
 FORECAST_CLOCKS = ("control", "ticks")
@@ -132,19 +131,18 @@ def scene_fold(scene: str | None) -> str:
 
 def episode_predictor(name: str, scenario: Scenario) -> Predictor:
     """The predictor ``name`` for ``scenario``: Social-PEC with the weights that never saw the
-    replayed scene; the oracle (the recording, or a look ahead in the crowd that reacts)."""
+    replayed scene; the oracle (the recording, or a look ahead in the crowd that reacts); any other
+    registered or installed name, or ``package.module:attr`` (simcrowd/plugins.py)."""
     if name == "oracle":
         return Oracle()
     if name == "social-pec":
         return _social_pec(scene_fold(scenario.crowd.scene))
-    if name not in PREDICTORS:
-        raise UnknownNameError("predictor", name, EPISODE_PREDICTORS)
     return make_predictor(name)
 
 
 def episode_planner(name: str, scenario: Scenario, **overrides: object) -> Planner:
-    if name not in PLANNERS:
-        raise UnknownNameError("planner", name, PLANNERS)
+    """The planner ``name`` (registered, installed or ``package.module:attr``) for the scenario's
+    robot and control rate; a plugin's passes check_planner first (once per configuration)."""
     return make_planner(
         name, robot=make_robot(scenario.robot.model), control_dt_s=1.0 / scenario.control_rate_hz, **overrides
     )
@@ -613,13 +611,13 @@ def run_episode(
 ) -> EpisodeResult:
     """Run one episode headless and measure it; ``record`` also writes a rerun file (its folder made
     if missing; kept, with whatever was logged, when the episode fails midway). ``n_samples``:
-    forecast samples (default: the planner's ``n_samples`` attribute, else 0). ``counterfactual``:
+    forecast samples (default: the planner's ``n_samples``, part of the Planner protocol). ``counterfactual``:
     also run a simulated crowd without the robot, for the disturbance metrics. ``progress``: a bar
     over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
     t_start = time.perf_counter()
     if record is not None:  # its folder made, as the command line does; refused now if unwritable
         check_output_path(record, "recording", suffixes=(".rrd",))
-    samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
+    samples = int(planner.n_samples) if n_samples is None else n_samples
     ep = Episode(
         scenario, predictor, seed=seed, data_dir=data_dir, n_samples=samples, planner_name=planner.name,
         progress=progress, forecast_clock=forecast_clock,

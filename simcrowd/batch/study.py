@@ -3,7 +3,7 @@ scenarios x planners (with option grids) x predictors x seeds, and x the values 
 sweeps (:mod:`simcrowd.batch.axes`: scenario keys such as the crowd's robot awareness and
 inattentive share, the time limit, the forecast clock); it expands to :class:`Episode` s, each
 with a stable key from its full configuration, the scenario file's content and a digest of the code
-as it is on disk (:func:`code_version`).
+as it is on disk (:func:`code_version`; a plugin's identity and code digest too, :func:`plugin_keys`).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ from simcrowd.batch.axes import AXES, axis_named, check_values, flatten
 from simcrowd.batch.store import DB_NAME, check_store
 from simcrowd.data import resolve_data_dir
 from simcrowd.errors import ConfigError, DataError, SimCrowdError, UnknownNameError
-from simcrowd.planners import PLANNERS, planner_options, validate_planner
-from simcrowd.predictors.registry import shipped_weights
+from simcrowd.planners import planner_options, planner_plugin, validate_planner
+from simcrowd.predictors.registry import make_predictor, predictor_plugin, shipped_weights
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import EPISODE_PREDICTORS, scene_fold
+from simcrowd.runner import scene_fold
 from simcrowd.scenario import (
     MAX_SEED,
     Scenario,
@@ -112,11 +112,14 @@ class Study:
 
 def _planner(t: Table) -> PlannerSpec:
     """A ``[[planners]]`` table; every grid value is checked against the option's declaration."""
-    name = t.get("name", "string", choices=tuple(PLANNERS))
+    name = t.get("name", "string")
+    try:  # a registered or installed name, or package.module:attr (simcrowd/plugins.py)
+        valid = planner_options(name)
+    except SimCrowdError as e:
+        raise ConfigError(f"{t.where}: key {t.qualified('name')!r}: {e}") from None
     grid_t = t.get("grid", "table", None)
     grid: list[tuple[str, tuple[OptionValue, ...]]] = []
     if grid_t is not None:
-        valid = planner_options(name)
         for opt, values in grid_t.data.items():
             grid_t.read.add(opt)
             if opt not in valid:
@@ -273,10 +276,11 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
 
     predictors = top.get("predictors", "strings")
     for p in predictors:
-        if p not in EPISODE_PREDICTORS:
-            raise ConfigError(
-                f"{where}: key 'predictors': {UnknownNameError('predictor', p, EPISODE_PREDICTORS)}"
-            )
+        try:  # a plugin is made once here, so check_predictor refuses it before any episode
+            if p != "oracle" and not predictor_plugin(p).builtin:
+                make_predictor(p)
+        except SimCrowdError as e:
+            raise ConfigError(f"{where}: key 'predictors': {e}") from None
     if not predictors or len(set(predictors)) != len(predictors):
         raise top.fail("predictors", "a non-empty list of distinct predictor names", list(predictors))
     study = Study(
@@ -385,6 +389,15 @@ def _scenario_digest(scenario: str) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def plugin_keys(planner: str, predictor: str) -> dict[str, str]:
+    """What an episode's key holds of its plugins: for each of its planner and predictor that is
+    not simcrowd's own, its identity and a digest of its code (:meth:`Plugin.key`)."""
+    keys = {"planner": planner_plugin(planner).key()}
+    if predictor != "oracle":
+        keys["predictor"] = predictor_plugin(predictor).key()
+    return {kind: k for kind, k in keys.items() if k is not None}
+
+
 @dataclass(frozen=True)
 class Episode:
     """One episode of a study. ``options``: sorted (name, value) pairs for the planner;
@@ -446,6 +459,9 @@ class Episode:
             "scenario_sha256": _scenario_digest(self.scenario),
             "code": code_version(),
         }
+        plugins = plugin_keys(self.planner, self.predictor)
+        if plugins:  # a plugin's identity and code digest (simcrowd's own: keys as they always were)
+            material["plugins"] = plugins
         return hashlib.sha256(
             json.dumps(material, sort_keys=True, separators=(",", ":")).encode()
         ).hexdigest()

@@ -17,6 +17,7 @@ from simcrowd.planners.mpc_ipopt import IpoptMPC
 from simcrowd.planners.mpc_model import Limits, MPCConfig
 from simcrowd.planners.orca import ORCA
 from simcrowd.planners.social_force import SocialForce
+from simcrowd.plugins import Plugin, Registry
 from simcrowd.robots.diff_drive import DiffDriveParams
 
 
@@ -33,39 +34,59 @@ def make_mpc_ipopt(robot: DiffDriveParams, control_dt_s: float, **options: Any) 
     return IpoptMPC(robot=robot, control_dt_s=control_dt_s, config=cfg, **rest)
 
 
-PLANNERS: dict[str, Callable[..., Planner]] = {
-    "stand-still": StandStill,
-    "go-to-goal": GoToGoal,
-    "stop-and-wait": StopAndWait,
-    "mpc": make_mpc,
-    "mpc-mean": functools.partial(make_mpc, mean_only=True),
-    "mpc-ipopt": make_mpc_ipopt,
-    "orca": ORCA,
-    "dwa": DWA,
-    "social-force": SocialForce,
-}
 MPC_CONFIG_OPTIONS = declared(MPCConfig)
 # Each planner's options, as declared beside their fields (simcrowd/options.py). The label (``name``)
 # is no option here: make_planner's name is the registered one.
 _MPC = {k: v for k, v in MPC_OPTIONS.items() if k != "name"}
-OPTIONS: dict[str, dict[str, Option]] = {
-    "stand-still": declared(StandStill),
-    "go-to-goal": declared(GoToGoal),
-    "stop-and-wait": declared(StopAndWait),
-    "mpc": _MPC,
-    "mpc-mean": _MPC,
-    "mpc-ipopt": _MPC,
-    "orca": declared(ORCA),
-    "dwa": declared(DWA),
-    "social-force": declared(SocialForce),
-}
+
+# The one registry of planners: simcrowd's own below, then register_planner's, the installed
+# packages' entry points (group "simcrowd.planners") and package.module:attr (simcrowd/plugins.py).
+# A factory is called with robot= and control_dt_s= and its options; those two and the label are
+# no plugin's options.
+REGISTRY = Registry("planner", "simcrowd.planners", call_with=("robot", "control_dt_s"), reserved=("name",))
+for _name, _factory, _options in (
+    ("stand-still", StandStill, declared(StandStill)),
+    ("go-to-goal", GoToGoal, declared(GoToGoal)),
+    ("stop-and-wait", StopAndWait, declared(StopAndWait)),
+    ("mpc", make_mpc, _MPC),
+    ("mpc-mean", functools.partial(make_mpc, mean_only=True), _MPC),
+    ("mpc-ipopt", make_mpc_ipopt, _MPC),
+    ("orca", ORCA, declared(ORCA)),
+    ("dwa", DWA, declared(DWA)),
+    ("social-force", SocialForce, declared(SocialForce)),
+):
+    REGISTRY.register(_name, _factory, options=_options, origin="builtin", identity=f"simcrowd {_name}")
+
+# Read-only views of the registry (name -> factory, name -> options); iterating them reads the
+# installed entry points.
+PLANNERS: Mapping[str, Callable[..., Planner]] = REGISTRY.mapping()
+OPTIONS: Mapping[str, dict[str, Option]] = REGISTRY.options_mapping()
+
+
+def register_planner(
+    name: str,
+    factory: Callable[..., Planner],
+    *,
+    options: Mapping[str, Option] | type | None = None,
+    replace: bool = False,
+) -> None:
+    """Make ``factory`` the planner ``name`` everywhere a planner name goes (``simcrowd run
+    --planner``, studies, batches, ``simcrowd benchmark``). It is called as ``factory(robot=...,
+    control_dt_s=..., **options)``. ``options``: what it takes, as a mapping of
+    :class:`simcrowd.options.Option` or a dataclass declaring them beside its fields (default: the
+    factory's own fields, when it is such a dataclass); each is checked as simcrowd's own are. A name
+    given before is refused unless ``replace``."""
+    REGISTRY.register(name, factory, options=options, replace=replace)
+
+
+def planner_plugin(name: str) -> Plugin:
+    """The registry's entry for ``name`` (a registered name, an installed one, or module:attr)."""
+    return REGISTRY.get(name)
 
 
 def planner_options(name: str) -> dict[str, Option]:
     """The options planner ``name`` takes, each with its type and range."""
-    if name not in PLANNERS:
-        raise UnknownNameError("planner", name, PLANNERS)
-    return OPTIONS[name]
+    return REGISTRY.get(name).options
 
 
 def parse_options(name: str, texts: Mapping[str, str]) -> dict[str, object]:
@@ -80,12 +101,36 @@ def parse_options(name: str, texts: Mapping[str, str]) -> dict[str, object]:
     return out
 
 
+# Plugin configurations that passed check_planner in this process (name, robot, period, options).
+_CHECKED: set[tuple[str, str, float, str]] = set()
+
+
+def _conforms(
+    plugin: Plugin, robot: DiffDriveParams, control_dt_s: float, options: Mapping[str, Any]
+) -> None:
+    """A plugin's planner (not simcrowd's own: the tests check those) through check_planner, once per
+    configuration per process, on an instance of its own: a refusal is one line naming the check."""
+    key = (plugin.name, repr(robot), control_dt_s, repr(sorted(options.items())))
+    if plugin.builtin or key in _CHECKED:
+        return
+    try:
+        check_planner(plugin.factory(robot=robot, control_dt_s=control_dt_s, **options), robot)
+    except PlannerConformanceError as e:
+        raise PlannerConformanceError(
+            f"planner {plugin.name!r} ({plugin.identity}) fails check_planner: {e}"
+        ) from None
+    _CHECKED.add(key)
+
+
 def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> Planner:
     """A registered planner for ``robot`` at ``control_dt_s``, e.g. ``make_planner('stop-and-wait',
     robot=DIFF_DRIVE, control_dt_s=0.1, stop_distance_m=0.8)``. Every option is checked against its
     declaration first: a refusal is one ConfigError line naming the option, the value and what it takes."""
-    check_options(planner_options(name), overrides, owner=name)
-    return PLANNERS[name](robot=robot, control_dt_s=control_dt_s, **overrides)
+    plugin = REGISTRY.get(name)
+    check_options(plugin.options, overrides, owner=name)
+    _conforms(plugin, robot, control_dt_s, overrides)
+    planner: Planner = plugin.factory(robot=robot, control_dt_s=control_dt_s, **overrides)
+    return planner
 
 
 def validate_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> None:
@@ -104,8 +149,10 @@ def validate_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, 
 __all__ = [
     "DWA",
     "MPC",
+    "OPTIONS",
     "ORCA",
     "PLANNERS",
+    "REGISTRY",
     "GoToGoal",
     "IpoptMPC",
     "PlannerConformanceError",
@@ -118,5 +165,7 @@ __all__ = [
     "make_planner",
     "parse_options",
     "planner_options",
+    "planner_plugin",
+    "register_planner",
     "validate_planner",
 ]

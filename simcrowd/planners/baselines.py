@@ -47,6 +47,10 @@ class StandStill:
     def uses_forecast(self) -> bool:
         return False
 
+    @property
+    def n_samples(self) -> int:  # reads no forecast samples (the Planner protocol)
+        return 0
+
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         pass
 
@@ -80,6 +84,10 @@ class GoToGoal:
     @property
     def uses_forecast(self) -> bool:
         return False
+
+    @property
+    def n_samples(self) -> int:  # reads no forecast samples (the Planner protocol)
+        return 0
 
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         self.goal = np.asarray(goal, dtype=np.float64)
@@ -230,6 +238,10 @@ class VelocityFollower:
     @property
     def uses_forecast(self) -> bool:
         return False
+
+    @property
+    def n_samples(self) -> int:  # reads no forecast samples (the Planner protocol)
+        return 0
 
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         self.goal = np.asarray(goal, dtype=np.float64)

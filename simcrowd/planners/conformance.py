@@ -48,14 +48,31 @@ def _forecast(obs: Observation, horizon: int = PRED_LEN) -> Forecast:
 def check_planner(planner: Planner, robot: DiffDriveParams) -> None:
     """Raise :class:`PlannerConformanceError` unless ``planner`` keeps the Planner contract.
 
-    A PlanResult with a PlanStatus, a finite command within the robot's limits, a path of shape
-    (N, 2), a non-negative solve time; no exception and no change to the observation; empty and
-    crowded scenes, a pedestrian seen for three steps only; the same answers after a reset with the
-    same seed.
+    The protocol's attributes (name, uses_forecast, n_samples, reset, plan); a PlanResult with a
+    PlanStatus, a finite command within the robot's limits, a path of shape (N, 2), a non-negative
+    solve time; no exception and no change to the observation; empty and crowded scenes, a
+    pedestrian seen for three steps only; the same answers after a reset with the same seed.
     """
 
+    label = getattr(planner, "name", None)
+
     def fail(msg: str) -> NoReturn:
-        raise PlannerConformanceError(f"{planner.name}: {msg}")
+        raise PlannerConformanceError(f"{label if isinstance(label, str) else type(planner).__name__}: {msg}")
+
+    # The attributes the runner reads (the Planner protocol), before anything calls them.
+    if not isinstance(label, str) or not label.strip():
+        fail(f"name must be a non-empty string, got {label!r}")
+    for attr, ok, want in (
+        ("uses_forecast", lambda v: isinstance(v, bool), "True or False"),
+        ("n_samples", lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 1000,
+         "a whole number of forecast samples from 0 to 1000 (0 unless it reads Forecast.samples)"),
+        ("reset", callable, "a method reset(*, goal, rng)"),
+        ("plan", callable, "a method plan(observation, forecast)"),
+    ):  # fmt: skip
+        if not hasattr(planner, attr):
+            fail(f"has no {attr} (the Planner protocol: {want})")
+        if not ok(getattr(planner, attr)):
+            fail(f"{attr} must be {want}, got {getattr(planner, attr)!r}")
 
     def run() -> list[PlanResult]:
         planner.reset(goal=np.array([5.0, 0.0]), rng=np.random.default_rng(0))

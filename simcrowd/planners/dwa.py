@@ -76,6 +76,10 @@ class DWA:
     def uses_forecast(self) -> bool:
         return self.forecast
 
+    @property
+    def n_samples(self) -> int:  # reads no forecast samples (the Planner protocol)
+        return 0
+
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         self.goal = np.asarray(goal, dtype=np.float64)
 

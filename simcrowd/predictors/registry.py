@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 
-from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.errors import ConfigError
 from simcrowd.interfaces import Predictor
 from simcrowd.options import Option, check_options
+from simcrowd.plugins import Plugin, Registry
 from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.predictors.checkpoint import read_checkpoint
+from simcrowd.predictors.conformance import ConformanceError, check_predictor
 from simcrowd.predictors.social_pec import (
     SocialPECNet,
     ego_frames,
@@ -124,32 +126,67 @@ class SocialPEC:
         return cov
 
 
-PREDICTORS: dict[str, Callable[..., Predictor]] = {
-    "social-pec": SocialPEC.load,
-    "cv": lambda: ConstantVelocity(),
-    "cv-heading": lambda: ConstantVelocity(name="cv-heading", heading_std_deg=25.0),
-    "cv-speed": lambda: ConstantVelocity(name="cv-speed", heading_std_deg=25.0, speed_std=0.3),
-}
+# The one registry of predictors: simcrowd's own below, then register_predictor's, the installed
+# packages' entry points (group "simcrowd.predictors") and package.module:attr (simcrowd/plugins.py).
+# A factory is called with its options only; "oracle" is the runner's (it reads the episode's future).
+REGISTRY = Registry("predictor", "simcrowd.predictors", reserved=("name",), extra=("oracle",))
+for _name, _factory, _options in (
+    (
+        "social-pec",
+        SocialPEC.load,
+        {
+            "weights": Option(str, what="a checkpoint path"),
+            "fold": Option(str, choices=WEIGHT_NAMES),
+            "precision": Option(str, choices=("fp32", "bf16")),
+        },
+    ),
+    ("cv", lambda: ConstantVelocity(), {}),
+    ("cv-heading", lambda: ConstantVelocity(name="cv-heading", heading_std_deg=25.0), {}),
+    ("cv-speed", lambda: ConstantVelocity(name="cv-speed", heading_std_deg=25.0, speed_std=0.3), {}),
+):
+    REGISTRY.register(_name, _factory, options=_options, origin="builtin", identity=f"simcrowd {_name}")
+
+# Read-only views of the registry (name -> factory, name -> options), as planners' PLANNERS / OPTIONS.
+PREDICTORS: Mapping[str, Callable[..., Predictor]] = REGISTRY.mapping()
+PREDICTOR_OPTIONS: Mapping[str, dict[str, Option]] = REGISTRY.options_mapping()
 
 
-# What make_predictor's keyword arguments take, checked as planner options are (simcrowd/options.py).
-PREDICTOR_OPTIONS: dict[str, dict[str, Option]] = {
-    "social-pec": {
-        "weights": Option(str, what="a checkpoint path"),
-        "fold": Option(str, choices=WEIGHT_NAMES),
-        "precision": Option(str, choices=("fp32", "bf16")),
-    },
-    "cv": {},
-    "cv-heading": {},
-    "cv-speed": {},
-}
+def register_predictor(
+    name: str,
+    factory: Callable[..., Predictor],
+    *,
+    options: Mapping[str, Option] | type | None = None,
+    replace: bool = False,
+) -> None:
+    """Make ``factory`` the predictor ``name`` everywhere a predictor name goes (``simcrowd run
+    --predictor``, ``simcrowd predict evaluate``, studies, the Gymnasium env's ``predictor=``). It
+    is called as ``factory(**options)``; ``options`` as for ``register_planner``."""
+    REGISTRY.register(name, factory, options=options, replace=replace)
+
+
+def predictor_plugin(name: str) -> Plugin:
+    """The registry's entry for ``name`` (a registered name, an installed one, or module:attr)."""
+    return REGISTRY.get(name)
+
+
+_CHECKED: set[tuple[str, str]] = set()  # plugin configurations that passed check_predictor here
 
 
 def make_predictor(name: str, **kwargs: Any) -> Predictor:
     """A registered predictor by name, e.g. ``make_predictor('social-pec', fold='eth')``; an unknown
-    or malformed keyword is one ConfigError line naming it."""
-    if name not in PREDICTORS:
-        raise UnknownNameError("predictor", name, PREDICTORS)
+    or malformed keyword is one ConfigError line naming it. A plugin's predictor is checked
+    (``check_predictor``) the first time it is made in a process: a refusal names the check."""
+    plugin = REGISTRY.get(name)
     given = {k: os.fspath(v) if isinstance(v, os.PathLike) else v for k, v in kwargs.items()}
-    check_options(PREDICTOR_OPTIONS.get(name, {}), given, owner=name, noun="predictor")
-    return PREDICTORS[name](**kwargs)
+    check_options(plugin.options, given, owner=name, noun="predictor")
+    predictor: Predictor = plugin.factory(**kwargs)
+    key = (name, repr(sorted(given.items())))
+    if not plugin.builtin and key not in _CHECKED:
+        try:
+            check_predictor(plugin.factory(**kwargs))  # an instance of its own: the check draws from it
+        except ConformanceError as e:
+            raise ConformanceError(
+                f"predictor {name!r} ({plugin.identity}) fails check_predictor: {e}"
+            ) from None
+        _CHECKED.add(key)
+    return predictor
