@@ -7,6 +7,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
@@ -347,6 +348,33 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 1 if summary["failed"] else 0
 
 
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from simcrowd.benchmark import SUITES, run_benchmark
+
+    _threads(1)
+    if args.address is not None and args.backend != "ray":
+        raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
+    label = args.suite if args.suite in SUITES else Path(args.suite).stem
+    out = args.out or str(Path("runs") / "benchmark" / label)
+    result = run_benchmark(
+        args.planner, out, suite=args.suite, workers=args.workers, data_dir=args.data,
+        progress=not args.quiet, episode_timeout_s=args.timeout, backend=args.backend,
+        address=args.address,
+    )  # fmt: skip
+    meta, rep = result["meta"], result["report"]
+    print(rep["table"], end="")
+    ran = ", ".join(f"{p} {n}" for p, n in result["episodes"].items() if p in args.planner)
+    print(
+        f"\n{meta['suite']} suite {meta['suite_version']}, simcrowd {meta['code_version']}: "
+        f"{result['total']} episodes ({ran}), {result['skipped']} already stored and reused, "
+        f"{result['done']} run, {result['failed']} failed"
+    )
+    for name, path in rep["paths"].items():
+        if path is not None:
+            print(f"{name}: {path}")
+    return 1 if result["failed"] else 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from simcrowd.report import report
 
@@ -533,7 +561,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--predictor",
         action="append",
-        help="social-pec, cv, cv-heading, cv-speed (repeatable; default social-pec)",
+        help="social-pec, cv, cv-heading, cv-speed, an installed predictor or package.module:attr "
+        "(repeatable; default social-pec)",
     )
     e.add_argument(
         "--samples",
@@ -565,14 +594,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--planner",
         default="go-to-goal",
         help="go-to-goal (default), stand-still, stop-and-wait, orca, dwa, social-force, mpc, mpc-mean, "
-        "mpc-ipopt",
+        "mpc-ipopt; or a plugin: an installed planner's name, or package.module:attr",
     )
     r.add_argument(
         "--option", action="append", metavar="KEY=VALUE",
         help="a planner option, repeatable (e.g. --option delta=0.01 --option horizon=30)",
     )  # fmt: skip
     r.add_argument(
-        "--predictor", default="social-pec", help="social-pec (default), cv, cv-heading, cv-speed, oracle"
+        "--predictor",
+        default="social-pec",
+        help="social-pec (default), cv, cv-heading, cv-speed, oracle; or a plugin: an installed "
+        "predictor's name, or package.module:attr",
     )
     r.add_argument("--seed", type=_seed(), default=None, help="episode seed (default: the scenario's)")
     r.add_argument(
@@ -622,6 +654,28 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_batch)
+
+    bm = sub.add_parser(
+        "benchmark",
+        help="run planners on the standard benchmark suite beside the shipped baselines and write "
+        "the paired report (baseline episodes already in OUT are reused)",
+    )
+    bm.add_argument(
+        "planner", nargs="+",
+        help="planners to benchmark: shipped or installed names, or package.module:attr",
+    )  # fmt: skip
+    bm.add_argument(
+        "--suite", default="quick",
+        help="quick (default: a minutes-long subset, suite-quick.toml), full (suite.toml), or a study file",
+    )  # fmt: skip
+    bm.add_argument("--out", help="output folder (default runs/benchmark/SUITE)")
+    bm.add_argument("--workers", type=_count(1, 256), default=1, help="worker processes (default 1)")
+    bm.add_argument("--timeout", type=_seconds, default=None, help="per-episode wall-clock limit in seconds")
+    bm.add_argument("--backend", default="local", help="local (default) or ray")
+    bm.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
+    bm.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
+    bm.add_argument("--quiet", action="store_true", help="no progress bar")
+    bm.set_defaults(func=cmd_benchmark)
 
     rd = sub.add_parser("render", help="draw a finished episode again as a top-down video (.mp4 or .gif)")
     rd.add_argument(
@@ -679,8 +733,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warn_in_one_line(message: Warning | str, category: type[Warning], *rest: object, **kw: object) -> None:
+    """A plugin that failed to load, as one line on stderr (the others still load); other
+    warnings as Python shows them."""
+    from simcrowd.plugins import PluginWarning
+
+    if issubclass(category, PluginWarning):
+        print(f"simcrowd: warning: {message}", file=sys.stderr)
+    else:
+        _show_warning(message, category, *rest, **kw)  # type: ignore[arg-type]
+
+
+_show_warning = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _warn_in_one_line
     try:
         return int(args.func(args))
     except SimCrowdError as e:

@@ -36,7 +36,7 @@ from simcrowd.forecast_metrics import (
     mahalanobis_sq,
 )
 from simcrowd.interfaces import Predictor
-from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
+from simcrowd.predictors.registry import SocialPEC, make_predictor, predictor_plugin
 from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, ego_frames, finite_k_factor
 from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.types import Forecast, History
@@ -392,9 +392,9 @@ def evaluate(
         raise ConfigError(f"folds: 'all' is every fold; give it alone or name the folds, found {list(folds)}")
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
     names = list(predictors or ["social-pec"])
-    for n in names:  # refuse a bad name before any work
-        if n not in PREDICTORS:
-            make_predictor(n)  # raises UnknownNameError with a suggestion
+    for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work
+        if not predictor_plugin(n).builtin:
+            make_predictor(n)
     if n_samples < 1:
         raise ConfigError(f"--samples: expected >= 1, found {n_samples}")
     tests = {f: load_split(data_dir, f, "test") for f in fold_list}

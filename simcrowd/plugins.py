@@ -223,10 +223,11 @@ class Registry:
 
     # -- looking up -----------------------------------------------------------------------------
 
-    def get(self, name: object) -> Plugin:
-        """The plugin ``name`` names: registered, an installed entry point, or ``module:attr``."""
+    def get(self, name: object, also: tuple[str, ...] = ()) -> Plugin:
+        """The plugin ``name`` names: registered, an installed entry point, or ``module:attr``;
+        ``also``: names valid where it is asked (the oracle), listed in an unknown name's hint."""
         if not isinstance(name, str):
-            raise UnknownNameError(self.kind, name, self.names())
+            raise UnknownNameError(self.kind, name, (*self.names(), *also))
         with self._lock:
             found = self._plugins.get(name)
             if found is not None:
@@ -236,7 +237,7 @@ class Registry:
             self._read_entry_points()
             found = self._plugins.get(name)
         if found is None:
-            raise UnknownNameError(self.kind, name, (*self.names(), *self.extra))
+            raise UnknownNameError(self.kind, name, (*self.names(), *also))
         return found
 
     def _target(self, name: str) -> Plugin:

@@ -198,6 +198,35 @@ def study_name(outdir: str | os.PathLike[str]) -> str | None:
     return read_meta(Path(outdir) / DB_NAME, "study")
 
 
+BENCHMARK_META = "benchmark"  # the store's meta key a benchmark writes (simcrowd/benchmark.py)
+
+
+def benchmark_meta(outdir: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """What ``simcrowd benchmark`` recorded in ``outdir``'s store: the suite (name, file, version),
+    simcrowd's version and code version, and the baseline planners; None for a plain study."""
+    raw = read_meta(Path(outdir) / DB_NAME, BENCHMARK_META)
+    if raw is None:
+        return None
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        return None
+    return meta if isinstance(meta, dict) and isinstance(meta.get("baselines"), list) else None
+
+
+def benchmark_preface(meta: Mapping[str, Any]) -> str:
+    """The lines a benchmark's report opens with: the suite's version and simcrowd's (two published
+    tables compare where both match), and how its planners are paired."""
+    return (
+        f"Benchmark on the {meta.get('suite')} suite ({meta.get('suite_file')}, suite version "
+        f"{meta.get('suite_version')}: {meta.get('scenarios')} scenarios, predictors "
+        f"{', '.join(meta.get('predictors', []))}, seeds {meta.get('seeds')}), simcrowd "
+        f"{meta.get('simcrowd_version')} (code {meta.get('code_version')}). Baselines: "
+        f"{', '.join(meta['baselines'])}; every other planner is compared with each of them on the "
+        "same episodes (Paired comparisons).\n"
+    )
+
+
 def _names() -> tuple[str, ...]:
     return tuple(a.name for a in _AXES)
 
@@ -638,10 +667,14 @@ def _arm_text(arm: _Arm) -> str:
     return planner + (f" ({_options_text(dict(options))})" if options else "")
 
 
-def _pairs(arms: Sequence[_Arm]) -> list[tuple[_Arm, _Arm]]:
-    """(a, b) to compare as b - a: each with each up to :data:`ALL_PAIRS_UP_TO` planners, else each
-    with the reference; a is the reference (:data:`REFERENCE_PLANNER`, else the first) where it is
-    one of the two, else the first in sort order."""
+def _pairs(arms: Sequence[_Arm], baselines: Sequence[str] | None = None) -> list[tuple[_Arm, _Arm]]:
+    """(a, b) to compare as b - a: with ``baselines`` (a benchmark's), each other planner with each
+    baseline, a the baseline; else each with each up to :data:`ALL_PAIRS_UP_TO` planners, else
+    each with the reference; a is the reference (:data:`REFERENCE_PLANNER`, else the first) where
+    it is one of the two, else the first in sort order."""
+    if baselines is not None:
+        base = [a for a in arms if a[0] in baselines]
+        return [(a, b) for b in arms if b[0] not in baselines for a in base]
     ref = next((a for a in arms if a[0] == REFERENCE_PLANNER), arms[0])
     if len(arms) <= ALL_PAIRS_UP_TO:
         pairs = list(itertools.combinations(arms, 2))
@@ -650,7 +683,9 @@ def _pairs(arms: Sequence[_Arm]) -> list[tuple[_Arm, _Arm]]:
     return [(b, a) if b == ref else (a, b) for a, b in pairs]
 
 
-def paired_comparisons(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def paired_comparisons(
+    rows: Sequence[Mapping[str, Any]], baselines: Sequence[str] | None = None
+) -> list[dict[str, Any]]:
     """Planners compared on the episodes they share: for each setting (predictor and the value of
     every study axis), each pair of planners with their options (:func:`_pairs`) that ran
     a common (scenario, seed), every metric of :data:`PAIRED_METRICS` by :func:`simcrowd.stats.paired`
@@ -659,6 +694,7 @@ def paired_comparisons(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]
     One dict per (pair, metric): predictor, one value per axis by its name, a, b
     (the planner and options text), pairs (the common episodes), metric, n, mean_a, mean_b, diff,
     lo, hi, p, p_holm. ``rows`` are distinct episodes (a planner's repeats already counted once).
+    ``baselines``: a benchmark's baseline planners; each other planner is compared with each of them.
     """
     by: dict[_Setting, dict[_Arm, dict[tuple[str, int], dict[str, float]]]] = {}
     for r in rows:
@@ -671,7 +707,7 @@ def paired_comparisons(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]
         order = sorted(arms, key=lambda a: (a[0], json.dumps(a[1])))
         if len(order) < 2:
             continue
-        for a, b in _pairs(order):
+        for a, b in _pairs(order, baselines):
             common = arms[a].keys() & arms[b].keys()
             if not common:
                 continue
@@ -1319,7 +1355,8 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     distinct, repeats = _distinct(rows)
     summary = summarise(distinct, run=rows)
     table = markdown_table(summary)
-    comparisons = paired_comparisons(distinct)
+    bench = benchmark_meta(outdir)
+    comparisons = paired_comparisons(distinct, None if bench is None else bench["baselines"])
     folder = Path(outdir) / REPORT_DIR
     try:
         folder.mkdir(exist_ok=True)
@@ -1329,6 +1366,8 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     title = study_name(outdir) or Path(outdir).resolve().name  # an old store without meta: the folder
     older = f" ({superseded} superseded by a later run of their configuration left out)" if superseded else ""
     text = f"# {title}\n\n{len(rows)} finished episodes{older}; {_repeats_text(rows, distinct, repeats)}.\n\n"
+    if bench is not None:
+        text += benchmark_preface(bench) + "\n"
     text += f"{table}\n{health_table(summary)}\n{paired_markdown(comparisons)}"
     md.write_text(text)
     paths: dict[str, Path | None] = {

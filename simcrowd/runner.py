@@ -38,7 +38,7 @@ from simcrowd.interfaces import Planner, Predictor
 from simcrowd.metrics import episode_metrics, metric_series
 from simcrowd.paths import check_output_path
 from simcrowd.planners import make_planner
-from simcrowd.predictors.registry import SocialPEC, make_predictor
+from simcrowd.predictors.registry import SocialPEC, make_predictor, predictor_plugin
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, make_robot, wheel_ramp, wheel_speeds
 from simcrowd.scenario import Scenario
@@ -137,6 +137,7 @@ def episode_predictor(name: str, scenario: Scenario) -> Predictor:
         return Oracle()
     if name == "social-pec":
         return _social_pec(scene_fold(scenario.crowd.scene))
+    predictor_plugin(name, also=("oracle",))  # an unknown name's hint lists the oracle too
     return make_predictor(name)
 
 

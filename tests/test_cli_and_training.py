@@ -29,19 +29,21 @@ def test_every_command_has_help(cmd: list[str]) -> None:
 
 def test_run_help_names_every_planner_and_predictor() -> None:
     from simcrowd.cli import build_parser
-    from simcrowd.planners import PLANNERS
-    from simcrowd.predictors.registry import PREDICTORS
+    from simcrowd.planners import PLANNERS, planner_plugin
+    from simcrowd.predictors.registry import PREDICTORS, predictor_plugin
 
     commands = next(a for a in build_parser()._actions if a.dest == "command").choices
     assert isinstance(commands, dict)
     run = commands["run"]
     helps = {a.dest: a.help or "" for a in run._actions}
 
-    def named(text: str) -> set[str]:  # "go-to-goal (default), stand-still, ..." -> the names
-        return {n.strip().split(" ")[0] for n in text.split(",")}
+    def named(text: str) -> set[str]:  # "go-to-goal (default), stand-still, ...; or a plugin" -> the names
+        return {n.strip().split(" ")[0] for n in text.split(";")[0].split(",")}
 
-    assert named(helps["planner"]) == set(PLANNERS)
-    assert named(helps["predictor"]) == set(PREDICTORS) | {"oracle"}
+    # An installed plugin (tests/test_plugins.py) is not one of the names the help lists.
+    assert named(helps["planner"]) == {n for n in PLANNERS if planner_plugin(n).builtin}
+    assert named(helps["predictor"]) == {n for n in PREDICTORS if predictor_plugin(n).builtin} | {"oracle"}
+    assert "package.module:attr" in helps["planner"] and "package.module:attr" in helps["predictor"]
 
 
 def test_bad_input_is_one_line_and_exit_2(tiny_data: Path, tmp_path: Path) -> None:

@@ -277,7 +277,7 @@ def study_from_dict(data: dict[str, Any], *, name: str, where: str, path: Path |
     predictors = top.get("predictors", "strings")
     for p in predictors:
         try:  # a plugin is made once here, so check_predictor refuses it before any episode
-            if p != "oracle" and not predictor_plugin(p).builtin:
+            if p != "oracle" and not predictor_plugin(p, also=("oracle",)).builtin:
                 make_predictor(p)
         except SimCrowdError as e:
             raise ConfigError(f"{where}: key 'predictors': {e}") from None

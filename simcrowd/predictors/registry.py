@@ -164,9 +164,10 @@ def register_predictor(
     REGISTRY.register(name, factory, options=options, replace=replace)
 
 
-def predictor_plugin(name: str) -> Plugin:
-    """The registry's entry for ``name`` (a registered name, an installed one, or module:attr)."""
-    return REGISTRY.get(name)
+def predictor_plugin(name: str, also: tuple[str, ...] = ()) -> Plugin:
+    """The registry's entry for ``name`` (a registered name, an installed one, or module:attr);
+    ``also``: other names valid where it is asked, for an unknown name's hint (the oracle)."""
+    return REGISTRY.get(name, also)
 
 
 _CHECKED: set[tuple[str, str]] = set()  # plugin configurations that passed check_predictor here
