@@ -1,8 +1,9 @@
 """simcrowd: simulation-in-the-loop evaluation of robots navigating among people.
 
 The public surface: scenarios, running an episode, the planners and predictors with their
-registries and conformance checks, the data types that flow between them, the metrics' keys and the
-errors. Everything else is internal and may move; it stays importable from its module
+registries (open to plugins: ``register_planner``, ``register_predictor``, entry points,
+``package.module:attr``) and conformance checks, the data types that flow between them, the
+metrics' keys and the errors. Everything else is internal and may move; it stays importable from its module
 (``simcrowd.crowd``, ``simcrowd.world``, ``simcrowd.predictors.social_pec``, ...).
 
 Names are imported on first use (PEP 562), so ``import simcrowd`` and the command line start without
@@ -48,10 +49,12 @@ _LAZY: dict[str, str] = {
     "StopAndWait": "simcrowd.planners",
     "check_planner": "simcrowd.planners",
     "make_planner": "simcrowd.planners",
+    "register_planner": "simcrowd.planners",
     # predictors
     "PREDICTORS": "simcrowd.predictors.registry",
     "SocialPEC": "simcrowd.predictors.registry",
     "make_predictor": "simcrowd.predictors.registry",
+    "register_predictor": "simcrowd.predictors.registry",
     "ConstantVelocity": "simcrowd.predictors.baselines",
     "ConformanceError": "simcrowd.predictors.conformance",
     "check_predictor": "simcrowd.predictors.conformance",
@@ -118,6 +121,8 @@ __all__ = [
     "make_predictor",
     "make_robot",
     "read_scenario",
+    "register_planner",
+    "register_predictor",
     "run_episode",
 ]
 
@@ -147,10 +152,11 @@ if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
         StopAndWait,
         check_planner,
         make_planner,
+        register_planner,
     )
     from simcrowd.predictors.baselines import ConstantVelocity
     from simcrowd.predictors.conformance import ConformanceError, check_predictor
-    from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
+    from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor, register_predictor
     from simcrowd.robots import DIFF_DRIVE, DiffDriveParams, make_robot
     from simcrowd.runner import EpisodeResult, episode_planner, episode_predictor, run_episode
     from simcrowd.scenario import Scenario, list_scenarios, load_scenario, read_scenario

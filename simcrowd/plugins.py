@@ -49,6 +49,7 @@ class Plugin:
     options: dict[str, Option]
     origin: str
     identity: str
+    kind: str = "planner"
     _digest: str | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -219,7 +220,7 @@ class Registry:
                 f"{where}: options: {', '.join(map(repr, clash))} reserved by simcrowd "
                 f"({', '.join(sorted({*self.reserved, *self.call_with}))}); rename the option"
             )
-        return Plugin(name, factory, opts, origin, identity)
+        return Plugin(name, factory, opts, origin, identity, self.kind)
 
     # -- looking up -----------------------------------------------------------------------------
 

@@ -19,7 +19,7 @@ from typing import Any
 from tqdm import tqdm
 
 from simcrowd.batch.axes import axis_named, load_with
-from simcrowd.batch.study import Episode
+from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runtime_plugins
 from simcrowd.errors import ConfigError, SimCrowdError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
@@ -139,11 +139,16 @@ class Progress:
 # ---------------------------------------------------------------- runners
 
 
-def _ray_episode(episode: Episode, data_dir: str | None) -> dict[str, Any]:
-    """One episode inside a Ray worker: one torch thread, as in the local workers."""
+def _ray_episode(episode: Episode, data_dir: str | None, plugins: tuple[list[str], bytes]) -> dict[str, Any]:
+    """One episode inside a Ray worker: one torch thread, as in the local workers; the batch's
+    plugins resolved as in its own process (its import path first, then its registered plugins,
+    unpickled only once the path finds their modules)."""
+    import ray
     import torch
 
     torch.set_num_threads(1)
+    adopt_import_path(plugins[0])
+    adopt_plugins(ray.cloudpickle.loads(plugins[1]))
     return run_one(episode, data_dir)
 
 
@@ -172,6 +177,8 @@ def run_ray(
                 f"ray: cannot start or reach the cluster at {address or 'local'} ({e})"
             ) from None
     task = ray.remote(num_cpus=1, max_retries=0)(_ray_episode)
+    path, registered = runtime_plugins()
+    plugins = (path, ray.cloudpickle.dumps(registered))
     root = None if data_dir is None else str(Path(data_dir).resolve())
     queue = list(todo)
     pending: dict[Any, tuple[Episode, float]] = {}
@@ -179,7 +186,7 @@ def run_ray(
         while queue or pending:
             while queue and len(pending) < n_workers:
                 ep = queue.pop(0)
-                pending[task.remote(ep, root)] = (ep, time.perf_counter())
+                pending[task.remote(ep, root, plugins)] = (ep, time.perf_counter())
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
             for ref in ready:
                 ep, t0 = pending.pop(ref)

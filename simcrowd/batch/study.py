@@ -24,7 +24,10 @@ from simcrowd.batch.axes import AXES, axis_named, check_values, flatten
 from simcrowd.batch.store import DB_NAME, check_store
 from simcrowd.data import resolve_data_dir
 from simcrowd.errors import ConfigError, DataError, SimCrowdError, UnknownNameError
+from simcrowd.planners import REGISTRY as PLANNER_PLUGINS
 from simcrowd.planners import planner_options, planner_plugin, validate_planner
+from simcrowd.plugins import Plugin
+from simcrowd.predictors.registry import REGISTRY as PREDICTOR_PLUGINS
 from simcrowd.predictors.registry import make_predictor, predictor_plugin, shipped_weights
 from simcrowd.robots.diff_drive import make_robot
 from simcrowd.runner import scene_fold
@@ -396,6 +399,27 @@ def plugin_keys(planner: str, predictor: str) -> dict[str, str]:
     if predictor != "oracle":
         keys["predictor"] = predictor_plugin(predictor).key()
     return {kind: k for kind, k in keys.items() if k is not None}
+
+
+def runtime_plugins() -> tuple[list[str], list[Plugin]]:
+    """What a fresh process (a Ray worker) needs to resolve the plugins this one resolves: this
+    process's import path (``module:attr`` names a module found on it) and the plugins registered
+    here by ``register_planner`` / ``register_predictor`` (installed entry points it reads itself)."""
+    return [p for p in sys.path if p and os.path.isdir(p)], [
+        *PLANNER_PLUGINS.runtime(),
+        *PREDICTOR_PLUGINS.runtime(),
+    ]
+
+
+def adopt_import_path(path: list[str]) -> None:
+    """Append the entries of another process's import path this one lacks (those that exist here)."""
+    sys.path.extend(p for p in path if p not in sys.path and os.path.isdir(p))
+
+
+def adopt_plugins(plugins: list[Plugin]) -> None:
+    """Register another process's runtime plugins (:func:`runtime_plugins`) here, replacing none."""
+    PLANNER_PLUGINS.adopt([p for p in plugins if p.kind == "planner"])
+    PREDICTOR_PLUGINS.adopt([p for p in plugins if p.kind == "predictor"])
 
 
 @dataclass(frozen=True)
