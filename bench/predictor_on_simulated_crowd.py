@@ -136,6 +136,10 @@ class ForecastsIgnored:
     def uses_forecast(self) -> bool:
         return True
 
+    @property
+    def n_samples(self) -> int:
+        return 0
+
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         self.inner.reset(goal=goal, rng=rng)
 

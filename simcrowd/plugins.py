@@ -276,6 +276,23 @@ class Registry:
                 continue
             self._plugins[ep.name] = plugin
 
+    def rescan(self) -> None:
+        """Read the installed entry points again (a package installed after the first lookup, in a
+        long-lived process such as a notebook); names already known are kept."""
+        with self._lock:
+            self._entry_points_read = False
+            self._read_entry_points()
+
+    def unregister(self, name: str) -> None:
+        """Forget a plugin (never one of simcrowd's own); a later lookup may find it installed again."""
+        with self._lock:
+            plugin = self._plugins.get(name)
+            if plugin is None or plugin.builtin:
+                raise UnknownNameError(
+                    f"{self.kind} plugin", name, [n for n, p in self._plugins.items() if not p.builtin]
+                )
+            del self._plugins[name]
+
     def names(self) -> list[str]:
         """Every name registered or installed (the entry points read), in registration order."""
         with self._lock:

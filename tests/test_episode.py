@@ -83,6 +83,7 @@ class StandStillWatching:
 
     name = "stand-still-watching"
     uses_forecast = True
+    n_samples = 0
 
     def reset(self, *, goal: np.ndarray, rng: np.random.Generator) -> None:
         pass
