@@ -106,7 +106,7 @@ def benchmark_plan(planners: Sequence[str], suite: str = "quick") -> Benchmark:
             if first is not None:  # built once: a plugin is refused here, naming the failed check
                 episode_planner(name, first)
         except SimCrowdError as e:
-            raise ConfigError(f"benchmark: planner {name!r}: {e}") from None
+            raise ConfigError(f"benchmark: {e}") from None  # it names the planner
     data = {**data, "planners": [*raw, *({"name": n} for n in planners)]}
     label = suite if suite in SUITES else path.stem
     study = study_from_dict(data, name=f"benchmark-{label}", where=str(path), path=path)
