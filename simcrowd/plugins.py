@@ -50,6 +50,7 @@ class Plugin:
     origin: str
     identity: str
     kind: str = "planner"
+    module: str = ""  # the module it was found in (module:attr's, an entry point's): digested too
     _digest: str | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -58,10 +59,18 @@ class Plugin:
 
     def code_digest(self) -> str:
         """sha256 (16 hex digits) of the plugin's code as it is on disk: every ``.py`` file of the
-        top-level package that defines its factory (one module's file where it is no package; the
-        factory's source where it has no file)."""
+        top-level package that defines its factory, and of the one it was found in (one module's
+        file where it is no package; the factory's source where it has no file), and the factory's
+        ``simcrowd_digest`` where it has one (a learned policy's weights, :mod:`simcrowd.gym.policy`)."""
         if self._digest is None:
-            self._digest = _code_digest(self.factory)
+            h = hashlib.sha256()
+            modules = dict.fromkeys(m for m in (getattr(self.factory, "__module__", ""), self.module) if m)
+            for name in modules:
+                h.update(_module_digest(name, self.factory).encode())
+            extra = getattr(self.factory, "simcrowd_digest", None)
+            if extra:
+                h.update(b"simcrowd_digest\0" + str(extra).encode())
+            self._digest = h.hexdigest()[:16]
         return self._digest
 
     def key(self) -> str | None:
@@ -70,9 +79,9 @@ class Plugin:
         return None if self.builtin else f"{self.identity} sha256:{self.code_digest()}"
 
 
-def _code_digest(factory: Callable[..., Any]) -> str:
+def _module_digest(name: str, factory: Callable[..., Any]) -> str:
     h = hashlib.sha256()
-    module = sys.modules.get(getattr(factory, "__module__", "") or "")
+    module = sys.modules.get(name)
     top = sys.modules.get(module.__name__.split(".")[0]) if module is not None else None
     roots = [Path(p) for p in getattr(top, "__path__", ())] if top is not None else []
     files: list[Path] = []
@@ -88,7 +97,7 @@ def _code_digest(factory: Callable[..., Any]) -> str:
             h.update(inspect.getsource(factory).encode())
         except (OSError, TypeError):
             h.update(getattr(factory, "__qualname__", repr(factory)).encode())
-    return h.hexdigest()[:16]
+    return h.hexdigest()
 
 
 def _describe(obj: object) -> str:
@@ -220,7 +229,8 @@ class Registry:
                 f"{where}: options: {', '.join(map(repr, clash))} reserved by simcrowd "
                 f"({', '.join(sorted({*self.reserved, *self.call_with}))}); rename the option"
             )
-        return Plugin(name, factory, opts, origin, identity, self.kind)
+        module = identity.partition(":")[0] if origin in ("module:attr", "entry point") else ""
+        return Plugin(name, factory, opts, origin, identity, self.kind, module)
 
     # -- looking up -----------------------------------------------------------------------------
 

@@ -57,7 +57,7 @@ from gymnasium import spaces
 from simcrowd.data import OBS_LEN, PRED_LEN
 from simcrowd.errors import ConfigError
 from simcrowd.interfaces import Planner, Predictor
-from simcrowd.robots.diff_drive import make_robot
+from simcrowd.robots.diff_drive import DiffDriveParams, make_robot
 from simcrowd.runner import (
     Episode,
     EpisodeResult,
@@ -109,6 +109,80 @@ class CrowdNavReward:
         if o.min_distance_m < self.discomfort_dist_m:
             r += (o.min_distance_m - self.discomfort_dist_m) * self.discomfort_factor * o.dt_s
         return r
+
+
+def action_space(robot: DiffDriveParams) -> spaces.Box:
+    """``(v, w)`` within the robot's limits."""
+    hi = np.array([robot.max_speed_m_s, robot.max_turn_rate_rad_s], dtype=np.float32)
+    return spaces.Box(-hi, hi, dtype=np.float32)
+
+
+def observation_space(robot: DiffDriveParams, k: int, *, forecast: bool) -> spaces.Dict:
+    """The observation space (module docstring) for ``k`` pedestrian slots, with the forecast keys
+    when ``forecast``."""
+    lim, twist = POS_LIMIT_M, 2.0 * action_space(robot).high  # measured speeds may overshoot a command
+    robot_hi = np.array([lim, lim, 1.0, 1.0, *twist], dtype=np.float32)
+    goal_lo, goal_hi = np.array([-lim, -lim, 0.0], np.float32), np.array([lim, lim, 2 * lim], np.float32)
+    cov_hi = np.broadcast_to(np.array([COV_LIMIT_M2] * 3, np.float32), (k, PRED_LEN, 3))
+    cov_lo = cov_hi * np.array([0.0, -1.0, 0.0], np.float32)
+    obs: dict[str, spaces.Space[Any]] = {
+        "robot": spaces.Box(-robot_hi, robot_hi, dtype=np.float32),
+        "goal": spaces.Box(goal_lo, goal_hi, dtype=np.float32),
+        "peds": spaces.Box(-lim, lim, (k, OBS_LEN, 2), np.float32),
+        "peds_mask": spaces.MultiBinary([k, OBS_LEN]),
+    }
+    if forecast:
+        obs["forecast"] = spaces.Box(-lim, lim, (k, PRED_LEN, 2), np.float32)
+        obs["forecast_cov"] = spaces.Box(cov_lo, cov_hi.copy(), dtype=np.float32)
+    return spaces.Dict(obs)
+
+
+def _clip(out: dict[str, np.ndarray], space: spaces.Dict) -> dict[str, np.ndarray]:
+    for key, sub in space.spaces.items():
+        if isinstance(sub, spaces.Box):
+            np.clip(out[key], sub.low, sub.high, out=out[key])
+    return out
+
+
+def encode_observation(
+    ob: Observation, fc: Forecast | None, space: spaces.Dict, k: int
+) -> dict[str, np.ndarray]:
+    """What :class:`SimcrowdEnv` observes of ``ob`` (and of its forecast ``fc`` where ``space`` has
+    the forecast keys): the one encoding, shared with :class:`PolicyPlanner`, so a policy trained in
+    the environment sees the same numbers when it runs as a planner."""
+    rot, origin = _frame(ob.pose)
+    goal = rot @ (ob.goal - origin)
+    out: dict[str, np.ndarray] = {
+        "robot": np.array(
+            [ob.pose[0], ob.pose[1], np.cos(ob.pose[2]), np.sin(ob.pose[2]), *ob.twist], dtype=np.float32
+        ),
+        "goal": np.array([goal[0], goal[1], np.linalg.norm(goal)], dtype=np.float32),
+        "peds": np.zeros((k, OBS_LEN, 2), np.float32),
+        "peds_mask": np.zeros((k, OBS_LEN), np.int8),
+    }
+    hist = ob.history
+    if hist.n_peds:
+        order = np.argsort(np.linalg.norm(hist.positions[:, -1] - origin, axis=1), kind="stable")[:k]
+        m = len(order)
+        mask = hist.mask[order]
+        local = (hist.positions[order] - origin) @ rot.T
+        out["peds"][:m] = np.where(mask[..., None], local, 0.0)
+        out["peds_mask"][:m] = mask
+    if "forecast" in space.spaces:
+        out["forecast"] = np.zeros((k, PRED_LEN, 2), np.float32)
+        out["forecast_cov"] = np.zeros((k, PRED_LEN, 3), np.float32)
+        if fc is not None and hist.n_peds:
+            h = min(PRED_LEN, fc.horizon)
+            out["forecast"][:m, :h] = (fc.mean[order, :h] - origin) @ rot.T
+            cov = rot @ fc.cov[order, :h] @ rot.T  # R Σ Rᵀ per pedestrian and step
+            out["forecast_cov"][:m, :h] = np.stack([cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]], -1)
+    return _clip(out, space)
+
+
+def _frame(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rotation world -> robot ``(2, 2)`` and the origin."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return np.array([[c, s], [-s, c]]), pose[:2]
 
 
 class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
@@ -173,24 +247,9 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self.forecast_clock = forecast_clock
         self.render_mode, self.render_size_px, self.policy_name = render_mode, render_size_px, policy_name
         self.robot = make_robot(sc.robot.model)
-        hi = np.array([self.robot.max_speed_m_s, self.robot.max_turn_rate_rad_s], dtype=np.float32)
-        self.box = spaces.Box(-hi, hi, dtype=np.float32)
+        self.box = action_space(self.robot)
         self.action_space = self.box
-        lim, twist = POS_LIMIT_M, 2.0 * hi  # measured speeds may overshoot a command a little
-        robot_hi = np.array([lim, lim, 1.0, 1.0, *twist], dtype=np.float32)
-        goal_lo, goal_hi = np.array([-lim, -lim, 0.0], np.float32), np.array([lim, lim, 2 * lim], np.float32)
-        cov_hi = np.broadcast_to(np.array([COV_LIMIT_M2] * 3, np.float32), (k, PRED_LEN, 3))
-        cov_lo = cov_hi * np.array([0.0, -1.0, 0.0], np.float32)
-        obs: dict[str, spaces.Space[Any]] = {
-            "robot": spaces.Box(-robot_hi, robot_hi, dtype=np.float32),
-            "goal": spaces.Box(goal_lo, goal_hi, dtype=np.float32),
-            "peds": spaces.Box(-lim, lim, (k, OBS_LEN, 2), np.float32),
-            "peds_mask": spaces.MultiBinary([k, OBS_LEN]),
-        }
-        if self.predictor is not None:
-            obs["forecast"] = spaces.Box(-lim, lim, (k, PRED_LEN, 2), np.float32)
-            obs["forecast_cov"] = spaces.Box(cov_lo, cov_hi.copy(), dtype=np.float32)
-        self.obs_space = spaces.Dict(obs)
+        self.obs_space = observation_space(self.robot, k, forecast=self.predictor is not None)
         self.observation_space = self.obs_space  # type: ignore[assignment]  # gymnasium types it loosely
         self.episode: Episode | None = None
         self.result: EpisodeResult | None = None
@@ -296,49 +355,14 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         return True
 
     def _frame(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The rotation world -> robot ``(2, 2)`` and the origin."""
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        return np.array([[c, s], [-s, c]]), pose[:2]
+        return _frame(pose)
 
     def _obs(self) -> dict[str, np.ndarray]:
-        ob, ep = self.raw_observation, self.episode
-        assert ob is not None and ep is not None
-        rot, origin = self._frame(ob.pose)
-        goal = rot @ (ob.goal - origin)
-        out: dict[str, np.ndarray] = {
-            "robot": np.array(
-                [ob.pose[0], ob.pose[1], np.cos(ob.pose[2]), np.sin(ob.pose[2]), *ob.twist], dtype=np.float32
-            ),
-            "goal": np.array([goal[0], goal[1], np.linalg.norm(goal)], dtype=np.float32),
-            "peds": np.zeros((self.k, OBS_LEN, 2), np.float32),
-            "peds_mask": np.zeros((self.k, OBS_LEN), np.int8),
-        }
-        hist = ob.history
-        if hist.n_peds:
-            order = np.argsort(np.linalg.norm(hist.positions[:, -1] - origin, axis=1), kind="stable")[
-                : self.k
-            ]
-            m = len(order)
-            mask = hist.mask[order]
-            local = (hist.positions[order] - origin) @ rot.T
-            out["peds"][:m] = np.where(mask[..., None], local, 0.0)
-            out["peds_mask"][:m] = mask
-        if self.predictor is not None:
-            out["forecast"] = np.zeros((self.k, PRED_LEN, 2), np.float32)
-            out["forecast_cov"] = np.zeros((self.k, PRED_LEN, 3), np.float32)
-            fc = self.forecast
-            if fc is not None and hist.n_peds:
-                h = min(PRED_LEN, fc.horizon)
-                out["forecast"][:m, :h] = (fc.mean[order, :h] - origin) @ rot.T
-                cov = rot @ fc.cov[order, :h] @ rot.T  # R Σ Rᵀ per pedestrian and step
-                out["forecast_cov"][:m, :h] = np.stack([cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]], -1)
-        return self._clip(out)
+        assert self.raw_observation is not None
+        return encode_observation(self.raw_observation, self.forecast, self.obs_space, self.k)
 
     def _clip(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        for key, space in self.obs_space.spaces.items():
-            if isinstance(space, spaces.Box):
-                np.clip(out[key], space.low, space.high, out=out[key])
-        return out
+        return _clip(out, self.obs_space)
 
     def _last_obs(self, pose: np.ndarray) -> dict[str, np.ndarray]:
         """The final observation: the robot where it ended, pedestrian slots empty (the episode is
