@@ -85,7 +85,8 @@ class PolicyPlanner:
         obs: Any = encode_observation(observation, forecast, self.space, self.k)
         if self.flatten:
             obs = spaces.flatten(self.space, obs)
-        a = np.asarray(self.policy(obs), dtype=np.float64).reshape(-1)
+        # In the action space's dtype (float32), as the environment receives it, then as env.step reads it.
+        a = np.asarray(self.policy(obs), dtype=self.box.dtype).astype(np.float64).reshape(-1)
         if a.shape != (2,) or not np.isfinite(a).all():
             return PlanResult(PlanStatus.FALLBACK_BRAKE, np.zeros(2), solve_time_s=time.perf_counter() - t0)
         cmd = np.clip(a, self.box.low, self.box.high)
