@@ -27,6 +27,7 @@ validation:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Evaluate your planner: evaluate-your-planner.md
   - Data: data.md
   - Scenarios: scenarios.md
   - The crowd model: crowd.md

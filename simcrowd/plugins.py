@@ -17,6 +17,7 @@ import dataclasses
 import hashlib
 import importlib
 import inspect
+import os
 import re
 import sys
 import threading
@@ -105,9 +106,13 @@ def _describe(obj: object) -> str:
 
 
 def load_target(target: str, kind: str) -> Any:
-    """The attribute ``module:attr`` names, imported; a module that fails to import is one line
-    naming it and its error."""
+    """The attribute ``module:attr`` names, imported from the environment or, failing that, the
+    current folder (a ``my_planner.py`` beside the command); a module that fails to import is one
+    line naming it and its error."""
     module_name, _, attr = target.partition(":")
+    here = os.getcwd()
+    if here not in sys.path:  # last: an installed module of the same name wins, as under `python -m`
+        sys.path.append(here)
     try:
         obj: Any = importlib.import_module(module_name)
     except Exception as e:  # its own bug as much as a missing module: one line either way
