@@ -82,7 +82,8 @@ def test_every_imported_third_party_package_is_declared() -> None:
     missing = {
         m: dists.get(m, ["not installed"])
         for m in sorted(imported - set(sys.stdlib_module_names) - {"simcrowd"})
-        if not {d.lower().replace("_", "-") for d in dists.get(m, [])} & declared
+        # An optional dependency not installed here (stable_baselines3) is known by its module's name.
+        if not {d.lower().replace("_", "-") for d in dists.get(m, [m])} & declared
     }
     assert not missing, f"imported but not declared in pyproject: {missing}"
 
