@@ -44,3 +44,4 @@ nav:
       - Predictor evaluation: predictor-evaluation.md
       - Predictors on the simulated crowd: predictor-on-simulated-crowd.md
       - Sanity orderings: sanity-orderings.md
+      - Plugin start-up: plugin-startup.md
