@@ -111,7 +111,7 @@ def load_target(target: str, kind: str) -> Any:
     line naming it and its error."""
     module_name, _, attr = target.partition(":")
     here = os.getcwd()
-    if here not in sys.path:  # last: an installed module of the same name wins, as under `python -m`
+    if here not in sys.path:  # appended: an installed module of the same name wins
         sys.path.append(here)
     try:
         obj: Any = importlib.import_module(module_name)
@@ -133,7 +133,7 @@ class Registry:
     """The names of one kind of plugin. ``call_with``: the keywords the factory is always called
     with (a planner's ``robot`` and ``control_dt_s``), checked against its signature at
     registration; ``reserved``: keys no plugin may declare as an option (they mean something else
-    to simcrowd); ``extra``: names that resolve elsewhere (the oracle predictor), listed in hints."""
+    to simcrowd); ``extra``: names that resolve elsewhere (the oracle predictor), never registered."""
 
     def __init__(
         self,
@@ -272,9 +272,18 @@ class Registry:
         from importlib.metadata import entry_points
 
         for ep in entry_points(group=self.group):
-            if ep.name in self._plugins:  # registered here first (or a second package's same name)
-                continue
             dist = getattr(ep.dist, "name", None) or "an unknown package"
+            known = self._plugins.get(ep.name)
+            if known is not None:  # registered here first, or a second package's same name
+                if known.origin != "entry point" or ep.value not in known.identity:
+                    line = (
+                        f"{self.kind} entry point {ep.name!r} of package {dist} ({ep.value}) left out: "
+                        f"the name is already {known.identity}"
+                    )
+                    if line not in self.load_errors:
+                        self.load_errors.append(line)
+                        warnings.warn(line, PluginWarning, stacklevel=3)
+                continue
             try:
                 obj = ep.load()
                 plugin = self._plugin(

@@ -738,10 +738,21 @@ def paired_comparisons(
     return out
 
 
-def paired_markdown(comparisons: Sequence[Mapping[str, Any]], alpha: float = 0.05) -> str:
+def paired_markdown(
+    comparisons: Sequence[Mapping[str, Any]], alpha: float = 0.05, baselines: Sequence[str] | None = None
+) -> str:
     """The paired comparisons as one markdown table, a row per pair of planners in a setting and a
-    column per metric: b - a [lo, hi] and the Holm-corrected p, * where it is below ``alpha``."""
+    column per metric: b - a [lo, hi] and the Holm-corrected p, * where it is below ``alpha``;
+    ``baselines`` as for :func:`paired_comparisons`."""
     tests = sum(math.isfinite(c["p"]) for c in comparisons)
+    who = (
+        f"each planner is compared with each (up to {ALL_PAIRS_UP_TO}; beyond, each with "
+        f"{REFERENCE_PLANNER} where it ran, else the first), a being {REFERENCE_PLANNER} where it "
+        "is one of the two"
+        if baselines is None
+        else f"each planner but the baselines ({', '.join(baselines)}) is compared with each baseline, "
+        "a being the baseline"
+    )
     lines = [
         "## Paired comparisons",
         "",
@@ -751,9 +762,7 @@ def paired_markdown(comparisons: Sequence[Mapping[str, Any]], alpha: float = 0.0
         "signed-rank p (zero differences by Pratt's method), Holm-corrected over all "
         f"{tests} tests in this report (pairs x metrics with 2 episodes or more; fewer get no p); * where "
         f"the corrected p < {alpha:g}. Footnotes as in the headline. Within a setting "
-        f"each planner is compared with each (up to {ALL_PAIRS_UP_TO}; beyond, each with "
-        f"{REFERENCE_PLANNER} where it ran, else the first), a being {REFERENCE_PLANNER} where it "
-        "is one of the two. n: the common episodes; a metric's own n where fewer have it "
+        f"{who}. n: the common episodes; a metric's own n where fewer have it "
         "(path_length_ratio and time_to_goal_s pair the episodes both succeeded in). Also in "
         "paired.csv.",
         "",
@@ -1356,7 +1365,7 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     summary = summarise(distinct, run=rows)
     table = markdown_table(summary)
     bench = benchmark_meta(outdir)
-    comparisons = paired_comparisons(distinct, None if bench is None else bench["baselines"])
+    comparisons = paired_comparisons(distinct, None if bench is None else bench["baselines"])  # a benchmark's
     folder = Path(outdir) / REPORT_DIR
     try:
         folder.mkdir(exist_ok=True)
@@ -1368,7 +1377,8 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     text = f"# {title}\n\n{len(rows)} finished episodes{older}; {_repeats_text(rows, distinct, repeats)}.\n\n"
     if bench is not None:
         text += benchmark_preface(bench) + "\n"
-    text += f"{table}\n{health_table(summary)}\n{paired_markdown(comparisons)}"
+    baselines = None if bench is None else bench["baselines"]
+    text += f"{table}\n{health_table(summary)}\n{paired_markdown(comparisons, baselines=baselines)}"
     md.write_text(text)
     paths: dict[str, Path | None] = {
         "markdown": md,

@@ -21,7 +21,9 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "simcrowd.cli", *args], capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("cmd", [[], ["predict"], ["predict", "train"], ["predict", "evaluate"]])
+@pytest.mark.parametrize(
+    "cmd", [[], ["predict"], ["predict", "train"], ["predict", "evaluate"], ["benchmark"]]
+)
 def test_every_command_has_help(cmd: list[str]) -> None:
     r = run_cli(*cmd, "--help")
     assert r.returncode == 0 and "usage: simcrowd" in r.stdout

@@ -442,6 +442,7 @@ def test_a_second_benchmark_into_the_same_folder_runs_only_its_planners_episodes
     meta = second["meta"]
     assert f"suite version {meta['suite_version']}" in text and meta["code_version"] in text
     assert len(meta["suite_version"]) == 12 and meta["simcrowd_version"] in text
+    assert "each planner but the baselines (stand-still, go-to-goal) is compared with each baseline" in text
     assert (out / "report" / "safety-social.png").is_file() and (out / "report" / "paired.csv").is_file()
     # Refusals before any episode: a baseline given as new, a module that does not import.
     with pytest.raises(ConfigError, match=r"benchmark: planner 'go-to-goal': already one of the suite's"):
