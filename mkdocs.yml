@@ -27,6 +27,7 @@ validation:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Evaluate your planner: evaluate-your-planner.md
   - Data: data.md
   - Scenarios: scenarios.md
   - The crowd model: crowd.md
@@ -43,3 +44,4 @@ nav:
       - Predictor evaluation: predictor-evaluation.md
       - Predictors on the simulated crowd: predictor-on-simulated-crowd.md
       - Sanity orderings: sanity-orderings.md
+      - Plugin start-up: plugin-startup.md
