@@ -216,11 +216,14 @@ def prepare(
     crowd.bounds = bounds
     spawn = scenario.crowd.spawn
     if spawn is not None and spawn.kind != "window":  # the crowd drops whoever leaves the bounds
-        out = ~((bounds[0] <= extent) & (extent <= bounds[1])).all(axis=1)
+        # From tick 0 on: the straight histories behind people already in the corridor are the
+        # model's context, walked by nobody, and a fast walker's reaches past the entrance.
+        entered = np.concatenate([crowd.pos[PRE:][crowd.visible[PRE:]], crowd.goal])
+        out = ~((bounds[0] <= entered) & (entered <= bounds[1])).all(axis=1)
         if out.any():
             raise ScenarioError(
                 f"{scenario.name}: pedestrians.spawn ({spawn.kind}) starts or sends people outside the "
-                f"bounds {bounds.round(2).tolist()}, e.g. at {extent[out][0].round(2).tolist()}: widen "
+                f"bounds {bounds.round(2).tolist()}, e.g. at {entered[out][0].round(2).tolist()}: widen "
                 "[bounds] or bring the spawn in"
             )
     for key, p in (("robot.start", scenario.robot.start), ("robot.goal", scenario.robot.goal)):

@@ -162,3 +162,16 @@ def test_unknown_scenario_suggests_the_closest_name() -> None:
         load_scenario("circle-1O")
     with pytest.raises(ConfigError, match="scenario file not found"):
         load_scenario("nowhere/x.toml")
+
+
+def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None:
+    """The bounds check looks at where people walk from tick 0 on: a fast walker placed near the
+    far end of the corridor has a straight history reaching past the entrance, which refused the
+    corridor at 7 of 300 seeds (the Gymnasium env's random seeds found one)."""
+    from simcrowd.runner import prepare
+
+    synthetic = [sc for sc in map(load_scenario, scenario_names()) if sc.crowd.scene is None]
+    assert synthetic
+    for sc in synthetic:
+        for seed in range(300):
+            prepare(sc, seed=seed)
