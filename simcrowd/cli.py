@@ -335,6 +335,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     given = {
         "workers": args.workers, "data_dir": args.data, "episode_timeout_s": args.timeout,
         "backend": args.backend, "recordings": args.record, "videos": args.video,
+        "ray_connect_timeout_s": args.ray_connect_timeout,
     }  # fmt: skip
     if args.address is not None and args.backend != "ray":
         raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
@@ -611,6 +612,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
     b.add_argument(
+        "--ray-connect-timeout", type=_seconds, default=30.0,
+        help="seconds to wait for the Ray cluster at --address to answer (default 30)",
+    )  # fmt: skip
+    b.add_argument(
         "--record", default="none",
         help="rerun recordings in OUT/recordings: none (default), failures (collision, timeout, "
         "fallback), all",
@@ -692,9 +697,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:  # a file that cannot be written or read: say which, no traceback
         print(f"simcrowd: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("simcrowd: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM where a command handles it (Interrupted)
+        import signal
+
+        signum = int(getattr(e, "signum", signal.SIGINT))
+        print(f"simcrowd: {str(e) or f'interrupted ({signal.Signals(signum).name})'}", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":

@@ -22,6 +22,19 @@ class DataError(SimCrowdError):
     """A data or checkpoint file is missing, malformed or does not match what was expected."""
 
 
+class StorageError(SimCrowdError):
+    """An output cannot be written (a full disk, a file-size limit, a folder gone): names the path."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal: SIGINT (Ctrl-C) or SIGTERM (what schedulers send), handled alike;
+    ``signum`` is the signal, the message (when given) says what was kept."""
+
+    def __init__(self, signum: int, message: str = "") -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
 class UnknownNameError(SimCrowdError, KeyError):
     """A name that is not registered; the message suggests the closest valid one."""
 

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections import deque
@@ -56,8 +58,42 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
 # ---------------------------------------------------------------- workers
 
 
-def _worker_main(conn: Connection, data_dir: str | None) -> None:
-    """A worker process: one torch thread, then episodes until told to stop (None)."""
+def _die_with_parent(parent: int) -> None:
+    """End this worker as soon as the batch process that forked it is gone (a kill -9 runs no
+    cleanup of the parent's): the kernel's parent-death signal on Linux, and a watchdog thread
+    that looks every half second (other systems, and a parent that died before the first)."""
+    if sys.platform == "linux":
+        import ctypes
+
+        try:  # PR_SET_PDEATHSIG = 1: SIGKILL when the forking thread's process ends
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="simcrowd-parent-watch", daemon=True).start()
+
+
+def _worker_main(conn: Connection, data_dir: str | None, parent: int, inherited: tuple[int, ...]) -> None:
+    """A worker process: one torch thread, then episodes until told to stop (None).
+
+    ``inherited``: descriptors the fork copied from the batch process that this worker must not
+    hold (the parent's ends of every worker's pipe, the folder's lock): while a worker held them, a
+    killed batch left it blocked in ``recv`` forever and the lock taken."""
+    for fd in inherited:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    # Ctrl-C reaches the whole process group: the batch process stops the workers, each of them
+    # printing a KeyboardInterrupt traceback would only bury its one line.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the batch's own handler is not the worker's
+    _die_with_parent(parent)
     import torch
 
     torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
@@ -77,11 +113,16 @@ def _worker_main(conn: Connection, data_dir: str | None) -> None:
 
 class _Worker:
     """One worker process with a pipe; the deadline starts when an episode is sent to a ready worker,
-    so the worker's start-up (imports, ~1-2 s) never counts against the episode."""
+    so the worker's start-up (imports, ~1-2 s) never counts against the episode.
 
-    def __init__(self, ctx: Any, data_dir: str | None) -> None:
+    ``inherited``: this process's descriptors a forked worker closes first (see ``_worker_main``);
+    the pipe's parent end is added here. Ignored where workers do not fork (nothing is inherited)."""
+
+    def __init__(self, ctx: Any, data_dir: str | None, inherited: tuple[int, ...] = ()) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir), daemon=True)
+        forked = ctx.get_start_method() == "fork"
+        close = (*inherited, self.conn.fileno()) if forked else ()
+        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir, os.getpid(), close), daemon=True)
         self.proc.start()
         child.close()
         self.ready = False
@@ -147,6 +188,45 @@ def _ray_episode(episode: Episode, data_dir: str | None) -> dict[str, Any]:
     return run_one(episode, data_dir)
 
 
+_RAY_PROBE = """import sys, ray
+ray.init(address=sys.argv[1], include_dashboard=False, log_to_driver=False, configure_logging=False)
+ray.shutdown()
+"""
+
+
+def check_ray_address(address: str, timeout_s: float) -> None:
+    """Refuse in one line, within ``timeout_s``, a Ray address that no cluster answers at: a TCP
+    look at ``host:port`` first (a refused or unroutable port fails in milliseconds), then a
+    connection from a child process, killed at the deadline: ``ray.init`` itself retries without
+    end, and cannot be interrupted from Python."""
+    import socket
+    import subprocess
+
+    deadline = time.monotonic() + timeout_s
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if sep and port.isdigit():
+        try:
+            socket.create_connection((host, int(port)), timeout=timeout_s).close()
+        except OSError as e:
+            why = e.strerror or type(e).__name__
+            raise ConfigError(f"ray: no cluster answers at {address} ({why})") from None
+    try:
+        subprocess.run(
+            [sys.executable, "-c", _RAY_PROBE, address], capture_output=True, text=True, check=True,
+            timeout=max(deadline - time.monotonic(), 0.1),
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        raise ConfigError(
+            f"ray: the cluster at {address} did not answer within {timeout_s:g} s "
+            "(--ray-connect-timeout / ray_connect_timeout_s)"
+        ) from None
+    except subprocess.CalledProcessError as e:
+        lines = [ln for ln in (e.stderr or "").splitlines() if ln.strip()]
+        raise ConfigError(
+            f"ray: cannot connect to the cluster at {address} ({lines[-1] if lines else e})"
+        ) from None
+
+
 def run_ray(
     todo: list[Episode],
     n_workers: int,
@@ -154,12 +234,16 @@ def run_ray(
     timeout_s: float | None,
     address: str | None,
     record: Any,
+    connect_timeout_s: float = 30.0,
 ) -> None:
     """The episodes as Ray tasks, at most ``n_workers`` in flight (so a task's clock starts about
-    when it runs); a task past ``timeout_s`` is cancelled and stored as failed."""
+    when it runs); a task past ``timeout_s`` is cancelled and stored as failed, a task whose worker
+    died is stored as failed. The cluster at ``address`` must answer within ``connect_timeout_s``."""
     import ray  # lazily: only this backend needs it
 
     started = not ray.is_initialized()
+    if started and address is not None:
+        check_ray_address(address, connect_timeout_s)
     if started:
         try:
             # A cluster's workers do not inherit this process's environment: hand them the kernel
@@ -235,9 +319,14 @@ def run_pool(
     data_dir: str | os.PathLike[str] | None,
     timeout_s: float | None,
     record: Any,
+    inherited: tuple[int, ...] = (),
 ) -> None:
     """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
-    worker nor say which episode killed a broken pool (it fails every pending future)."""
+    worker nor say which episode killed a broken pool (it fails every pending future).
+
+    ``inherited``: descriptors of this process (the folder's lock) that no worker may keep open.
+    On an exception (Ctrl-C, SIGTERM, a store that cannot be written) the workers are killed at
+    once: they hold nothing of the batch's, and their episodes are run again by the next run."""
     # On Linux workers fork from this process, which has imported the simulator already: a worker
     # starts in milliseconds, where a fork server first spends ~4 s importing torch and MuJoCo again
     # (2-worker speed-up on 30 short episodes 1.62x -> 1.93x). Forking after torch is safe here
@@ -249,7 +338,14 @@ def run_pool(
         ctx.set_forkserver_preload(["simcrowd.runner"])
     dd = None if data_dir is None else str(data_dir)
     pending = deque(todo)
-    pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
+    pool: list[_Worker] = []
+
+    def spawn() -> _Worker:  # closes the lock and every other worker's pipe end too
+        return _Worker(ctx, dd, (*inherited, *(w.conn.fileno() for w in pool if not w.conn.closed)))
+
+    for _ in range(min(n_workers, len(todo))):
+        pool.append(spawn())
+    finished = False
     try:
         while pending or any(w.episode is not None for w in pool):
             for w in pool:
@@ -296,16 +392,19 @@ def run_pool(
                         raise SimCrowdError(f"a batch worker failed to start (exit code {w.proc.exitcode})")
                     dead.add(i)
             # A dead worker is replaced only while there is work left for it.
-            pool = [
-                _Worker(ctx, dd) if i in dead else w for i, w in enumerate(pool) if pending or i not in dead
-            ]
+            for i in dead:
+                if pending:
+                    pool[i] = spawn()
+            pool = [w for i, w in enumerate(pool) if i not in dead or not w.conn.closed]
+        finished = True
     finally:
         for w in pool:
-            if w.proc.is_alive() and w.episode is None and w.ready:
+            if finished and w.proc.is_alive() and w.episode is None and w.ready:
                 try:
                     w.conn.send(None)
                 except OSError:
                     pass
         for w in pool:
-            w.proc.join(2)
+            if finished:
+                w.proc.join(2)
             w.kill()

@@ -7,7 +7,12 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
+import importlib.util
+import math
 import os
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -15,27 +20,114 @@ from typing import Any
 from simcrowd.batch.executors import Progress, run_inline, run_pool, run_ray
 from simcrowd.batch.store import DB_NAME, Store
 from simcrowd.batch.study import Episode, Study, check_study, code_version, expand, load_study
-from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.errors import ConfigError, Interrupted, UnknownNameError
 
 BACKENDS = ("local", "ray")
 RECORD_MODES = ("none", "failures", "all")  # failures: collisions, timeouts, solver fallbacks
 LOCK_NAME = ".lock"
+RAY_CONNECT_TIMEOUT_S = 30.0  # a cluster's head answers in seconds; an unreachable one never does
 
 
-def _lock(outdir: Path) -> int:
-    """Hold ``OUTDIR/.lock`` (flock, released by the kernel even on SIGKILL) or refuse."""
-    fd = os.open(outdir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
-        os.close(fd)
-        raise ConfigError(
-            f"{outdir}: another batch (pid {holder}) is writing to this folder; wait for it or use another"
-        ) from None
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        return True
+    if not Path("/proc").is_dir():  # macOS: no process table to read; kill() found it
+        return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:  # it ended just now
+        return False
+    return stat.rpartition(")")[2].split()[:1] != ["Z"]
+
+
+def _try_lock(path: Path) -> tuple[int | None, int | None]:
+    """``(fd, None)`` holding ``path``'s flock, or ``(None, pid written in it)`` when it is held."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    for attempt in range(3):  # a report's brief shared look (lock_holder) is not a batch
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd, None
+        except BlockingIOError:
+            if attempt < 2:
+                time.sleep(0.1)
+    text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+    os.close(fd)
+    return None, int(text) if text.isdigit() else None
+
+
+def _refused(outdir: Path, holder: int | None) -> ConfigError:
+    return ConfigError(
+        f"{outdir}: another batch (pid {holder or '?'}) is writing to this folder; wait for it or use another"
+    )
+
+
+def _lock(outdir: Path) -> tuple[int, int | None]:
+    """Hold ``OUTDIR/.lock`` (flock, released by the kernel even on SIGKILL) or refuse. Returns the
+    descriptor and, when the lock was taken over, the dead holder's pid.
+
+    A lock whose writer is dead but which is still held (by processes it left behind: workers of
+    an older simcrowd kept its descriptor) is taken over: a fresh lock file replaces it, under a
+    guard lock so that two batches starting at once cannot both take it."""
+    path = outdir / LOCK_NAME
+    fd, holder = _try_lock(path)
+    taken_from = None
+    if fd is None:
+        if holder is None or _alive(holder):
+            raise _refused(outdir, holder)
+        guard = os.open(outdir / f"{LOCK_NAME}.guard", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(guard, fcntl.LOCK_EX)  # held for milliseconds by whoever takes over
+            fd, holder = _try_lock(path)  # again: another batch may have taken it over meanwhile
+            if fd is None:
+                if holder is None or _alive(holder):
+                    raise _refused(outdir, holder)
+                fresh = path.with_name(f"{LOCK_NAME}.{os.getpid()}")
+                fd = os.open(fresh, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a new file: nobody else holds it
+                os.replace(fresh, path)
+                taken_from = holder
+                print(
+                    f"simcrowd: {path}: its batch (pid {holder}) is gone but left the lock held; taken over",
+                    file=sys.stderr,
+                )
+        finally:
+            os.close(guard)
     os.ftruncate(fd, 0)
-    os.write(fd, str(os.getpid()).encode())
-    return fd
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd, taken_from
+
+
+def lock_holder(outdir: str | os.PathLike[str]) -> int | None:
+    """The pid of the batch writing to ``outdir`` now, or None when none is (no lock, a free one,
+    or one whose writer is dead)."""
+    path = Path(outdir) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            pid = int(text) if text.isdigit() else None
+            return pid if pid is None or _alive(pid) else None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def ray_installed() -> bool:
+    """Whether the ``ray`` package can be imported (found without importing it: that takes ~1 s)."""
+    if "ray" in sys.modules:
+        return sys.modules["ray"] is not None
+    return importlib.util.find_spec("ray") is not None
 
 
 def check_batch(
@@ -48,6 +140,7 @@ def check_batch(
     backend: str = "local",
     recordings: str = "none",
     videos: str = "none",
+    ray_connect_timeout_s: float = RAY_CONNECT_TIMEOUT_S,
 ) -> int:
     """Refuse in one line what :func:`run_batch` would refuse before its first episode: its own
     arguments, then the study whole (:func:`check_study`). Returns the number of episodes."""
@@ -59,6 +152,13 @@ def check_batch(
         raise UnknownNameError("recordings mode", recordings, RECORD_MODES)
     if videos not in RECORD_MODES:
         raise UnknownNameError("videos mode", videos, RECORD_MODES)
+    if backend == "ray" and not ray_installed():  # before any folder, lock or database is made
+        raise ConfigError("--backend ray: the ray package is not installed (pip install 'simcrowd[ray]')")
+    if not (isinstance(ray_connect_timeout_s, int | float) and math.isfinite(ray_connect_timeout_s)
+            and ray_connect_timeout_s > 0):  # fmt: skip
+        raise ConfigError(
+            f"ray_connect_timeout_s: expected a positive number of seconds, found {ray_connect_timeout_s!r}"
+        )
     if episode_timeout_s is not None and not episode_timeout_s > 0:
         raise ConfigError(
             f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
@@ -78,6 +178,7 @@ def run_batch(
     address: str | None = None,
     recordings: str = "none",
     videos: str = "none",
+    ray_connect_timeout_s: float = RAY_CONNECT_TIMEOUT_S,
 ) -> dict[str, Any]:
     """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
 
@@ -93,12 +194,16 @@ def run_batch(
     to kill. An episode that raises, a worker that dies and an episode past its timeout are each
     stored as 'failed' with the reason, and the batch goes on; failed episodes are retried by the
     next run. Returns a summary: counts, wall seconds and paths.
+
+    SIGTERM (in the main thread) is handled as Ctrl-C is: the workers are stopped and
+    :class:`~simcrowd.errors.Interrupted` says how many episodes are stored; rerunning resumes.
+    ``ray_connect_timeout_s``: how long to wait for the cluster at ``address`` to answer.
     """
     if not isinstance(study, Study):
         study = load_study(study)
     check_batch(
         study, outdir, workers=workers, data_dir=data_dir, episode_timeout_s=episode_timeout_s,
-        backend=backend, recordings=recordings, videos=videos,
+        backend=backend, recordings=recordings, videos=videos, ray_connect_timeout_s=ray_connect_timeout_s,
     )  # fmt: skip  # before any episode runs, or any file is made
     out = Path(outdir)
     try:
@@ -107,10 +212,17 @@ def run_batch(
         raise ConfigError(f"{out}: cannot make the output folder ({e.strerror})") from None
     episodes = expand(study)
     t0 = time.perf_counter()
-    fd = _lock(out)
-    store = Store(out / DB_NAME)
+    fd, taken_from = _lock(out)
     try:
-        store.set_meta({"study": study.name, "description": study.description})
+        store = Store(out / DB_NAME)
+    except BaseException:
+        os.close(fd)
+        raise
+    restore = _on_sigterm()
+    try:
+        store.set_meta(
+            {"study": study.name, "description": study.description, "episodes": str(len(episodes))}
+        )
         done = store.done_keys()
         todo = [ep for ep in episodes if ep.key not in done]
         if recordings != "none":  # recordings beside the database, named by episode key
@@ -140,11 +252,19 @@ def run_batch(
 
         try:
             if backend == "ray":
-                run_ray(todo, workers, data_dir, episode_timeout_s, address, record)
+                run_ray(todo, workers, data_dir, episode_timeout_s, address, record, ray_connect_timeout_s)
             elif workers == 1 and episode_timeout_s is None:
                 run_inline(todo, data_dir, record)
             else:
-                run_pool(todo, workers, data_dir, episode_timeout_s, record)
+                run_pool(todo, workers, data_dir, episode_timeout_s, record, inherited=(fd,))
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (_on_sigterm): the workers are stopped
+            signum = getattr(e, "signum", signal.SIGINT)
+            stored = len(done & {ep.key for ep in episodes}) + counts["done"]
+            raise Interrupted(
+                signum,
+                f"{out}: batch stopped by {signal.Signals(signum).name}, workers stopped; {stored} of "
+                f"{len(episodes)} episodes stored; run the same command again to resume",
+            ) from None
         finally:
             bar.bar.close()
         return {
@@ -155,7 +275,22 @@ def run_batch(
             "wall_s": time.perf_counter() - t0,
             "outdir": str(out),
             "database": str(out / DB_NAME),
+            **({"lock_taken_over_from_pid": taken_from} if taken_from is not None else {}),
         }
     finally:
+        restore()
         store.close()
         os.close(fd)  # releases the lock
+
+
+def _on_sigterm() -> Any:
+    """SIGTERM raises Interrupted (as Ctrl-C raises KeyboardInterrupt) until the returned function
+    restores the handler before; only the main thread can have handlers (elsewhere: nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(signum)
+
+    before = signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, before)

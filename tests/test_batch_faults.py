@@ -1,0 +1,207 @@
+"""What clusters do to batches: kill -9, SIGTERM and Ctrl-C to a 2-worker batch, a lock left held by
+a dead batch's processes, unreachable or missing Ray, a Ray worker that dies, a store that cannot
+be written. Real processes and signals, real SQLite, a real local Ray; nothing is mocked.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from simcrowd.batch import DB_NAME, LOCK_NAME, run_batch
+from simcrowd.errors import ConfigError, StorageError
+
+REPO = Path(__file__).resolve().parents[1]
+SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
+
+# 18 episodes of about 0.2 s: long enough to be caught midway, short enough to resume in seconds.
+STUDY = """
+scenarios = ["circle-5"]
+predictors = ["cv"]
+seeds = {count = 6}
+time_limit_s = 8.0
+
+[[planners]]
+name = "go-to-goal"
+grid = { heading_gain = [1.0, 2.0] }
+
+[[planners]]
+name = "stop-and-wait"
+"""
+
+
+def _rows(out: Path) -> dict[str, tuple[str, dict[str, float]]]:
+    """Stored rows by key: status and the metrics that do not depend on the wall clock."""
+    with sqlite3.connect(out / DB_NAME) as db:
+        got = db.execute("SELECT key, status, metrics FROM episodes").fetchall()
+    return {
+        k: (st, {n: v for n, v in json.loads(m or "{}").items() if not n.startswith("solve_time")})
+        for k, st, m in got
+    }
+
+
+def _done(out: Path) -> int:
+    try:
+        with sqlite3.connect(out / DB_NAME) as db:
+            return int(db.execute("SELECT count(*) FROM episodes WHERE status = 'done'").fetchone()[0])
+    except sqlite3.OperationalError:  # not made yet
+        return 0
+
+
+def _children(pid: int) -> set[int]:
+    """Every descendant of ``pid`` (Linux /proc)."""
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = {int(c) for c in (task / "children").read_text().split()}
+            except OSError:
+                continue
+            todo += list(kids - found)
+            found |= kids
+    return found
+
+
+def _alive(pids: set[int]) -> set[int]:
+    left = set()
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rpartition(")")[2].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            left.add(p)
+    return left
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, tuple[str, dict]]]:
+    d = tmp_path_factory.mktemp("study")
+    (d / "study.toml").write_text(STUDY)
+    s = run_batch(d / "study.toml", d / "whole", workers=2, progress=False)
+    assert (s["done"], s["failed"]) == (18, 0)
+    return d / "study.toml", _rows(d / "whole")
+
+
+needs_proc = pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc (Linux)")
+
+
+@needs_proc
+@pytest.mark.parametrize("how", ["kill -9", "SIGTERM", "SIGINT to the group"])
+def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
+    how: str, uninterrupted: tuple[Path, dict[str, tuple[str, dict]]], tmp_path: Path
+) -> None:
+    study, whole = uninterrupted
+    out = tmp_path / "out"
+    cmd = [*SIMCROWD, "batch", str(study), "--out", str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip  # its own group, as a shell's job
+    try:
+        deadline = time.monotonic() + 60
+        while _done(out) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "no episode finished"
+            time.sleep(0.05)
+        workers = _children(proc.pid)
+        assert len(workers) >= 2
+        for w in workers:  # a worker holds neither the lock nor the batch's ends of the pipes
+            held = {os.readlink(f) for f in Path(f"/proc/{w}/fd").iterdir() if f.is_symlink()}
+            assert str(out.resolve() / LOCK_NAME) not in held
+        if how == "kill -9":
+            os.kill(proc.pid, signal.SIGKILL)
+        elif how == "SIGTERM":
+            os.kill(proc.pid, signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    deadline = time.monotonic() + 5
+    while _alive(workers) and time.monotonic() < deadline:  # they go within half a second
+        time.sleep(0.05)
+    assert not _alive(workers), f"{how}: workers left behind"
+    if how == "kill -9":
+        assert proc.returncode == -signal.SIGKILL
+    else:
+        code = {"SIGTERM": 143, "SIGINT to the group": 130}[how]
+        assert proc.returncode == code, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "workers stopped" in lines[0] and "of 18 episodes stored" in lines[0], err
+        assert "Traceback" not in err
+    before = _done(out)
+    assert 2 <= before < 18
+    s = run_batch(study, out, workers=2, progress=False)  # no "another batch is writing" refusal
+    assert (s["skipped"], s["done"], s["failed"]) == (before, 18 - before, 0)
+    assert _rows(out) == whole
+
+
+@needs_proc
+def test_a_lock_held_by_a_dead_batchs_leftovers_is_taken_over(tmp_path: Path) -> None:
+    """A batch that died and left a process holding its lock (what workers that inherited the
+    lock's descriptor did): the next batch takes the lock over, saying so in one line."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 6}", "[0]"))
+    holder = f"""
+import fcntl, os, time
+fd = os.open({str(out / LOCK_NAME)!r}, os.O_RDWR | os.O_CREAT)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, str(os.getpid()).encode())
+child = os.fork()
+if child == 0:  # the leftover keeps the descriptor; its parent, the "batch", ends
+    os.close(1)  # (not the pipe the test reads, which would wait for it)
+    time.sleep(60)
+    os._exit(0)
+print(os.getpid(), child, flush=True)
+"""
+    dead, leftover = map(int, subprocess.check_output([sys.executable, "-c", holder], text=True).split())
+    try:
+        r = subprocess.run(
+            [*SIMCROWD, "batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"],
+            cwd=REPO, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        assert f"its batch (pid {dead}) is gone but left the lock held; taken over" in r.stderr
+        assert json.loads(r.stdout)["lock_taken_over_from_pid"] == dead
+        assert _done(out) == 3
+    finally:
+        try:
+            os.kill(leftover, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def test_a_live_batch_is_still_refused(tmp_path: Path) -> None:
+    """The takeover is only for a dead holder: a lock held by a live process is refused."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "study.toml").write_text(STUDY)
+    holder = f"""
+import fcntl, os, sys, time
+fd = os.open({str(out / LOCK_NAME)!r}, os.O_RDWR | os.O_CREAT)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, str(os.getpid()).encode())
+print("held", flush=True)
+time.sleep(60)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", holder], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline() == "held\n"
+        with pytest.raises(ConfigError, match=rf"another batch \(pid {proc.pid}\) is writing"):
+            run_batch(tmp_path / "study.toml", out, progress=False)
+    finally:
+        proc.kill()
+        proc.wait()
