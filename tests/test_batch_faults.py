@@ -205,3 +205,103 @@ time.sleep(60)
     finally:
         proc.kill()
         proc.wait()
+
+
+# ---------------------------------------------------------------- Ray
+
+
+def _batch_cli(
+    *args: str, env: dict[str, str] | None = None, timeout: float = 120
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*SIMCROWD, "batch", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout,
+        env=None if env is None else {**os.environ, **env},
+    )  # fmt: skip
+
+
+# Python with the ray package made unimportable, as where it was never installed.
+NO_RAY = "import sys, runpy; sys.modules['ray'] = None; sys.argv[0] = 'simcrowd'; runpy.run_module('simcrowd.cli', run_name='__main__')"
+
+
+@pytest.mark.parametrize("check", [True, False])
+def test_a_missing_ray_is_refused_before_anything_is_made(tmp_path: Path, check: bool) -> None:
+    (tmp_path / "study.toml").write_text(STUDY)
+    out = tmp_path / "out"
+    args = [str(tmp_path / "study.toml"), "--out", str(out), "--backend", "ray", *(["--check"] * check)]
+    r = subprocess.run([sys.executable, "-c", NO_RAY, "batch", *args], cwd=REPO, capture_output=True,
+                       text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 2 and "valid" not in r.stdout
+    assert r.stderr.strip() == (
+        "simcrowd: error: --backend ray: the ray package is not installed (pip install 'simcrowd[ray]')"
+    )
+    assert not out.exists()  # no folder, no lock, no empty database
+
+
+def test_an_unreachable_ray_address_fails_in_one_line(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    (tmp_path / "study.toml").write_text(STUDY)
+    t0 = time.monotonic()
+    r = _batch_cli(str(tmp_path / "study.toml"), "--out", str(tmp_path / "out"), "--backend", "ray",
+                   "--address", "127.0.0.1:1", timeout=60)  # fmt: skip
+    assert time.monotonic() - t0 < 30
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("simcrowd: error: ray: no cluster answers at 127.0.0.1:1")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_ray_address_that_never_answers_times_out(tmp_path: Path) -> None:
+    """A port that accepts and says nothing (a firewall's black hole, the wrong service):
+    ray.init would wait for ever; the batch gives up at --ray-connect-timeout."""
+    pytest.importorskip("ray")
+    (tmp_path / "study.toml").write_text(STUDY)
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(8)
+        port = srv.getsockname()[1]
+        t0 = time.monotonic()
+        r = _batch_cli(str(tmp_path / "study.toml"), "--out", str(tmp_path / "out"), "--backend", "ray",
+                       "--address", f"127.0.0.1:{port}", "--ray-connect-timeout", "4", timeout=60)  # fmt: skip
+        took = time.monotonic() - t0
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == (
+        f"simcrowd: error: ray: the cluster at 127.0.0.1:{port} did not answer within 4 s "
+        "(--ray-connect-timeout / ray_connect_timeout_s)"
+    )
+    assert took < 25
+
+
+def test_a_ray_worker_that_dies_mid_episode_is_a_failed_row(tmp_path: Path) -> None:
+    """A real local Ray: the worker running a long episode is killed; that episode is stored as
+    failed with the reason and the batch ends, where it used to wait."""
+    pytest.importorskip("ray")
+    circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
+    (tmp_path / "far.toml").write_text(circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"))
+    (tmp_path / "study.toml").write_text(
+        'scenarios = ["far.toml"]\npredictors = ["cv"]\nseeds = [0]\ntime_limit_s = 3600.0\n\n'
+        '[[planners]]\nname = "go-to-goal"\n'
+    )
+    killed: list[int] = []
+
+    def kill_the_episode() -> None:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not killed:
+            for p in Path("/proc").glob("[0-9]*"):
+                try:
+                    if (p / "cmdline").read_bytes().startswith(b"ray::_ray_episode"):
+                        time.sleep(1.0)  # well into the episode
+                        os.kill(int(p.name), signal.SIGKILL)
+                        killed.append(int(p.name))
+                        return
+                except (OSError, ValueError):
+                    continue
+            time.sleep(0.2)
+
+    threading.Thread(target=kill_the_episode, daemon=True).start()
+    t0 = time.monotonic()
+    s = run_batch(tmp_path / "study.toml", tmp_path / "out", workers=1, progress=False, backend="ray")
+    assert killed and time.monotonic() - t0 < 120
+    assert (s["done"], s["failed"]) == (0, 1)
+    with sqlite3.connect(tmp_path / "out" / DB_NAME) as db:
+        (tb,) = db.execute("SELECT traceback FROM episodes").fetchone()
+    assert tb.startswith("ray worker failed:"), tb

@@ -234,16 +234,13 @@ def run_ray(
     timeout_s: float | None,
     address: str | None,
     record: Any,
-    connect_timeout_s: float = 30.0,
 ) -> None:
     """The episodes as Ray tasks, at most ``n_workers`` in flight (so a task's clock starts about
     when it runs); a task past ``timeout_s`` is cancelled and stored as failed, a task whose worker
-    died is stored as failed. The cluster at ``address`` must answer within ``connect_timeout_s``."""
+    died is stored as failed. ``address`` is checked first by :func:`check_ray_address`."""
     import ray  # lazily: only this backend needs it
 
     started = not ray.is_initialized()
-    if started and address is not None:
-        check_ray_address(address, connect_timeout_s)
     if started:
         try:
             # A cluster's workers do not inherit this process's environment: hand them the kernel

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from simcrowd.batch.executors import Progress, run_inline, run_pool, run_ray
+from simcrowd.batch.executors import Progress, check_ray_address, run_inline, run_pool, run_ray
 from simcrowd.batch.store import DB_NAME, Store
 from simcrowd.batch.study import Episode, Study, check_study, code_version, expand, load_study
 from simcrowd.errors import ConfigError, Interrupted, UnknownNameError
@@ -205,6 +205,8 @@ def run_batch(
         study, outdir, workers=workers, data_dir=data_dir, episode_timeout_s=episode_timeout_s,
         backend=backend, recordings=recordings, videos=videos, ray_connect_timeout_s=ray_connect_timeout_s,
     )  # fmt: skip  # before any episode runs, or any file is made
+    if backend == "ray" and address is not None:  # a cluster that does not answer: nothing made
+        check_ray_address(address, ray_connect_timeout_s)
     out = Path(outdir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -252,7 +254,7 @@ def run_batch(
 
         try:
             if backend == "ray":
-                run_ray(todo, workers, data_dir, episode_timeout_s, address, record, ray_connect_timeout_s)
+                run_ray(todo, workers, data_dir, episode_timeout_s, address, record)
             elif workers == 1 and episode_timeout_s is None:
                 run_inline(todo, data_dir, record)
             else:
