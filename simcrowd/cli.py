@@ -11,8 +11,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
-from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
-from simcrowd.paths import check_output_path
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, StorageError, UnknownNameError
+from simcrowd.paths import check_output_path, write_whole
 
 if TYPE_CHECKING:  # imported lazily at run time: `simcrowd --help` stays fast
     from simcrowd.scenario import Scenario
@@ -225,6 +225,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--forecast-clock: {e}") from None
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    _distinct_outputs({"--record": args.record, "--json-out": args.json_out, "--video": args.video})
     if args.record is not None:
         check_output_path(args.record, "recording", suffixes=(".rrd",))
     video = check_video_path(args.video) if args.video else None
@@ -256,7 +257,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except Exception as e:  # the episode itself failed (a planner or predictor raised): say so, exit 1
         print(f"{scenario.name}  planner={args.planner}  predictor={args.predictor}")
         print(f"ended  error: {type(e).__name__}: {e}")
-        if args.record:
+        if args.record and Path(args.record).is_file():
             print(f"recording of what ran: {args.record} (open with: {viewer_command(args.record)})")
         return 1
     add_avoidability(result, scenario)
@@ -274,6 +275,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         "timings_s": result.timings_s,
         "wall_s": result.wall_s,
     }
+    if result.recording_error is not None:
+        out["recording_error"] = result.recording_error
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -282,7 +285,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         print(f"ended  {outcome}")
         print(format_metrics(result.metrics))
-        if args.record:
+        if args.record and result.recording_error is None:
             print(f"recording: {args.record} (open with: {viewer_command(args.record)})")
     clock_suffix = "" if args.forecast_clock == "control" else f"_{args.forecast_clock}"  # both kept
     json_out = Path(
@@ -291,15 +294,52 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     frames = episode_frames(result.log)  # kept beside the result: `simcrowd render` redraws it
-    out["frames"] = str(save_frames(frames, frames_path(json_out)))
-    json_out.write_text(json.dumps(out, indent=2) + "\n")
-    if not args.json:
-        print(f"metrics: {json_out}")
-    if video is not None:
-        write_video(frames, video)
+    failed: list[str] = []  # what could not be written (a full disk): said after what could
+    try:
+        out["frames"] = str(save_frames(frames, frames_path(json_out)))
+    except StorageError as e:
+        failed.append(str(e))
+    try:
+        write_whole(json_out, (json.dumps(out, indent=2) + "\n").encode(), "JSON result")
         if not args.json:
-            print(f"video: {video}")
-    return 0
+            print(f"metrics: {json_out}")
+    except StorageError as e:
+        failed.append(f"{e} (the metrics are printed above)")
+    if video is not None:
+        try:
+            write_video(frames, video)
+            if not args.json:
+                print(f"video: {video}")
+        except StorageError as e:
+            failed.append(str(e))
+    if result.recording_error is not None:
+        failed.insert(0, result.recording_error)
+    for line in failed:
+        print(f"simcrowd: error: {line}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _distinct_outputs(paths: dict[str, str | None]) -> None:
+    """Refuse, before the episode, two outputs of one run that name the same file (one would be
+    written over the other), or one that names the frames file kept beside another."""
+    from simcrowd.video import frames_path
+
+    seen: dict[Path, str] = {}
+    for option, path in paths.items():
+        if path is None:
+            continue
+        p = Path(path).resolve()
+        if p in seen:
+            raise ConfigError(f"{option} {path}: the same file as {seen[p]}; give each output its own path")
+        seen[p] = option
+    for option, path in paths.items():
+        if path is not None and option != "--video":
+            beside = frames_path(path).resolve()
+            if beside in seen:
+                raise ConfigError(
+                    f"{seen[beside]} {beside.name}: the frames file kept beside {option} {path}; "
+                    "give it another name"
+                )
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -345,7 +385,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         return 0
     summary = run_batch(study, out, progress=not args.quiet, address=args.address, **given)
     print(json.dumps(summary, indent=2))
-    return 1 if summary["failed"] else 0
+    return 1 if summary["failed"] or summary["outputs_not_written"] else 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:

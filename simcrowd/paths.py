@@ -6,7 +6,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from simcrowd.errors import ConfigError
+from simcrowd.errors import ConfigError, StorageError
 
 
 def check_output_path(
@@ -35,3 +35,28 @@ def check_output_path(
         if not existed:
             p.unlink()
     return p
+
+
+def partial_path(path: str | os.PathLike[str]) -> Path:
+    """Where an output is written before it is renamed into place: ``NAME.partial``, or for a
+    file whose writer picks the format by suffix ``STEM.partial.SUFFIX``."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}.partial{p.suffix}")
+
+
+def write_whole(path: str | os.PathLike[str], data: bytes, what: str) -> Path:
+    """``data`` into ``path`` whole or not at all: written to :func:`partial_path` and renamed, so a
+    full disk or a file-size limit leaves no truncated file under the name. StorageError (one line
+    naming the path) when it cannot be written; the partial file is removed."""
+    path = Path(path)
+    partial = partial_path(path)
+    try:
+        with partial.open("wb") as fh:
+            fh.write(data)
+        os.replace(partial, path)
+    except OSError as e:
+        partial.unlink(missing_ok=True)
+        raise StorageError(
+            f"{path}: cannot write the {what} ({e.strerror or e}); no partial file was kept"
+        ) from None
+    return path

@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from simcrowd.errors import ConfigError
+from simcrowd.paths import write_whole
 from simcrowd.types import EpisodeLog, Forecast, PlanStatus
 
 if TYPE_CHECKING:
@@ -162,10 +163,9 @@ def write_recording(
     if not rr.is_enabled(rec):
         raise ConfigError("write_recording: rerun logging is disabled (the RERUN environment variable)")
     rec.set_log_time_enabled(False)  # sim_time is the only timeline
-    try:
-        rec.save(path)
-    except Exception as e:  # rerun reports an unwritable file as a RuntimeError
-        raise ConfigError(f"{path}: cannot write the recording ({e})") from None
+    # Into memory, then written here: rerun's own file sink fails on a full disk in a thread of its
+    # own ("File-writer thread shut down prematurely") and leaves a truncated file with no error.
+    memory = rec.memory_recording()
     try:
         rec.send_recording_name(log.scenario)
         _log_static(rec, log, metrics)
@@ -175,7 +175,9 @@ def write_recording(
             _send_scalars(rec, "metrics/" + _entity_path(name), times, values)
     finally:
         rec.flush()
-        rec.disconnect()  # closes the file: it is complete once this returns
+        data = memory.drain_as_bytes()
+        rec.disconnect()
+    write_whole(path, data, "recording")
     return len(frames.times_s)
 
 

@@ -33,7 +33,7 @@ from simcrowd.data import (
     load_scene,
     resolve_data_dir,
 )
-from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, StorageError, UnknownNameError
 from simcrowd.interfaces import Planner, Predictor
 from simcrowd.metrics import episode_metrics, metric_series
 from simcrowd.paths import check_output_path
@@ -93,6 +93,8 @@ class EpisodeResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     wall_s: float = math.nan
     predictor_calls: int = 0  # how many forecasts the predictor made (fewer on the ticks clock)
+    # Why the recording asked for was not written (a full disk), or None: the metrics are kept.
+    recording_error: str | None = None
 
 
 def episode_seed(scenario: Scenario, seed: int) -> np.random.SeedSequence:
@@ -477,8 +479,11 @@ class Episode:
                 series: dict[str, tuple[np.ndarray, np.ndarray]] | None = metric_series(log)
             except Exception:  # a log too short for series is still worth recording
                 series = None
-            write_recording(log, record, series=series)
-            _save_frames(log, record)
+            try:
+                write_recording(log, record, series=series)
+                _save_frames(log, record)
+            except StorageError:  # the episode's own error is the one to report
+                pass
         return log
 
     def finish(
@@ -499,16 +504,20 @@ class Episode:
         t0 = time.perf_counter()
         metrics = episode_metrics(log)
         self.timings["metrics"] = time.perf_counter() - t0
-        if record is not None:
+        recording_error = None
+        if record is not None:  # after the metrics: a recording that cannot be written loses only itself
             from simcrowd.recording import write_recording
 
             t0 = time.perf_counter()
-            write_recording(log, record, series=metric_series(log), metrics=metrics)
-            _save_frames(log, record)
+            try:
+                write_recording(log, record, series=metric_series(log), metrics=metrics)
+                _save_frames(log, record)
+            except StorageError as e:
+                recording_error = str(e)
             self.timings["recording"] = time.perf_counter() - t0
         return EpisodeResult(
             self.scenario.name, log.planner, log.predictor, self.seed, metrics, log, dict(self.timings),
-            predictor_calls=self.predictor_calls,
+            predictor_calls=self.predictor_calls, recording_error=recording_error,
         )  # fmt: skip
 
 

@@ -17,6 +17,7 @@ once and updated per frame.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from dataclasses import dataclass, fields
@@ -25,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from simcrowd.errors import ConfigError
-from simcrowd.paths import check_output_path
+from simcrowd.errors import ConfigError, StorageError
+from simcrowd.paths import check_output_path, partial_path, write_whole
 from simcrowd.types import EpisodeLog, PlanStatus
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -192,11 +193,10 @@ def frames_path(path: str | os.PathLike[str]) -> Path:
 
 def save_frames(frames: Frames, path: str | os.PathLike[str]) -> Path:
     """``frames`` as a compressed ``.npz`` (``load_frames`` reads it back)."""
-    path = Path(path)
     arrays = {f.name: np.asarray(getattr(frames, f.name)) for f in fields(Frames)}
-    with path.open("wb") as fh:  # a file object: numpy would append .npz to a name
-        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds badly
-    return path
+    buf = io.BytesIO()  # a file object: numpy would append .npz to a name
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds badly
+    return write_whole(path, buf.getvalue(), "episode frames")
 
 
 def load_frames(path: str | os.PathLike[str]) -> Frames:
@@ -342,8 +342,9 @@ def render_frames(frames: Frames, *, size_px: int = SIZE_PX) -> list[np.ndarray]
 
 
 def check_video_path(path: str | os.PathLike[str]) -> Path:
-    """``path`` if it ends in .mp4 or .gif and its folder can be made; ConfigError otherwise."""
-    return check_output_path(path, "video", suffixes=VIDEO_SUFFIXES, probe=False)
+    """``path`` if it ends in .mp4 or .gif and a file can be written there now (``/proc/x.mp4``
+    fails here, before the episode it would show); ConfigError otherwise."""
+    return check_output_path(path, "video", suffixes=VIDEO_SUFFIXES)
 
 
 def write_video(
@@ -364,6 +365,21 @@ def write_video(
     step = float(np.median(np.diff(frames.time_s))) if frames.n_frames > 1 else 1.0 / fps
     play_fps = speed / step if step > 0 else fps
     renderer = Renderer(frames, size_px=size_px)
+    # Encoded beside the name and renamed when whole: a full disk leaves no truncated video, and
+    # ffmpeg's many-line complaint becomes one line naming the file.
+    partial = partial_path(path)
+    try:
+        n = _encode(frames, renderer, partial, play_fps, size_px)
+        os.replace(partial, path)
+    except (OSError, RuntimeError) as e:
+        partial.unlink(missing_ok=True)
+        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+        why = next((ln for ln in lines if "No space left" in ln), lines[0])  # ffmpeg's own reason
+        raise StorageError(f"{path}: cannot write the video ({why}); no partial file was kept") from None
+    return n
+
+
+def _encode(frames: Frames, renderer: Renderer, path: Path, play_fps: float, size_px: int) -> int:
     if path.suffix.lower() == ".gif":
         from PIL import Image
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import socket
 import sqlite3
@@ -14,12 +15,13 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from simcrowd.batch import DB_NAME, LOCK_NAME, run_batch
-from simcrowd.errors import ConfigError, StorageError
+from simcrowd.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
@@ -220,7 +222,10 @@ def _batch_cli(
 
 
 # Python with the ray package made unimportable, as where it was never installed.
-NO_RAY = "import sys, runpy; sys.modules['ray'] = None; sys.argv[0] = 'simcrowd'; runpy.run_module('simcrowd.cli', run_name='__main__')"
+NO_RAY = (
+    "import sys, runpy; sys.modules['ray'] = None; sys.argv[0] = 'simcrowd'; "
+    "runpy.run_module('simcrowd.cli', run_name='__main__')"
+)
 
 
 @pytest.mark.parametrize("check", [True, False])
@@ -260,8 +265,8 @@ def test_a_ray_address_that_never_answers_times_out(tmp_path: Path) -> None:
         srv.listen(8)
         port = srv.getsockname()[1]
         t0 = time.monotonic()
-        r = _batch_cli(str(tmp_path / "study.toml"), "--out", str(tmp_path / "out"), "--backend", "ray",
-                       "--address", f"127.0.0.1:{port}", "--ray-connect-timeout", "4", timeout=60)  # fmt: skip
+        args = ["--out", str(tmp_path / "out"), "--backend", "ray", "--address", f"127.0.0.1:{port}"]
+        r = _batch_cli(str(tmp_path / "study.toml"), *args, "--ray-connect-timeout", "4", timeout=60)
         took = time.monotonic() - t0
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == (
@@ -305,3 +310,56 @@ def test_a_ray_worker_that_dies_mid_episode_is_a_failed_row(tmp_path: Path) -> N
     with sqlite3.connect(tmp_path / "out" / DB_NAME) as db:
         (tb,) = db.execute("SELECT traceback FROM episodes").fetchone()
     assert tb.startswith("ray worker failed:"), tb
+
+
+# ---------------------------------------------------------------- a full disk
+
+
+def _file_size_limit(limit_bytes: int) -> Callable[[], None]:
+    """A child's files cannot grow past ``limit_bytes`` (RLIMIT_FSIZE, EFBIG on write): a full disk
+    as a process sees it, without root or a mount. SIGXFSZ ignored, as a disk full raises none."""
+
+    def apply() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return apply
+
+
+def _limited(args: list[str], limit_bytes: int, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([*SIMCROWD, *args], cwd=cwd, capture_output=True, text=True, timeout=180,
+                          preexec_fn=_file_size_limit(limit_bytes))  # fmt: skip
+
+
+def test_a_store_that_cannot_grow_is_one_line_naming_it(tmp_path: Path) -> None:
+    (tmp_path / "study.toml").write_text(STUDY)
+    out = tmp_path / "out"
+    r = _limited(["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"], 40_000)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"simcrowd: error: {out / DB_NAME}: cannot write the results store (")
+    assert "run the same command again to resume" in line
+    stored = _done(out)
+    s = run_batch(tmp_path / "study.toml", out, progress=False)  # the store survived: it resumes
+    assert (s["skipped"], s["done"]) == (stored, 18 - stored)
+
+
+def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Path) -> None:
+    """``--record all`` where each recording is larger than a file may grow: every episode's row is
+    stored with its metrics, the reason named; no truncated recording is left."""
+    # Three episodes of up to 30 s: recordings of 200 KB and more, a store of a few tens of KB.
+    study = STUDY.replace("{count = 6}", "[0]").replace("time_limit_s = 8.0", "time_limit_s = 30.0")
+    (tmp_path / "study.toml").write_text(study)
+    out = tmp_path / "out"
+    args = ["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet", "--record", "all"]
+    r = _limited(args, 150_000)
+    assert r.returncode == 1, r.stderr
+    assert json.loads(r.stdout)["outputs_not_written"] == 3
+    assert "Traceback" not in r.stderr
+    rows = _rows(out)
+    assert len(rows) == 3 and all(st == "done" and m["duration_s"] > 0 for st, m in rows.values())
+    with sqlite3.connect(out / DB_NAME) as db:
+        notes = [n for (n,) in db.execute("SELECT traceback FROM episodes")]
+    assert all("cannot write the recording (File too large); no partial file was kept" in n for n in notes)
+    assert list((out / "recordings").iterdir()) == []

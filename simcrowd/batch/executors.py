@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from simcrowd.batch.axes import axis_named, load_with
 from simcrowd.batch.study import Episode
-from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
@@ -49,10 +49,15 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     if rec is not None and episode.record_when == "failures" and not failure:
         Path(rec).unlink(missing_ok=True)  # a run that raised keeps its recording (run_episode wrote it)
         frames_path(rec).unlink(missing_ok=True)
+    notes = [r.recording_error] if r.recording_error else []
     wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
     if episode.video_to is not None and wanted:
-        write_video(r.log, episode.video_to)
-    return {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+        try:
+            write_video(r.log, episode.video_to)
+        except StorageError as e:  # the metrics are kept; the video is named as not written
+            notes.append(str(e))
+    result = {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+    return {**result, "note": "; ".join(notes)} if notes else result
 
 
 # ---------------------------------------------------------------- workers

@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from simcrowd.batch.executors import Progress, check_ray_address, run_inline, run_pool, run_ray
 from simcrowd.batch.store import DB_NAME, Store
 from simcrowd.batch.study import Episode, Study, check_study, code_version, expand, load_study
@@ -244,10 +246,16 @@ def run_batch(
         bar = Progress(len(episodes), len(episodes) - len(todo), progress)
         bar.stored(store.done_metrics({ep.key for ep in episodes} & done))  # a resumed batch's rates
         counts = {"done": 0, "failed": 0}
+        unwritten = [0]  # episodes whose recording or video could not be written
 
         def record(
             ep: Episode, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
         ) -> None:
+            note = (result or {}).get("note")
+            if note:  # a recording or video not written (a full disk): the row keeps the metrics
+                tqdm.write(f"simcrowd: {ep.key[:16]}: {note}", file=sys.stderr)
+                tb = tb or note
+                unwritten[0] += 1
             store.write(ep.key, ep.config(), status, wall_s, result, tb, code_version=code_version())
             counts[status] += 1
             bar.add(status, result)
@@ -274,6 +282,7 @@ def run_batch(
             "total": len(episodes),
             "skipped": len(episodes) - len(todo),
             **counts,
+            "outputs_not_written": unwritten[0],
             "wall_s": time.perf_counter() - t0,
             "outdir": str(out),
             "database": str(out / DB_NAME),

@@ -7,14 +7,16 @@ and :func:`read_meta`. Metrics and timings are stored as strict JSON (NaN and in
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sqlite3
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from simcrowd.errors import ConfigError
+from simcrowd.errors import ConfigError, StorageError
 
 DB_NAME = "results.sqlite"
 
@@ -64,6 +66,24 @@ class Store:
 
     def __init__(self, path: Path) -> None:
         check_store(path)  # a damaged store is refused, never written over
+        self.path = path
+        with self._writing():
+            self._open()
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """SQLite's write errors (a full disk, a file-size limit, a read-only folder) as one line
+        naming the store; the transaction in progress is rolled back, the rows before it kept."""
+        try:
+            yield
+        except sqlite3.OperationalError as e:
+            raise StorageError(
+                f"{self.path}: cannot write the results store ({e}); the episodes stored before are "
+                "kept: make room and run the same command again to resume"
+            ) from None
+
+    def _open(self) -> None:
+        path = self.path
         self.db = sqlite3.connect(path, isolation_level=None, timeout=30)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a kill loses no committed row
@@ -77,7 +97,7 @@ class Store:
         self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
 
     def set_meta(self, values: dict[str, str]) -> None:
-        with self.db:
+        with self._writing(), self.db:
             self.db.execute("BEGIN IMMEDIATE")
             self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", values.items())
 
@@ -108,7 +128,7 @@ class Store:
         """One episode's row: ``config`` (its scenario, planner, predictor and seed are columns too),
         ``result`` (metrics, timings_s, end_reason) when it ran, ``tb`` the reason when it failed."""
         result = result or {}
-        with self.db:  # one transaction: the row is there whole or not at all
+        with self._writing(), self.db:  # one transaction: the row is there whole or not at all
             self.db.execute("BEGIN IMMEDIATE")
             self.db.execute(
                 "INSERT OR REPLACE INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
