@@ -19,9 +19,12 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from simcrowd.errors import ConfigError, UnknownNameError
 
@@ -75,10 +78,12 @@ class Option:
             return isinstance(value, bool)
         if self.kind is str:
             return isinstance(value, str) and (value in self.choices if self.choices else bool(value.strip()))
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        # numbers.Real and Integral: numpy's scalars (np.int64(30) from a grid) are numbers too.
+        if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
             return False
-        if self.kind is int and not isinstance(value, int):
+        if self.kind is int and not isinstance(value, numbers.Integral):
             return False
+        value = int(value) if isinstance(value, numbers.Integral) else float(value)
         if isinstance(value, float) and not math.isfinite(value):  # an int is finite however long
             return False
         if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
@@ -193,3 +198,9 @@ def check_value(options: Mapping[str, Option], owner: str, key: str, value: obje
 def parse_value(options: Mapping[str, Option], owner: str, key: str, text: str) -> object:
     """Read option ``key`` of ``options`` from command-line ``text``."""
     return options[key].parse(text, owner=owner, key=key)
+
+
+def plain(value: object) -> object:
+    """``value`` with a numpy scalar as the Python number it holds (``np.int64(30)`` -> ``30``), so
+    that what was checked is also what a solver and a stored key receive."""
+    return value.item() if isinstance(value, np.generic) else value

@@ -41,7 +41,7 @@ from simcrowd.planners import PLANNERS, make_planner
 from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
 from simcrowd.predictors.social_pec import SocialPECNet
 from simcrowd.robots.diff_drive import DiffDriveParams, clip_command, make_robot, wheel_ramp, wheel_speeds
-from simcrowd.scenario import Scenario
+from simcrowd.scenario import MAX_SEED, Scenario
 from simcrowd.timebase import whole_steps
 from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
 from simcrowd.world import World
@@ -51,6 +51,65 @@ EPISODE_PREDICTORS = (*PREDICTORS, "oracle")
 # last forecast shifted to the control step's time in between ("ticks", :func:`shift_forecast`).
 FORECAST_CLOCKS = ("control", "ticks")
 MAX_SAMPLES = 1000  # forecast samples an episode may ask for (the MPC's n_samples option, the CLI's)
+
+
+def _kind(value: object) -> str:
+    """How a refused argument is shown: its type and a short repr."""
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+def check_scenario_arg(scenario: object, where: str) -> None:
+    """Refuse, in one line, a scenario argument that is not a :class:`Scenario` (a name, a path)."""
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(
+            f"{where}: scenario: expected a Scenario (simcrowd.load_scenario(name) or read_scenario(path)), "
+            f"found {_kind(scenario)}"
+        )
+
+
+def check_seed(seed: object, where: str) -> int | None:
+    """``seed`` as a Python int (numpy integers accepted), None kept; refused in one line unless a
+    whole number from 0 to 2**63 - 1."""
+    if seed is None:
+        return None
+    if isinstance(seed, numbers.Integral) and not isinstance(seed, bool | np.bool_):
+        if 0 <= int(seed) <= MAX_SEED:
+            return int(seed)
+    raise ConfigError(f"{where}: seed: expected a whole number from 0 to 2**63 - 1, found {_kind(seed)}")
+
+
+def check_predictor_arg(predictor: object, where: str, *, optional: bool = False) -> None:
+    """Refuse, in one line, what is not a predictor object (``name``, ``forecast()``)."""
+    if predictor is None and optional:
+        return
+    if isinstance(predictor, str) or not (
+        isinstance(getattr(predictor, "name", None), str) and callable(getattr(predictor, "forecast", None))
+    ):
+        hint = ""
+        if isinstance(predictor, str):
+            hint = f"; for a registered name use episode_predictor({predictor!r}, scenario)"
+        raise ConfigError(
+            f"{where}: predictor: expected a predictor object (name, forecast()), found "
+            f"{_kind(predictor)}{hint}"
+        )
+
+
+def check_planner_arg(planner: object, where: str) -> None:
+    """Refuse, in one line, what is not a planner object (``name``, ``uses_forecast``, ``reset()``,
+    ``plan()``), naming what it lacks."""
+    if isinstance(planner, str):
+        raise ConfigError(
+            f"{where}: planner: expected a planner object, found {_kind(planner)}; for a registered name "
+            f"use episode_planner({planner!r}, scenario)"
+        )
+    lacks = [a for a in ("name", "uses_forecast") if not hasattr(planner, a)]
+    lacks += [f"{a}()" for a in ("reset", "plan") if not callable(getattr(planner, a, None))]
+    if lacks:
+        raise ConfigError(
+            f"{where}: planner: expected a planner object (name, uses_forecast, reset(), plan()), found "
+            f"{_kind(planner)} without {', '.join(lacks)}"
+        )
 
 
 def check_forecast_clock(clock: object) -> None:
@@ -135,6 +194,9 @@ def scene_fold(scene: str | None) -> str:
 def episode_predictor(name: str, scenario: Scenario) -> Predictor:
     """The predictor ``name`` for ``scenario``: Social-PEC with the weights that never saw the
     replayed scene; the oracle (the recording, or a look ahead in the crowd that reacts)."""
+    if not isinstance(name, str):
+        raise ConfigError(f"episode_predictor: name: expected a predictor's name (str), found {_kind(name)}")
+    check_scenario_arg(scenario, "episode_predictor")
     if name == "oracle":
         return Oracle()
     if name == "social-pec":
@@ -145,6 +207,9 @@ def episode_predictor(name: str, scenario: Scenario) -> Predictor:
 
 
 def episode_planner(name: str, scenario: Scenario, **overrides: object) -> Planner:
+    if not isinstance(name, str):
+        raise ConfigError(f"episode_planner: name: expected a planner's name (str), found {_kind(name)}")
+    check_scenario_arg(scenario, "episode_planner")
     if name not in PLANNERS:
         raise UnknownNameError("planner", name, PLANNERS)
     return make_planner(
@@ -282,8 +347,13 @@ class Episode:
         scene: Scene | None = None,
         forecast_clock: str = "control",
     ) -> None:
-        check_forecast_clock(forecast_clock)  # before the world is built
+        check_scenario_arg(scenario, "Episode")  # before the world is built
+        check_predictor_arg(predictor, "Episode", optional=True)
+        seed = check_seed(seed, "Episode")
+        check_forecast_clock(forecast_clock)
         check_sample_count(n_samples)
+        if data_dir is not None and not isinstance(data_dir, str | os.PathLike):
+            raise ConfigError(f"Episode: data_dir: expected a folder (str or path), found {_kind(data_dir)}")
         self.scenario, self.predictor = scenario, predictor
         self.seed = scenario.seed if seed is None else seed
         self.planner_name = planner_name
@@ -415,6 +485,11 @@ class Episode:
         robot's limits) over the next control period; ``plan`` and ``forecast`` are logged."""
         if not self._awaiting:
             raise RuntimeError("Episode.apply: no observation awaits a plan")
+        if not isinstance(plan, PlanResult):
+            raise ConfigError(
+                f"Episode.apply: plan: expected a PlanResult (simcrowd.PlanResult(status, command)), found "
+                f"{_kind(plan)}"
+            )
         v, w = clip_command(self.robot, float(plan.command[0]), float(plan.command[1]))
         self.target = wheel_speeds(self.robot, v, w)
         self.plans.append(plan)
@@ -626,6 +701,14 @@ def run_episode(
     also run a simulated crowd without the robot, for the disturbance metrics. ``progress``: a bar
     over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
     t_start = time.perf_counter()
+    check_scenario_arg(scenario, "run_episode")  # the arguments' types first, each in one line
+    check_planner_arg(planner, "run_episode")
+    check_predictor_arg(predictor, "run_episode", optional=not planner.uses_forecast)
+    seed = check_seed(seed, "run_episode")
+    if n_samples is not None:
+        check_sample_count(n_samples)
+    if record is not None and not isinstance(record, str | os.PathLike):
+        raise ConfigError(f"run_episode: record: expected a .rrd path, found {_kind(record)}")
     if record is not None:  # its folder made, as the command line does; refused now if unwritable
         check_output_path(record, "recording", suffixes=(".rrd",))
     samples = int(getattr(planner, "n_samples", 0)) if n_samples is None else n_samples
@@ -640,6 +723,11 @@ def run_episode(
             t0 = time.perf_counter()
             plan = planner.plan(obs, forecast)
             ep.timings["planning"] += time.perf_counter() - t0
+            if not isinstance(plan, PlanResult):  # a plugin's bug, named as such
+                raise ConfigError(
+                    f"run_episode: planner {planner.name!r}: plan() returned {_kind(plan)}, expected a "
+                    "PlanResult (a failed solve too: PlanResult(PlanStatus.FALLBACK_BRAKE, command))"
+                )
             ep.apply(plan, forecast)
     except BaseException as e:  # Ctrl-C included: what was logged is still recorded
         ep.fail(e, record)

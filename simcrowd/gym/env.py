@@ -44,6 +44,8 @@ dict ``run_episode`` returns) and ``end_reason`` ("goal", "collision", "timeout"
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -148,6 +150,12 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
             raise ConfigError(
                 "simcrowd/Scenario-v0: give scenario= (a shipped name, a .toml file or a Scenario)"
             )
+        _check_args(
+            scenario=scenario, predictor=predictor, reward=reward, time_limit_s=time_limit_s, k=k,
+            terminate_on_collision=terminate_on_collision, counterfactual=counterfactual,
+            render_size_px=render_size_px, policy_name=policy_name, record=record,
+        )  # fmt: skip
+        k, render_size_px = int(k), int(render_size_px)
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if time_limit_s is not None:
             if not time_limit_s > 0:
@@ -159,8 +167,6 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         check_sample_count(n_samples)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode: expected None or 'rgb_array', found {render_mode!r}")
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-            raise ConfigError(f"k: expected a positive number of pedestrian slots, found {k!r}")
         if record is not None and not Path(record).is_dir():
             raise ConfigError(f"{record}: the folder to record into does not exist")
         self.scenario = sc
@@ -393,3 +399,43 @@ class PlannerPolicy:
             raise gymnasium.error.ResetNeeded("PlannerPolicy: the episode has ended; reset the env")
         fc = self.env.forecast if self.planner.uses_forecast else None
         return self.planner.plan(self.env.raw_observation, fc)
+
+
+def _check_args(**args: object) -> None:
+    """The environment's arguments, each refused in one line naming it and what it takes (a
+    reward given by name, a count as text), before anything is loaded."""
+
+    def refuse(key: str, expected: str) -> ConfigError:
+        value = args[key]
+        return ConfigError(
+            f"simcrowd env: {key}: expected {expected}, found {type(value).__name__} {value!r}"
+        )
+
+    def whole(v: object) -> bool:
+        return isinstance(v, numbers.Integral) and not isinstance(v, bool | np.bool_)
+
+    if not isinstance(args["scenario"], str | os.PathLike | Scenario):
+        raise refuse("scenario", "a shipped scenario's name, a .toml path or a Scenario")
+    predictor = args["predictor"]
+    if (
+        predictor is not None
+        and not isinstance(predictor, str)
+        and not callable(getattr(predictor, "forecast", None))
+    ):
+        raise refuse("predictor", "None, a predictor's name or a predictor object (forecast())")
+    if args["reward"] is not None and not callable(args["reward"]):
+        raise refuse("reward", "None (CrowdNav's reward) or a function of the step's StepOutcome")
+    t = args["time_limit_s"]
+    if t is not None and (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)):
+        raise refuse("time_limit_s", "None or a positive number of seconds")
+    if not (whole(args["k"]) and args["k"] >= 1):  # type: ignore[operator]  # whole() checked it
+        raise refuse("k", "a positive number of pedestrian slots")
+    for key in ("terminate_on_collision", "counterfactual"):
+        if not isinstance(args[key], bool | np.bool_):
+            raise refuse(key, "True or False")
+    if not (whole(args["render_size_px"]) and 16 <= args["render_size_px"] <= 4096):  # type: ignore[operator]
+        raise refuse("render_size_px", "a whole number of pixels from 16 to 4096")
+    if not isinstance(args["policy_name"], str):
+        raise refuse("policy_name", "a name (str)")
+    if args["record"] is not None and not isinstance(args["record"], str | os.PathLike):
+        raise refuse("record", "None or a folder to record into")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import functools
+import math
+import numbers
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.interfaces import Planner
-from simcrowd.options import Option, check_options, declared
+from simcrowd.options import Option, check_options, declared, plain
 from simcrowd.planners.baselines import GoToGoal, StandStill, StopAndWait
 from simcrowd.planners.conformance import PlannerConformanceError, check_planner
 from simcrowd.planners.dwa import DWA
@@ -84,8 +86,29 @@ def make_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **ov
     """A registered planner for ``robot`` at ``control_dt_s``, e.g. ``make_planner('stop-and-wait',
     robot=DIFF_DRIVE, control_dt_s=0.1, stop_distance_m=0.8)``. Every option is checked against its
     declaration first: a refusal is one ConfigError line naming the option, the value and what it takes."""
+    check_planner_args(name, robot, control_dt_s, "make_planner")
+    overrides = {k: plain(v) for k, v in overrides.items()}
     check_options(planner_options(name), overrides, owner=name)
-    return PLANNERS[name](robot=robot, control_dt_s=control_dt_s, **overrides)
+    return PLANNERS[name](robot=robot, control_dt_s=float(control_dt_s), **overrides)
+
+
+def check_planner_args(name: object, robot: object, control_dt_s: object, where: str) -> None:
+    """The types and ranges of a planner's name, robot and control period, each refused in one
+    line (a robot's name for its parameters, a period of zero or of text)."""
+    if not isinstance(name, str):
+        raise ConfigError(
+            f"{where}: name: expected a planner's name (str), found {type(name).__name__} {name!r}"
+        )
+    if not isinstance(robot, DiffDriveParams):
+        raise ConfigError(
+            f"{where}: robot: expected the robot's parameters (simcrowd.robots.make_robot(name)), "
+            f"found {type(robot).__name__} {robot!r}"
+        )
+    ok = isinstance(control_dt_s, numbers.Real) and not isinstance(control_dt_s, bool)
+    if not (ok and math.isfinite(control_dt_s) and control_dt_s > 0):  # type: ignore[arg-type, operator]
+        raise ConfigError(
+            f"{where}: control_dt_s: expected a positive number of seconds, found {control_dt_s!r}"
+        )
 
 
 def validate_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, **overrides: Any) -> None:
@@ -94,6 +117,8 @@ def validate_planner(name: str, *, robot: DiffDriveParams, control_dt_s: float, 
     if name != "mpc-ipopt":
         make_planner(name, robot=robot, control_dt_s=control_dt_s, **overrides)
         return
+    check_planner_args(name, robot, control_dt_s, "validate_planner")
+    overrides = {k: plain(v) for k, v in overrides.items()}
     check_options(planner_options(name), overrides, owner=name)
     cfg, _ = _ipopt_config(overrides)
     Limits.of(robot, cfg)  # IpoptMPC's own checks: these limits and a positive period
