@@ -392,6 +392,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from simcrowd.report import report
 
     result = report(args.outdir)
+    if result["progress"]:  # first: the table below is of a study not yet whole
+        print(f"note: {result['progress']}")
     print(result["table"], end="")
     for note in result["skipped"]:
         print(f"skipped: {note}")

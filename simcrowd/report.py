@@ -1303,6 +1303,29 @@ def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
 # ---------------------------------------------------------------- the report
 
 
+def study_progress(outdir: str | os.PathLike[str], finished: int) -> str | None:
+    """A line on a study not yet whole: still being written by a batch (its pid), or stopped short
+    of the episode count its last batch expanded to; None for a whole study (or an older store that
+    did not record its count)."""
+    from simcrowd.batch import lock_holder
+
+    total_text = read_meta(Path(outdir) / DB_NAME, "episodes")
+    total = int(total_text) if total_text and total_text.isdigit() else None
+    of = f" of {total}" if total is not None else ""
+    holder = lock_holder(outdir)
+    if holder is not None:
+        return (
+            f"the study is still running (batch pid {holder}): {finished}{of} episodes finished so far; "
+            "this report is of those"
+        )
+    if total is not None and finished < total:
+        return (
+            f"the study is incomplete: {finished} of {total} episodes finished (failed ones and those "
+            "not yet run are missing); rerun its batch to resume"
+        )
+    return None
+
+
 def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     """Load, summarise and write ``outdir/report/``: report.md, paired.csv, results.csv,
     results.parquet (with pyarrow), safety-social.png, tradeoff.png, solve_times.png, violation.png,
@@ -1313,7 +1336,8 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     left out), and an episode repeated under other seeds once (:func:`_distinct`; ``repeats``
     counts those). Returns ``{"table": the headline, "markdown": report.md's text, "summary": [...],
     "paired": [...], "episodes": n run, "distinct": n distinct, "repeats": n, "paths": {name: path},
-    "skipped": [why, ...]}``; ``paths["parquet"]`` is None (and ``skipped`` says so) without pyarrow.
+    "skipped": [why, ...], "progress": :func:`study_progress`'s line or None}``;
+    ``paths["parquet"]`` is None (and ``skipped`` says so) without pyarrow.
     """
     rows, superseded = latest(load_results(outdir))
     distinct, repeats = _distinct(rows)
@@ -1328,7 +1352,9 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
     md = folder / "report.md"
     title = study_name(outdir) or Path(outdir).resolve().name  # an old store without meta: the folder
     older = f" ({superseded} superseded by a later run of their configuration left out)" if superseded else ""
-    text = f"# {title}\n\n{len(rows)} finished episodes{older}; {_repeats_text(rows, distinct, repeats)}.\n\n"
+    progress = study_progress(outdir, len(rows))
+    text = f"# {title}\n\n" + (f"**Not final**: {progress}.\n\n" if progress else "")
+    text += f"{len(rows)} finished episodes{older}; {_repeats_text(rows, distinct, repeats)}.\n\n"
     text += f"{table}\n{health_table(summary)}\n{paired_markdown(comparisons)}"
     md.write_text(text)
     paths: dict[str, Path | None] = {
@@ -1361,6 +1387,7 @@ def report(outdir: str | os.PathLike[str]) -> dict[str, Any]:
         "repeats": repeats,
         "paths": paths,
         "skipped": skipped,
+        "progress": progress,
     }
 
 

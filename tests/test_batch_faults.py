@@ -335,6 +335,7 @@ def test_a_store_that_cannot_grow_is_one_line_naming_it(tmp_path: Path) -> None:
     (tmp_path / "study.toml").write_text(STUDY)
     out = tmp_path / "out"
     r = _limited(["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"], 40_000)
+    assert _done(out) < 18  # it stopped there
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
     (line,) = r.stderr.strip().splitlines()
@@ -363,3 +364,44 @@ def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Pa
         notes = [n for (n,) in db.execute("SELECT traceback FROM episodes")]
     assert all("cannot write the recording (File too large); no partial file was kept" in n for n in notes)
     assert list((out / "recordings").iterdir()) == []
+
+
+# ---------------------------------------------------------------- report of a study being written
+
+
+def test_report_says_a_study_is_still_running_and_how_far_it_is(tmp_path: Path) -> None:
+    """Two short episodes finish, two that would run for an hour keep the batch writing: the report
+    says it is of a study still running, then (the batch stopped) of an incomplete one."""
+    from simcrowd.report import report, study_progress
+
+    circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
+    (tmp_path / "far.toml").write_text(circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"))
+    study = tmp_path / "study.toml"
+    study.write_text(
+        'scenarios = ["circle-5", "far.toml"]\npredictors = ["cv"]\nseeds = [0, 1]\ntime_limit_s = 3600.0\n\n'
+        '[[planners]]\nname = "go-to-goal"\n'
+    )
+    out = tmp_path / "out"
+    cmd = [*SIMCROWD, "batch", str(study), "--out", str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while _done(out) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "the short episodes did not finish"
+            time.sleep(0.1)
+        r = report(out)
+        assert r["progress"] == (
+            f"the study is still running (batch pid {proc.pid}): 2 of 4 episodes finished so far; "
+            "this report is of those"
+        )
+        assert "**Not final**: the study is still running" in r["markdown"]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(20) == 143
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert study_progress(out, 2) == (  # what report() says now (its plots take seconds)
+        "the study is incomplete: 2 of 4 episodes finished (failed ones and those not yet run are "
+        "missing); rerun its batch to resume"
+    )

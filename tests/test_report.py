@@ -149,6 +149,7 @@ def test_load_results_reads_only_done_rows(outdir: Path) -> None:
 
 
 def test_report_table_one_row_per_group(written: dict[str, Any], outdir: Path) -> None:
+    assert written["progress"] is None  # a whole study, no batch writing: no "not final" note
     md = written["paths"]["markdown"]
     assert md == outdir / "report" / "report.md"
     text = md.read_text()

@@ -20,7 +20,15 @@ from __future__ import annotations
 
 from simcrowd.batch.axes import AXES, Axis
 from simcrowd.batch.executors import run_one
-from simcrowd.batch.run import BACKENDS, LOCK_NAME, RECORD_MODES, check_batch, run_batch
+from simcrowd.batch.run import (
+    BACKENDS,
+    LOCK_NAME,
+    RAY_CONNECT_TIMEOUT_S,
+    RECORD_MODES,
+    check_batch,
+    lock_holder,
+    run_batch,
+)
 from simcrowd.batch.store import DB_NAME, Store, StoredEpisode, check_store, read_finished, read_meta
 from simcrowd.batch.study import (
     CODE_SUFFIXES,
@@ -46,6 +54,7 @@ __all__ = [
     "LOCK_NAME",
     "MAX_EPISODES",
     "MAX_GRID_CHECKS",
+    "RAY_CONNECT_TIMEOUT_S",
     "RECORD_MODES",
     "Axis",
     "Episode",
@@ -61,6 +70,7 @@ __all__ = [
     "code_version",
     "expand",
     "load_study",
+    "lock_holder",
     "read_finished",
     "read_meta",
     "run_batch",
