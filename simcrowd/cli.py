@@ -368,6 +368,10 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     from simcrowd.batch import check_batch, load_study, run_batch
+    from simcrowd.batch.run import CONFIRM_OVER_H, estimate_batch, estimate_text
+
+    if args.confirm_over is None:
+        args.confirm_over = CONFIRM_OVER_H
 
     _threads(1)
     study = load_study(args.study)
@@ -379,10 +383,17 @@ def cmd_batch(args: argparse.Namespace) -> int:
     }  # fmt: skip
     if args.address is not None and args.backend != "ray":
         raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
-    if args.check:  # validated whole, as run_batch does first, and nothing run
-        n = check_batch(study, out, **given)
-        print(f"{study.name}: {n} episodes, valid (results would go to {out})")
+    check_batch(study, out, **given)  # validated whole, as run_batch does first
+    est = estimate_batch(study, out, workers=args.workers)
+    cost = estimate_text(est, args.workers)
+    if args.check:  # and nothing run
+        print(f"{study.name}: valid; {cost} (results would go to {out})")
         return 0
+    if est["wall_s"] > args.confirm_over * 3600 and not args.yes:  # before the expansion, the folder
+        raise ConfigError(
+            f"{study.name}: {cost}: over the {args.confirm_over:g} h of --confirm-over; pass --yes to run it"
+        )
+    print(f"{study.name}: {cost}", file=sys.stderr)
     summary = run_batch(study, out, progress=not args.quiet, address=args.address, **given)
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] or summary["outputs_not_written"] else 0
@@ -668,6 +679,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument(
+        "--confirm-over", type=_positive("hours"), default=None, metavar="HOURS",
+        help="ask for --yes before a batch estimated to take longer than this (default 24 h)",
+    )  # fmt: skip
+    b.add_argument("--yes", action="store_true", help="run a batch estimated over --confirm-over anyway")
     b.set_defaults(func=cmd_batch)
 
     rd = sub.add_parser("render", help="draw a finished episode again as a top-down video (.mp4 or .gif)")

@@ -140,8 +140,9 @@ def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
     else:
         code = {"SIGTERM": 143, "SIGINT to the group": 130}[how]
         assert proc.returncode == code, err
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and "workers stopped" in lines[0] and "of 18 episodes stored" in lines[0], err
+        lines = err.strip().splitlines()  # the estimate as the batch starts, then the one line
+        assert len(lines) == 2 and lines[0].startswith("study: 18 episodes; at most"), err
+        assert "workers stopped" in lines[1] and "of 18 episodes stored" in lines[1], err
         assert "Traceback" not in err
     before = _done(out)
     assert 2 <= before < 18
@@ -404,4 +405,33 @@ def test_report_says_a_study_is_still_running_and_how_far_it_is(tmp_path: Path) 
     assert study_progress(out, 2) == (  # what report() says now (its plots take seconds)
         "the study is incomplete: 2 of 4 episodes finished (failed ones and those not yet run are "
         "missing); rerun its batch to resume"
+    )
+
+
+# ---------------------------------------------------------------- what a study will cost
+
+
+def test_check_and_batch_say_what_a_study_costs_and_ask_above_the_threshold(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from simcrowd.cli import main
+
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 6}", "[0]"))  # 3 episodes of <= 8 s
+    study, out = str(tmp_path / "study.toml"), str(tmp_path / "out")
+    assert main(["batch", study, "--out", out, "--check"]) == 0
+    assert capsys.readouterr().out.strip() == (
+        "study: valid; 3 episodes; at most 24 s simulated, about 24 s of wall time on 1 worker at 1x "
+        f"real time each (assumed: no episode measured here yet) (results would go to {out})"
+    )
+    # 24 s against a threshold of 3.6 s: refused before anything is made.
+    assert main(["batch", study, "--out", out, "--quiet", "--confirm-over", "0.001"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("over the 0.001 h of --confirm-over; pass --yes to run it") and "\n" not in err
+    assert not Path(out).exists()
+    assert main(["batch", study, "--out", out, "--quiet", "--confirm-over", "0.001", "--yes"]) == 0
+    assert "3 episodes; at most 24 s simulated" in capsys.readouterr().err
+    assert main(["batch", study, "--out", out, "--check"]) == 0  # now measured on this folder
+    line = capsys.readouterr().out
+    assert (
+        "3 episodes, 0 to run; at most 0 s simulated" in line and "measured over 3 finished episodes" in line
     )

@@ -20,7 +20,7 @@ from typing import Any
 from tqdm import tqdm
 
 from simcrowd.batch.executors import Progress, check_ray_address, run_inline, run_pool, run_ray
-from simcrowd.batch.store import DB_NAME, Store
+from simcrowd.batch.store import DB_NAME, Store, read_finished
 from simcrowd.batch.study import Episode, Study, check_study, code_version, expand, load_study
 from simcrowd.errors import ConfigError, Interrupted, UnknownNameError
 
@@ -166,6 +166,67 @@ def check_batch(
             f"episode_timeout_s: expected a positive number of seconds, found {episode_timeout_s}"
         )
     return check_study(study, outdir, data_dir=data_dir)
+
+
+# Simulated seconds per wall second and worker assumed before a folder has measured its own: the
+# slowest shipped configuration (the MPC on Social-PEC forecasts, circle-10) runs at about real time
+# on one core; the baselines run 10-30x faster, so a study of theirs is over-estimated until measured.
+ASSUMED_SPEED = 1.0
+CONFIRM_OVER_H = 24.0  # the command line asks for --yes above this estimate (--confirm-over)
+
+
+def estimate_batch(study: Study, outdir: str | os.PathLike[str], *, workers: int = 1) -> dict[str, Any]:
+    """What a batch of ``study`` into ``outdir`` will cost, without expanding it: ``episodes``,
+    ``todo`` (not yet done there), ``sim_s`` (the simulated seconds of ``todo`` if every episode ran
+    to its time limit: an upper bound), ``speed`` (simulated seconds per wall second and worker,
+    measured over the folder's finished episodes, else ASSUMED_SPEED), ``measured`` (how many
+    episodes measured it) and ``wall_s`` (the estimate, in wall seconds on ``workers``)."""
+    from simcrowd.scenario import load_scenario
+
+    n = check_study(study, outdir)
+    limits = dict(study.axes).get("time_limit_s")
+    per_scenario = n // max(len(study.scenarios), 1)
+    sim_s = 0.0
+    for name in study.scenarios:  # each scenario's share of the episodes, at its (mean) time limit
+        limit = sum(limits) / len(limits) if limits else load_scenario(name).time_limit_s
+        sim_s += per_scenario * float(limit)
+    done, sim_done, wall_done = 0, 0.0, 0.0
+    db = Path(outdir) / DB_NAME
+    if db.is_file():
+        _, stored = read_finished(db)
+        for ep in stored:
+            d, w = ep.metrics.get("duration_s"), ep.wall_s
+            if isinstance(d, int | float) and isinstance(w, int | float) and w > 0:
+                sim_done, wall_done = sim_done + d, wall_done + w
+        done = len(stored)
+    speed = sim_done / wall_done if wall_done > 0 else ASSUMED_SPEED
+    todo = max(n - done, 0)
+    sim_todo = sim_s * todo / n if n else 0.0
+    return {
+        "episodes": n, "todo": todo, "sim_s": sim_todo, "speed": speed, "measured": done,
+        "wall_s": sim_todo / speed / max(workers, 1),
+    }  # fmt: skip
+
+
+def _hours(seconds: float) -> str:
+    if seconds >= 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 60:.0f} min" if seconds >= 60 else f"{seconds:.0f} s"
+
+
+def estimate_text(est: dict[str, Any], workers: int) -> str:
+    """:func:`estimate_batch` in one line."""
+    how = (
+        f"measured over {est['measured']} finished episodes here"
+        if est["measured"]
+        else "assumed: no episode measured here yet"
+    )
+    left = "" if est["todo"] == est["episodes"] else f", {est['todo']} to run"
+    return (
+        f"{est['episodes']} episodes{left}; at most {_hours(est['sim_s'])} simulated, about "
+        f"{_hours(est['wall_s'])} of wall time on {workers} worker{'s' * (workers != 1)} at "
+        f"{est['speed']:.2g}x real time each ({how})"
+    )
 
 
 def run_batch(
