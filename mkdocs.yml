@@ -43,3 +43,4 @@ nav:
       - Predictor evaluation: predictor-evaluation.md
       - Predictors on the simulated crowd: predictor-on-simulated-crowd.md
       - Sanity orderings: sanity-orderings.md
+      - Fault battery: fault-battery.md

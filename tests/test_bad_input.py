@@ -225,7 +225,7 @@ def test_repeated_scenarios_are_refused_like_repeated_planners(tmp_path: Path) -
 def test_check_validates_the_whole_study_and_runs_nothing(tmp_path: Path) -> None:
     out = tmp_path / "out"
     rc, stdout, err = cli("batch", str(study(tmp_path)), "--out", str(out), "--check")
-    assert (rc, err) == (0, "") and "1 episodes, valid" in stdout
+    assert (rc, err) == (0, "") and ": valid; 1 episode; at most" in stdout
     assert not out.exists()
 
 

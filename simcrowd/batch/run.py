@@ -223,7 +223,7 @@ def estimate_text(est: dict[str, Any], workers: int) -> str:
     )
     left = "" if est["todo"] == est["episodes"] else f", {est['todo']} to run"
     return (
-        f"{est['episodes']} episodes{left}; at most {_hours(est['sim_s'])} simulated, about "
+        f"{est['episodes']} episode{'s' * (est['episodes'] != 1)}{left}; at most {_hours(est['sim_s'])} simulated, about "
         f"{_hours(est['wall_s'])} of wall time on {workers} worker{'s' * (workers != 1)} at "
         f"{est['speed']:.2g}x real time each ({how})"
     )
