@@ -14,6 +14,7 @@ room before the rerun); where mounting is refused it says so and falls back to a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -45,7 +46,7 @@ name = "stop-and-wait"
 
 
 def rows(out: Path) -> dict[str, tuple[str, dict[str, object]]]:
-    with sqlite3.connect(out / "results.sqlite") as db:
+    with contextlib.closing(sqlite3.connect(out / "results.sqlite")) as db:
         got = db.execute("SELECT key, status, metrics FROM episodes").fetchall()
     return {
         k: (st, {n: v for n, v in json.loads(m or "{}").items() if not n.startswith("solve_time")})
@@ -55,7 +56,7 @@ def rows(out: Path) -> dict[str, tuple[str, dict[str, object]]]:
 
 def done(out: Path) -> int:
     try:
-        with sqlite3.connect(out / "results.sqlite") as db:
+        with contextlib.closing(sqlite3.connect(out / "results.sqlite")) as db:
             return int(db.execute("SELECT count(*) FROM episodes WHERE status = 'done'").fetchone()[0])
     except sqlite3.Error:
         return 0
@@ -200,7 +201,9 @@ def unreachable_ray(
     if out.exists():
         notes.append("an output folder was made")
     rerun = batch(study, out)  # the same study on the local backend, as a user would fall back
-    rerun.communicate(timeout=600)
+    _, err2 = rerun.communicate(timeout=600)
+    if rerun.returncode != 0:
+        notes.append(f"the rerun exited {rerun.returncode}: {err2.strip().splitlines()[-1:]}")
     said = lines[-1] if lines else "(nothing printed)"
     return "unreachable Ray (127.0.0.1:1)", f"{verdict(out, whole, notes)} (refused in {took:.1f} s: {said})"
 

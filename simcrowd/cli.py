@@ -383,8 +383,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     }  # fmt: skip
     if args.address is not None and args.backend != "ray":
         raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
-    check_batch(study, out, **given)  # validated whole, as run_batch does first
-    est = estimate_batch(study, out, workers=args.workers)
+    n = check_batch(study, out, **given)  # validated whole, as run_batch does first
+    est = estimate_batch(study, out, workers=args.workers, episodes=n)
     cost = estimate_text(est, args.workers)
     if args.check:  # and nothing run
         print(f"{study.name}: valid; {cost} (results would go to {out})")
@@ -393,8 +393,10 @@ def cmd_batch(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"{study.name}: {cost}: over the {args.confirm_over:g} h of --confirm-over; pass --yes to run it"
         )
-    print(f"{study.name}: {cost}", file=sys.stderr)
-    summary = run_batch(study, out, progress=not args.quiet, address=args.address, **given)
+    summary = run_batch(
+        study, out, progress=not args.quiet, address=args.address,
+        announce=lambda: print(f"{study.name}: {cost}", file=sys.stderr), **given,
+    )  # fmt: skip  # the cost said once the Ray cluster, if any, has answered
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] or summary["outputs_not_written"] else 0
 

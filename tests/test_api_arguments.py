@@ -38,7 +38,7 @@ def one_line(e: pytest.ExceptionInfo[BaseException]) -> str:
 def test_run_episode_refuses_names_where_objects_go(args: tuple[Any, ...], match: str) -> None:
     real = {"P": episode_planner("go-to-goal", SHORT), "C": episode_predictor("cv", SHORT)}
     with pytest.raises(ConfigError, match=match) as e:
-        run_episode(*(real.get(a, a) if isinstance(a, str) else a for a in args), seed=0)
+        run_episode(*(real.get(a, a) if isinstance(a, str) else a for a in args), seed=0)  # type: ignore[arg-type]
     one_line(e)
 
 
@@ -82,7 +82,7 @@ class NoPlan:
 def test_a_planner_that_returns_no_plan_result_is_named() -> None:
     expected = r"^run_episode: planner 'returns-none': plan\(\) returned NoneType None, expected a PlanResult"
     with pytest.raises(ConfigError, match=expected) as e:
-        run_episode(SHORT, NoPlan(), episode_predictor("cv", SHORT), seed=0)  # type: ignore[arg-type]
+        run_episode(SHORT, NoPlan(), episode_predictor("cv", SHORT), seed=0)
     one_line(e)
     ep = Episode(SHORT, None)
     assert ep.next_observation() is not None
@@ -103,7 +103,7 @@ def test_make_planner_checks_robot_and_period_and_takes_numpy_integers() -> None
             make_planner("go-to-goal", robot=robot, control_dt_s=dt)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"^make_planner: name: expected a planner's name \(str\), found"):
         make_planner(None, robot=robot, control_dt_s=0.1)  # type: ignore[arg-type]
-    mpc = make_planner("mpc", robot=robot, control_dt_s=np.float64(0.1), horizon=np.int64(30))  # type: ignore[arg-type]
+    mpc = make_planner("mpc", robot=robot, control_dt_s=np.float64(0.1), horizon=np.int64(30))
     assert mpc.config.horizon == 30 and type(mpc.config.horizon) is int  # type: ignore[attr-defined]
     with pytest.raises(ConfigError, match=r"^mpc: horizon: expected"):
         make_planner("mpc", robot=robot, control_dt_s=0.1, horizon=np.float64(30.5))
@@ -144,6 +144,6 @@ def test_the_gym_env_takes_numpy_integers() -> None:
     pytest.importorskip("gymnasium")
     from simcrowd.gym.env import SimcrowdEnv
 
-    env = SimcrowdEnv("circle-5", predictor="cv", k=np.int64(3), time_limit_s=1.0)
+    env = SimcrowdEnv("circle-5", predictor="cv", k=np.int64(3), time_limit_s=1.0)  # type: ignore[arg-type]
     assert env.observation_space["peds"].shape[0] == 3  # type: ignore[index]
     env.close()

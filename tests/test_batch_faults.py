@@ -5,6 +5,7 @@ be written. Real processes and signals, real SQLite, a real local Ray; nothing i
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -44,7 +45,7 @@ name = "stop-and-wait"
 
 def _rows(out: Path) -> dict[str, tuple[str, dict[str, float]]]:
     """Stored rows by key: status and the metrics that do not depend on the wall clock."""
-    with sqlite3.connect(out / DB_NAME) as db:
+    with contextlib.closing(sqlite3.connect(out / DB_NAME)) as db:
         got = db.execute("SELECT key, status, metrics FROM episodes").fetchall()
     return {
         k: (st, {n: v for n, v in json.loads(m or "{}").items() if not n.startswith("solve_time")})
@@ -54,7 +55,7 @@ def _rows(out: Path) -> dict[str, tuple[str, dict[str, float]]]:
 
 def _done(out: Path) -> int:
     try:
-        with sqlite3.connect(out / DB_NAME) as db:
+        with contextlib.closing(sqlite3.connect(out / DB_NAME)) as db:
             return int(db.execute("SELECT count(*) FROM episodes WHERE status = 'done'").fetchone()[0])
     except sqlite3.OperationalError:  # not made yet
         return 0
@@ -308,7 +309,7 @@ def test_a_ray_worker_that_dies_mid_episode_is_a_failed_row(tmp_path: Path) -> N
     s = run_batch(tmp_path / "study.toml", tmp_path / "out", workers=1, progress=False, backend="ray")
     assert killed and time.monotonic() - t0 < 120
     assert (s["done"], s["failed"]) == (0, 1)
-    with sqlite3.connect(tmp_path / "out" / DB_NAME) as db:
+    with contextlib.closing(sqlite3.connect(tmp_path / "out" / DB_NAME)) as db:
         (tb,) = db.execute("SELECT traceback FROM episodes").fetchone()
     assert tb.startswith("ray worker failed:"), tb
 
@@ -361,7 +362,7 @@ def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Pa
     assert "Traceback" not in r.stderr
     rows = _rows(out)
     assert len(rows) == 3 and all(st == "done" and m["duration_s"] > 0 for st, m in rows.values())
-    with sqlite3.connect(out / DB_NAME) as db:
+    with contextlib.closing(sqlite3.connect(out / DB_NAME)) as db:
         notes = [n for (n,) in db.execute("SELECT traceback FROM episodes")]
     assert all("cannot write the recording (File too large); no partial file was kept" in n for n in notes)
     assert list((out / "recordings").iterdir()) == []

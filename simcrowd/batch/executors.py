@@ -63,11 +63,11 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
 # ---------------------------------------------------------------- workers
 
 
-def _die_with_parent(parent: int) -> None:
+def _die_with_parent(parent: int, forked: bool) -> None:
     """End this worker as soon as the batch process that forked it is gone (a kill -9 runs no
     cleanup of the parent's): the kernel's parent-death signal on Linux, and a watchdog thread
     that looks every half second (other systems, and a parent that died before the first)."""
-    if sys.platform == "linux":
+    if sys.platform == "linux" and forked:
         import ctypes
 
         try:  # PR_SET_PDEATHSIG = 1: SIGKILL when the forking thread's process ends
@@ -75,15 +75,28 @@ def _die_with_parent(parent: int) -> None:
         except (OSError, AttributeError):
             pass
 
+    def alive() -> bool:  # a forked worker's parent is the batch; a fork server's child's is not
+        if forked:
+            return os.getppid() == parent
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+
     def watch() -> None:
-        while os.getppid() == parent:
+        while alive():
             time.sleep(0.5)
         os._exit(1)
 
     threading.Thread(target=watch, name="simcrowd-parent-watch", daemon=True).start()
 
 
-def _worker_main(conn: Connection, data_dir: str | None, parent: int, inherited: tuple[int, ...]) -> None:
+def _worker_main(
+    conn: Connection, data_dir: str | None, parent: int, inherited: tuple[int, ...], forked: bool
+) -> None:
     """A worker process: one torch thread, then episodes until told to stop (None).
 
     ``inherited``: descriptors the fork copied from the batch process that this worker must not
@@ -98,7 +111,7 @@ def _worker_main(conn: Connection, data_dir: str | None, parent: int, inherited:
     # printing a KeyboardInterrupt traceback would only bury its one line.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the batch's own handler is not the worker's
-    _die_with_parent(parent)
+    _die_with_parent(parent, forked)
     import torch
 
     torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
@@ -127,7 +140,9 @@ class _Worker:
         self.conn, child = ctx.Pipe()
         forked = ctx.get_start_method() == "fork"
         close = (*inherited, self.conn.fileno()) if forked else ()
-        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir, os.getpid(), close), daemon=True)
+        self.proc = ctx.Process(
+            target=_worker_main, args=(child, data_dir, os.getpid(), close, forked), daemon=True
+        )
         self.proc.start()
         child.close()
         self.ready = False
@@ -211,7 +226,7 @@ def check_ray_address(address: str, timeout_s: float) -> None:
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if sep and port.isdigit():
         try:
-            socket.create_connection((host, int(port)), timeout=timeout_s).close()
+            socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
         except OSError as e:
             why = e.strerror or type(e).__name__
             raise ConfigError(f"ray: no cluster answers at {address} ({why})") from None

@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -175,7 +176,9 @@ ASSUMED_SPEED = 1.0
 CONFIRM_OVER_H = 24.0  # the command line asks for --yes above this estimate (--confirm-over)
 
 
-def estimate_batch(study: Study, outdir: str | os.PathLike[str], *, workers: int = 1) -> dict[str, Any]:
+def estimate_batch(
+    study: Study, outdir: str | os.PathLike[str], *, workers: int = 1, episodes: int | None = None
+) -> dict[str, Any]:
     """What a batch of ``study`` into ``outdir`` will cost, without expanding it: ``episodes``,
     ``todo`` (not yet done there), ``sim_s`` (the simulated seconds of ``todo`` if every episode ran
     to its time limit: an upper bound), ``speed`` (simulated seconds per wall second and worker,
@@ -183,7 +186,7 @@ def estimate_batch(study: Study, outdir: str | os.PathLike[str], *, workers: int
     episodes measured it) and ``wall_s`` (the estimate, in wall seconds on ``workers``)."""
     from simcrowd.scenario import load_scenario
 
-    n = check_study(study, outdir)
+    n = check_study(study, outdir) if episodes is None else episodes  # (check_batch's count)
     limits = dict(study.axes).get("time_limit_s")
     per_scenario = n // max(len(study.scenarios), 1)
     sim_s = 0.0
@@ -222,8 +225,9 @@ def estimate_text(est: dict[str, Any], workers: int) -> str:
         else "assumed: no episode measured here yet"
     )
     left = "" if est["todo"] == est["episodes"] else f", {est['todo']} to run"
+    n = est["episodes"]
     return (
-        f"{est['episodes']} episode{'s' * (est['episodes'] != 1)}{left}; at most {_hours(est['sim_s'])} simulated, about "
+        f"{n} episode{'s' * (n != 1)}{left}; at most {_hours(est['sim_s'])} simulated, about "
         f"{_hours(est['wall_s'])} of wall time on {workers} worker{'s' * (workers != 1)} at "
         f"{est['speed']:.2g}x real time each ({how})"
     )
@@ -242,6 +246,7 @@ def run_batch(
     recordings: str = "none",
     videos: str = "none",
     ray_connect_timeout_s: float = RAY_CONNECT_TIMEOUT_S,
+    announce: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Run every episode of ``study`` not already done in ``outdir/results.sqlite``.
 
@@ -261,6 +266,8 @@ def run_batch(
     SIGTERM (in the main thread) is handled as Ctrl-C is: the workers are stopped and
     :class:`~simcrowd.errors.Interrupted` says how many episodes are stored; rerunning resumes.
     ``ray_connect_timeout_s``: how long to wait for the cluster at ``address`` to answer.
+    ``announce``: called once everything is checked, before anything is made (the command line
+    prints the study's cost there).
     """
     if not isinstance(study, Study):
         study = load_study(study)
@@ -270,6 +277,8 @@ def run_batch(
     )  # fmt: skip  # before any episode runs, or any file is made
     if backend == "ray" and address is not None:  # a cluster that does not answer: nothing made
         check_ray_address(address, ray_connect_timeout_s)
+    if announce is not None:
+        announce()
     out = Path(outdir)
     try:
         out.mkdir(parents=True, exist_ok=True)
