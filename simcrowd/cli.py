@@ -386,7 +386,11 @@ def cmd_batch(args: argparse.Namespace) -> int:
     n = check_batch(study, out, **given)  # validated whole, as run_batch does first
     est = estimate_batch(study, out, workers=args.workers, episodes=n)
     cost = estimate_text(est, args.workers)
-    if args.check:  # and nothing run
+    if args.check:  # and nothing run (a Ray cluster that does not answer is not valid either)
+        if args.backend == "ray" and args.address is not None:
+            from simcrowd.batch.executors import check_ray_address
+
+            check_ray_address(args.address, args.ray_connect_timeout)
         print(f"{study.name}: valid; {cost} (results would go to {out})")
         return 0
     if est["wall_s"] > args.confirm_over * 3600 and not args.yes:  # before the expansion, the folder

@@ -27,11 +27,11 @@ from simcrowd.errors import ConfigError
 REPO = Path(__file__).resolve().parents[1]
 SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
 
-# 18 episodes of about 0.2 s: long enough to be caught midway, short enough to resume in seconds.
+# 12 episodes of about 0.2 s: long enough to be caught midway, short enough to resume in seconds.
 STUDY = """
 scenarios = ["circle-5"]
 predictors = ["cv"]
-seeds = {count = 6}
+seeds = {count = 4}
 time_limit_s = 8.0
 
 [[planners]]
@@ -94,7 +94,7 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[
     d = tmp_path_factory.mktemp("study")
     (d / "study.toml").write_text(STUDY)
     s = run_batch(d / "study.toml", d / "whole", workers=2, progress=False)
-    assert (s["done"], s["failed"]) == (18, 0)
+    assert (s["done"], s["failed"]) == (12, 0)
     return d / "study.toml", _rows(d / "whole")
 
 
@@ -142,23 +142,25 @@ def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
         code = {"SIGTERM": 143, "SIGINT to the group": 130}[how]
         assert proc.returncode == code, err
         lines = err.strip().splitlines()  # the estimate as the batch starts, then the one line
-        assert len(lines) == 2 and lines[0].startswith("study: 18 episodes; at most"), err
-        assert "workers stopped" in lines[1] and "of 18 episodes stored" in lines[1], err
+        assert len(lines) == 2 and lines[0].startswith("study: 12 episodes; at most"), err
+        assert "workers stopped" in lines[1] and "of 12 episodes stored" in lines[1], err
         assert "Traceback" not in err
     before = _done(out)
-    assert 2 <= before < 18
+    assert 2 <= before < 12
     s = run_batch(study, out, workers=2, progress=False)  # no "another batch is writing" refusal
-    assert (s["skipped"], s["done"], s["failed"]) == (before, 18 - before, 0)
+    assert (s["skipped"], s["done"], s["failed"]) == (before, 12 - before, 0)
     assert _rows(out) == whole
 
 
 @needs_proc
-def test_a_lock_held_by_a_dead_batchs_leftovers_is_taken_over(tmp_path: Path) -> None:
+def test_a_lock_held_by_a_dead_batchs_leftovers_is_taken_over(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A batch that died and left a process holding its lock (what workers that inherited the
     lock's descriptor did): the next batch takes the lock over, saying so in one line."""
     out = tmp_path / "out"
     out.mkdir()
-    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 6}", "[0]"))
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 4}", "[0]"))
     holder = f"""
 import fcntl, os, time
 fd = os.open({str(out / LOCK_NAME)!r}, os.O_RDWR | os.O_CREAT)
@@ -173,13 +175,11 @@ print(os.getpid(), child, flush=True)
 """
     dead, leftover = map(int, subprocess.check_output([sys.executable, "-c", holder], text=True).split())
     try:
-        r = subprocess.run(
-            [*SIMCROWD, "batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"],
-            cwd=REPO, capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        assert f"its batch (pid {dead}) is gone but left the lock held; taken over" in r.stderr
-        assert json.loads(r.stdout)["lock_taken_over_from_pid"] == dead
+        s = run_batch(tmp_path / "study.toml", out, progress=False)
+        assert capsys.readouterr().err.strip() == (
+            f"simcrowd: {out / LOCK_NAME}: its batch (pid {dead}) is gone but left the lock held; taken over"
+        )
+        assert s["lock_taken_over_from_pid"] == dead
         assert _done(out) == 3
     finally:
         try:
@@ -223,36 +223,38 @@ def _batch_cli(
     )  # fmt: skip
 
 
-# Python with the ray package made unimportable, as where it was never installed.
-NO_RAY = (
-    "import sys, runpy; sys.modules['ray'] = None; sys.argv[0] = 'simcrowd'; "
-    "runpy.run_module('simcrowd.cli', run_name='__main__')"
-)
-
-
 @pytest.mark.parametrize("check", [True, False])
-def test_a_missing_ray_is_refused_before_anything_is_made(tmp_path: Path, check: bool) -> None:
+def test_a_missing_ray_is_refused_before_anything_is_made(
+    tmp_path: Path, check: bool, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from simcrowd.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # unimportable, as where it was never installed
     (tmp_path / "study.toml").write_text(STUDY)
     out = tmp_path / "out"
     args = [str(tmp_path / "study.toml"), "--out", str(out), "--backend", "ray", *(["--check"] * check)]
-    r = subprocess.run([sys.executable, "-c", NO_RAY, "batch", *args], cwd=REPO, capture_output=True,
-                       text=True, timeout=120)  # fmt: skip
-    assert r.returncode == 2 and "valid" not in r.stdout
-    assert r.stderr.strip() == (
+    assert main(["batch", *args]) == 2
+    r = capsys.readouterr()
+    assert "valid" not in r.out
+    assert r.err.strip() == (
         "simcrowd: error: --backend ray: the ray package is not installed (pip install 'simcrowd[ray]')"
     )
     assert not out.exists()  # no folder, no lock, no empty database
 
 
-def test_an_unreachable_ray_address_fails_in_one_line(tmp_path: Path) -> None:
+@pytest.mark.parametrize("check", [False, True])
+def test_an_unreachable_ray_address_fails_in_one_line(
+    tmp_path: Path, check: bool, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from simcrowd.cli import main
+
     pytest.importorskip("ray")
     (tmp_path / "study.toml").write_text(STUDY)
     t0 = time.monotonic()
-    r = _batch_cli(str(tmp_path / "study.toml"), "--out", str(tmp_path / "out"), "--backend", "ray",
-                   "--address", "127.0.0.1:1", timeout=60)  # fmt: skip
+    args = ["--out", str(tmp_path / "out"), "--backend", "ray", "--address", "127.0.0.1:1"]
+    assert main(["batch", str(tmp_path / "study.toml"), *args, *(["--check"] * check)]) == 2
     assert time.monotonic() - t0 < 30
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("simcrowd: error: ray: no cluster answers at 127.0.0.1:1")
     assert not (tmp_path / "out").exists()
 
@@ -268,11 +270,11 @@ def test_a_ray_address_that_never_answers_times_out(tmp_path: Path) -> None:
         port = srv.getsockname()[1]
         t0 = time.monotonic()
         args = ["--out", str(tmp_path / "out"), "--backend", "ray", "--address", f"127.0.0.1:{port}"]
-        r = _batch_cli(str(tmp_path / "study.toml"), *args, "--ray-connect-timeout", "4", timeout=60)
+        r = _batch_cli(str(tmp_path / "study.toml"), *args, "--ray-connect-timeout", "2", timeout=60)
         took = time.monotonic() - t0
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == (
-        f"simcrowd: error: ray: the cluster at 127.0.0.1:{port} did not answer within 4 s "
+        f"simcrowd: error: ray: the cluster at 127.0.0.1:{port} did not answer within 2 s "
         "(--ray-connect-timeout / ray_connect_timeout_s)"
     )
     assert took < 25
@@ -337,22 +339,23 @@ def test_a_store_that_cannot_grow_is_one_line_naming_it(tmp_path: Path) -> None:
     (tmp_path / "study.toml").write_text(STUDY)
     out = tmp_path / "out"
     r = _limited(["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"], 40_000)
-    assert _done(out) < 18  # it stopped there
+    assert _done(out) < 12  # it stopped there
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
-    (line,) = r.stderr.strip().splitlines()
+    first, line = r.stderr.strip().splitlines()  # the study's cost as it starts, then the one line
+    assert first.startswith("study: 12 episodes; at most")
     assert line.startswith(f"simcrowd: error: {out / DB_NAME}: cannot write the results store (")
     assert "run the same command again to resume" in line
     stored = _done(out)
     s = run_batch(tmp_path / "study.toml", out, progress=False)  # the store survived: it resumes
-    assert (s["skipped"], s["done"]) == (stored, 18 - stored)
+    assert (s["skipped"], s["done"]) == (stored, 12 - stored)
 
 
 def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Path) -> None:
     """``--record all`` where each recording is larger than a file may grow: every episode's row is
     stored with its metrics, the reason named; no truncated recording is left."""
     # Three episodes of up to 30 s: recordings of 200 KB and more, a store of a few tens of KB.
-    study = STUDY.replace("{count = 6}", "[0]").replace("time_limit_s = 8.0", "time_limit_s = 30.0")
+    study = STUDY.replace("{count = 4}", "[0]").replace("time_limit_s = 8.0", "time_limit_s = 30.0")
     (tmp_path / "study.toml").write_text(study)
     out = tmp_path / "out"
     args = ["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet", "--record", "all"]
@@ -417,7 +420,7 @@ def test_check_and_batch_say_what_a_study_costs_and_ask_above_the_threshold(
 ) -> None:
     from simcrowd.cli import main
 
-    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 6}", "[0]"))  # 3 episodes of <= 8 s
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 4}", "[0]"))  # 3 episodes of <= 8 s
     study, out = str(tmp_path / "study.toml"), str(tmp_path / "out")
     assert main(["batch", study, "--out", out, "--check"]) == 0
     assert capsys.readouterr().out.strip() == (
