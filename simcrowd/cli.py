@@ -225,7 +225,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--forecast-clock: {e}") from None
     options = parse_options(args.planner, _options(args.option))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
-    _distinct_outputs({"--record": args.record, "--json-out": args.json_out, "--video": args.video})
     if args.record is not None:
         check_output_path(args.record, "recording", suffixes=(".rrd",))
     video = check_video_path(args.video) if args.video else None
@@ -233,6 +232,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_output_path(args.json_out, "JSON result")
     else:
         _folder(Path("runs"), "JSON results")  # the default file goes there
+    _distinct_outputs({"--record": args.record, "--json-out": args.json_out, "--video": args.video})
     planner = episode_planner(args.planner, scenario, **options)
     try:
         predictor = episode_predictor(args.predictor, scenario)

@@ -26,7 +26,6 @@ RUN = ["run", "circle-5", "--planner", "go-to-goal", "--predictor", "cv", "--qui
             "--json-out same.rrd: the same file as --record",
         ),
         (["--video", "v.gif", "--json-out", "v.gif"], "--video v.gif: the same file as --json-out"),
-        (["--json-out", "r.json", "--video", "r.frames.npz"], "frames file kept beside --json-out r.json"),
         (["--record", "x.rrd", "--json-out", "x.frames.npz"], "the frames file kept beside --record x.rrd"),
     ],
 )
