@@ -45,3 +45,4 @@ nav:
       - Predictors on the simulated crowd: predictor-on-simulated-crowd.md
       - Sanity orderings: sanity-orderings.md
       - Plugin start-up: plugin-startup.md
+      - Fault battery: fault-battery.md

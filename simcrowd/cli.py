@@ -12,8 +12,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
-from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, UnknownNameError
-from simcrowd.paths import check_output_path
+from simcrowd.errors import ConfigError, ScenarioError, SimCrowdError, StorageError, UnknownNameError
+from simcrowd.paths import check_output_path, write_whole
 
 if TYPE_CHECKING:  # imported lazily at run time: `simcrowd --help` stays fast
     from simcrowd.scenario import Scenario
@@ -233,6 +233,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_output_path(args.json_out, "JSON result")
     else:
         _folder(Path("runs"), "JSON results")  # the default file goes there
+    _distinct_outputs({"--record": args.record, "--json-out": args.json_out, "--video": args.video})
     planner = episode_planner(args.planner, scenario, **options)
     try:
         predictor = episode_predictor(args.predictor, scenario)
@@ -257,7 +258,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except Exception as e:  # the episode itself failed (a planner or predictor raised): say so, exit 1
         print(f"{scenario.name}  planner={args.planner}  predictor={args.predictor}")
         print(f"ended  error: {type(e).__name__}: {e}")
-        if args.record:
+        if args.record and Path(args.record).is_file():
             print(f"recording of what ran: {args.record} (open with: {viewer_command(args.record)})")
         return 1
     add_avoidability(result, scenario)
@@ -275,6 +276,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         "timings_s": result.timings_s,
         "wall_s": result.wall_s,
     }
+    if result.recording_error is not None:
+        out["recording_error"] = result.recording_error
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -283,7 +286,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         print(f"ended  {outcome}")
         print(format_metrics(result.metrics))
-        if args.record:
+        if args.record and result.recording_error is None:
             print(f"recording: {args.record} (open with: {viewer_command(args.record)})")
     clock_suffix = "" if args.forecast_clock == "control" else f"_{args.forecast_clock}"  # both kept
     json_out = Path(
@@ -292,15 +295,52 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     frames = episode_frames(result.log)  # kept beside the result: `simcrowd render` redraws it
-    out["frames"] = str(save_frames(frames, frames_path(json_out)))
-    json_out.write_text(json.dumps(out, indent=2) + "\n")
-    if not args.json:
-        print(f"metrics: {json_out}")
-    if video is not None:
-        write_video(frames, video)
+    failed: list[str] = []  # what could not be written (a full disk): said after what could
+    try:
+        out["frames"] = str(save_frames(frames, frames_path(json_out)))
+    except StorageError as e:
+        failed.append(str(e))
+    try:
+        write_whole(json_out, (json.dumps(out, indent=2) + "\n").encode(), "JSON result")
         if not args.json:
-            print(f"video: {video}")
-    return 0
+            print(f"metrics: {json_out}")
+    except StorageError as e:
+        failed.append(f"{e} (the metrics are printed above)")
+    if video is not None:
+        try:
+            write_video(frames, video)
+            if not args.json:
+                print(f"video: {video}")
+        except StorageError as e:
+            failed.append(str(e))
+    if result.recording_error is not None:
+        failed.insert(0, result.recording_error)
+    for line in failed:
+        print(f"simcrowd: error: {line}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _distinct_outputs(paths: dict[str, str | None]) -> None:
+    """Refuse, before the episode, two outputs of one run that name the same file (one would be
+    written over the other), or one that names the frames file kept beside another."""
+    from simcrowd.video import frames_path
+
+    seen: dict[Path, str] = {}
+    for option, path in paths.items():
+        if path is None:
+            continue
+        p = Path(path).resolve()
+        if p in seen:
+            raise ConfigError(f"{option} {path}: the same file as {seen[p]}; give each output its own path")
+        seen[p] = option
+    for option, path in paths.items():
+        if path is not None and option != "--video":
+            beside = frames_path(path).resolve()
+            if beside in seen:
+                raise ConfigError(
+                    f"{seen[beside]} {beside.name}: the frames file kept beside {option} {path}; "
+                    "give it another name"
+                )
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -329,6 +369,10 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     from simcrowd.batch import check_batch, load_study, run_batch
+    from simcrowd.batch.run import CONFIRM_OVER_H, estimate_batch, estimate_text
+
+    if args.confirm_over is None:
+        args.confirm_over = CONFIRM_OVER_H
 
     _threads(1)
     study = load_study(args.study)
@@ -336,16 +380,30 @@ def cmd_batch(args: argparse.Namespace) -> int:
     given = {
         "workers": args.workers, "data_dir": args.data, "episode_timeout_s": args.timeout,
         "backend": args.backend, "recordings": args.record, "videos": args.video,
+        "ray_connect_timeout_s": args.ray_connect_timeout,
     }  # fmt: skip
     if args.address is not None and args.backend != "ray":
         raise ConfigError("--address: a Ray cluster's address, for --backend ray (the local pool has none)")
-    if args.check:  # validated whole, as run_batch does first, and nothing run
-        n = check_batch(study, out, **given)
-        print(f"{study.name}: {n} episodes, valid (results would go to {out})")
+    n = check_batch(study, out, **given)  # validated whole, as run_batch does first
+    est = estimate_batch(study, out, workers=args.workers, episodes=n)
+    cost = estimate_text(est, args.workers)
+    if args.check:  # and nothing run (a Ray cluster that does not answer is not valid either)
+        if args.backend == "ray" and args.address is not None:
+            from simcrowd.batch.executors import check_ray_address
+
+            check_ray_address(args.address, args.ray_connect_timeout)
+        print(f"{study.name}: valid; {cost} (results would go to {out})")
         return 0
-    summary = run_batch(study, out, progress=not args.quiet, address=args.address, **given)
+    if est["wall_s"] > args.confirm_over * 3600 and not args.yes:  # before the expansion, the folder
+        raise ConfigError(
+            f"{study.name}: {cost}: over the {args.confirm_over:g} h of --confirm-over; pass --yes to run it"
+        )
+    summary = run_batch(
+        study, out, progress=not args.quiet, address=args.address,
+        announce=lambda: print(f"{study.name}: {cost}", file=sys.stderr), **given,
+    )  # fmt: skip  # the cost said once the Ray cluster, if any, has answered
     print(json.dumps(summary, indent=2))
-    return 1 if summary["failed"] else 0
+    return 1 if summary["failed"] or summary["outputs_not_written"] else 0
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
@@ -379,6 +437,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from simcrowd.report import report
 
     result = report(args.outdir)
+    if result["progress"]:  # first: the table below is of a study not yet whole
+        print(f"note: {result['progress']}")
     print(result["table"], end="")
     for note in result["skipped"]:
         print(f"skipped: {note}")
@@ -643,6 +703,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
     b.add_argument(
+        "--ray-connect-timeout", type=_seconds, default=30.0,
+        help="seconds to wait for the Ray cluster at --address to answer (default 30)",
+    )  # fmt: skip
+    b.add_argument(
         "--record", default="none",
         help="rerun recordings in OUT/recordings: none (default), failures (collision, timeout, "
         "fallback), all",
@@ -653,6 +717,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument(
+        "--confirm-over", type=_positive("hours"), default=None, metavar="HOURS",
+        help="ask for --yes before a batch estimated to take longer than this (default 24 h)",
+    )  # fmt: skip
+    b.add_argument("--yes", action="store_true", help="run a batch estimated over --confirm-over anyway")
     b.set_defaults(func=cmd_batch)
 
     bm = sub.add_parser(
@@ -761,9 +830,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:  # a file that cannot be written or read: say which, no traceback
         print(f"simcrowd: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("simcrowd: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM where a command handles it (Interrupted)
+        import signal
+
+        signum = int(getattr(e, "signum", signal.SIGINT))
+        print(f"simcrowd: {str(e) or f'interrupted ({signal.Signals(signum).name})'}", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":

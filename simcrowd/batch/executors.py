@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections import deque
@@ -20,7 +22,7 @@ from tqdm import tqdm
 
 from simcrowd.batch.axes import axis_named, load_with
 from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runtime_plugins
-from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
@@ -47,17 +49,69 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     if rec is not None and episode.record_when == "failures" and not failure:
         Path(rec).unlink(missing_ok=True)  # a run that raised keeps its recording (run_episode wrote it)
         frames_path(rec).unlink(missing_ok=True)
+    notes = [r.recording_error] if r.recording_error else []
     wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
     if episode.video_to is not None and wanted:
-        write_video(r.log, episode.video_to)
-    return {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+        try:
+            write_video(r.log, episode.video_to)
+        except StorageError as e:  # the metrics are kept; the video is named as not written
+            notes.append(str(e))
+    result = {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
+    return {**result, "note": "; ".join(notes)} if notes else result
 
 
 # ---------------------------------------------------------------- workers
 
 
-def _worker_main(conn: Connection, data_dir: str | None) -> None:
-    """A worker process: one torch thread, then episodes until told to stop (None)."""
+def _die_with_parent(parent: int, forked: bool) -> None:
+    """End this worker as soon as the batch process that forked it is gone (a kill -9 runs no
+    cleanup of the parent's): the kernel's parent-death signal on Linux, and a watchdog thread
+    that looks every half second (other systems, and a parent that died before the first)."""
+    if sys.platform == "linux" and forked:
+        import ctypes
+
+        try:  # PR_SET_PDEATHSIG = 1: SIGKILL when the forking thread's process ends
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+    def alive() -> bool:  # a forked worker's parent is the batch; a fork server's child's is not
+        if forked:
+            return os.getppid() == parent
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+
+    def watch() -> None:
+        while alive():
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="simcrowd-parent-watch", daemon=True).start()
+
+
+def _worker_main(
+    conn: Connection, data_dir: str | None, parent: int, inherited: tuple[int, ...], forked: bool
+) -> None:
+    """A worker process: one torch thread, then episodes until told to stop (None).
+
+    ``inherited``: descriptors the fork copied from the batch process that this worker must not
+    hold (the parent's ends of every worker's pipe, the folder's lock): while a worker held them, a
+    killed batch left it blocked in ``recv`` forever and the lock taken."""
+    for fd in inherited:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    # Ctrl-C reaches the whole process group: the batch process stops the workers, each of them
+    # printing a KeyboardInterrupt traceback would only bury its one line.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the batch's own handler is not the worker's
+    _die_with_parent(parent, forked)
     import torch
 
     torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
@@ -77,11 +131,18 @@ def _worker_main(conn: Connection, data_dir: str | None) -> None:
 
 class _Worker:
     """One worker process with a pipe; the deadline starts when an episode is sent to a ready worker,
-    so the worker's start-up (imports, ~1-2 s) never counts against the episode."""
+    so the worker's start-up (imports, ~1-2 s) never counts against the episode.
 
-    def __init__(self, ctx: Any, data_dir: str | None) -> None:
+    ``inherited``: this process's descriptors a forked worker closes first (see ``_worker_main``);
+    the pipe's parent end is added here. Ignored where workers do not fork (nothing is inherited)."""
+
+    def __init__(self, ctx: Any, data_dir: str | None, inherited: tuple[int, ...] = ()) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child, data_dir), daemon=True)
+        forked = ctx.get_start_method() == "fork"
+        close = (*inherited, self.conn.fileno()) if forked else ()
+        self.proc = ctx.Process(
+            target=_worker_main, args=(child, data_dir, os.getpid(), close, forked), daemon=True
+        )
         self.proc.start()
         child.close()
         self.ready = False
@@ -152,6 +213,45 @@ def _ray_episode(episode: Episode, data_dir: str | None, plugins: tuple[list[str
     return run_one(episode, data_dir)
 
 
+_RAY_PROBE = """import sys, ray
+ray.init(address=sys.argv[1], include_dashboard=False, log_to_driver=False, configure_logging=False)
+ray.shutdown()
+"""
+
+
+def check_ray_address(address: str, timeout_s: float) -> None:
+    """Refuse in one line, within ``timeout_s``, a Ray address that no cluster answers at: a TCP
+    look at ``host:port`` first (a refused or unroutable port fails in milliseconds), then a
+    connection from a child process, killed at the deadline: ``ray.init`` itself retries without
+    end, and cannot be interrupted from Python."""
+    import socket
+    import subprocess
+
+    deadline = time.monotonic() + timeout_s
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if sep and port.isdigit():
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+        except OSError as e:
+            why = e.strerror or type(e).__name__
+            raise ConfigError(f"ray: no cluster answers at {address} ({why})") from None
+    try:
+        subprocess.run(
+            [sys.executable, "-c", _RAY_PROBE, address], capture_output=True, text=True, check=True,
+            timeout=max(deadline - time.monotonic(), 0.1),
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        raise ConfigError(
+            f"ray: the cluster at {address} did not answer within {timeout_s:g} s "
+            "(--ray-connect-timeout / ray_connect_timeout_s)"
+        ) from None
+    except subprocess.CalledProcessError as e:
+        lines = [ln for ln in (e.stderr or "").splitlines() if ln.strip()]
+        raise ConfigError(
+            f"ray: cannot connect to the cluster at {address} ({lines[-1] if lines else e})"
+        ) from None
+
+
 def run_ray(
     todo: list[Episode],
     n_workers: int,
@@ -161,7 +261,8 @@ def run_ray(
     record: Any,
 ) -> None:
     """The episodes as Ray tasks, at most ``n_workers`` in flight (so a task's clock starts about
-    when it runs); a task past ``timeout_s`` is cancelled and stored as failed."""
+    when it runs); a task past ``timeout_s`` is cancelled and stored as failed, a task whose worker
+    died is stored as failed. ``address`` is checked first by :func:`check_ray_address`."""
     import ray  # lazily: only this backend needs it
 
     started = not ray.is_initialized()
@@ -242,9 +343,14 @@ def run_pool(
     data_dir: str | os.PathLike[str] | None,
     timeout_s: float | None,
     record: Any,
+    inherited: tuple[int, ...] = (),
 ) -> None:
     """Own worker processes rather than a ProcessPoolExecutor: an executor can neither kill one hung
-    worker nor say which episode killed a broken pool (it fails every pending future)."""
+    worker nor say which episode killed a broken pool (it fails every pending future).
+
+    ``inherited``: descriptors of this process (the folder's lock) that no worker may keep open.
+    On an exception (Ctrl-C, SIGTERM, a store that cannot be written) the workers are killed at
+    once: they hold nothing of the batch's, and their episodes are run again by the next run."""
     # On Linux workers fork from this process, which has imported the simulator already: a worker
     # starts in milliseconds, where a fork server first spends ~4 s importing torch and MuJoCo again
     # (2-worker speed-up on 30 short episodes 1.62x -> 1.93x). Forking after torch is safe here
@@ -256,7 +362,14 @@ def run_pool(
         ctx.set_forkserver_preload(["simcrowd.runner"])
     dd = None if data_dir is None else str(data_dir)
     pending = deque(todo)
-    pool = [_Worker(ctx, dd) for _ in range(min(n_workers, len(todo)))]
+    pool: list[_Worker] = []
+
+    def spawn() -> _Worker:  # closes the lock and every other worker's pipe end too
+        return _Worker(ctx, dd, (*inherited, *(w.conn.fileno() for w in pool if not w.conn.closed)))
+
+    for _ in range(min(n_workers, len(todo))):
+        pool.append(spawn())
+    finished = False
     try:
         while pending or any(w.episode is not None for w in pool):
             for w in pool:
@@ -303,16 +416,19 @@ def run_pool(
                         raise SimCrowdError(f"a batch worker failed to start (exit code {w.proc.exitcode})")
                     dead.add(i)
             # A dead worker is replaced only while there is work left for it.
-            pool = [
-                _Worker(ctx, dd) if i in dead else w for i, w in enumerate(pool) if pending or i not in dead
-            ]
+            for i in dead:
+                if pending:
+                    pool[i] = spawn()
+            pool = [w for i, w in enumerate(pool) if i not in dead or not w.conn.closed]
+        finished = True
     finally:
         for w in pool:
-            if w.proc.is_alive() and w.episode is None and w.ready:
+            if finished and w.proc.is_alive() and w.episode is None and w.ready:
                 try:
                     w.conn.send(None)
                 except OSError:
                     pass
         for w in pool:
-            w.proc.join(2)
+            if finished:
+                w.proc.join(2)
             w.kill()
