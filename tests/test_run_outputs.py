@@ -72,5 +72,12 @@ def test_a_recording_that_cannot_be_written_keeps_the_metrics(tmp_path: Path) ->
     )
     assert "success" in r.stdout and "open with" not in r.stdout
     saved = json.loads((tmp_path / "ep.json").read_text())
-    assert saved["metrics"]["success"] == 1 and "cannot write the recording" in saved["recording_error"]
+    assert "cannot write the recording" in saved["recording_error"]
+    # The metrics kept are the episode's own: those of the same run with nothing to record.
+    r = subprocess.run([sys.executable, "-m", "simcrowd.cli", *RUN, "--json-out", "whole.json"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=180)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    whole = json.loads((tmp_path / "whole.json").read_text())["metrics"]
+    for key in ("success", "collision", "min_distance_m", "path_length_m", "time_to_goal_s"):
+        assert json.dumps(saved["metrics"][key]) == json.dumps(whole[key]), key  # NaN equal too
     assert not (tmp_path / "ep.rrd").exists() and not list(tmp_path.glob("*.partial*"))
