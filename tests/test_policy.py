@@ -81,6 +81,40 @@ def test_a_stable_baselines3_model_loads_only_when_asked(tmp_path: Path) -> None
             sb3_policy(tmp_path / "ppo.zip")
 
 
+def test_a_stable_baselines3_model_file_is_benchmarked_as_the_env_runs_it(tmp_path: Path) -> None:
+    """A PPO model trained for a few steps in the env, saved and loaded back by sb3_policy: as a
+    planner it drives the very episode its model drives in the env (the same observations, so the
+    same deterministic actions)."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    make = dict(predictor="cv", time_limit_s=3.0, counterfactual=False)
+    env = gymnasium.wrappers.FlattenObservation(gymnasium.make("simcrowd/circle-5-v0", **make))
+    model = sb3.PPO("MlpPolicy", env, n_steps=32, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=32)
+    model.save(tmp_path / "ppo.zip")
+    policy = sb3_policy(tmp_path / "ppo.zip")
+    obs, _ = env.reset(seed=1)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        done = terminated or truncated
+    poses = env.unwrapped.result.log.robot_pose
+    planner = policy_planner(policy, name="ppo", flatten=True, forecast=True)(
+        robot=DIFF_DRIVE, control_dt_s=0.1
+    )
+    check_planner(planner, DIFF_DRIVE)
+    sc = load_scenario("circle-5")
+    short = dataclasses.replace(sc, time_limit_s=3.0)
+    r = run_episode(short, planner, episode_predictor("cv", sc), seed=1, counterfactual=False)
+    np.testing.assert_array_equal(r.log.robot_pose, poses)
+    assert planner.name == "ppo" and policy.simcrowd_digest == file_digest_of(tmp_path / "ppo.zip")
+
+
+def file_digest_of(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def test_the_training_example_trains_and_benchmarks_its_policy(tmp_path: Path) -> None:
     suite = tmp_path / "mini-suite.toml"
     suite.write_text(
