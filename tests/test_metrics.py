@@ -895,6 +895,22 @@ def test_keys_are_stable_and_the_table_lists_every_group() -> None:
     assert "  success " in table and lines[lines.index("outcome") + 1].split() == ["success", "1"]
 
 
+def test_the_table_prints_floating_point_noise_as_zero() -> None:
+    # A robot that never turns has angular accelerations of ~1e-15 from the finite differences:
+    # the table prints them as 0 (the metrics keep them), and real values to 4 significant digits.
+    table = format_metrics(
+        {"ang_accel_mean_abs_rad_s2": 4.852e-16, "ang_accel_max_abs_rad_s2": -1.375e-14,
+         "min_distance_m": -0.026764, "duration_s": 12.1, "path_length_m": 123456.78,
+         "solve_time_p50_ms": 3.2e-05, "spl": -0.0}
+    )  # fmt: skip
+    printed = dict(line.split() for line in table.splitlines() if line.startswith("  "))
+    assert printed == {
+        "ang_accel_mean_abs_rad_s2": "0", "ang_accel_max_abs_rad_s2": "0", "min_distance_m": "-0.02676",
+        "duration_s": "12.1", "path_length_m": "123457", "solve_time_p50_ms": "3.2e-05", "spl": "0",
+    }  # fmt: skip
+    assert "e-1" not in table
+
+
 def test_metric_series_are_at_the_control_rate() -> None:
     robot = line((0, 0), (10, 0), 1000)
     ped = np.tile([[[5.0, 1.0]]], (1001, 1, 1))

@@ -83,7 +83,9 @@ def format_metrics(metrics: Mapping[str, float]) -> str:
     """A two-column table of ``metrics``, grouped by kind in the order of :data:`GROUPS`.
 
     Keys not in :data:`METRICS` are listed last under "other"; whole numbers print without a
-    decimal point, others with 4 significant digits.
+    decimal point, others with 4 significant digits (10000 and above: to the unit, no exponent);
+    a value within :data:`PRINT_ZERO` of zero (floating-point noise such as ``2e-15``) prints as 0.
+    Only the printing rounds: the metrics themselves, and the JSON, keep every digit.
     """
     groups = {name: [k for k in keys if k in metrics] for name, keys in GROUPS.items()}
     known = set(METRICS)
@@ -98,10 +100,17 @@ def format_metrics(metrics: Mapping[str, float]) -> str:
     return "\n".join(lines)
 
 
+PRINT_ZERO = 1e-9  # below any metric's resolution (metres, seconds, radians and their rates)
+
+
 def _fmt(v: float) -> str:
     v = float(v)
     if math.isnan(v) or math.isinf(v):
         return str(v)
+    if abs(v) < PRINT_ZERO:
+        return "0"  # also -0.0
     if v.is_integer() and abs(v) < 1e15:
         return str(int(v))
+    if abs(v) >= 1e4:
+        return f"{v:.0f}"
     return f"{v:.4g}"
