@@ -294,12 +294,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}{clock_suffix}.json"
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
-    frames = episode_frames(result.log)  # kept beside the result: `simcrowd render` redraws it
+    frames = episode_frames(result.log)  # kept for `simcrowd render`, which redraws it
     failed: list[str] = []  # what could not be written (a full disk): said after what could
-    try:
-        out["frames"] = str(save_frames(frames, frames_path(json_out)))
-    except StorageError as e:
-        failed.append(str(e))
+    # One frames file per run: a recording has its own beside it (run_episode wrote it), which the
+    # result names; without one, the frames go beside the result. The result records the file
+    # relative to its own folder, so render finds it from any folder.
+    beside_recording = frames_path(args.record) if args.record else None
+    if beside_recording is not None and result.recording_error is None and beside_recording.is_file():
+        out["frames"] = _relative_to(beside_recording, json_out.parent)
+    else:
+        try:
+            out["frames"] = _relative_to(save_frames(frames, frames_path(json_out)), json_out.parent)
+        except StorageError as e:
+            failed.append(str(e))
     try:
         write_whole(json_out, (json.dumps(out, indent=2) + "\n").encode(), "JSON result")
         if not args.json:
@@ -318,6 +325,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     for line in failed:
         print(f"simcrowd: error: {line}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _relative_to(path: Path, folder: Path) -> str:
+    """``path`` as seen from ``folder`` (absolute where no relative path leads there)."""
+    try:
+        return os.path.relpath(path.resolve(), folder.resolve())
+    except ValueError:  # another drive (Windows)
+        return str(path.resolve())
 
 
 def _distinct_outputs(paths: dict[str, str | None]) -> None:
@@ -353,9 +368,14 @@ def cmd_render(args: argparse.Namespace) -> int:
             saved = json.loads(src.read_text(encoding="utf-8")).get("frames")
         except (OSError, ValueError, AttributeError) as e:
             raise ConfigError(f"{src}: not a run result of `simcrowd run` ({e})") from None
-        # The frames sit beside the result (saved under the name it records, relative to where the
-        # run was made): found from any folder.
-        where = src.parent / Path(saved).name if saved else frames_path(src)
+        # The result names its frames relative to its own folder (beside it, or beside the run's
+        # recording); results of earlier releases named them relative to where the run was made,
+        # with the file beside the result. Found from any folder either way.
+        where = frames_path(src)
+        if saved:
+            where = src.parent / saved
+            if not where.is_file() and not Path(saved).is_absolute():
+                where = src.parent / Path(saved).name
     elif src.suffix == ".rrd":
         where = frames_path(src)
     elif src.name.endswith(".frames.npz"):
@@ -748,7 +768,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rd = sub.add_parser("render", help="draw a finished episode again as a top-down video (.mp4 or .gif)")
     rd.add_argument(
-        "episode", help="a recording (.rrd) or run result (.json) of simcrowd, with its .frames.npz beside it"
+        "episode",
+        help="a recording (.rrd), its .frames.npz beside it, or a run result (.json), which names its frames",
     )
     rd.add_argument("--video", required=True, metavar="OUT.mp4|OUT.gif", help="the video to write")
     rd.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1: real time)")

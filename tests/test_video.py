@@ -101,13 +101,28 @@ def test_cli_run_says_how_it_ended_writes_a_video_and_render_redraws_it(tmp_path
     result = json.loads(js.read_text())
     assert out[1] == f"ended  {result['outcome']}" and result["end"] in ("goal", "timeout")
     n = count_video_frames(mp4)
-    assert n == episode_frames_count(result) and Path(result["frames"]) == frames_path(js)
+    # One frames file, beside the recording, and the result names it (relative to its own folder).
+    assert sorted(p.name for p in tmp_path.rglob("*.frames.npz")) == ["r.frames.npz"]
+    assert n == episode_frames_count(result) and js.parent / result["frames"] == frames_path(rrd)
     for src in (js, rrd):  # redrawn from the run's result and from the recording
         gif = tmp_path / f"again_{src.suffix[1:]}.gif"
         assert main(["render", str(src), "--video", str(gif)]) == 0
         assert count_video_frames(gif) == n
     assert main(["render", str(tmp_path / "nothing.rrd"), "--video", str(gif)]) == 2
     assert "no saved frames" in capsys.readouterr().err
+
+
+def test_a_recorded_run_writes_one_frames_file_that_both_outputs_find(tmp_path: Path) -> None:
+    """The recording and the result in different folders: the frames are kept once, beside the
+    recording; the result names them, and render finds them from the result as from the recording."""
+    rrd, js = tmp_path / "rec" / "a.rrd", tmp_path / "res" / "a.json"
+    argv = ["run", "circle-5", "--planner", "go-to-goal", "--predictor", "cv", "--quiet"]
+    assert main([*argv, "--record", str(rrd), "--json-out", str(js)]) == 0
+    assert list(tmp_path.rglob("*.frames.npz")) == [frames_path(rrd)]
+    assert json.loads(js.read_text())["frames"] == os.path.join("..", "rec", "a.frames.npz")
+    for src in (js, rrd):
+        assert main(["render", str(src), "--video", str(tmp_path / f"{src.suffix[1:]}.gif")]) == 0
+    assert count_video_frames(tmp_path / "json.gif") == count_video_frames(tmp_path / "rrd.gif")
 
 
 def test_render_finds_the_frames_beside_a_result_made_in_another_folder(
