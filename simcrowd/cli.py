@@ -359,10 +359,10 @@ def _distinct_outputs(paths: dict[str, str | None]) -> None:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from simcrowd.video import check_video_path, frames_path, load_frames, write_video
+    from simcrowd.video import check_video_path, frames_path, load_frames, video_beside, write_video
 
     src = Path(args.episode)
-    video = check_video_path(args.video)
+    video = check_video_path(args.video or video_beside(src))  # by default beside what it draws
     if src.suffix == ".json":
         try:
             saved = json.loads(src.read_text(encoding="utf-8")).get("frames")
@@ -771,7 +771,10 @@ def build_parser() -> argparse.ArgumentParser:
         "episode",
         help="a recording (.rrd), its .frames.npz beside it, or a run result (.json), which names its frames",
     )
-    rd.add_argument("--video", required=True, metavar="OUT.mp4|OUT.gif", help="the video to write")
+    rd.add_argument(
+        "--video", metavar="OUT.mp4|OUT.gif",
+        help="the video to write (default: beside the episode, runs/X.json -> runs/X.mp4)",
+    )  # fmt: skip
     rd.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1: real time)")
     rd.set_defaults(func=cmd_render)
 

@@ -191,6 +191,14 @@ def frames_path(path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.name.removesuffix(p.suffix) + FRAMES_SUFFIX)
 
 
+def video_beside(path: str | os.PathLike[str], suffix: str = ".mp4") -> Path:
+    """Where ``simcrowd render`` draws the recording, run result or frames file ``path`` when no
+    video is named: beside it, under its name (``runs/x.json`` -> ``runs/x.mp4``)."""
+    p = Path(path)
+    stem = p.name.removesuffix(FRAMES_SUFFIX) if p.name.endswith(FRAMES_SUFFIX) else p.stem
+    return p.with_name(stem + suffix)
+
+
 def save_frames(frames: Frames, path: str | os.PathLike[str]) -> Path:
     """``frames`` as a compressed ``.npz`` (``load_frames`` reads it back)."""
     arrays = {f.name: np.asarray(getattr(frames, f.name)) for f in fields(Frames)}

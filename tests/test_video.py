@@ -141,6 +141,10 @@ def test_render_finds_the_frames_beside_a_result_made_in_another_folder(
     monkeypatch.chdir(elsewhere)
     assert main(["render", str(result), "--video", "again.gif"]) == 0
     assert count_video_frames(elsewhere / "again.gif") == episode_frames_count(json.loads(result.read_text()))
+    # No --video: the video lands beside the result, not in the folder render is called from.
+    assert main(["render", str(result)]) == 0
+    assert count_video_frames(result.with_suffix(".mp4")) == count_video_frames(elsewhere / "again.gif")
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["again.gif"]
 
 
 def episode_frames_count(result: dict) -> int:
