@@ -200,3 +200,16 @@ def test_a_resumed_batch_counts_the_stored_episodes_in_its_rates() -> None:
     )
     bar.add("done", {"metrics": {"success": 1.0, "collision": 0.0}})
     assert (bar.n, bar.success, bar.collision) == (4, 3, 1)  # 75 % success over all four, not 100 %
+
+
+def test_the_final_progress_line_is_drawn_once(capsys) -> None:
+    """Every redraw lands in a log (CI, a file, a pipe) as a line of its own: the bar draws each
+    episode once (not once for the rates and again for the count), and the last line once."""
+    bar = Progress(total=3, initial=0, enabled=True)
+    bar.bar.mininterval = bar.bar.miniters = 0  # draw every update, however fast they come
+    for _ in range(3):
+        bar.add("done", {"metrics": {"success": 1.0, "collision": 0.0}})
+    bar.close()
+    lines = [ln.strip() for ln in capsys.readouterr().err.replace("\r", "\n").splitlines() if ln.strip()]
+    assert sum("3/3" in ln for ln in lines) == 1 and "success=100%" in lines[-1]
+    assert [ln.split("|")[2].split()[0] for ln in lines] == ["0/3", "1/3", "2/3", "3/3"]

@@ -183,17 +183,29 @@ class Progress:
         self.collision += m.get("collision", 0.0) == 1.0
 
     def add(self, status: str, result: dict[str, Any] | None) -> None:
+        """Count one finished episode; the bar is drawn once for it (the rates and the count
+        together), and the last episode's line is left to :meth:`close`, which draws it once."""
         if status == "done" and result is not None:
             self._count(result["metrics"])
         else:
             self.failed += 1
-        self._show()
-        self.bar.update(1)
+        self._show(refresh=False)
+        if self.bar.total is not None and self.bar.n + 1 >= self.bar.total:
+            self.bar.n += 1  # the final line: close() draws it
+        else:
+            self.bar.update(1)
 
-    def _show(self) -> None:
+    def close(self) -> None:
+        """Draw the bar's final line, once, and end it."""
+        self.bar.close()
+
+    def _show(self, refresh: bool = True) -> None:
         n = max(self.n, 1)
         self.bar.set_postfix(
-            success=f"{self.success / n:.0%}", collision=f"{self.collision / n:.0%}", failed=self.failed
+            success=f"{self.success / n:.0%}",
+            collision=f"{self.collision / n:.0%}",
+            failed=self.failed,
+            refresh=refresh,
         )
 
 

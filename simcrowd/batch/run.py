@@ -346,7 +346,7 @@ def run_batch(
                 f"{len(episodes)} episodes stored; run the same command again to resume",
             ) from None
         finally:
-            bar.bar.close()
+            bar.close()
         return {
             "study": study.name,
             "total": len(episodes),
