@@ -214,9 +214,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         episode_planner,
         episode_predictor,
         run_episode,
+        video_frames,
     )
     from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
-    from simcrowd.video import check_video_path, episode_frames, frames_path, save_frames, write_video
+    from simcrowd.video import check_video_path, frames_path, save_frames, write_video
 
     _threads(args.threads)
     # Everything the episode needs is checked before it starts: options, then every output path.
@@ -294,7 +295,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         or f"runs/{result.scenario}_{result.planner}_{result.predictor}_s{result.seed}{clock_suffix}.json"
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
-    frames = episode_frames(result.log)  # kept for `simcrowd render`, which redraws it
+    frames = video_frames(result.log, result.metrics)  # kept for `simcrowd render`, which redraws it
     failed: list[str] = []  # what could not be written (a full disk): said after what could
     # One frames file per run: a recording has its own beside it (run_episode wrote it), which the
     # result names; without one, the frames go beside the result. The result records the file
@@ -733,7 +734,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     b.add_argument(
         "--video", default="none",
-        help="top-down videos in OUT/videos (KEY.mp4): none (default), failures (as --record), all",
+        help="top-down videos in OUT/videos (SCENARIO_PLANNER_sSEED.mp4, contacts marked): none (default), "
+        "failures (as --record), all",
     )  # fmt: skip
     b.add_argument("--data", help="ETH/UCY folder for replayed scenes (default: $SIMCROWD_DATA)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,7 +17,7 @@ import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -45,6 +45,9 @@ from simcrowd.scenario import MAX_SEED, Scenario
 from simcrowd.timebase import whole_steps
 from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
 from simcrowd.world import World
+
+if TYPE_CHECKING:
+    from simcrowd.video import Frames
 
 # When the predictor runs: at every control step ("control"), or once per 0.4 s crowd tick with the
 # last forecast shifted to the control step's time in between ("ticks", :func:`shift_forecast`).
@@ -588,7 +591,7 @@ class Episode:
             t0 = time.perf_counter()
             try:
                 write_recording(log, record, series=metric_series(log), metrics=metrics)
-                _save_frames(log, record)
+                _save_frames(log, record, metrics)
             except StorageError as e:
                 recording_error = str(e)
             self.timings["recording"] = time.perf_counter() - t0
@@ -674,12 +677,57 @@ def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
     return end_reason
 
 
-def _save_frames(log: EpisodeLog, record: str | os.PathLike[str]) -> None:
+_CAUSE_WORDS = {"robot": "robot-caused", "pedestrian": "pedestrian-caused", "both": "shared"}
+
+
+def video_frames(log: EpisodeLog, metrics: Mapping[str, float] | None = None) -> Frames:
+    """The frames of ``log`` (:func:`simcrowd.video.episode_frames`) with what makes a failure
+    a failure drawn on them: each contact (:func:`simcrowd.metrics.contact_onsets`) marked where
+    the robot's surface met the pedestrian at its onset and named by who caused it, and, given the
+    episode's ``metrics``, how it ended in words (:func:`episode_outcome`, with its solver
+    fallbacks). Only drawn: nothing here enters a metric."""
+    from simcrowd.metrics import CAUSES, contact_onsets
+    from simcrowd.video import ContactMark, episode_frames
+
+    marks: list[ContactMark] = []
+    try:
+        onsets = contact_onsets(log)
+    except SimCrowdError:  # a log too short to measure: drawn without contacts
+        onsets = None
+    if onsets is not None:
+        times = np.asarray(log.time_s, dtype=np.float64)
+        robot = np.asarray(log.robot_pose, dtype=np.float64)[:, :2]
+        peds = np.asarray(log.ped_positions, dtype=np.float64)
+        for k in range(len(onsets)):
+            step, p = int(onsets.step[k]), int(onsets.ped[k])
+            r, h = robot[step], peds[step, p]
+            if onsets.on_segment[k] and step + 1 < len(times) and np.isfinite(peds[step + 1, p]).all():
+                a = (onsets.time_s[k] - times[step]) / max(times[step + 1] - times[step], 1e-12)
+                a = min(max(float(a), 0.0), 1.0)
+                r, h = r + a * (robot[step + 1] - r), h + a * (peds[step + 1, p] - h)
+            d = float(np.hypot(*(h - r)))
+            u = (h - r) / d if d > 0 else np.array([1.0, 0.0])
+            x, y = r + float(log.robot_radius_m) * u
+            who = _CAUSE_WORDS.get(CAUSES[int(onsets.cause[k])], CAUSES[int(onsets.cause[k])])
+            label = f"{who}, pedestrian {log.ped_ids[p]}"
+            marks.append(ContactMark(float(onsets.time_s[k]), float(x), float(y), label))
+    outcome = ""
+    if metrics is not None:
+        outcome = episode_outcome(metrics, log.end_reason)
+        fallbacks = int(metrics.get("fallback_count", 0) or 0)
+        if fallbacks:
+            outcome += f"; {fallbacks} solver fallback{'s' * (fallbacks != 1)}"
+    return episode_frames(log, contacts=marks, outcome=outcome)
+
+
+def _save_frames(
+    log: EpisodeLog, record: str | os.PathLike[str], metrics: Mapping[str, float] | None = None
+) -> None:
     """Beside a recording, what ``simcrowd render`` needs to draw the episode again as a video."""
-    from simcrowd.video import episode_frames, frames_path, save_frames
+    from simcrowd.video import frames_path, save_frames
 
     try:
-        save_frames(episode_frames(log), frames_path(record))
+        save_frames(video_frames(log, metrics), frames_path(record))
     except SimCrowdError:  # nothing to draw (no physics sample): the recording says so
         pass
 

@@ -6,7 +6,9 @@ software); a ``.gif`` is written by Pillow. Each frame shows the scene bounds, t
 goal with its tolerance circle, the robot's footprint, heading and trail, the pedestrians present
 (handed-over ones, moved by the model since, in magenta with a black rim) with their last 8 ticks,
 the latest forecast's means and 2-sigma ellipses, the latest planned path (coloured by plan
-status), and a clock.
+status), and a clock. Given the episode's contacts and outcome (``simcrowd.runner.video_frames``
+measures them), every contact is marked where it happened from its onset on, named while it is
+recent, and the title says how the episode ended (what made a failure a failure).
 
 What a frame needs is kept in :class:`Frames`, built from a log by :func:`episode_frames` and
 saved beside a recording or a run's JSON (``save_frames``, a compressed ``.npz`` of a few MB for a
@@ -20,7 +22,9 @@ from __future__ import annotations
 import io
 import math
 import os
-from dataclasses import dataclass, fields
+import textwrap
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +47,8 @@ PED_COLOR = "#f0a030"
 HANDED_COLOR = "#eb28a0"
 GOAL_COLOR = "#1ebe50"
 FORECAST_COLOR = "#7a4bd0"
+CONTACT_COLOR = "#e00000"
+CONTACT_SHOWN_S = 1.5  # how long a contact stays named in the corner after its onset
 PLAN_COLORS = {
     PlanStatus.SOLVED: "#14aadc",
     PlanStatus.INACCURATE: "#e6b414",
@@ -50,6 +56,17 @@ PLAN_COLORS = {
     PlanStatus.FALLBACK_BRAKE: "#dc1e1e",
 }
 _STATUS = list(PlanStatus)
+
+
+@dataclass(frozen=True)
+class ContactMark:
+    """One contact to mark: its onset ``time_s`` (the log's clock), where the robot's surface met the
+    pedestrian (``x``, ``y``), and how it is named (``"shared, pedestrian 3"``)."""
+
+    time_s: float
+    x: float
+    y: float
+    label: str
 
 
 @dataclass
@@ -61,7 +78,9 @@ class Frames:
     where none); ``forecast_mean (F, M, H, 2)`` and ``forecast_cov (F, M, H, 2, 2)`` the latest
     forecast (NaN-padded to the most pedestrians any forecast held); ``plan (F, N, 2)`` the latest
     planned path (NaN-padded) and ``plan_status (F,)`` its PlanStatus index (-1: none). The rest is
-    the episode's static setup.
+    the episode's static setup, and what it came to: ``contact_time_s (K,)`` (on the frames' clock),
+    ``contact_xy (K, 2)`` and ``contact_label (K,)`` of its contacts, ``outcome`` in words (empty
+    where not given; frames saved before these existed load with none).
     """
 
     time_s: np.ndarray
@@ -82,6 +101,10 @@ class Frames:
     time_limit_s: float
     title: str
     end_reason: str
+    contact_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    contact_label: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U1"))
+    outcome: str = ""
 
     @property
     def n_frames(self) -> int:
@@ -114,9 +137,17 @@ def scene_bounds(log: EpisodeLog, margin_m: float = 1.0) -> np.ndarray:
     return np.where(np.isfinite(bounds), bounds, extent)
 
 
-def episode_frames(log: EpisodeLog, fps: float = DEFAULT_FPS) -> Frames:
+def episode_frames(
+    log: EpisodeLog,
+    fps: float = DEFAULT_FPS,
+    *,
+    contacts: Sequence[ContactMark] = (),
+    outcome: str = "",
+) -> Frames:
     """One frame every ``1 / fps`` s of simulated time, from the first to the last physics sample;
-    each shows the physics sample at or before its time and the latest plan and forecast."""
+    each shows the physics sample at or before its time and the latest plan and forecast.
+    ``contacts`` are marked from their onset on; ``outcome`` (how it ended, in words) is shown in
+    the title."""
     if not (math.isfinite(fps) and 0 < fps <= 120):
         raise ConfigError(f"video: fps must be in (0, 120], found {fps}")
     n = min(len(log.time_s), len(log.robot_pose), len(log.ped_positions))
@@ -182,6 +213,10 @@ def episode_frames(log: EpisodeLog, fps: float = DEFAULT_FPS) -> Frames:
         time_limit_s=float(log.time_limit_s),
         title=title,
         end_reason=log.end_reason,
+        contact_time_s=np.array([c.time_s - time_s[0] for c in contacts], dtype=np.float64),
+        contact_xy=np.array([(c.x, c.y) for c in contacts], dtype=np.float64).reshape(-1, 2),
+        contact_label=np.array([c.label for c in contacts], dtype=str).reshape(-1),
+        outcome=outcome,
     )
 
 
@@ -214,13 +249,22 @@ def load_frames(path: str | os.PathLike[str]) -> Frames:
         raise ConfigError(f"{path}: no saved frames here (written beside each run result and recording)")
     try:
         with np.load(path, allow_pickle=False) as z:
-            kw: dict[str, Any] = {f.name: z[f.name] for f in fields(Frames)}
+            # The contacts and the outcome came later: frames saved before load without them.
+            kw: dict[str, Any] = {f.name: z[f.name] for f in fields(Frames) if f.name in z.files}
+            missing = [f.name for f in fields(Frames) if f.name not in kw and f.name not in _LATER]
+            if missing:
+                raise KeyError(f"no {missing[0]}")
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"{path}: not a simcrowd frames file ({e})") from None
     for key in ("goal_tolerance_m", "robot_radius_m", "ped_radius_m", "time_limit_s"):
         kw[key] = float(kw[key])
-    kw["title"], kw["end_reason"] = str(kw["title"]), str(kw["end_reason"])
+    for key in ("title", "end_reason", "outcome"):
+        if key in kw:
+            kw[key] = str(kw[key])
     return Frames(**kw)
+
+
+_LATER = ("contact_time_s", "contact_xy", "contact_label", "outcome")
 
 
 class Renderer:
@@ -258,7 +302,7 @@ class Renderer:
         ax.plot(*frames.goal, marker="*", markersize=14, color=GOAL_COLOR, linestyle="none", zorder=5)
         ax.plot(*frames.start, marker="o", markersize=5, color="#999999", linestyle="none")
         ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="#777777", linewidth=0.8)
-        ax.set_title(frames.title, fontsize=9)
+        ax.set_title(frames.title + (f"\n{frames.outcome}" if frames.outcome else ""), fontsize=9)
         theta = np.linspace(0, 2 * np.pi, _CIRCLE, endpoint=False)
         self._unit = np.stack([np.cos(theta), np.sin(theta)], axis=1)
         self.hist = LineCollection([], linewidths=0.8, zorder=2)
@@ -272,6 +316,21 @@ class Renderer:
         (self.trail,) = ax.plot([], [], color=ROBOT_COLOR, linewidth=1.0, alpha=0.6, zorder=3)
         (self.plan,) = ax.plot([], [], linewidth=2.0, zorder=5)
         (self.heading,) = ax.plot([], [], color="white", linewidth=2.0, zorder=7)
+        # Contacts: a red ring and cross where each happened, numbered, from its onset on.
+        self.contact_rings = LineCollection([], colors=CONTACT_COLOR, linewidths=2.0, zorder=9)
+        ax.add_collection(self.contact_rings)
+        (self.contact_marks,) = ax.plot(
+            [], [], marker="X", markersize=9, color=CONTACT_COLOR, mec="white", ls="none", zorder=9
+        )
+        self.contact_numbers = [
+            ax.text(x, y, f" {k + 1}", color=CONTACT_COLOR, fontsize=9, fontweight="bold", zorder=9,
+                    va="bottom", ha="left", visible=False)
+            for k, (x, y) in enumerate(frames.contact_xy)
+        ]  # fmt: skip
+        self.contact_text = ax.text(
+            0.02, 0.03, "", transform=ax.transAxes, fontsize=9, va="bottom", color=CONTACT_COLOR,
+            bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": CONTACT_COLOR}, zorder=10,
+        )  # fmt: skip
         self.clock = ax.text(
             0.02, 0.97, "", transform=ax.transAxes, fontsize=10, va="top", family="monospace",
             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"}, zorder=8,
@@ -284,17 +343,37 @@ class Renderer:
             Line2D([], [], color=PLAN_COLORS[PlanStatus.SOLVED], linewidth=2, label="planned path"),
             Line2D([], [], marker="*", color=GOAL_COLOR, linestyle="none", markersize=10, label="goal"),
         ]
+        if len(frames.contact_time_s):
+            handles.append(
+                Line2D([], [], marker="X", color=CONTACT_COLOR, mec="white", ls="none", label="contact")
+            )
         fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=7, frameon=False)  # off the scene
         self.ax = ax
         # Blitting: the static scene is drawn once, each frame restores it and draws only what moves.
         self.dynamic = [
             self.hist, self.ellipses, self.means, self.trail, self.plan, self.peds, self.ped_rims,
-            self.robot, self.heading, self.clock,
+            self.robot, self.heading, self.clock, self.contact_rings, self.contact_marks,
+            self.contact_text, *self.contact_numbers,
         ]  # fmt: skip
         for a in self.dynamic:
             a.set_animated(True)
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _draw_contacts(self, i: int) -> None:
+        fr = self.frames
+        t = fr.time_s[i]
+        shown = np.flatnonzero(fr.contact_time_s <= t + _EPS_S)  # every contact begun by now
+        xy = fr.contact_xy[shown]
+        self.contact_marks.set_data(xy[:, 0], xy[:, 1])
+        rings = self._discs(xy, 2.0 * fr.robot_radius_m)
+        self.contact_rings.set_segments(list(np.concatenate([rings, rings[:, :1]], axis=1)))  # closed
+        for k, number in enumerate(self.contact_numbers):
+            number.set_visible(bool(fr.contact_time_s[k] <= t + _EPS_S))
+        recent = [k for k in shown if t - fr.contact_time_s[k] <= CONTACT_SHOWN_S or i == fr.n_frames - 1]
+        lines = [f"contact {k + 1} at {fr.contact_time_s[k]:.1f} s: {fr.contact_label[k]}" for k in recent]
+        self.contact_text.set_text("\n".join(lines))
+        self.contact_text.set_visible(bool(lines))
 
     def _discs(self, centres: np.ndarray, radius: float) -> np.ndarray:
         return centres[:, None, :] + radius * self._unit[None]
@@ -335,8 +414,9 @@ class Renderer:
             self.plan.set_color(PLAN_COLORS[_STATUS[int(fr.plan_status[i])]])
         text = f"t = {fr.time_s[i]:5.1f} s / {fr.time_limit_s:g} s"
         if i == fr.n_frames - 1:
-            text += f"\nend: {fr.end_reason}"
+            text += "\n" + textwrap.fill(f"end: {fr.outcome or fr.end_reason}", 44, subsequent_indent="     ")
         self.clock.set_text(text)
+        self._draw_contacts(i)
         self.canvas.restore_region(self.background)
         for a in self.dynamic:
             self.ax.draw_artist(a)

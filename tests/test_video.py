@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.batch import load_study, run_batch
+from simcrowd.batch import Episode, load_study, run_batch
 from simcrowd.batch.executors import Progress
+from simcrowd.batch.run import video_names
 from simcrowd.cli import main
 from simcrowd.errors import ConfigError
 from simcrowd.recording import viewer_command
-from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode
+from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode, video_frames
 from simcrowd.scenario import load_scenario
 from simcrowd.video import (
     Renderer,
@@ -62,7 +63,8 @@ def test_saved_frames_round_trip(episode, tmp_path: Path) -> None:
     back = load_frames(save_frames(frames, tmp_path / "x.frames.npz"))
     for f in dataclasses.fields(frames):
         a, b = getattr(frames, f.name), getattr(back, f.name)
-        assert np.array_equal(a, b, equal_nan=True) if isinstance(a, np.ndarray) else a == b, f.name
+        nan = isinstance(a, np.ndarray) and a.dtype.kind == "f"  # contact_label holds strings
+        assert np.array_equal(a, b, equal_nan=nan) if isinstance(a, np.ndarray) else a == b, f.name
     with pytest.raises(ConfigError, match="no saved frames"):
         load_frames(tmp_path / "missing.frames.npz")
 
@@ -185,8 +187,60 @@ def test_a_study_writes_videos_of_its_failures(tmp_path: Path) -> None:
     summary = run_batch(study, tmp_path / "out", progress=False, videos="failures")
     assert summary["done"] == 2
     videos = sorted((tmp_path / "out" / "videos").glob("*.mp4"))
-    assert len(videos) == 2  # standing still 2 s: both time out, both are failures
+    # Standing still 2 s: both time out, both are failures; named by scenario, planner and seed.
+    assert [v.name for v in videos] == ["circle-5_stand-still_s0.mp4", "circle-5_stand-still_s1.mp4"]
     assert all(count_video_frames(v) == 21 for v in videos)
+
+
+def test_video_names_are_readable_and_unique_within_a_study() -> None:
+    eps = [
+        Episode("circle-5", "mpc", (), "cv", 0),
+        Episode("circle-5", "mpc", (), "social-pec", 0),  # the predictor tells these two apart
+        Episode("circle-5", "mpc", (("delta", 0.01),), "cv", 1),  # and options only the key
+        Episode("circle-5", "mpc", (("delta", 0.05),), "cv", 1),
+        Episode("scenarios/synthetic/circle-5.toml", "go-to-goal", (), "cv", 0),
+    ]
+    names = video_names(eps)
+    assert [names[ep.key] for ep in eps] == [
+        "circle-5_mpc_s0_cv",
+        "circle-5_mpc_s0_social-pec",
+        f"circle-5_mpc_s1_cv_{eps[2].key[:8]}",
+        f"circle-5_mpc_s1_cv_{eps[3].key[:8]}",
+        "circle-5_go-to-goal_s0",
+    ]
+
+
+def test_a_failure_video_marks_the_contact_and_says_how_it_ended(tmp_path: Path) -> None:
+    sc = load_scenario("circle-5")  # go-to-goal touches pedestrian 0 at 6.0 s, then reaches its goal
+    r = run_episode(sc, episode_planner("go-to-goal", sc), episode_predictor("cv", sc), seed=0)
+    assert r.metrics["collision_count"] == 1
+    frames = video_frames(r.log, r.metrics)
+    assert len(frames.contact_time_s) == 1 and frames.contact_label[0].endswith("pedestrian 0")
+    assert frames.outcome == episode_outcome(r.metrics, r.log.end_reason)
+    assert frames.outcome.startswith("collision (1 contact)")
+    # Marked where the robot's surface met the pedestrian at the onset.
+    k = int(np.searchsorted(r.log.time_s, r.log.time_s[0] + frames.contact_time_s[0]))
+    gap = np.hypot(*(frames.contact_xy[0] - r.log.robot_pose[k, :2]))
+    assert abs(gap - r.log.robot_radius_m) < 0.1
+    save_frames(frames, tmp_path / "f.frames.npz")
+    again = load_frames(tmp_path / "f.frames.npz")
+    assert again.outcome == frames.outcome and list(again.contact_label) == list(frames.contact_label)
+    np.testing.assert_array_equal(again.contact_xy, frames.contact_xy)
+    # The frame after the onset has red where the same frame without the marks has none.
+    i = int(np.searchsorted(frames.time_s, frames.contact_time_s[0])) + 2
+    plain = dataclasses.replace(frames, contact_time_s=np.zeros(0), contact_xy=np.zeros((0, 2)),
+                                contact_label=np.zeros(0, dtype=str), outcome="")  # fmt: skip
+
+    def red(img: np.ndarray) -> int:
+        return int(((img[..., 0] > 200) & (img[..., 1] < 60) & (img[..., 2] < 60)).sum())
+
+    assert red(Renderer(frames, size_px=256).draw(i)) > 50 and red(Renderer(plain, size_px=256).draw(i)) == 0
+    # Frames saved before contacts were kept still load, with none.
+    old = {f.name: np.asarray(getattr(frames, f.name)) for f in dataclasses.fields(frames)}
+    for key in ("contact_time_s", "contact_xy", "contact_label", "outcome"):
+        del old[key]
+    np.savez_compressed(tmp_path / "old.frames.npz", **old)  # type: ignore[arg-type]  # numpy stub
+    assert load_frames(tmp_path / "old.frames.npz").outcome == ""
 
 
 def test_a_resumed_batch_counts_the_stored_episodes_in_its_rates() -> None:

@@ -25,7 +25,7 @@ from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runt
 from simcrowd.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.runner import episode_planner, episode_predictor, run_episode, video_frames
 from simcrowd.video import frames_path, write_video
 
 
@@ -53,7 +53,7 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
     if episode.video_to is not None and wanted:
         try:
-            write_video(r.log, episode.video_to)
+            write_video(video_frames(r.log, m), episode.video_to)  # its contacts and end drawn
         except StorageError as e:  # the metrics are kept; the video is named as not written
             notes.append(str(e))
     result = {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}

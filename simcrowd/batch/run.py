@@ -10,6 +10,7 @@ import fcntl
 import importlib.util
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -29,6 +30,31 @@ BACKENDS = ("local", "ray")
 RECORD_MODES = ("none", "failures", "all")  # failures: collisions, timeouts, solver fallbacks
 LOCK_NAME = ".lock"
 RAY_CONNECT_TIMEOUT_S = 30.0  # a cluster's head answers in seconds; an unreachable one never does
+
+
+def _name_part(text: str) -> str:
+    """``text`` as part of a file name: a scenario file's stem, anything but letters, digits and
+    ``.+-`` as ``-``."""
+    if text.endswith(".toml"):
+        text = Path(text).stem
+    return re.sub(r"[^A-Za-z0-9.+-]+", "-", text).strip("-") or "x"
+
+
+def video_names(episodes: list[Episode]) -> dict[str, str]:
+    """Each episode's video name (without ``.mp4``), by key: ``SCENARIO_PLANNER_sSEED``, the
+    predictor added where that alone is not unique in the study, then the key's first 8 hex digits
+    where that is still not unique (planner options, sweep settings). Named over the whole study,
+    so a resumed batch names each episode as the first run did."""
+    names = {ep.key: f"{_name_part(ep.scenario)}_{_name_part(ep.planner)}_s{ep.seed}" for ep in episodes}
+    for extra in (lambda ep: _name_part(ep.predictor), lambda ep: ep.key[:8]):
+        counts: dict[str, int] = {}
+        for name in names.values():
+            counts[name] = counts.get(name, 0) + 1
+        names = {
+            ep.key: f"{names[ep.key]}_{extra(ep)}" if counts[names[ep.key]] > 1 else names[ep.key]
+            for ep in episodes
+        }
+    return names
 
 
 def _alive(pid: int) -> bool:
@@ -255,7 +281,8 @@ def run_batch(
     the batch when ``address`` is None. Results are stored by this process either way.
     ``recordings``: rerun recordings in ``outdir/recordings/KEY.rrd`` of every episode ("all"), of
     those with a collision, a timeout or a solver fallback ("failures"), or none. ``videos``: the same
-    choice for top-down videos, ``outdir/videos/KEY.mp4``.
+    choice for top-down videos, ``outdir/videos/SCENARIO_PLANNER_sSEED.mp4`` (:func:`video_names`),
+    each contact and how the episode ended drawn on it.
 
     ``workers`` > 1 runs them in that many worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
@@ -309,8 +336,9 @@ def run_batch(
         if videos != "none":
             (out / "videos").mkdir(exist_ok=True)
             video_dir = (out / "videos").resolve()
+            names = video_names(episodes)
             todo = [
-                dataclasses.replace(ep, video_to=str(video_dir / f"{ep.key[:16]}.mp4"), video_when=videos)
+                dataclasses.replace(ep, video_to=str(video_dir / f"{names[ep.key]}.mp4"), video_when=videos)
                 for ep in todo
             ]
         bar = Progress(len(episodes), len(episodes) - len(todo), progress)

@@ -438,7 +438,7 @@ class Episode:
     # Where and when to record (not part of the configuration or the key): set by run_batch.
     record_to: str | None = field(default=None, compare=False)
     record_when: str = field(default="none", compare=False)
-    # Where and when to write a top-down video (OUT/videos/KEY.mp4), the same way.
+    # Where and when to write a top-down video (OUT/videos/SCENARIO_PLANNER_sSEED.mp4), the same way.
     video_to: str | None = field(default=None, compare=False)
     video_when: str = field(default="none", compare=False)
 
