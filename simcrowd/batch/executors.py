@@ -25,7 +25,7 @@ from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runt
 from simcrowd.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.runner import episode_planner, episode_predictor, run_episode, video_frames
 from simcrowd.video import frames_path, write_video
 
 
@@ -53,7 +53,7 @@ def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) ->
     wanted = episode.video_when == "all" or (episode.video_when == "failures" and failure)
     if episode.video_to is not None and wanted:
         try:
-            write_video(r.log, episode.video_to)
+            write_video(video_frames(r.log, m), episode.video_to)  # its contacts and end drawn
         except StorageError as e:  # the metrics are kept; the video is named as not written
             notes.append(str(e))
     result = {"metrics": m, "timings_s": r.timings_s, "end_reason": r.log.end_reason}
@@ -183,17 +183,29 @@ class Progress:
         self.collision += m.get("collision", 0.0) == 1.0
 
     def add(self, status: str, result: dict[str, Any] | None) -> None:
+        """Count one finished episode; the bar is drawn once for it (the rates and the count
+        together), and the last episode's line is left to :meth:`close`, which draws it once."""
         if status == "done" and result is not None:
             self._count(result["metrics"])
         else:
             self.failed += 1
-        self._show()
-        self.bar.update(1)
+        self._show(refresh=False)
+        if self.bar.total is not None and self.bar.n + 1 >= self.bar.total:
+            self.bar.n += 1  # the final line: close() draws it
+        else:
+            self.bar.update(1)
 
-    def _show(self) -> None:
+    def close(self) -> None:
+        """Draw the bar's final line, once, and end it."""
+        self.bar.close()
+
+    def _show(self, refresh: bool = True) -> None:
         n = max(self.n, 1)
         self.bar.set_postfix(
-            success=f"{self.success / n:.0%}", collision=f"{self.collision / n:.0%}", failed=self.failed
+            success=f"{self.success / n:.0%}",
+            collision=f"{self.collision / n:.0%}",
+            failed=self.failed,
+            refresh=refresh,
         )
 
 
