@@ -27,11 +27,13 @@ from simcrowd.errors import ConfigError
 REPO = Path(__file__).resolve().parents[1]
 SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
 
-# 12 episodes of about 0.2 s: long enough to be caught midway, short enough to resume in seconds.
+# 24 episodes of about 0.2 s: long enough to be caught midway (the signal comes at the first stored
+# one; of 12, an unloaded machine finished them all first), short enough to resume in seconds.
+N = 24
 STUDY = """
 scenarios = ["circle-5"]
 predictors = ["cv"]
-seeds = {count = 4}
+seeds = {count = 8}
 time_limit_s = 8.0
 
 [[planners]]
@@ -94,7 +96,7 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[
     d = tmp_path_factory.mktemp("study")
     (d / "study.toml").write_text(STUDY)
     s = run_batch(d / "study.toml", d / "whole", workers=2, progress=False)
-    assert (s["done"], s["failed"]) == (12, 0)
+    assert (s["done"], s["failed"]) == (N, 0)
     return d / "study.toml", _rows(d / "whole")
 
 
@@ -113,7 +115,7 @@ def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
                             start_new_session=True)  # fmt: skip  # its own group, as a shell's job
     try:
         deadline = time.monotonic() + 60
-        while _done(out) < 2:
+        while _done(out) < 1:
             assert proc.poll() is None and time.monotonic() < deadline, "no episode finished"
             time.sleep(0.05)
         workers = _children(proc.pid)
@@ -142,13 +144,13 @@ def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
         code = {"SIGTERM": 143, "SIGINT to the group": 130}[how]
         assert proc.returncode == code, err
         lines = err.strip().splitlines()  # the estimate as the batch starts, then the one line
-        assert len(lines) == 2 and lines[0].startswith("study: 12 episodes; at most"), err
-        assert "workers stopped" in lines[1] and "of 12 episodes stored" in lines[1], err
+        assert len(lines) == 2 and lines[0].startswith(f"study: {N} episodes; at most"), err
+        assert "workers stopped" in lines[1] and f"of {N} episodes stored" in lines[1], err
         assert "Traceback" not in err
     before = _done(out)
-    assert 2 <= before < 12
+    assert 1 <= before < N
     s = run_batch(study, out, workers=2, progress=False)  # no "another batch is writing" refusal
-    assert (s["skipped"], s["done"], s["failed"]) == (before, 12 - before, 0)
+    assert (s["skipped"], s["done"], s["failed"]) == (before, N - before, 0)
     assert _rows(out) == whole
 
 
@@ -160,7 +162,7 @@ def test_a_lock_held_by_a_dead_batchs_leftovers_is_taken_over(
     lock's descriptor did): the next batch takes the lock over, saying so in one line."""
     out = tmp_path / "out"
     out.mkdir()
-    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 4}", "[0]"))
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 8}", "[0]"))
     holder = f"""
 import fcntl, os, time
 fd = os.open({str(out / LOCK_NAME)!r}, os.O_RDWR | os.O_CREAT)
@@ -339,23 +341,23 @@ def test_a_store_that_cannot_grow_is_one_line_naming_it(tmp_path: Path) -> None:
     (tmp_path / "study.toml").write_text(STUDY)
     out = tmp_path / "out"
     r = _limited(["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet"], 40_000)
-    assert _done(out) < 12  # it stopped there
+    assert _done(out) < N  # it stopped there
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
     first, line = r.stderr.strip().splitlines()  # the study's cost as it starts, then the one line
-    assert first.startswith("study: 12 episodes; at most")
+    assert first.startswith(f"study: {N} episodes; at most")
     assert line.startswith(f"simcrowd: error: {out / DB_NAME}: cannot write the results store (")
     assert "run the same command again to resume" in line
     stored = _done(out)
     s = run_batch(tmp_path / "study.toml", out, progress=False)  # the store survived: it resumes
-    assert (s["skipped"], s["done"]) == (stored, 12 - stored)
+    assert (s["skipped"], s["done"]) == (stored, N - stored)
 
 
 def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Path) -> None:
     """``--record all`` where each recording is larger than a file may grow: every episode's row is
     stored with its metrics, the reason named; no truncated recording is left."""
     # Three episodes of up to 30 s: recordings of 200 KB and more, a store of a few tens of KB.
-    study = STUDY.replace("{count = 4}", "[0]").replace("time_limit_s = 8.0", "time_limit_s = 30.0")
+    study = STUDY.replace("{count = 8}", "[0]").replace("time_limit_s = 8.0", "time_limit_s = 30.0")
     (tmp_path / "study.toml").write_text(study)
     out = tmp_path / "out"
     args = ["batch", str(tmp_path / "study.toml"), "--out", str(out), "--quiet", "--record", "all"]
@@ -420,7 +422,7 @@ def test_check_and_batch_say_what_a_study_costs_and_ask_above_the_threshold(
 ) -> None:
     from simcrowd.cli import main
 
-    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 4}", "[0]"))  # 3 episodes of <= 8 s
+    (tmp_path / "study.toml").write_text(STUDY.replace("{count = 8}", "[0]"))  # 3 episodes of <= 8 s
     study, out = str(tmp_path / "study.toml"), str(tmp_path / "out")
     assert main(["batch", study, "--out", out, "--check"]) == 0
     assert capsys.readouterr().out.strip() == (
