@@ -316,7 +316,7 @@ class Crowd:
             v_pref[aware] = give_way(p[aware], v_pref[aware], robot_p, robot_v, clearance[aware])
         return self._avoid(i, driven, p, vel, v_pref, v_max, robot_track, aware)
 
-    def following(self, i: int) -> np.ndarray:
+    def _following(self, i: int) -> np.ndarray:
         """``(P,)`` whether each slot has a recording beyond row ``i`` to follow (or be replayed by)."""
         if self.recorded is None:
             return np.zeros(self.n_slots, bool)
@@ -391,7 +391,7 @@ class Crowd:
         pair = np.minimum(passing[me, None], passing[None, :]) - m.avoidance.passing_offset_m
         extra = np.maximum(pair - stranger[None, :], 0.0)
         # Two people who both follow their recordings already pass as they were recorded passing.
-        follows = self.following(i)[rows]
+        follows = self._following(i)[rows]
         extra[follows[me, None] & follows[None, :]] = 0.0
         stranger_ij = stranger[None, :] + facing * extra
         radius = np.where(grouped, m.avoidance.group_gap_m, stranger_ij)
