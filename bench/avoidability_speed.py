@@ -21,10 +21,11 @@ import time
 import numpy as np
 import torch
 
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.feasibility import AVOIDABLE_MAX_ONSETS, contact_avoidable
 from simcrowd.metrics import contact_onsets
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import list_scenarios, load_scenario
 
 

@@ -24,7 +24,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
 
 DENSITIES = ("low", "medium", "high")

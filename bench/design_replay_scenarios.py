@@ -464,7 +464,7 @@ def recorded_lines(desc: str, tags: list[str], limit: float, c: Choice, short: s
 def validate(path: Path, data_dir: Path) -> tuple[float, int]:
     """read_scenario + prepare; returns the nearest pedestrian to the start at t = 0 and the
     crowd's tick count. Raises on any failure."""
-    from simcrowd.runner import prepare
+    from simcrowd.prepare import prepare
     from simcrowd.scenario import read_scenario
 
     sc = read_scenario(path)
@@ -494,11 +494,13 @@ def go_to_goal(args: tuple[str, str, bool]) -> tuple[str, bool, str, dict[str, f
     import torch
 
     torch.set_num_threads(1)
-    import simcrowd.runner as runner
+    import simcrowd.prepare as prepare
+    from simcrowd.episode import run_episode
+    from simcrowd.factories import episode_planner, episode_predictor
     from simcrowd.scenario import read_scenario
 
     if empty:
-        build = runner.build_crowd
+        build = prepare.build_crowd
 
         def hidden(*a, **k):
             crowd = build(*a, **k)
@@ -506,19 +508,19 @@ def go_to_goal(args: tuple[str, str, bool]) -> tuple[str, bool, str, dict[str, f
             crowd.known[:] = False
             return crowd
 
-        runner.build_crowd = hidden
+        prepare.build_crowd = hidden
     try:
         sc = read_scenario(path)
-        r = runner.run_episode(
+        r = run_episode(
             sc,
-            runner.episode_planner("go-to-goal", sc),
-            runner.episode_predictor("cv", sc),
+            episode_planner("go-to-goal", sc),
+            episode_predictor("cv", sc),
             seed=0,
             data_dir=data_dir,
         )
     finally:
         if empty:
-            runner.build_crowd = build
+            prepare.build_crowd = build
     left = float(np.linalg.norm(r.log.robot_pose[-1, :2] - np.asarray(sc.robot.goal)))
     return Path(path).stem, empty, r.log.end_reason, r.metrics, float(r.log.time_s[-1]), left
 

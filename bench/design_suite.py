@@ -318,7 +318,7 @@ def robot_free_traffic(path: str) -> tuple[float, int]:
     import torch
 
     torch.set_num_threads(1)
-    from simcrowd.runner import prepare
+    from simcrowd.prepare import prepare
     from simcrowd.scenario import read_scenario
 
     sc = read_scenario(path)
@@ -350,7 +350,7 @@ def check_file(args: tuple[str, str]) -> tuple[str, str]:
         if sc.uses_data:
             drs.validate(Path(path), Path(data_dir))
         else:
-            from simcrowd.runner import prepare
+            from simcrowd.prepare import prepare
 
             prepare(sc, seed=0)
         r = check_scenario(sc, data_dir=data_dir if sc.uses_data else None)

@@ -24,7 +24,8 @@ import time
 
 import torch
 
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
 

@@ -21,7 +21,8 @@ import time
 import numpy as np
 import torch
 
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.scenario import Scenario, load_scenario
 
 METRICS = (

@@ -45,11 +45,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from simcrowd.episode import run_episode
 from simcrowd.errors import ScenarioError
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.feasibility import contact_avoidable
 from simcrowd.metrics import CAUSES, contact_onsets
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, list_scenarios, load_scenario
 from simcrowd.types import EpisodeLog
 

@@ -59,7 +59,8 @@ def spec(text: str) -> tuple[str, dict[str, int | bool]]:
 def episode(name: str, planner: str, data: str | None) -> dict[str, Any]:
     """One episode: per-step solve times (ms, all but the first step, which builds the solver),
     fallback count, homotopy candidates solved per step and the closed-loop metrics."""
-    from simcrowd.runner import episode_planner, episode_predictor, run_episode
+    from simcrowd.episode import run_episode
+    from simcrowd.factories import episode_planner, episode_predictor
     from simcrowd.scenario import load_scenario
 
     torch.set_num_threads(1)

@@ -72,10 +72,11 @@ from simcrowd.data import (
     subset_windows,
     windows_from_scenes,
 )
+from simcrowd.episode import run_episode
 from simcrowd.evaluation import evaluate_windows
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.interfaces import Observation, Planner, Predictor
 from simcrowd.predictors.registry import SocialPEC, make_predictor
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import load_scenario
 from simcrowd.stats import Paired, holm, paired
 from simcrowd.types import Forecast, History, PlanResult

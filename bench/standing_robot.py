@@ -22,7 +22,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.scenario import load_scenario
 
 SCENES = ("circle-10", "circle-20", "corridor", "crossing-groups")

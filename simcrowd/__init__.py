@@ -34,10 +34,10 @@ _LAZY: dict[str, str] = {
     "list_scenarios": "simcrowd.scenario",
     "load_scenario": "simcrowd.scenario",
     "read_scenario": "simcrowd.scenario",
-    "EpisodeResult": "simcrowd.runner",
-    "episode_planner": "simcrowd.runner",
-    "episode_predictor": "simcrowd.runner",
-    "run_episode": "simcrowd.runner",
+    "EpisodeResult": "simcrowd.episode",
+    "episode_planner": "simcrowd.factories",
+    "episode_predictor": "simcrowd.factories",
+    "run_episode": "simcrowd.episode",
     "METRICS": "simcrowd.metrics",
     "episode_metrics": "simcrowd.metrics",
     "format_metrics": "simcrowd.metrics",
@@ -141,7 +141,9 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
+    from simcrowd.episode import EpisodeResult, run_episode
     from simcrowd.errors import ConfigError, DataError, ScenarioError, SimCrowdError, UnknownNameError
+    from simcrowd.factories import episode_planner, episode_predictor
     from simcrowd.interfaces import Planner, Predictor
     from simcrowd.metrics import METRICS, episode_metrics, format_metrics
     from simcrowd.planners import (
@@ -158,6 +160,5 @@ if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
     from simcrowd.predictors.conformance import ConformanceError, check_predictor
     from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor, register_predictor
     from simcrowd.robots import DIFF_DRIVE, DiffDriveParams, make_robot
-    from simcrowd.runner import EpisodeResult, episode_planner, episode_predictor, run_episode
     from simcrowd.scenario import Scenario, list_scenarios, load_scenario, read_scenario
     from simcrowd.types import EpisodeLog, Forecast, History, Observation, PlanResult, PlanStatus

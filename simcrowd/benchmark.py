@@ -24,9 +24,9 @@ from typing import Any
 from simcrowd.batch import DB_NAME, Store, Study, code_version, expand, run_batch, study_from_dict
 from simcrowd.batch.study import _scenario_digest
 from simcrowd.errors import ConfigError, SimCrowdError
+from simcrowd.factories import episode_planner
 from simcrowd.planners import planner_plugin
 from simcrowd.report import BENCHMARK_META, report
-from simcrowd.runner import episode_planner
 from simcrowd.scenario import load_scenario
 from simcrowd.tables import read_toml
 

@@ -204,18 +204,14 @@ def _options(pairs: list[str] | None) -> dict[str, str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from simcrowd.checks import check_forecast_clock
+    from simcrowd.episode import run_episode
+    from simcrowd.factories import episode_planner, episode_predictor
     from simcrowd.feasibility import add_avoidability
-    from simcrowd.metrics import format_metrics
+    from simcrowd.metrics import episode_outcome, format_metrics
     from simcrowd.planners import parse_options
+    from simcrowd.record import video_frames
     from simcrowd.recording import viewer_command
-    from simcrowd.runner import (
-        check_forecast_clock,
-        episode_outcome,
-        episode_planner,
-        episode_predictor,
-        run_episode,
-        video_frames,
-    )
     from simcrowd.scenario import DEFAULT_SCENARIO, load_scenario
     from simcrowd.video import check_video_path, frames_path, save_frames, write_video
 

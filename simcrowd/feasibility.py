@@ -54,11 +54,12 @@ import numpy as np
 
 from simcrowd.crowd import Crowd
 from simcrowd.data import DT_S, OBS_LEN
+from simcrowd.episode import EpisodeResult
 from simcrowd.errors import ConfigError
 from simcrowd.metrics import CAUSES, contact_onsets, goal_reached
 from simcrowd.metrics.registry import Avoidability
+from simcrowd.prepare import prepare
 from simcrowd.robots.diff_drive import DiffDriveParams, make_robot, unicycle_step, wrap_angle
-from simcrowd.runner import EpisodeResult, prepare
 from simcrowd.scenario import Scenario
 from simcrowd.types import EpisodeLog
 

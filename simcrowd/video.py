@@ -6,7 +6,7 @@ software); a ``.gif`` is written by Pillow. Each frame shows the scene bounds, t
 goal with its tolerance circle, the robot's footprint, heading and trail, the pedestrians present
 (handed-over ones, moved by the model since, in magenta with a black rim) with their last 8 ticks,
 the latest forecast's means and 2-sigma ellipses, the latest planned path (coloured by plan
-status), and a clock. Given the episode's contacts and outcome (``simcrowd.runner.video_frames``
+status), and a clock. Given the episode's contacts and outcome (``simcrowd.record.video_frames``
 measures them), every contact is marked where it happened from its onset on, named while it is
 recent, and the title says how the episode ended (what made a failure a failure).
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from simcrowd import PlanResult, PlanStatus, episode_planner, episode_predictor, load_scenario, run_episode
+from simcrowd.episode import Episode
 from simcrowd.errors import ConfigError
 from simcrowd.planners import make_planner
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import Episode
 
 SC = load_scenario("circle-5")
 SHORT = SC.__class__(**{**SC.__dict__, "time_limit_s": 1.0})  # a second of simulated time

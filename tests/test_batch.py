@@ -25,8 +25,9 @@ import pytest
 import simcrowd.batch.executors
 import simcrowd.batch.study
 from simcrowd.batch import DB_NAME, Episode, code_digest, code_version, expand, load_study, run_batch, run_one
+from simcrowd.episode import run_episode
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]

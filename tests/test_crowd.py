@@ -4,13 +4,13 @@ import json
 import numpy as np
 import pytest
 
-from simcrowd.crowd import PRE, Oracle, build_crowd
+from simcrowd.crowd import PRE, GroundTruth, Oracle, build_crowd
 from simcrowd.crowd.avoidance import AvoidanceParams
 from simcrowd.crowd.state import GOAL_REACHED_M, CrowdModel
 from simcrowd.crowd.validation import METRICS, Tally, simulate_scene, standing, validate, validate_scenes
 from simcrowd.data import DT_S, load_scene, scene_from_rows
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.runner import _social_pec
+from simcrowd.errors import ConfigError, ScenarioError, UnknownNameError
+from simcrowd.factories import shared_social_pec
 from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 from simcrowd.types import History
 
@@ -34,7 +34,7 @@ def scenario(source: str, **crowd) -> Scenario:
 
 
 def crowd_of(source: str, *, seed: int = 0, **kw):
-    net = None if source == "replay" else _social_pec("all").net
+    net = None if source == "replay" else shared_social_pec("all").net
     recorded = source != "social-pec" or kw["spawn"].kind == "window"
     sc = scenario(source, scene="biwi_eth" if recorded else None, **kw)
     scene = recorded_scene() if sc.crowd.scene else None
@@ -59,11 +59,15 @@ def test_replay_follows_the_recording_and_pedestrians_come_and_go() -> None:
 def test_oracle_returns_the_recorded_future() -> None:
     crowd, scene = crowd_of("replay")
     slots = np.array([0])
-    fc = Oracle(crowd=crowd, slots=slots, now_s=0.0).forecast(
-        History.full(np.zeros((1, 8, 2))), horizon=12, n_samples=0, rng=np.random.default_rng(0)
-    )
+    truth = GroundTruth(crowd, slots, 0.0, robot_ticks=(), robot_state=np.zeros(5))
+    fc = Oracle().forecast_truth(truth, horizon=12, n_samples=0)
     np.testing.assert_allclose(fc.mean[0], scene.pos[1:13, 0])
     assert (fc.cov == 0).all()
+    # From an observed history alone there is no true future to read.
+    with pytest.raises(ScenarioError, match="only works inside an episode"):
+        Oracle().forecast(
+            History.full(np.zeros((1, 8, 2))), horizon=12, n_samples=0, rng=np.random.default_rng(0)
+        )
 
 
 def test_social_pec_crowd_is_seeded_and_reacts_to_the_robot() -> None:
@@ -168,7 +172,7 @@ def test_spawned_pedestrians_keep_clear_of_the_robot_start() -> None:
         c = build_crowd(
             sc,
             scene=None,
-            net=_social_pec("all").net,
+            net=shared_social_pec("all").net,
             rng=np.random.default_rng(seed),
             bounds=INF,
             robot_radius_m=0.3,
@@ -192,7 +196,7 @@ def _walkers(tracks: dict[int, list[tuple[float, float]]], n_frames: int = 60):
 
 
 def _closest(model: str, scene, **options) -> float:
-    run = simulate_scene(scene, CrowdModel(model, **options), _social_pec("all").net)
+    run = simulate_scene(scene, CrowdModel(model, **options), shared_social_pec("all").net)
     sim = run.simulated
     d = np.linalg.norm(sim[:, :, None] - sim[:, None], axis=-1)
     d[:, np.arange(sim.shape[1]), np.arange(sim.shape[1])] = np.inf
@@ -218,7 +222,7 @@ def test_two_walkers_head_on_pass_apart() -> None:
 def test_a_group_walks_together_while_strangers_keep_their_distance() -> None:
     """Two side by side 0.5 m apart stay that close; ORCA alone would push them to 0.6 m."""
     scene = _walkers({1: [(-10.0, 0.25), (10.0, 0.25)], 2: [(-10.0, -0.25), (10.0, -0.25)]}, n_frames=40)
-    run = simulate_scene(scene, CrowdModel("reactive"), _social_pec("all").net)
+    run = simulate_scene(scene, CrowdModel("reactive"), shared_social_pec("all").net)
     d = np.linalg.norm(run.simulated[:, 0] - run.simulated[:, 1], axis=-1)
     assert np.nanmax(d[8:20]) < 0.6 and np.nanmin(d) > 0.3
 
@@ -252,7 +256,7 @@ def test_a_simulated_recorded_walker_keeps_to_its_recorded_curve() -> None:
     angle = np.linspace(0.0, np.pi / 2, 60)
     rows = [(10.0 * f, 1.0, 8 * np.cos(a), 8 * np.sin(a)) for f, a in enumerate(angle)]
     scene = scene_from_rows("arc", np.array(rows))
-    run = simulate_scene(scene, CrowdModel("reactive"), _social_pec("all").net)
+    run = simulate_scene(scene, CrowdModel("reactive"), shared_social_pec("all").net)
     both = np.isfinite(run.simulated[:, 0, 0]) & np.isfinite(run.recorded[:, 0, 0])
     off = np.linalg.norm(run.simulated[both, 0] - run.recorded[both, 0], axis=-1)
     assert off.max() < 0.5, off.max()

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from simcrowd.cli import main
+from simcrowd.episode import run_episode
 from simcrowd.errors import ConfigError, ScenarioError
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.planners import PLANNERS
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import load_scenario, read_scenario, scenario_names
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
@@ -241,7 +242,8 @@ def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
 def test_a_recording_named_by_path_replays_as_named_by_scene(real_data: Path) -> None:
     """``scene = ".../biwi_eth.txt"`` is ETH's recording: at its real frame rate, scored by the
     weights that never saw it, the episode the same as ``scene = "biwi_eth"`` gives."""
-    from simcrowd.runner import load_episode_scene, scene_fold
+    from simcrowd.factories import scene_fold
+    from simcrowd.prepare import load_episode_scene
 
     by_name = short(load_scenario("eth-along-low"), 6.0)
     path = str((real_data / "all_data" / "biwi_eth.txt").resolve())

@@ -14,8 +14,8 @@ from simcrowd.errors import ConfigError
 from simcrowd.feasibility import FeasibilityResult, SearchConfig, check_scenario, segment_contacts
 from simcrowd.metrics import METRICS, contact_onsets, episode_metrics
 from simcrowd.metrics.registry import Avoidability
+from simcrowd.prepare import prepare
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import prepare
 from simcrowd.scenario import Scenario, load_scenario, read_scenario, scenario_names
 from simcrowd.timebase import DT_S, OBS_LEN
 from simcrowd.types import EpisodeLog

@@ -16,10 +16,11 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import simcrowd  # noqa: E402, F401  (registers the environments)
+from simcrowd.episode import run_episode  # noqa: E402
 from simcrowd.errors import ConfigError, UnknownNameError  # noqa: E402
+from simcrowd.factories import episode_planner, episode_predictor  # noqa: E402
 from simcrowd.gym import ANY_SCENARIO_ID, env_id, env_ids  # noqa: E402
 from simcrowd.gym.env import CrowdNavReward, PlannerPolicy, SimcrowdEnv, StepOutcome  # noqa: E402
-from simcrowd.runner import episode_planner, episode_predictor, run_episode  # noqa: E402
 from simcrowd.scenario import load_scenario, scenario_names  # noqa: E402
 
 SHORT_S = 1.0  # the checker resets and steps a few times: a second of episode is plenty

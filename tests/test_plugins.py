@@ -24,6 +24,7 @@ import pytest
 
 from simcrowd import DIFF_DRIVE, ConfigError, UnknownNameError, load_scenario, make_planner, make_predictor
 from simcrowd.batch import expand, load_study, run_batch, study_from_dict
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.interfaces import Planner
 from simcrowd.options import Option, check_fields, number
 from simcrowd.planners import REGISTRY as PLANNERS_REG
@@ -33,7 +34,6 @@ from simcrowd.predictors.conformance import ConformanceError
 from simcrowd.predictors.registry import REGISTRY as PREDICTORS_REG
 from simcrowd.predictors.registry import register_predictor
 from simcrowd.robots import DiffDriveParams
-from simcrowd.runner import episode_planner, episode_predictor
 from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
 
 ROOT = Path(__file__).resolve().parents[1]

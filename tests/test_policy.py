@@ -16,10 +16,10 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 from simcrowd import ConfigError, check_planner, load_scenario, run_episode  # noqa: E402
+from simcrowd.factories import episode_predictor  # noqa: E402
 from simcrowd.gym.env import DEFAULT_K, observation_space  # noqa: E402
 from simcrowd.gym.policy import PolicyPlanner, policy_planner, sb3_policy  # noqa: E402
 from simcrowd.robots import DIFF_DRIVE  # noqa: E402
-from simcrowd.runner import episode_predictor  # noqa: E402
 from simcrowd.types import PlanStatus  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -168,7 +168,7 @@ def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None
     """The bounds check looks at where people walk from tick 0 on: a fast walker placed near the
     far end of the corridor has a straight history reaching past the entrance, which refused the
     corridor at 7 of 300 seeds (the Gymnasium env's random seeds found one)."""
-    from simcrowd.runner import prepare
+    from simcrowd.prepare import prepare
 
     synthetic = [sc for sc in map(load_scenario, scenario_names()) if sc.crowd.scene is None]
     assert synthetic

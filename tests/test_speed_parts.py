@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from simcrowd.cli import main
+from simcrowd.episode import TIMING_PARTS, Episode, run_episode
 from simcrowd.errors import ConfigError, UnknownNameError
+from simcrowd.factories import episode_planner
+from simcrowd.forecast_shift import shift_forecast
 from simcrowd.predictors.baselines import ConstantVelocity
-from simcrowd.runner import TIMING_PARTS, Episode, episode_planner, run_episode, shift_forecast
 from simcrowd.scenario import Scenario, load_scenario
 from simcrowd.types import Forecast, History
 

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 import torch
 
+from simcrowd.episode import run_episode
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.robots.diff_drive import DIFF_DRIVE, wheel_speeds
-from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, load_scenario, scenario_names
 from simcrowd.world import World
 

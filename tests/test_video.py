@@ -17,9 +17,12 @@ from simcrowd.batch import Episode, load_study, run_batch
 from simcrowd.batch.executors import Progress
 from simcrowd.batch.run import video_names
 from simcrowd.cli import main
+from simcrowd.episode import run_episode
 from simcrowd.errors import ConfigError
+from simcrowd.factories import episode_planner, episode_predictor
+from simcrowd.metrics import episode_outcome
+from simcrowd.record import video_frames
 from simcrowd.recording import viewer_command
-from simcrowd.runner import episode_outcome, episode_planner, episode_predictor, run_episode, video_frames
 from simcrowd.scenario import load_scenario
 from simcrowd.video import (
     Renderer,

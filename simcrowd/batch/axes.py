@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from simcrowd.checks import FORECAST_CLOCKS
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.runner import FORECAST_CLOCKS
 from simcrowd.scenario import Scenario, load_scenario, scenario_from_dict
 from simcrowd.tables import read_toml
 

@@ -22,10 +22,12 @@ from tqdm import tqdm
 
 from simcrowd.batch.axes import axis_named, load_with
 from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runtime_plugins
+from simcrowd.episode import run_episode
 from simcrowd.errors import ConfigError, SimCrowdError, StorageError
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
-from simcrowd.runner import episode_planner, episode_predictor, run_episode, video_frames
+from simcrowd.record import video_frames
 from simcrowd.video import frames_path, write_video
 
 
@@ -371,7 +373,7 @@ def run_pool(
         ctx = multiprocessing.get_context("fork")
     else:  # macOS's fork is unsafe with system frameworks loaded
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["simcrowd.runner"])
+        ctx.set_forkserver_preload(["simcrowd.episode"])
     dd = None if data_dir is None else str(data_dir)
     pending = deque(todo)
     pool: list[_Worker] = []

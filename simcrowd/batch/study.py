@@ -24,13 +24,13 @@ from simcrowd.batch.axes import AXES, axis_named, check_values, flatten
 from simcrowd.batch.store import DB_NAME, check_store
 from simcrowd.data import resolve_data_dir
 from simcrowd.errors import ConfigError, DataError, SimCrowdError, UnknownNameError
+from simcrowd.factories import scene_fold
 from simcrowd.planners import REGISTRY as PLANNER_PLUGINS
 from simcrowd.planners import planner_options, planner_plugin, validate_planner
 from simcrowd.plugins import Plugin
 from simcrowd.predictors.registry import REGISTRY as PREDICTOR_PLUGINS
 from simcrowd.predictors.registry import make_predictor, predictor_plugin, shipped_weights
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import scene_fold
 from simcrowd.scenario import (
     MAX_SEED,
     Scenario,

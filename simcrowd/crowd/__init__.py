@@ -8,8 +8,8 @@ reciprocal collision avoidance (:mod:`simcrowd.crowd.avoidance`) to Social-PEC's
 """
 
 from simcrowd.crowd.build import build_crowd
-from simcrowd.crowd.replay import Oracle, recorded_crowd
+from simcrowd.crowd.replay import GroundTruth, Oracle, recorded_crowd
 from simcrowd.crowd.spawns import spawn_pedestrians
 from simcrowd.crowd.state import PRE, Crowd
 
-__all__ = ["PRE", "Crowd", "Oracle", "build_crowd", "recorded_crowd", "spawn_pedestrians"]
+__all__ = ["PRE", "Crowd", "GroundTruth", "Oracle", "build_crowd", "recorded_crowd", "spawn_pedestrians"]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -80,24 +80,33 @@ def standing(pos: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass
+@dataclass(frozen=True)
+class GroundTruth:
+    """What the oracle forecasts from at a control step: the episode's ``crowd``, the ``slots`` the
+    robot observes (in the observation's order), the time ``now_s``, and the robot: its positions at
+    ticks ``0 .. crowd.tick - 1`` (``robot_ticks``) and its state now (``robot_state``: x, y,
+    heading, v, w)."""
+
+    crowd: Crowd
+    slots: np.ndarray
+    now_s: float
+    robot_ticks: Sequence[np.ndarray]
+    robot_state: np.ndarray
+
+
+@dataclass(frozen=True)
 class Oracle:
-    """The true future as a :class:`Predictor`: exact means, zero covariance.
+    """The true future: exact means, zero covariance.
 
     In a blind replay that is the recording. A crowd that reacts to the robot has no recorded
     future, so the oracle runs a copy of the episode's crowd forward (the same model and the same
     random draws, :meth:`Crowd.fork`) with the robot holding its measured speed and turn rate: the
-    forecast is exact for as long as the robot does. The runner binds it to the episode's crowd,
-    the observed slots and the robot (``robot_ticks``, its positions at ticks ``0 .. crowd.tick - 1``;
-    ``robot_state``, x, y, heading, v, w now) before each call.
+    forecast is exact for as long as the robot does. It forecasts from the episode's
+    :class:`GroundTruth` (:meth:`forecast_truth`), which only an episode has: its ``forecast``,
+    from an observed history alone, is refused.
     """
 
     name: str = "oracle"
-    crowd: Crowd | None = None
-    slots: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    now_s: float = 0.0
-    robot_ticks: Sequence[np.ndarray] = ()
-    robot_state: np.ndarray = field(default_factory=lambda: np.zeros(5))
 
     def forecast(
         self,
@@ -108,32 +117,37 @@ class Oracle:
         rng: np.random.Generator,
         groups: np.ndarray | None = None,
     ) -> Forecast:
-        if self.crowd is None or len(self.slots) != history.n_peds:
-            raise ScenarioError("the oracle predictor only works inside an episode")
-        times = self.now_s + DT_S * np.arange(1, horizon + 1)
-        if self.crowd.reacts:
-            mean = self._simulated_future(times)
+        raise ScenarioError(
+            "the oracle predictor only works inside an episode, which hands it the ground truth "
+            "(Oracle.forecast_truth)"
+        )
+
+    def forecast_truth(self, truth: GroundTruth, *, horizon: int, n_samples: int) -> Forecast:
+        """The observed slots' true future over ``horizon`` ticks; ``n_samples`` copies of the mean."""
+        times = truth.now_s + DT_S * np.arange(1, horizon + 1)
+        if truth.crowd.reacts:
+            mean = _simulated_future(truth, times)
         else:
-            mean = self.crowd.recorded_future(self.slots, times)
+            mean = truth.crowd.recorded_future(truth.slots, times)
         cov = np.zeros((*mean.shape, 2))
         samples = np.repeat(mean[:, None], n_samples, axis=1) if n_samples else None
         return Forecast(mean, cov, samples, DT_S)
 
-    def _simulated_future(self, times: np.ndarray) -> np.ndarray:
-        """``(M, H, 2)`` the observed slots at ``times`` in a fork of the crowd, the robot on its arc;
-        held where they were last seen once they leave (as the recorded future is)."""
-        assert self.crowd is not None
-        sim = self.crowd.fork()
-        pose, (v, w) = self.robot_state[:3], self.robot_state[3:]
-        track = list(self.robot_ticks)
-        last = min(int(np.ceil(times[-1] / DT_S - 1e-9)), sim.n_ticks - 1)
-        while sim.tick < last:  # the step to tick k + 1 sees the robot at ticks k - 7 .. k
-            track.append(unicycle_step(pose, v, w, sim.tick * DT_S - self.now_s)[:2])
-            sim.step(np.array(([track[0]] * OBS_LEN + track)[-OBS_LEN:]))
-        now = self.crowd.at_times(np.array([self.now_s]))[0, self.slots]
-        p = sim.at_times(np.minimum(times, last * DT_S))[:, self.slots]  # (H, M, 2)
-        out = np.empty_like(p)
-        prev = now
-        for h in range(len(times)):
-            prev = out[h] = np.where(np.isfinite(p[h]), p[h], prev)
-        return out.transpose(1, 0, 2)
+
+def _simulated_future(truth: GroundTruth, times: np.ndarray) -> np.ndarray:
+    """``(M, H, 2)`` the observed slots at ``times`` in a fork of the crowd, the robot on its arc;
+    held where they were last seen once they leave (as the recorded future is)."""
+    sim = truth.crowd.fork()
+    pose, (v, w) = truth.robot_state[:3], truth.robot_state[3:]
+    track = list(truth.robot_ticks)
+    last = min(int(np.ceil(times[-1] / DT_S - 1e-9)), sim.n_ticks - 1)
+    while sim.tick < last:  # the step to tick k + 1 sees the robot at ticks k - 7 .. k
+        track.append(unicycle_step(pose, v, w, sim.tick * DT_S - truth.now_s)[:2])
+        sim.step(np.array(([track[0]] * OBS_LEN + track)[-OBS_LEN:]))
+    now = truth.crowd.at_times(np.array([truth.now_s]))[0, truth.slots]
+    p = sim.at_times(np.minimum(times, last * DT_S))[:, truth.slots]  # (H, M, 2)
+    out = np.empty_like(p)
+    prev = now
+    for h in range(len(times)):
+        prev = out[h] = np.where(np.isfinite(p[h]), p[h], prev)
+    return out.transpose(1, 0, 2)

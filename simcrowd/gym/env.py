@@ -1,7 +1,7 @@
 """The Gymnasium environment: a simcrowd episode, one control step per ``step``.
 
 The episode, physics, crowd, metrics and recording are those of :func:`simcrowd.run_episode`: both
-drive the same :class:`simcrowd.runner.Episode`, so a policy that answers as a planner would gets
+drive the same :class:`simcrowd.episode.Episode`, so a policy that answers as a planner would gets
 the very episode ``run_episode`` gives that planner (:class:`PlannerPolicy`; tested).
 
 **Action** ``Box((2,), float32)``: ``(v, w)``, forward speed (m/s) and turn rate (rad/s), each
@@ -56,19 +56,14 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from simcrowd.checks import check_forecast_clock, check_sample_count
 from simcrowd.data import OBS_LEN, PRED_LEN
+from simcrowd.episode import Episode, EpisodeResult
 from simcrowd.errors import ConfigError
+from simcrowd.factories import episode_planner, episode_predictor
 from simcrowd.interfaces import Planner, Predictor
+from simcrowd.prepare import load_episode_scene
 from simcrowd.robots.diff_drive import DiffDriveParams, make_robot
-from simcrowd.runner import (
-    Episode,
-    EpisodeResult,
-    check_forecast_clock,
-    check_sample_count,
-    episode_planner,
-    episode_predictor,
-    load_episode_scene,
-)
 from simcrowd.scenario import Scenario, load_scenario
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 

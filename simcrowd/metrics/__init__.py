@@ -42,7 +42,7 @@ puts the families together.
 from simcrowd.metrics.check import check_log
 from simcrowd.metrics.contacts import CAUSES, ContactOnsets, appeared_near, collision_events, contact_onsets
 from simcrowd.metrics.episode import episode_metrics, format_metrics, metric_series
-from simcrowd.metrics.outcome import freezing_time_s, goal_reached, path_length_m
+from simcrowd.metrics.outcome import episode_outcome, freezing_time_s, goal_reached, path_length_m
 from simcrowd.metrics.registry import GROUPS, METRICS
 from simcrowd.metrics.safety import surface_distances, swept_min_distances, time_to_collision_s
 
@@ -56,6 +56,7 @@ __all__ = [
     "collision_events",
     "contact_onsets",
     "episode_metrics",
+    "episode_outcome",
     "format_metrics",
     "freezing_time_s",
     "goal_reached",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -130,3 +131,27 @@ def _freezing(log: EpisodeLog, goal_idx: int | None) -> float:
     tw = log.robot_twist[:end]
     frozen = (np.abs(tw[:, 0]) < FREEZE_V_M_S) & (np.abs(tw[:, 1]) < FREEZE_W_RAD_S)
     return float(frozen.sum() * log.physics_dt_s)
+
+
+def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
+    """How an episode ended, in words: "goal ...", "collision ...", "time limit ..." or "error: ...".
+
+    A collision outranks the end reason (the episode goes on after it, and success needs none), so
+    a run that reached its goal after touching someone says both.
+    """
+    if end_reason.startswith("error"):
+        return end_reason
+    count = int(metrics.get("collision_count", 0) or 0)
+    duration = float(metrics.get("duration_s", float("nan")))
+    if end_reason == "collision":
+        return f"collision at {duration:.1f} s"
+    if metrics.get("collision", 0) > 0:
+        then = (
+            f"goal reached at {duration:.1f} s" if end_reason == "goal" else f"time limit ({duration:.1f} s)"
+        )
+        return f"collision ({count} contact{'s' * (count != 1)}), then {then}: no success"
+    if end_reason == "goal":
+        return f"goal reached at {duration:.1f} s"
+    if end_reason == "timeout":
+        return f"time limit ({duration:.1f} s) before the goal"
+    return end_reason
