@@ -297,14 +297,22 @@ def test_an_unknown_backend_is_refused(tmp_path: Path) -> None:
 
 def test_recordings_of_failures_only(tmp_path: Path) -> None:
     """``recordings = "failures"`` keeps the rerun files of episodes with a collision, a timeout
-    or a solver fallback and drops the others; every kept file is a real recording."""
+    or a solver fallback and drops the others; every kept file is a real recording, named as the
+    episode's failure video is (scenario, planner, seed; the key's digits where options differ)."""
+    from simcrowd.batch.run import video_names
+
     study = write(tmp_path, TINY)
-    s = run_batch(study, tmp_path / "out", progress=False, recordings="failures")
+    s = run_batch(study, tmp_path / "out", progress=False, recordings="failures", videos="failures")
     with sqlite3.connect(tmp_path / "out" / DB_NAME) as db:
         got = {k: json.loads(m) for k, m in db.execute("SELECT key, metrics FROM episodes")}
     failing = {k for k, m in got.items() if m["collision"] or m["timeout"] or m["fallback_count"]}
+    names = video_names(expand(load_study(study)))
     files = {p.stem for p in (tmp_path / "out" / "recordings").glob("*.rrd")}
-    assert s["done"] == 6 and files == {k[:16] for k in failing} and failing
+    assert s["done"] == 6 and failing and files == {names[k] for k in failing}
+    assert files == {p.stem for p in (tmp_path / "out" / "videos").glob("*.mp4")}
+    # Stop-and-wait's two seeds are told apart by the seed alone, and no name is a bare hash.
+    assert {"circle-5_stop-and-wait_s0", "circle-5_stop-and-wait_s1"} <= files
+    assert all(n.startswith("circle-5_") for n in files)
     assert all(p.read_bytes()[:4] == b"RRF2" for p in (tmp_path / "out" / "recordings").glob("*.rrd"))
 
 

@@ -41,10 +41,11 @@ def _name_part(text: str) -> str:
 
 
 def video_names(episodes: list[Episode]) -> dict[str, str]:
-    """Each episode's video name (without ``.mp4``), by key: ``SCENARIO_PLANNER_sSEED``, the
-    predictor added where that alone is not unique in the study, then the key's first 8 hex digits
-    where that is still not unique (planner options, sweep settings). Named over the whole study,
-    so a resumed batch names each episode as the first run did."""
+    """Each episode's video and recording name (without ``.mp4`` or ``.rrd``), by key:
+    ``SCENARIO_PLANNER_sSEED``, the predictor added where that alone is not unique in the study,
+    then the key's first 8 hex digits where that is still not unique (planner options, sweep
+    settings). Named over the whole study, so a resumed batch names each episode as the first run
+    did."""
     names = {ep.key: f"{_name_part(ep.scenario)}_{_name_part(ep.planner)}_s{ep.seed}" for ep in episodes}
     for extra in (lambda ep: _name_part(ep.predictor), lambda ep: ep.key[:8]):
         counts: dict[str, int] = {}
@@ -279,10 +280,11 @@ def run_batch(
     ``backend = "ray"`` runs the same episodes as Ray tasks, ``workers`` at a time: on the cluster
     at ``address`` (every node needs simcrowd installed), or on a local Ray instance started for
     the batch when ``address`` is None. Results are stored by this process either way.
-    ``recordings``: rerun recordings in ``outdir/recordings/KEY.rrd`` of every episode ("all"), of
-    those with a collision, a timeout or a solver fallback ("failures"), or none. ``videos``: the same
-    choice for top-down videos, ``outdir/videos/SCENARIO_PLANNER_sSEED.mp4`` (:func:`video_names`),
-    each contact and how the episode ended drawn on it.
+    ``recordings``: rerun recordings in ``outdir/recordings/SCENARIO_PLANNER_sSEED.rrd``
+    (:func:`video_names`) of every episode ("all"), of those with a collision, a timeout or a solver
+    fallback ("failures"), or none. ``videos``: the same choice for top-down videos,
+    ``outdir/videos/SCENARIO_PLANNER_sSEED.mp4`` under the same names, each contact and how the
+    episode ended drawn on it.
 
     ``workers`` > 1 runs them in that many worker processes (one torch thread each); 1 runs
     them in this process, unless ``episode_timeout_s`` (wall seconds) is set, which needs a process
@@ -326,17 +328,19 @@ def run_batch(
         )
         done = store.done_keys()
         todo = [ep for ep in episodes if ep.key not in done]
-        if recordings != "none":  # recordings beside the database, named by episode key
+        names = video_names(episodes)  # a recording and a video of one episode share its name
+        if recordings != "none":  # recordings beside the database
             (out / "recordings").mkdir(exist_ok=True)
             rec_dir = (out / "recordings").resolve()
             todo = [
-                dataclasses.replace(ep, record_to=str(rec_dir / f"{ep.key[:16]}.rrd"), record_when=recordings)
+                dataclasses.replace(
+                    ep, record_to=str(rec_dir / f"{names[ep.key]}.rrd"), record_when=recordings
+                )
                 for ep in todo
             ]
         if videos != "none":
             (out / "videos").mkdir(exist_ok=True)
             video_dir = (out / "videos").resolve()
-            names = video_names(episodes)
             todo = [
                 dataclasses.replace(ep, video_to=str(video_dir / f"{names[ep.key]}.mp4"), video_when=videos)
                 for ep in todo
