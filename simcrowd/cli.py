@@ -508,6 +508,27 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_data_check(args: argparse.Namespace) -> int:
+    from simcrowd.data import check_data, resolve_data_dir, scene_files
+
+    counts = check_data(args.dir)
+    root = resolve_data_dir(args.dir)
+    print(f"{root}: all {len(scene_files(root))} scene files read")
+    print(f"{'fold':<6} {'split':<5} {'windows':>8} {'pedestrian-windows':>19}")
+    for c in counts:
+        verdict = "OK" if c.ok else f"expected {c.expected[0]} / {c.expected[1]}"
+        print(f"{c.fold:<6} {c.split:<5} {c.n_windows:>8} {c.n_peds:>19}  {verdict}")
+    bad = [c for c in counts if not c.ok]
+    if bad:
+        print(
+            f"{len(bad)} of {len(counts)} splits differ from the standard copy's counts "
+            "(a partial, trimmed or other copy of ETH/UCY)"
+        )
+        return 1
+    print(f"OK: all {len(counts)} splits hold the standard copy's windows")
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from simcrowd.scenario import list_scenarios, scenario_names
 
@@ -808,6 +829,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_crowd_validate)
+
+    da = sub.add_parser("data", help="the ETH/UCY recordings")
+    dasub = da.add_subparsers(dest="data_command", required=True)
+    dck = dasub.add_parser(
+        "check",
+        help="read every file of an ETH/UCY copy and compare each fold's window counts with the "
+        "standard copy's (exit 1 if they differ, 2 for a missing or malformed file)",
+    )
+    dck.add_argument("dir", nargs="?", metavar="DIR", help="the data folder (default: $SIMCROWD_DATA)")
+    dck.set_defaults(func=cmd_data_check)
 
     sc = sub.add_parser("scenarios", help="the shipped scenarios")
     scsub = sc.add_subparsers(dest="scenarios_command", required=True)

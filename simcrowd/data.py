@@ -89,7 +89,10 @@ def read_scene_file(path: str | os.PathLike[str]) -> np.ndarray:
             try:
                 vals = [float(v) for v in fields]
             except ValueError:
-                raise DataError(f"{path}:{lineno}: non-numeric value in {line.strip()!r}") from None
+                raise DataError(
+                    f"{path}:{lineno}: non-numeric value in {line.strip()!r} "
+                    "(expected numbers: frame, ped_id, x, y)"
+                ) from None
             if not all(math.isfinite(v) for v in vals):
                 raise DataError(f"{path}:{lineno}: NaN or infinite value in {line.strip()!r}")
             if max(abs(vals[2]), abs(vals[3])) > MAX_COORD_M:  # as a scenario's points: a typo, not a scene
@@ -269,3 +272,62 @@ def load_split(
             f"(fold {fold!r}, {split} split)"
         )
     return w
+
+
+# (windows, pedestrian-windows) of every fold's split in the standard copy, 20-frame windows with 2 or
+# more pedestrians: train and test as the Social-GAN / Social-STGCNN loader counts them, val as this
+# loader cuts the same copy.
+REFERENCE_COUNTS: dict[str, dict[str, tuple[int, int]]] = {
+    "eth": {"train": (2785, 29809), "val": (660, 5349), "test": (70, 181)},
+    "hotel": {"train": (2594, 29152), "val": (621, 5136), "test": (301, 1053)},
+    "univ": {"train": (2076, 9231), "val": (530, 2708), "test": (947, 24334)},
+    "zara1": {"train": (2322, 28010), "val": (605, 5118), "test": (602, 2253)},
+    "zara2": {"train": (2112, 25507), "val": (501, 4173), "test": (921, 5833)},
+}
+
+
+def scene_files(data_dir: Path) -> list[Path]:
+    """Every file the layout holds: ``all_data/SCENE.txt``, ``train/SCENE_train.txt``,
+    ``val/SCENE_val.txt`` for each of ``ALL_SCENES``."""
+    return [data_dir / "all_data" / f"{s}.txt" for s in ALL_SCENES] + [
+        data_dir / split / f"{s}_{split}.txt" for split in ("train", "val") for s in ALL_SCENES
+    ]
+
+
+@dataclass(frozen=True)
+class SplitCount:
+    """One fold's split in a checked copy, beside the standard copy's counts."""
+
+    fold: str
+    split: str
+    n_windows: int
+    n_peds: int
+    expected: tuple[int, int]  # (windows, pedestrian-windows) of the standard copy
+
+    @property
+    def ok(self) -> bool:
+        return (self.n_windows, self.n_peds) == self.expected
+
+
+def check_data(data_dir: str | os.PathLike[str] | None) -> list[SplitCount]:
+    """Read every file of an ETH/UCY copy and count each fold's windows, for
+    ``simcrowd data check``: a missing file or a malformed line is a DataError naming it (one line);
+    counts that differ from ``REFERENCE_COUNTS`` are returned, not raised (a copy cut otherwise may
+    still be what its owner wants)."""
+    root = resolve_data_dir(data_dir)
+    files = scene_files(root)
+    missing = [p for p in files if not p.is_file()]
+    if missing:
+        raise DataError(
+            f"{missing[0]}: scene file not found (expected all_data/SCENE.txt, train/SCENE_train.txt "
+            f"and val/SCENE_val.txt for {len(ALL_SCENES)} scenes; {len(missing)} of {len(files)} missing)"
+        )
+    scenes = {p: load_scene(p) for p in files}  # each file read once, for every fold that uses it
+    counts = []
+    for fold in FOLDS:
+        for split in SPLITS:
+            w = windows_from_scenes(
+                [scenes[p] for p in split_files(root, fold, split)], seq_len=OBS_LEN + PRED_LEN, min_peds=2
+            )
+            counts.append(SplitCount(fold, split, w.n_windows, w.n_peds, REFERENCE_COUNTS[fold][split]))
+    return counts

@@ -22,7 +22,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.parametrize(
-    "cmd", [[], ["predict"], ["predict", "train"], ["predict", "evaluate"], ["benchmark"]]
+    "cmd", [[], ["predict"], ["predict", "train"], ["predict", "evaluate"], ["benchmark"], ["data", "check"]]
 )
 def test_every_command_has_help(cmd: list[str]) -> None:
     r = run_cli(*cmd, "--help")

@@ -149,3 +149,80 @@ def test_a_split_without_a_window_is_refused_in_one_line(
     )
     err = capsys.readouterr().err.strip()
     assert "no 20-frame window" in err and "\n" not in err and "Traceback" not in err
+
+
+def _data_check(capsys: pytest.CaptureFixture[str], data: Path) -> tuple[int, list[str], str]:
+    from simcrowd.cli import main
+
+    code = main(["data", "check", str(data)])
+    out, err = capsys.readouterr()
+    return code, out.splitlines(), err.strip()
+
+
+def test_data_check_passes_the_real_copy_with_the_protocols_counts(
+    real_data: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, lines, err = _data_check(capsys, real_data)
+    assert (code, err) == (0, "")
+    rows = {(f, s): (int(w), int(p), rest) for f, s, w, p, *rest in (ln.split() for ln in lines[2:17])}
+    for fold in FOLDS:
+        assert rows[fold, "test"] == (*TEST_COUNTS[fold], ["OK"])
+        assert rows[fold, "train"] == (*TRAIN_COUNTS[fold], ["OK"])
+        assert rows[fold, "val"][2] == ["OK"] and rows[fold, "val"][0] > 0
+    assert lines[0] == f"{real_data}: all 24 scene files read"
+    assert lines[-1] == "OK: all 15 splits hold the standard copy's windows"
+
+
+def test_data_check_names_the_splits_a_trimmed_copy_changes(
+    real_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Half of Hotel's training file gone: every fold that trains on it differs, hotel's own does not."""
+    import shutil
+
+    data = tmp_path / "eth_ucy"
+    shutil.copytree(real_data, data)
+    hotel = data / "train" / "biwi_hotel_train.txt"
+    lines = hotel.read_text().splitlines()
+    hotel.chmod(0o644)
+    hotel.write_text("\n".join(lines[: len(lines) // 2]) + "\n")
+    code, out, err = _data_check(capsys, data)
+    assert (code, err) == (1, "")
+    bad = {tuple(ln.split()[:2]) for ln in out[2:17] if not ln.endswith("OK")}
+    assert bad == {(f, "train") for f in FOLDS if f != "hotel"}
+    eth_train = next(ln for ln in out if ln.startswith("eth    train"))
+    assert eth_train.endswith("expected 2785 / 29809")
+    assert out[-1].startswith("4 of 15 splits differ from the standard copy's counts")
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (
+            lambda d: (d / "val" / "crowds_zara02_val.txt").unlink(),
+            r"val/crowds_zara02_val\.txt: scene file not found \(expected all_data/SCENE\.txt, "
+            r"train/SCENE_train\.txt and val/SCENE_val\.txt for 8 scenes; 1 of 24 missing\)",
+        ),
+        (
+            lambda d: (d / "all_data" / "students003.txt").write_text("0\t1\t0.0\t0.0\n10\t1\t0.4\n"),
+            r"all_data/students003\.txt:2: expected 4 columns \(frame, ped_id, x, y\), found 3",
+        ),
+        (
+            lambda d: (d / "train" / "uni_examples_train.txt").write_text("0\t1\t0.0\tx\n"),
+            r"uni_examples_train\.txt:1: non-numeric value in .* \(expected numbers: frame, ped_id, x, y\)",
+        ),
+    ],
+    ids=["missing-file", "short-line", "non-numeric"],
+)
+def test_data_check_refuses_a_broken_copy_in_one_line(
+    tiny_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], damage: object, message: str
+) -> None:
+    import re
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_data, data)
+    damage(data)  # type: ignore[operator]
+    code, out, err = _data_check(capsys, data)
+    assert code == 2 and out == []
+    assert err.startswith(f"simcrowd: error: {data}/") and "\n" not in err
+    assert re.search(message, err), err
