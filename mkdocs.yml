@@ -39,10 +39,10 @@ nav:
   - Extending simcrowd: extending.md
   - Architecture: architecture.md
   - Results:
-      - Overview: results.md
-      - Crowd validation: crowd-validation.md
-      - Predictor evaluation: predictor-evaluation.md
-      - Predictors on the simulated crowd: predictor-on-simulated-crowd.md
-      - Sanity orderings: sanity-orderings.md
-      - Plugin start-up: plugin-startup.md
-      - Fault battery: fault-battery.md
+      - Overview: results/index.md
+      - Crowd validation: results/crowd-validation.md
+      - Predictor evaluation: results/predictor-evaluation.md
+      - Predictors on the simulated crowd: results/predictor-on-simulated-crowd.md
+      - Sanity orderings: results/sanity-orderings.md
+      - Plugin start-up: results/plugin-startup.md
+      - Fault battery: results/fault-battery.md

@@ -8,8 +8,8 @@ scenes (``--robot-seeds`` seeds each) for herding, passing behind, and the synth
 statistics. See
 ``simcrowd/crowd/validation.py`` and ``simcrowd/encounters.py`` for the measures.
 
-    python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/crowd-validation.png \\
-        --page docs/crowd-validation.md
+    python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/results/crowd-validation.png \\
+        --page docs/results/crowd-validation.md
 """
 
 from __future__ import annotations
@@ -129,7 +129,13 @@ def main() -> None:
     )
     print(body)
     if args.page:
-        print(f"page: {write(args.page, 'The simulated crowd against the recordings', body)}")
+        data = {
+            "models": res["models"],
+            "scenes": res["scenes"],
+            "robot": robot,
+            "targets": [{"target": what, "met": ok, "figure": fig} for what, ok, fig in checks],
+        }
+        print(f"page: {write(args.page, 'The simulated crowd against the recordings', body, data)}")
     if args.plot:
         plot(res, args.plot)
         print(f"plot: {args.plot}")

@@ -8,7 +8,7 @@ The full disk is a small tmpfs mounted for the run (root only; ``mount -o remoun
 room before the rerun); where mounting is refused it says so and falls back to a file-size limit
 (RLIMIT_FSIZE) on the batch process, lifted for the rerun.
 
-    python bench/fault_battery.py --page docs/fault-battery.md
+    python bench/fault_battery.py --page docs/results/fault-battery.md
 """
 
 from __future__ import annotations
@@ -211,7 +211,7 @@ def unreachable_ray(
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=8, help="seeds of the study (3 configurations each)")
-    ap.add_argument("--page", help="write the results as a docs page (e.g. docs/fault-battery.md)")
+    ap.add_argument("--page", help="write the results as a docs page (e.g. docs/results/fault-battery.md)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fault-battery-") as tmp:
         root = Path(tmp)
@@ -246,7 +246,8 @@ def main() -> int:
             "| fault | result |\n|---|---|\n"
             + "".join(f"| {how} | {res.replace('|', '/')} |\n" for how, res in results)
         )
-        print(f"wrote {write(args.page, 'Fault battery', body)}")
+        data = {"episodes": n, "faults": [{"fault": how, "result": res} for how, res in results]}
+        print(f"wrote {write(args.page, 'Fault battery', body, data)}")
     return 0 if all(r.startswith("resumed, identical") for _, r in results) else 1
 
 

@@ -1,7 +1,7 @@
 """What plugins cost at start-up: looking a plugin up by name, and `simcrowd --help`, with three plugin
 packages installed (examples/plugin and two generated ones, by pip into a folder of this run's own).
 
-    .venv/bin/python bench/plugin_startup.py --repeats 7 --page docs/plugin-startup.md
+    .venv/bin/python bench/plugin_startup.py --repeats 7 --page docs/results/plugin-startup.md
 
 Every figure is the median over ``--repeats`` fresh processes, beside its baseline measured in the
 same run: the first lookup of a plugin's name (which reads the installed entry points and imports the
@@ -134,7 +134,12 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.page:
-        print(f"page: {docs_page.write(args.page, 'Plugin start-up', text)}")
+        data = {
+            "repeats": n,
+            "first_lookup_ms": dict(rows),
+            "help_s": {"without plugins": bare, "with three plugin packages": with_plugins},
+        }
+        print(f"page: {docs_page.write(args.page, 'Plugin start-up', text, data)}")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ its calibrated running-sum covariance, cv's last velocity with (0.05 + 0.25 t)^2
 mean; NLL of the truth under the Gaussian, nats per pedestrian-step. Fold averages as
 ``simcrowd predict evaluate`` takes them: Univ's two files pooled, then the mean over the folds.
 
-    python bench/predictor_on_simulated_crowd.py --docs docs/predictor-on-simulated-crowd.md
+    python bench/predictor_on_simulated_crowd.py --docs docs/results/predictor-on-simulated-crowd.md
     python bench/predictor_on_simulated_crowd.py --scene crowds_zara01 --scenario circle-10 --seeds 0
 """
 
@@ -592,8 +592,13 @@ def main() -> None:
     text = "\n".join(out) + "\n"
     print(text)
     if args.docs:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from docs_page import page_provenance, write_json
+
         Path(args.docs).write_text(text)
-        print(f"written: {args.docs}")
+        prov = page_provenance(text)
+        assert prov is not None, "header() names the command"
+        print(f"written: {args.docs}, {write_json(args.docs, prov)}")
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-PAGE = REPO / "docs" / "sanity-orderings.md"
+PAGE = REPO / "docs" / "results" / "sanity-orderings.md"
 ALPHA = 0.05
 DEFAULT_SHARE = 0.3  # simcrowd.scenario.INATTENTIVE_SHARE (checked in main)
 SHARES = (0.0, 0.6)  # beside the default, as scenario files of their own
@@ -983,7 +983,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         page = Path(args.page)
         if page.is_file() and HAND_MARKER in (old := page.read_text()):
             body += "\n" + old[old.index(HAND_MARKER) :]
-        print(f"wrote {write(page, 'Sanity orderings', body)}")
+        print(f"wrote {write(page, 'Sanity orderings', body, rows)}")
     return 0
 
 

@@ -14,7 +14,7 @@ import pytest
 import simcrowd
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PAGES = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")])
+PAGES = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md")])
 
 DOTTED = re.compile(r"(?<![\w./-])simcrowd(?:\.[A-Za-z_]\w*)+")
 PY_PATH = re.compile(r"(?<![\w./-])((?:\.\./)?[\w.-]+(?:/[\w.-]+)+\.py)\b")
