@@ -52,7 +52,9 @@ import numpy as np
 
 from simcrowd.errors import ConfigError
 from simcrowd.paths import write_whole
+from simcrowd.timebase import TIME_EPS_S, at_or_before
 from simcrowd.types import EpisodeLog, Forecast, PlanStatus
+from simcrowd.video import physics_samples, scene_bounds, sigma_offsets, tick_samples
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -63,8 +65,6 @@ HISTORY_STEPS = 8  # pedestrian history shown, in 0.4 s ticks (what the predicto
 ELLIPSE_POINTS = 25  # closed strip: 24 segments
 CIRCLE_POINTS = 49
 TRAIL_MAX_POINTS = 1000  # the robot trail is thinned beyond this many frames
-BOUNDS_MARGIN_M = 1.0  # around the data when the scene bounds are infinite
-_EPS_S = 1e-9  # tolerance for "at or before t" on float times
 
 ROBOT_COLOR = (40, 110, 255, 255)
 HANDED_OVER_COLOR = (235, 40, 160, 255)
@@ -184,21 +184,8 @@ def write_recording(
 # -- frames ------------------------------------------------------------------------------------
 
 
-def _n_physics(log: EpisodeLog) -> int:
-    return min(len(log.time_s), len(log.robot_pose), len(log.ped_positions))
-
-
-def _n_ticks(log: EpisodeLog) -> int:
-    return min(len(log.tick_time_s), len(log.ped_ticks))
-
-
-def _at_or_before(times: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Index of the last of the sorted ``times`` at or before each ``t``, -1 where none is."""
-    return np.searchsorted(times, t + _EPS_S, side="right").astype(np.int64) - 1
-
-
 def _plan_frames(log: EpisodeLog, frame_dt_s: float | None) -> _Frames:
-    n = _n_physics(log)
+    n = physics_samples(log)
     time_s = np.asarray(log.time_s, dtype=np.float64)[:n]
     if n == 0:  # nothing was simulated: only the static scene
         times = np.zeros(0)
@@ -207,21 +194,21 @@ def _plan_frames(log: EpisodeLog, frame_dt_s: float | None) -> _Frames:
     else:
         count = math.floor((time_s[-1] - time_s[0]) / frame_dt_s + 1e-6) + 1
         times = time_s[0] + frame_dt_s * np.arange(count)
-    physics = np.clip(_at_or_before(time_s, times), 0, max(n - 1, 0))
-    control = _at_or_before(np.asarray(log.control_time_s, dtype=np.float64).reshape(-1), times)
-    tick = _at_or_before(np.asarray(log.tick_time_s, dtype=np.float64)[: _n_ticks(log)], times)
+    physics = np.clip(at_or_before(time_s, times), 0, max(n - 1, 0))
+    control = at_or_before(np.asarray(log.control_time_s, dtype=np.float64).reshape(-1), times)
+    tick = at_or_before(np.asarray(log.tick_time_s, dtype=np.float64)[: tick_samples(log)], times)
     return _Frames(times, physics, control, tick)
 
 
 def _log_frames(rec: rr.RecordingStream, log: EpisodeLog, frames: _Frames) -> None:
     import rerun as rr
 
-    n_phys = _n_physics(log)
+    n_phys = physics_samples(log)
     if len(frames.times_s) == 0:
         return
     robot_pose = np.asarray(log.robot_pose, dtype=np.float64)[:n_phys, :3]
     peds = np.asarray(log.ped_positions, dtype=np.float64)[:n_phys]
-    ticks = np.asarray(log.ped_ticks, dtype=np.float64)[: _n_ticks(log)]
+    ticks = np.asarray(log.ped_ticks, dtype=np.float64)[: tick_samples(log)]
     ped_ids = np.asarray(log.ped_ids).reshape(-1)
     handed_at = np.asarray(log.handed_over_at_s, dtype=np.float64).reshape(-1)
     column_of = {int(pid): j for j, pid in enumerate(ped_ids)}
@@ -232,7 +219,7 @@ def _log_frames(rec: rr.RecordingStream, log: EpisodeLog, frames: _Frames) -> No
     footprint = _circle(log.robot_radius_m, CIRCLE_POINTS)
     arrow_len = max(1.5 * log.robot_radius_m, 0.3)
     control_time = np.asarray(log.control_time_s, dtype=np.float64).reshape(-1)
-    control_physics = np.clip(_at_or_before(np.asarray(log.time_s)[:n_phys], control_time), 0, n_phys - 1)
+    control_physics = np.clip(at_or_before(np.asarray(log.time_s)[:n_phys], control_time), 0, n_phys - 1)
     empty_strips = np.zeros((0, 2, 3), dtype=np.float32)
     cached_control, forecast_geometry = -2, None
 
@@ -265,7 +252,7 @@ def _log_frames(rec: rr.RecordingStream, log: EpisodeLog, frames: _Frames) -> No
 
         # pedestrians present now; the handed-over ones in their own colour
         present = np.flatnonzero(np.isfinite(peds[i]).all(axis=1))
-        handed = np.isfinite(handed_at[present]) & (handed_at[present] <= t + _EPS_S)
+        handed = np.isfinite(handed_at[present]) & (handed_at[present] <= t + TIME_EPS_S)
         ped_colors = np.where(handed, _HANDED_PACKED, colors[present])
         rec.log(
             "world/peds",
@@ -362,17 +349,12 @@ def _forecast_geometry(
 
     base = np.where(known, colors[np.maximum(cols, 0)], _id_colors(ids))
     handed = known & (
-        np.isfinite(handed_at[np.maximum(cols, 0)]) & (handed_at[np.maximum(cols, 0)] <= t + _EPS_S)
+        np.isfinite(handed_at[np.maximum(cols, 0)]) & (handed_at[np.maximum(cols, 0)] <= t + TIME_EPS_S)
     )
     base = np.where(handed, _HANDED_PACKED, base)
 
-    # x = mean + k * V sqrt(L) u over the unit circle u: the k-sigma contour of N(mean, cov)
-    vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
-    axes = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]  # (M, H, 2, 2), columns scaled
     theta = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
-    unit = np.stack([np.cos(theta), np.sin(theta)], axis=1)  # (Q, 2)
-    # (M, H, Q, 2): axes @ u for every circle point, broadcast (einsum is slower at these sizes)
-    offsets = axes[:, :, None, :, 0] * unit[:, 0, None] + axes[:, :, None, :, 1] * unit[:, 1, None]
+    offsets = sigma_offsets(cov, np.stack([np.cos(theta), np.sin(theta)], axis=1))  # (M, H, Q, 2)
     m, h = mean.shape[:2]
     sigma1 = _xyz((mean[:, :, None] + offsets).reshape(m * h, ELLIPSE_POINTS, 2))
     sigma2 = _xyz((mean[:, :, None] + 2.0 * offsets).reshape(m * h, ELLIPSE_POINTS, 2))
@@ -386,7 +368,8 @@ def _forecast_geometry(
 def _log_static(rec: rr.RecordingStream, log: EpisodeLog, metrics: Mapping[str, float] | None) -> None:
     import rerun as rr
 
-    (xmin, ymin), (xmax, ymax), derived = _scene_bounds(log)
+    (xmin, ymin), (xmax, ymax) = scene_bounds(log)
+    derived = not np.isfinite(np.asarray(log.bounds, dtype=np.float64)).all()
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(
         "world/floor",
@@ -453,7 +436,7 @@ def _log_control_columns(rec: rr.RecordingStream, log: EpisodeLog) -> None:
             columns=rr.TextLog.columns(text=text, level=[_PLAN_LEVELS[p.status] for p in plans]),
         )
         _send_scalars(rec, "plan/solve_time_ms", times, np.array([1e3 * p.solve_time_s for p in plans]))
-    n_phys = _n_physics(log)
+    n_phys = physics_samples(log)
     end_time = float(log.time_s[n_phys - 1]) if n_phys else 0.0
     rec.set_time(TIMELINE, duration=end_time)
     level = "ERROR" if log.end_reason.startswith("error") else "INFO"
@@ -492,31 +475,8 @@ def _check_series(
 # -- helpers -----------------------------------------------------------------------------------
 
 
-def _scene_bounds(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``(lo (2,), hi (2,), derived)``: the log's bounds, infinite sides replaced by the data extent."""
-    bounds = np.asarray(log.bounds, dtype=np.float64).reshape(2, 2)
-    finite = np.isfinite(bounds)
-    if finite.all():
-        return bounds[0], bounds[1], False
-    points = np.concatenate(
-        [
-            np.asarray(log.robot_pose, dtype=np.float64)[: _n_physics(log), :2].reshape(-1, 2),
-            np.asarray(log.ped_positions, dtype=np.float64)[: _n_physics(log)].reshape(-1, 2),
-            np.asarray(log.start, dtype=np.float64).reshape(-1)[:2][None],
-            np.asarray(log.goal, dtype=np.float64).reshape(-1)[:2][None],
-        ]
-    )
-    points = points[np.isfinite(points).all(axis=1)]
-    if len(points):
-        extent = np.stack([points.min(axis=0) - BOUNDS_MARGIN_M, points.max(axis=0) + BOUNDS_MARGIN_M])
-    else:
-        extent = np.array([[-5.0, -5.0], [5.0, 5.0]])
-    bounds = np.where(finite, bounds, extent)
-    return bounds[0], bounds[1], True
-
-
 def _episode_markdown(log: EpisodeLog, derived_bounds: bool) -> str:
-    n_phys = _n_physics(log)
+    n_phys = physics_samples(log)
     duration = float(log.time_s[n_phys - 1]) if n_phys else 0.0
     handed = int(np.isfinite(np.asarray(log.handed_over_at_s, dtype=np.float64)).sum())
     return (

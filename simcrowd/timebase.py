@@ -3,7 +3,8 @@
 The ETH/UCY recordings, the predictors and the crowd run on one 0.4 s step; a predictor sees
 ``OBS_LEN`` steps and forecasts ``PRED_LEN``. Values sampled on a uniform time grid (a forecast's
 steps, a plan's path) are read between their points by :func:`interp_uniform`, and a period must
-be a whole number of physics steps (:func:`whole_steps`).
+be a whole number of physics steps (:func:`whole_steps`); a frame shows the last sample at or before
+its time (:func:`at_or_before`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 DT_S = 0.4  # time between two frames of the data (10 video frames at 25 fps)
 OBS_LEN = 8  # observed steps a predictor sees (3.2 s, the present last)
 PRED_LEN = 12  # steps a predictor forecasts (4.8 s)
+TIME_EPS_S = 1e-9  # times built by adding steps land this close to the sample they mean
 
 
 def interp_uniform(values: np.ndarray, u: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -41,3 +43,9 @@ def whole_steps(period_s: float, dt_s: float) -> int | None:
     relative 1e-9: control periods and pedestrian ticks must land on physics steps) of at least 1."""
     n = round(period_s / dt_s)
     return n if n >= 1 and abs(n * dt_s - period_s) <= 1e-9 * period_s else None
+
+
+def at_or_before(times: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Index of the last of the sorted ``times`` at or before each ``t`` (to ``TIME_EPS_S``), -1
+    where none is."""
+    return np.searchsorted(times, t + TIME_EPS_S, side="right").astype(np.int64) - 1

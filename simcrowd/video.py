@@ -32,6 +32,7 @@ import numpy as np
 
 from simcrowd.errors import ConfigError, StorageError
 from simcrowd.paths import check_output_path, partial_path, write_whole
+from simcrowd.timebase import TIME_EPS_S, at_or_before
 from simcrowd.types import EpisodeLog, PlanStatus
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -40,7 +41,7 @@ DEFAULT_FPS = 10.0
 HISTORY_TICKS = 8
 SIZE_PX = 720  # even, as yuv420p needs
 _CIRCLE = 24
-_EPS_S = 1e-9
+BOUNDS_MARGIN_M = 1.0  # around the data when the scene bounds are infinite
 
 ROBOT_COLOR = "#2870ff"
 PED_COLOR = "#f0a030"
@@ -111,21 +112,29 @@ class Frames:
         return len(self.time_s)
 
 
-def _at_or_before(times: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return np.searchsorted(times, t + _EPS_S, side="right").astype(np.int64) - 1
+def physics_samples(log: EpisodeLog) -> int:
+    """Physics samples the log holds in full (time, robot pose and pedestrians)."""
+    return min(len(log.time_s), len(log.robot_pose), len(log.ped_positions))
 
 
-def scene_bounds(log: EpisodeLog, margin_m: float = 1.0) -> np.ndarray:
-    """``(2, 2)`` bounds: the log's, infinite sides replaced by the data's extent + ``margin_m``."""
+def tick_samples(log: EpisodeLog) -> int:
+    """Pedestrian ticks the log holds in full (time and positions)."""
+    return min(len(log.tick_time_s), len(log.ped_ticks))
+
+
+def scene_bounds(log: EpisodeLog, margin_m: float = BOUNDS_MARGIN_M) -> np.ndarray:
+    """``(2, 2)`` bounds: the log's, infinite sides replaced by the data's extent + ``margin_m``
+    (a box of 10 m around the origin where the log has no finite point)."""
     bounds = np.asarray(log.bounds, dtype=np.float64).reshape(2, 2)
     if np.isfinite(bounds).all():
         return bounds
+    n = physics_samples(log)
     pts = np.concatenate(
         [
-            np.asarray(log.robot_pose, dtype=np.float64)[:, :2].reshape(-1, 2),
-            np.asarray(log.ped_positions, dtype=np.float64).reshape(-1, 2),
-            np.asarray(log.start, dtype=np.float64).reshape(1, 2),
-            np.asarray(log.goal, dtype=np.float64).reshape(1, 2),
+            np.asarray(log.robot_pose, dtype=np.float64)[:n, :2].reshape(-1, 2),
+            np.asarray(log.ped_positions, dtype=np.float64)[:n].reshape(-1, 2),
+            np.asarray(log.start, dtype=np.float64).reshape(-1)[:2][None],
+            np.asarray(log.goal, dtype=np.float64).reshape(-1)[:2][None],
         ]
     )
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -135,6 +144,15 @@ def scene_bounds(log: EpisodeLog, margin_m: float = 1.0) -> np.ndarray:
         else np.array([[-5.0] * 2, [5.0] * 2])
     )
     return np.where(np.isfinite(bounds), bounds, extent)
+
+
+def sigma_offsets(cov: np.ndarray, unit: np.ndarray) -> np.ndarray:
+    """Offsets ``(M, H, Q, 2)`` from the mean of the 1-sigma contour of ``N(mean, cov (M, H, 2, 2))``
+    at the unit-circle points ``unit (Q, 2)``: ``V sqrt(L) u`` (``k`` times them: the k-sigma one)."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+    axes = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]  # (M, H, 2, 2), columns scaled
+    # axes @ u for every circle point, broadcast (einsum is slower at these sizes)
+    return axes[:, :, None, :, 0] * unit[:, 0, None] + axes[:, :, None, :, 1] * unit[:, 1, None]
 
 
 def episode_frames(
@@ -150,19 +168,19 @@ def episode_frames(
     the title."""
     if not (math.isfinite(fps) and 0 < fps <= 120):
         raise ConfigError(f"video: fps must be in (0, 120], found {fps}")
-    n = min(len(log.time_s), len(log.robot_pose), len(log.ped_positions))
+    n = physics_samples(log)
     if n == 0:
         raise ConfigError(f"{log.scenario}: the episode has no physics sample to draw")
     time_s = np.asarray(log.time_s, dtype=np.float64)[:n]
     count = math.floor((time_s[-1] - time_s[0]) * fps + 1e-6) + 1
     times = time_s[0] + np.arange(count) / fps
-    phys = np.clip(_at_or_before(time_s, times), 0, n - 1)
+    phys = np.clip(at_or_before(time_s, times), 0, n - 1)
     peds = np.asarray(log.ped_positions, dtype=np.float64)[:n][phys]
     handed_at = np.asarray(log.handed_over_at_s, dtype=np.float64).reshape(-1)
-    handed = np.isfinite(handed_at)[None] & (handed_at[None] <= times[:, None] + _EPS_S)
-    n_ticks = min(len(log.tick_time_s), len(log.ped_ticks))
+    handed = np.isfinite(handed_at)[None] & (handed_at[None] <= times[:, None] + TIME_EPS_S)
+    n_ticks = tick_samples(log)
     ticks = np.asarray(log.ped_ticks, dtype=np.float64)[:n_ticks]
-    k = _at_or_before(np.asarray(log.tick_time_s, dtype=np.float64)[:n_ticks], times)
+    k = at_or_before(np.asarray(log.tick_time_s, dtype=np.float64)[:n_ticks], times)
     p = peds.shape[1]
     history = np.full((count, p, HISTORY_TICKS, 2), np.nan)
     for f, kf in enumerate(k):
@@ -170,7 +188,7 @@ def episode_frames(
             window = ticks[max(0, kf - HISTORY_TICKS + 1) : kf + 1].transpose(1, 0, 2)
             history[f, :, HISTORY_TICKS - window.shape[1] :] = window
     n_ctrl = min(len(log.control_time_s), len(log.plans))
-    c = _at_or_before(np.asarray(log.control_time_s, dtype=np.float64)[:n_ctrl], times)
+    c = at_or_before(np.asarray(log.control_time_s, dtype=np.float64)[:n_ctrl], times)
     fcs = [log.forecasts[i] if i < len(log.forecasts) else None for i in range(n_ctrl)]
     m = max((len(e[1].mean) for e in fcs if e is not None), default=0)
     h = max((e[1].mean.shape[1] for e in fcs if e is not None and len(e[1].mean)), default=0)
@@ -363,13 +381,13 @@ class Renderer:
     def _draw_contacts(self, i: int) -> None:
         fr = self.frames
         t = fr.time_s[i]
-        shown = np.flatnonzero(fr.contact_time_s <= t + _EPS_S)  # every contact begun by now
+        shown = np.flatnonzero(fr.contact_time_s <= t + TIME_EPS_S)  # every contact begun by now
         xy = fr.contact_xy[shown]
         self.contact_marks.set_data(xy[:, 0], xy[:, 1])
         rings = self._discs(xy, 2.0 * fr.robot_radius_m)
         self.contact_rings.set_segments(list(np.concatenate([rings, rings[:, :1]], axis=1)))  # closed
         for k, number in enumerate(self.contact_numbers):
-            number.set_visible(bool(fr.contact_time_s[k] <= t + _EPS_S))
+            number.set_visible(bool(fr.contact_time_s[k] <= t + TIME_EPS_S))
         recent = [k for k in shown if t - fr.contact_time_s[k] <= CONTACT_SHOWN_S or i == fr.n_frames - 1]
         lines = [f"contact {k + 1} at {fr.contact_time_s[k]:.1f} s: {fr.contact_label[k]}" for k in recent]
         self.contact_text.set_text("\n".join(lines))
@@ -400,9 +418,7 @@ class Renderer:
         mean, cov = mean[ok], cov[ok]
         self.means.set_segments(list(mean))
         if len(mean):
-            vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
-            axes = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]  # (M, H, 2, 2)
-            ring = 2.0 * np.einsum("mhij,qj->mhqi", axes, self._unit) + mean[:, :, None]
+            ring = 2.0 * sigma_offsets(cov, self._unit) + mean[:, :, None]
             ring = np.concatenate([ring, ring[:, :, :1]], axis=2)  # closed
             self.ellipses.set_segments(list(ring.reshape(-1, ring.shape[2], 2)))
         else:
