@@ -58,7 +58,7 @@ import torch
 from tqdm import tqdm
 
 from simcrowd.crowd.state import WALKING_M_S, CrowdModel
-from simcrowd.crowd.validation import TEST_SCENES, scene_fold, simulate_scene
+from simcrowd.crowd.validation import TEST_SCENES, simulate_scene, validation_fold
 from simcrowd.data import (
     DT_S,
     FOLDS,
@@ -163,7 +163,7 @@ def scene_windows(
     seq = OBS_LEN + PRED_LEN
     raw = load_scene(root / "all_data" / f"{scene}.txt")
     t0 = time.perf_counter()
-    net = SocialPEC.load(fold=scene_fold(scene)).net
+    net = SocialPEC.load(fold=validation_fold(scene)).net
     run = simulate_scene(at_real_speed(raw), CrowdModel("reactive"), net)
     facts = {"simulate_s": time.perf_counter() - t0}
     sets = {
@@ -219,7 +219,7 @@ def scene_rows(job: tuple[str, str, int, int | None, int]) -> tuple[str, dict[st
     root, scene, k, max_windows, seed = job
     torch.set_num_threads(1)
     sets, facts = scene_windows(Path(root), scene, max_windows=max_windows)
-    preds = window_predictors(scene_fold(scene), k)
+    preds = window_predictors(validation_fold(scene), k)
     out: dict[str, dict[str, Any]] = {}
     for name, w in sets.items():
         if name == "recorded-ticks" and same_windows(w, sets["recorded"]):
@@ -256,7 +256,7 @@ def fold_rows(per_scene: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]
     """Scene files pooled by fold (pedestrian-window weighted: every metric is a mean over them)."""
     folds: dict[str, list[dict[str, Any]]] = collections.defaultdict(list)
     for scene, row in per_scene.items():
-        folds[scene_fold(scene)].append(row)
+        folds[validation_fold(scene)].append(row)
     out = {}
     for fold in FOLDS:
         rows = folds.get(fold)
@@ -300,7 +300,7 @@ def window_table(title: str, per_scene: dict[str, dict[str, Any]]) -> tuple[list
     for scene, row in per_scene.items():
         same = " (= (a))" if row.get("same_as_recorded") else ""
         lines.append(f"| {scene}{same} | {row['windows']} | {row['peds']} | {cells(row)} |")
-    if "univ" in folds and sum(scene_fold(s) == "univ" for s in per_scene) > 1:
+    if "univ" in folds and sum(validation_fold(s) == "univ" for s in per_scene) > 1:
         lines.append(f"| univ (pooled) | {folds['univ']['windows']} | {folds['univ']['peds']} "
                      f"| {cells(folds['univ'])} |")  # fmt: skip
     what = "five folds" if len(folds) == len(FOLDS) else f"folds {', '.join(folds)}"
@@ -518,7 +518,7 @@ def main() -> None:
     root = resolve_data_dir(args.data)
     scenes = args.scene or list(TEST_SCENES)
     for s in scenes:
-        scene_fold(s)  # an unknown or training-only scene is refused before any work
+        validation_fold(s)  # an unknown or training-only scene is refused before any work
     scenarios = args.scenario or list(SCENARIOS)
     for s in scenarios:
         load_scenario(s)

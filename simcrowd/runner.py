@@ -184,7 +184,7 @@ def _social_pec(fold: str) -> SocialPEC:
     return SocialPEC.load(fold=fold)
 
 
-def scene_fold(scene: str | None) -> str:
+def weights_fold(scene: str | None) -> str:
     """The leave-one-out fold whose weights never saw ``scene`` ('all' for synthetic crowds and
     the training-only scenes). A scene file is known by its stem: ``.../biwi_eth.txt`` is ETH's
     recording, named by path, and the weights that never saw it are those of fold eth."""
@@ -203,7 +203,7 @@ def episode_predictor(name: str, scenario: Scenario) -> Predictor:
     if name == "oracle":
         return Oracle()
     if name == "social-pec":
-        return _social_pec(scene_fold(scenario.crowd.scene))
+        return _social_pec(weights_fold(scenario.crowd.scene))
     predictor_plugin(name, also=("oracle",))  # an unknown name's hint lists the oracle too
     return make_predictor(name)
 

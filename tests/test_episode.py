@@ -241,7 +241,7 @@ def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
 def test_a_recording_named_by_path_replays_as_named_by_scene(real_data: Path) -> None:
     """``scene = ".../biwi_eth.txt"`` is ETH's recording: at its real frame rate, scored by the
     weights that never saw it, the episode the same as ``scene = "biwi_eth"`` gives."""
-    from simcrowd.runner import load_episode_scene, scene_fold
+    from simcrowd.runner import load_episode_scene, weights_fold
 
     by_name = short(load_scenario("eth-along-low"), 6.0)
     path = str((real_data / "all_data" / "biwi_eth.txt").resolve())
@@ -250,7 +250,7 @@ def test_a_recording_named_by_path_replays_as_named_by_scene(real_data: Path) ->
     assert a is not None and b is not None
     np.testing.assert_array_equal(a.frames, b.frames)
     np.testing.assert_array_equal(a.pos, b.pos)
-    assert scene_fold(path) == scene_fold("biwi_eth") == "eth"
+    assert weights_fold(path) == weights_fold("biwi_eth") == "eth"
     ra, rb = (run(sc, "stop-and-wait", "social-pec", data_dir=real_data, seed=0) for sc in (by_name, by_path))
     assert np.array_equal(ra.log.robot_pose, rb.log.robot_pose)
     steady = [{k: v for k, v in r.metrics.items() if not k.startswith("solve_time")} for r in (ra, rb)]

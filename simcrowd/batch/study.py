@@ -30,7 +30,7 @@ from simcrowd.plugins import Plugin
 from simcrowd.predictors.registry import REGISTRY as PREDICTOR_PLUGINS
 from simcrowd.predictors.registry import make_predictor, predictor_plugin, shipped_weights
 from simcrowd.robots.diff_drive import make_robot
-from simcrowd.runner import scene_fold
+from simcrowd.runner import weights_fold
 from simcrowd.scenario import (
     MAX_SEED,
     Scenario,
@@ -336,7 +336,7 @@ def check_study(
                 if not (root / "all_data" / f"{scene}.txt").is_file():
                     raise DataError(f"{root}: no all_data/{scene}.txt in this data folder")
             if "social-pec" in study.predictors:
-                shipped_weights(scene_fold(scene))
+                shipped_weights(weights_fold(scene))
             if sc.crowd.source != "replay" and sc.crowd.model in ("reactive", "social-pec"):
                 shipped_weights(sc.crowd.weights)
         except SimCrowdError as e:

@@ -82,8 +82,9 @@ TURN_MIN_SPEED_M_S = 0.5
 TOWARD_RECORDED = ("pairs_within_0.6m", "encounters_reaching_0.6m")
 
 
-def scene_fold(scene: str) -> str:
-    """The fold whose test set ``scene`` is: its weights never saw it."""
+def validation_fold(scene: str) -> str:
+    """The fold whose test set ``scene`` is: its weights never saw it. Refuses a training-only or
+    unknown scene, which no weights are held out from (``runner.weights_fold`` runs those on 'all')."""
     fold = held_out_fold(scene)
     if fold is not None:
         return fold
@@ -355,14 +356,16 @@ def validate(
     """``{"models": {"recorded": {...}, NAME: {...}}, "scenes": {...}}``: the metrics pooled over
     ``scenes``, and per scene."""
     for s in scenes:
-        scene_fold(s)  # an unknown or training-only scene is refused before any work
+        validation_fold(s)  # an unknown or training-only scene is refused before any work
     for m in models:
         if m not in CROWD_MODELS:
             raise UnknownNameError("crowd model", m, CROWD_MODELS)
     if not scenes or not models:
         raise ConfigError("crowd validate: expected at least one scene and one model")
     root = resolve_data_dir(data_dir)
-    loaded = {s: (at_real_speed(load_scene(root / "all_data" / f"{s}.txt")), scene_fold(s)) for s in scenes}
+    loaded = {
+        s: (at_real_speed(load_scene(root / "all_data" / f"{s}.txt")), validation_fold(s)) for s in scenes
+    }
     return validate_scenes(loaded, models=models, model_options=model_options, progress=progress)
 
 
