@@ -154,7 +154,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from simcrowd.evaluation import evaluate, format_table, plot_reliability
+    from simcrowd.evaluation import evaluate, format_evaluation, plot_reliability
 
     _threads(args.threads)
     # A bad path fails before the long evaluation.
@@ -173,7 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     if plot_path is not None:
         plot_reliability(result, plot_path)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    print(json.dumps(result, indent=2) if args.json else format_evaluation(result))
     if plot_path is not None and not args.json:
         print(f"reliability plot: {plot_path}")
     return 0
@@ -474,7 +474,7 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
         ROBOT_SCENARIOS,
         TEST_SCENES,
         format_robot_table,
-        format_table,
+        format_validation,
         plot,
         validate,
         validate_robot,
@@ -499,7 +499,7 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(_json_safe({k: v for k, v in result.items() if k != "histograms"}), indent=2))
     else:
-        print(format_table(result))
+        print(format_validation(result))
         if args.robot_seeds:
             print(f"\nthe reactive crowd, a robot walking straight through it ({args.robot_seeds} seeds):")
             print(format_robot_table(result["robot"]))

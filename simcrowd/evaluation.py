@@ -475,7 +475,7 @@ def fold_mean_calibration(per: dict[str, Any]) -> dict[str, dict[str, Any] | Non
     return {form: mean_calibration([per[f]["calibration"][form] for f in folds]) for form in FORMS}
 
 
-def format_table(result: dict[str, Any]) -> str:
+def format_evaluation(result: dict[str, Any]) -> str:
     """Markdown tables, one row per predictor (and form): per-pedestrian and per-scene ADE/FDE, NLL,
     COL with the ground truth's, and per-step calibration at ``TABLE_STEPS`` averaged over folds."""
     res = result["results"]

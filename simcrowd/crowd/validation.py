@@ -571,7 +571,8 @@ def format_robot_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def format_table(result: dict[str, Any]) -> str:
+def format_validation(result: dict[str, Any]) -> str:
+    """The crowd validation's metrics, one fixed-width row per crowd model."""
     rows = result["models"]
     head = f"{'model':12s}" + "".join(f"{m:>26s}" for m in METRICS)
     lines = [head]
