@@ -31,7 +31,7 @@ from simcrowd.predictors.social_pec import (
     SocialPECConfig,
     SocialPECNet,
     ego_frames,
-    gaussian_nll,
+    gaussian_nll_loss,
     scene_pairs,
     to_frame,
 )
@@ -174,7 +174,7 @@ def train(
         for b in range(n_batches):
             idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
             target, y, ctx, own = train_set.batch(idx, None if flips is None else flips[idx])
-            loss = gaussian_nll(net(target, ctx, own), y, cfg.model.min_sigma_m).mean()
+            loss = gaussian_nll_loss(net(target, ctx, own), y, cfg.model.min_sigma_m).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
@@ -279,5 +279,5 @@ def _one_step_nll(net: SocialPECNet, data: OneStepSet, batch: int = 1024) -> flo
     for b in range(0, len(data), batch):
         idx = np.arange(b, min(b + batch, len(data)))
         target, y, ctx, own = data.batch(idx)
-        total += float(gaussian_nll(net(target, ctx, own), y, net.config.min_sigma_m).sum())
+        total += float(gaussian_nll_loss(net(target, ctx, own), y, net.config.min_sigma_m).sum())
     return total / max(len(data), 1)

@@ -14,7 +14,7 @@ from simcrowd.predictors.social_pec import (
     SocialPECNet,
     ego_frames,
     finite_k_factor,
-    gaussian_nll,
+    gaussian_nll_loss,
     joint_noise,
     params_cov,
     rollout,
@@ -126,7 +126,7 @@ def test_gaussian_nll_matches_torch_distributions() -> None:
     y = torch.randn(6, 2)
     mu, cov, chol = params_cov(out)
     ref = -torch.distributions.MultivariateNormal(mu, scale_tril=chol).log_prob(y)
-    assert torch.allclose(gaussian_nll(out, y), ref, atol=1e-5)
+    assert torch.allclose(gaussian_nll_loss(out, y), ref, atol=1e-5)
     assert torch.allclose(chol @ chol.transpose(1, 2), cov, atol=1e-6)
 
 

@@ -343,8 +343,10 @@ def split_params(out: Tensor, min_sigma_m: float = 0.0025) -> tuple[Tensor, Tens
     return out[:, :2], log_s[:, 0].exp(), log_s[:, 1].exp(), rho
 
 
-def gaussian_nll(out: Tensor, y: Tensor, min_sigma_m: float = 0.0025) -> Tensor:
-    """Bivariate Gaussian negative log-likelihood of ``y (B, 2)``, nats, shape (B,)."""
+def gaussian_nll_loss(out: Tensor, y: Tensor, min_sigma_m: float = 0.0025) -> Tensor:
+    """The training loss: bivariate Gaussian negative log-likelihood of ``y (B, 2)`` under the
+    network's parameters ``out (B, 5)``, nats, shape (B,). (Forecasts, as mean and covariance, are
+    scored by ``forecast_scores.gaussian_nll``.)"""
     mu, sx, sy, rho = split_params(out, min_sigma_m)
     dx, dy = (y[:, 0] - mu[:, 0]) / sx, (y[:, 1] - mu[:, 1]) / sy
     one_m = 1 - rho.square()
