@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from simcrowd.data import FOLDS, Windows, check_fold, load_split, subset_windows
 from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.forecast_metrics import (
+from simcrowd.forecast_scores import (
     COL_INTERP,
     COL_RADIUS_M,
     COL_STEPS,
@@ -99,7 +99,7 @@ def evaluate_windows(
 
     Always best-of-K ADE/FDE and the NLL; with ``extras`` (off: training's per-epoch validation
     and the sample-scale search need only ADE/FDE) also COL (Social-NCE, see
-    ``forecast_metrics.collisions``) in two conventions and ``calibration`` of both ``FORMS``.
+    ``forecast_scores.collisions``) in two conventions and ``calibration`` of both ``FORMS``.
     ``col_pct``: share of (pedestrian, sample) pairs where that pedestrian's sampled path collides with
     another's in the same joint sample (Social-NCE's convention, pedestrians of every window pooled);
     ``col_scene_pct``: share of (window, sample) pairs with any collision. The sampled form is None when
@@ -193,7 +193,7 @@ def calibrate_sample_scale(
 
 # --- Covariance calibration, fitted on validation windows only -------------------------------------
 
-# The (1 cm)^2 that forecast_metrics.gaussian_nll and mahalanobis_sq add to every covariance: the fit
+# The (1 cm)^2 that forecast_scores.gaussian_nll and mahalanobis_sq add to every covariance: the fit
 # optimises the NLL that the evaluation reports.
 COV_FLOOR_M2 = 1e-4
 CAL_METHODS = ("nll", "conformal")

@@ -20,7 +20,7 @@ from simcrowd.evaluation import (
     fit_cov_calibration,
     window_batches,
 )
-from simcrowd.forecast_metrics import chi2_2dof_radius_sq, collisions, expected_sample_coverage, window_pairs
+from simcrowd.forecast_scores import chi2_2dof_radius_sq, collisions, expected_sample_coverage, window_pairs
 from simcrowd.predictors.checkpoint import read_checkpoint, save_checkpoint
 from simcrowd.predictors.registry import WEIGHT_NAMES, SocialPEC, shipped_weights
 from simcrowd.predictors.social_pec import (

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from simcrowd.errors import ConfigError
-from simcrowd.forecast_metrics import mahalanobis_sq
+from simcrowd.forecast_scores import mahalanobis_sq
 from simcrowd.metrics import (
     CAUSES,
     GROUPS,
@@ -755,7 +755,7 @@ def test_coverage_of_a_calibrated_gaussian() -> None:
     m = episode_metrics(make_log(np.tile([[30.0, 30.0]], (len(t), 1)), peds, dt=dt, forecasts=forecasts))
     m2 = np.concatenate([x.ravel() for x in m2_inside])
     assert m["forecast_points"] == len(m2) > 40000
-    # Exactly what forecast_metrics.mahalanobis_sq gives, and close to the calibrated values.
+    # Exactly what forecast_scores.mahalanobis_sq gives, and close to the calibrated values.
     assert m["forecast_cov_1sigma"] == pytest.approx(np.mean(m2 <= 1.0), abs=1e-12)
     assert m["forecast_cov_2sigma"] == pytest.approx(np.mean(m2 <= 4.0), abs=1e-12)
     assert m["forecast_cov_1sigma"] == pytest.approx(1 - math.exp(-0.5), abs=0.01)  # 0.393

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.forecast_metrics import best_of_k, displacement_errors, gaussian_nll, mahalanobis_sq
+from simcrowd.forecast_scores import best_of_k, displacement_errors, gaussian_nll, mahalanobis_sq
 from simcrowd.predictors.baselines import ConstantVelocity
 from simcrowd.types import Forecast, History
 

@@ -258,7 +258,7 @@ def test_scale_cov_scales_along_and_across_the_heading() -> None:
 
 
 def test_finite_k_factor_makes_a_perfect_samplers_2_sigma_ellipse_nominal() -> None:
-    from simcrowd.forecast_metrics import expected_sample_coverage
+    from simcrowd.forecast_scores import expected_sample_coverage
 
     for k in (3, 5, 20, 100):
         c = finite_k_factor(k)

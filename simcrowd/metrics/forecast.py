@@ -9,7 +9,7 @@ from typing import NoReturn
 import numpy as np
 
 from simcrowd.errors import ConfigError
-from simcrowd.forecast_metrics import gaussian_nll
+from simcrowd.forecast_scores import gaussian_nll
 from simcrowd.metrics.geometry import interp_weights
 from simcrowd.metrics.registry import ForecastInLoop
 from simcrowd.types import EpisodeLog
@@ -25,9 +25,9 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
 
     ``forecast_ade_m``: mean displacement of the mean over all such points; ``forecast_fde_m``: mean
     displacement at the last step, over forecasts whose whole horizon counts; ``forecast_nll``: mean
-    bivariate Gaussian NLL (nats, ``forecast_metrics.gaussian_nll``); ``forecast_cov_1sigma`` /
+    bivariate Gaussian NLL (nats, ``forecast_scores.gaussian_nll``); ``forecast_cov_1sigma`` /
     ``forecast_cov_2sigma``: fraction of points with squared Mahalanobis distance <= 1 / <= 4 (as
-    ``forecast_metrics.mahalanobis_sq``, covariance floored at (1 cm)^2) — a
+    ``forecast_scores.mahalanobis_sq``, covariance floored at (1 cm)^2) — a
     calibrated 2-D Gaussian gives 1 - exp(-1/2) = 0.393 and 1 - exp(-2) = 0.865; ``forecast_points``:
     the number of points compared. ``cc_violation_rate`` and ``cc_nominal_delta``: the empirical
     chance-constraint violation rate and the planner's delta (see :func:`_chance`), NaN where no

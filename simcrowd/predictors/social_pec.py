@@ -389,7 +389,7 @@ def finite_k_factor(k: int) -> float:
     """Variance factor for the moment-matched Gaussian of ``k`` samples (unbiased covariance): with it,
     the 2-sigma ellipse covers 86.5 % when the truth and the samples come from one Gaussian.
 
-    Hotelling's prediction ellipse (``forecast_metrics.expected_sample_coverage``): the ``r^2 = 4``
+    Hotelling's prediction ellipse (``forecast_scores.expected_sample_coverage``): the ``r^2 = 4``
     ellipse of ``c S`` covers ``1 - (1 + 4 c k / ((k + 1)(k - 1)))^(-(k - 2) / 2)``, so
     ``c = (e^(4 / (k - 2)) - 1) (k + 1)(k - 1) / (4 k)``: 1.24 for k = 20, 1.11 for 40, -> 1 as k grows.
     1 for k < 3, where the sample covariance is singular and no factor helps.

@@ -1,4 +1,6 @@
-"""Forecast quality: best-of-K displacement errors in both conventions, Gaussian NLL, coverage."""
+"""Forecast scores on arrays: best-of-K displacement errors in both conventions, Gaussian NLL,
+coverage, collisions between forecasts. The episode metrics of the forecasts a planner got in the
+loop (``simcrowd.metrics.forecast``) score with these."""
 
 from __future__ import annotations
 
