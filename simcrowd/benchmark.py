@@ -5,7 +5,7 @@ any study file): its scenarios, predictors, seeds and planners, the latter the b
 planners (registered names, installed plugins or ``package.module:attr``) join them, the whole runs
 as one resumable batch into the output folder, and the report pairs each given planner with each
 baseline on the same episodes. An episode's key is its configuration, scenario file and code
-(:meth:`simcrowd.batch.Episode.key`), so baseline episodes already in the folder's store are reused:
+(:meth:`simcrowd.batch.EpisodeSpec.key`), so baseline episodes already in the folder's store are reused:
 benchmarking a second planner into the same folder runs only that planner's episodes.
 """
 

@@ -15,7 +15,7 @@ import matplotlib.image
 import pytest
 
 import simcrowd.batch.executors
-from simcrowd.batch import AXES, Episode, expand, load_study, run_batch, run_one
+from simcrowd.batch import AXES, EpisodeSpec, expand, load_study, run_batch, run_one
 from simcrowd.batch.axes import BY_NAME, load_with, own_value, read_value
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.report import markdown_table, paired_comparisons, report, summarise
@@ -123,7 +123,7 @@ def test_an_inattentive_sweep_crosses_the_others_and_enters_the_key_only_when_sw
     assert all(e.config()["inattentive_share"] == e.setting("inattentive_share") for e in eps)
     (plain,) = expand(load_study(study(tmp_path, name="plain.toml")))
     assert "inattentive_share" not in plain.config() and plain.setting("inattentive_share") is None
-    assert plain.key == Episode("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 2.0),)).key
+    assert plain.key == EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 2.0),)).key
     assert dataclasses.replace(plain, settings=(*plain.settings, ("inattentive_share", 0.3))).key != plain.key
 
 
@@ -220,16 +220,16 @@ def test_run_one_applies_every_setting(monkeypatch: pytest.MonkeyPatch) -> None:
         ("inattentive_share", 0.6),
         ("forecast_clock", "ticks"),
     )
-    run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, settings))
-    run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 0.5),)))
+    run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, settings))
+    run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 0.5),)))
     assert seen == [(0.5, 0.0, 0.6, "ticks"), (0.5, 0.5, 0.3, None)]  # then the scenario's and run's own
 
 
 def test_a_hand_made_episode_names_axes_the_registry_knows() -> None:
     with pytest.raises(UnknownNameError, match="did you mean 'inattentive_share'"):
-        Episode("circle-5", "go-to-goal", (), "cv", 0, (("inattentive", 0.3),))
+        EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("inattentive", 0.3),))
     with pytest.raises(ConfigError, match="expected"):
-        Episode("circle-5", "go-to-goal", (), "cv", 0, 2.0)  # type: ignore[arg-type]  # the old time_limit_s
+        EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, 2.0)  # type: ignore[arg-type]  # the old time_limit_s
 
 
 # ---------------------------------------------------------------- the report

@@ -24,7 +24,16 @@ import pytest
 
 import simcrowd.batch.executors
 import simcrowd.batch.study
-from simcrowd.batch import DB_NAME, Episode, code_digest, code_version, expand, load_study, run_batch, run_one
+from simcrowd.batch import (
+    DB_NAME,
+    EpisodeSpec,
+    code_digest,
+    code_version,
+    expand,
+    load_study,
+    run_batch,
+    run_one,
+)
 from simcrowd.errors import ConfigError, UnknownNameError
 from simcrowd.runner import episode_planner, episode_predictor, run_episode
 from simcrowd.scenario import Scenario, load_scenario
@@ -354,7 +363,7 @@ def test_keys_without_awareness_are_unchanged(tmp_path: Path) -> None:
     sweep existed), so existing stores resume; a swept value changes the key."""
     (ep,) = expand(load_study(write(tmp_path, AWARE.replace("robot_awareness = [0.0, 1.0]\n", ""))))
     assert ep.setting("robot_awareness") is None and "robot_awareness" not in ep.config()
-    old = Episode("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 2.0),))
+    old = EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 2.0),))
     assert ep.key == old.key
     digest = hashlib.sha256((REPO / "scenarios" / "synthetic" / "circle-5.toml").read_bytes()).hexdigest()
     material = {
@@ -428,13 +437,13 @@ def test_run_one_applies_the_awareness(monkeypatch: pytest.MonkeyPatch, tmp_path
 
     monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
     short = ("time_limit_s", 0.5)
-    run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, (short, ("robot_awareness", 0.0))))
-    run_one(Episode("circle-5", "go-to-goal", (), "cv", 0, (short,)))
+    run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (short, ("robot_awareness", 0.0))))
+    run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (short,)))
     assert seen == [0.0, 0.5]  # the study's value, then the scenario's own
     replay = str(write(tmp_path, REPLAY, "replay.toml"))
     refused = r"replay\.toml: key 'pedestrians.robot_awareness': replayed pedestrians"
     with pytest.raises(ConfigError, match=refused):
-        run_one(Episode(replay, "go-to-goal", (), "cv", 0, (short, ("robot_awareness", 0.0))))
+        run_one(EpisodeSpec(replay, "go-to-goal", (), "cv", 0, (short, ("robot_awareness", 0.0))))
 
 
 def test_the_batch_stores_the_awareness(tmp_path: Path) -> None:
@@ -515,8 +524,10 @@ def test_run_one_forecasts_on_the_study_clock(monkeypatch: pytest.MonkeyPatch) -
 
     monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
     limit = ("time_limit_s", 3.0)
-    control = run_one(Episode("circle-5", "stop-and-wait", (), "cv", 0, (limit,)))
-    ticks = run_one(Episode("circle-5", "stop-and-wait", (), "cv", 0, (limit, ("forecast_clock", "ticks"))))
+    control = run_one(EpisodeSpec("circle-5", "stop-and-wait", (), "cv", 0, (limit,)))
+    ticks = run_one(
+        EpisodeSpec("circle-5", "stop-and-wait", (), "cv", 0, (limit, ("forecast_clock", "ticks")))
+    )
     assert calls[0] == 30 and 8 <= calls[1] <= 12  # 3 s: 30 control steps, 8 ticks (+ newcomers)
     monkeypatch.undo()
     sc = dataclasses.replace(load_scenario("circle-5"), time_limit_s=3.0)

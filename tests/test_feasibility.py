@@ -355,9 +355,9 @@ def test_avoidability_is_not_computable_for_a_crowd_that_reacts() -> None:
 
 
 def test_the_batch_measures_avoidability_on_blind_replay(wall: Path) -> None:
-    from simcrowd.batch import Episode, run_one
+    from simcrowd.batch import EpisodeSpec, run_one
 
-    out = run_one(Episode(str(wall), "go-to-goal", (), "cv", 0))["metrics"]
+    out = run_one(EpisodeSpec(str(wall), "go-to-goal", (), "cv", 0))["metrics"]
     assert list(out) == list(METRICS)
     assert out["collision"] == 1.0 and out["collision_robot_caused"] == 1.0
     assert out["contacts_avoidable"] >= 1.0 and out["collision_avoidable"] == 1.0  # it could have stopped

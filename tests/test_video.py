@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.batch import Episode, load_study, run_batch
+from simcrowd.batch import EpisodeSpec, load_study, run_batch
 from simcrowd.batch.executors import Progress
 from simcrowd.batch.run import video_names
 from simcrowd.cli import main
@@ -194,11 +194,11 @@ def test_a_study_writes_videos_of_its_failures(tmp_path: Path) -> None:
 
 def test_video_names_are_readable_and_unique_within_a_study() -> None:
     eps = [
-        Episode("circle-5", "mpc", (), "cv", 0),
-        Episode("circle-5", "mpc", (), "social-pec", 0),  # the predictor tells these two apart
-        Episode("circle-5", "mpc", (("delta", 0.01),), "cv", 1),  # and options only the key
-        Episode("circle-5", "mpc", (("delta", 0.05),), "cv", 1),
-        Episode("scenarios/synthetic/circle-5.toml", "go-to-goal", (), "cv", 0),
+        EpisodeSpec("circle-5", "mpc", (), "cv", 0),
+        EpisodeSpec("circle-5", "mpc", (), "social-pec", 0),  # the predictor tells these two apart
+        EpisodeSpec("circle-5", "mpc", (("delta", 0.01),), "cv", 1),  # and options only the key
+        EpisodeSpec("circle-5", "mpc", (("delta", 0.05),), "cv", 1),
+        EpisodeSpec("scenarios/synthetic/circle-5.toml", "go-to-goal", (), "cv", 0),
     ]
     names = video_names(eps)
     assert [names[ep.key] for ep in eps] == [

@@ -2,7 +2,7 @@
 values of each study axis swept (:data:`AXES`: the crowd's robot awareness and inattentive share,
 the time limit, the forecast clock).
 
-A study file (TOML, validated on load like scenario files) expands to :class:`Episode` s, each with
+A study file (TOML, validated on load like scenario files) expands to :class:`EpisodeSpec` s, each with
 a stable key from its full configuration, the scenario file's content and a digest of the code as it
 is on disk (:func:`code_version`).
 :func:`run_batch` runs the episodes not yet done in a folder's ``results.sqlite`` (one row per key,
@@ -34,7 +34,7 @@ from simcrowd.batch.study import (
     CODE_SUFFIXES,
     MAX_EPISODES,
     MAX_GRID_CHECKS,
-    Episode,
+    EpisodeSpec,
     OptionValue,
     PlannerSpec,
     Study,
@@ -57,7 +57,7 @@ __all__ = [
     "RAY_CONNECT_TIMEOUT_S",
     "RECORD_MODES",
     "Axis",
-    "Episode",
+    "EpisodeSpec",
     "OptionValue",
     "PlannerSpec",
     "Store",

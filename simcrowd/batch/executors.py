@@ -21,7 +21,7 @@ from typing import Any
 from tqdm import tqdm
 
 from simcrowd.batch.axes import axis_named, load_with
-from simcrowd.batch.study import Episode, adopt_import_path, adopt_plugins, runtime_plugins
+from simcrowd.batch.study import EpisodeSpec, adopt_import_path, adopt_plugins, runtime_plugins
 from simcrowd.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.feasibility import add_avoidability
 from simcrowd.kernels import kernel_pins
@@ -29,7 +29,7 @@ from simcrowd.runner import episode_planner, episode_predictor, run_episode, vid
 from simcrowd.video import frames_path, write_video
 
 
-def run_one(episode: Episode, data_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+def run_one(episode: EpisodeSpec, data_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Run one episode: its metrics (the avoidability keys measured too, for a crowd that does not
     react: :func:`~simcrowd.feasibility.measure_avoidability`), timings (s) and end reason. Each of
     the episode's settings is written into the scenario (a scenario key, judged by the scenario's own
@@ -146,10 +146,10 @@ class _Worker:
         self.proc.start()
         child.close()
         self.ready = False
-        self.episode: Episode | None = None
+        self.episode: EpisodeSpec | None = None
         self.sent_at = 0.0
 
-    def send(self, ep: Episode) -> None:
+    def send(self, ep: EpisodeSpec) -> None:
         self.episode, self.sent_at = ep, time.perf_counter()
         self.conn.send(ep)
 
@@ -212,7 +212,9 @@ class Progress:
 # ---------------------------------------------------------------- runners
 
 
-def _ray_episode(episode: Episode, data_dir: str | None, plugins: tuple[list[str], bytes]) -> dict[str, Any]:
+def _ray_episode(
+    episode: EpisodeSpec, data_dir: str | None, plugins: tuple[list[str], bytes]
+) -> dict[str, Any]:
     """One episode inside a Ray worker: one torch thread, as in the local workers; the batch's
     plugins resolved as in its own process (its import path first, then its registered plugins,
     unpickled only once the path finds their modules)."""
@@ -265,7 +267,7 @@ def check_ray_address(address: str, timeout_s: float) -> None:
 
 
 def run_ray(
-    todo: list[Episode],
+    todo: list[EpisodeSpec],
     n_workers: int,
     data_dir: str | os.PathLike[str] | None,
     timeout_s: float | None,
@@ -294,7 +296,7 @@ def run_ray(
     plugins = (path, ray.cloudpickle.dumps(registered))
     root = None if data_dir is None else str(Path(data_dir).resolve())
     queue = list(todo)
-    pending: dict[Any, tuple[Episode, float]] = {}
+    pending: dict[Any, tuple[EpisodeSpec, float]] = {}
     try:
         while queue or pending:
             while queue and len(pending) < n_workers:
@@ -325,7 +327,7 @@ def run_ray(
             ray.shutdown()
 
 
-def run_inline(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+def run_inline(todo: list[EpisodeSpec], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
     import torch
 
     # One thread, as in the workers and on Ray: torch's sums depend on the thread count, and an
@@ -338,7 +340,7 @@ def run_inline(todo: list[Episode], data_dir: str | os.PathLike[str] | None, rec
         torch.set_num_threads(threads)
 
 
-def _run_each(todo: list[Episode], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
+def _run_each(todo: list[EpisodeSpec], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
     for ep in todo:
         t0 = time.perf_counter()
         try:
@@ -350,7 +352,7 @@ def _run_each(todo: list[Episode], data_dir: str | os.PathLike[str] | None, reco
 
 
 def run_pool(
-    todo: list[Episode],
+    todo: list[EpisodeSpec],
     n_workers: int,
     data_dir: str | os.PathLike[str] | None,
     timeout_s: float | None,

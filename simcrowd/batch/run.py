@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from simcrowd.batch.executors import Progress, check_ray_address, run_inline, run_pool, run_ray
 from simcrowd.batch.store import DB_NAME, Store, read_finished
-from simcrowd.batch.study import Episode, Study, check_study, code_version, expand, load_study
+from simcrowd.batch.study import EpisodeSpec, Study, check_study, code_version, expand, load_study
 from simcrowd.errors import ConfigError, Interrupted, UnknownNameError
 
 BACKENDS = ("local", "ray")
@@ -40,7 +40,7 @@ def _name_part(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]+", "-", text).strip("-") or "x"
 
 
-def video_names(episodes: list[Episode]) -> dict[str, str]:
+def video_names(episodes: list[EpisodeSpec]) -> dict[str, str]:
     """Each episode's video name (without ``.mp4``), by key: ``SCENARIO_PLANNER_sSEED``, the
     predictor added where that alone is not unique in the study, then the key's first 8 hex digits
     where that is still not unique (planner options, sweep settings). Named over the whole study,
@@ -347,7 +347,7 @@ def run_batch(
         unwritten = [0]  # episodes whose recording or video could not be written
 
         def record(
-            ep: Episode, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
+            ep: EpisodeSpec, status: str, wall_s: float, result: dict[str, Any] | None, tb: str | None
         ) -> None:
             note = (result or {}).get("note")
             if note:  # a recording or video not written (a full disk): the row keeps the metrics

@@ -1,7 +1,7 @@
 """Study files and their episodes: a study (TOML, validated on load like scenario files) is
 scenarios x planners (with option grids) x predictors x seeds, and x the values of each axis it
 sweeps (:mod:`simcrowd.batch.axes`: scenario keys such as the crowd's robot awareness and
-inattentive share, the time limit, the forecast clock); it expands to :class:`Episode` s, each
+inattentive share, the time limit, the forecast clock); it expands to :class:`EpisodeSpec` s, each
 with a stable key from its full configuration, the scenario file's content and a digest of the code
 as it is on disk (:func:`code_version`; a plugin's identity and code digest too, :func:`plugin_keys`).
 """
@@ -423,7 +423,7 @@ def adopt_plugins(plugins: list[Plugin]) -> None:
 
 
 @dataclass(frozen=True)
-class Episode:
+class EpisodeSpec:
     """One episode of a study. ``options``: sorted (name, value) pairs for the planner;
     ``settings``: (axis name, value) pairs for each axis of :data:`~simcrowd.batch.axes.AXES` the
     study sets (a scenario key written into the scenario, a ``run_episode`` option passed to it),
@@ -448,7 +448,7 @@ class Episode:
         )
         if not ok:
             raise ConfigError(
-                f"Episode.settings: expected ((axis name, value), ...), found {self.settings!r}"
+                f"EpisodeSpec.settings: expected ((axis name, value), ...), found {self.settings!r}"
             )
         for name, _ in self.settings:
             axis_named(name)
@@ -491,11 +491,11 @@ class Episode:
         ).hexdigest()
 
 
-def expand(study: Study) -> list[Episode]:
+def expand(study: Study) -> list[EpisodeSpec]:
     """Every episode of ``study``: scenario-major, then the axes' values (crossed, in the order of
     AXES), planner (grid point), predictor, seed."""
     return [
-        Episode(sc, p.name, opts, pred, seed, settings)
+        EpisodeSpec(sc, p.name, opts, pred, seed, settings)
         for sc in study.scenarios
         for settings in study.settings()
         for p in study.planners
