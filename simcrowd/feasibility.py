@@ -56,6 +56,7 @@ from simcrowd.crowd import Crowd
 from simcrowd.data import DT_S, OBS_LEN
 from simcrowd.errors import ConfigError
 from simcrowd.metrics import CAUSES, contact_onsets, goal_reached
+from simcrowd.metrics.geometry import interior_closest_sq
 from simcrowd.metrics.registry import Avoidability
 from simcrowd.robots.diff_drive import DiffDriveParams, make_robot, unicycle_step, wrap_angle
 from simcrowd.runner import EpisodeResult, prepare
@@ -193,14 +194,11 @@ def segment_contacts(robot: np.ndarray, peds: np.ndarray, radius_m: float) -> np
     r2 = radius_m * radius_m
     d0 = robot[..., :-1, None, :] - peds[..., :-1, :, :]  # (..., S, Q, 2)
     d1 = robot[..., 1:, None, :] - peds[..., 1:, :, :]
-    dd = d1 - d0
-    den = np.einsum("...i,...i->...", dd, dd)
-    s = np.clip(-np.einsum("...i,...i->...", d0, dd) / np.maximum(den, 1e-12), 0.0, 1.0)
-    closest = d0 + s[..., None] * dd
+    inner, sq = interior_closest_sq(d0[..., 0], d0[..., 1], d1[..., 0], d1[..., 1])
     with np.errstate(invalid="ignore"):  # NaN compares False
-        hit = np.einsum("...i,...i->...", closest, closest) < r2
-        hit |= np.einsum("...i,...i->...", d0, d0) < r2
+        hit = np.einsum("...i,...i->...", d0, d0) < r2
         hit |= np.einsum("...i,...i->...", d1, d1) < r2
+    hit[inner] |= sq < r2
     return hit
 
 

@@ -53,28 +53,39 @@ def geometry(log: EpisodeLog) -> Geometry:
 def _swept(rx: np.ndarray, ry: np.ndarray, d: np.ndarray, radius: float) -> np.ndarray:
     """Minimum surface distance over the straight segment between consecutive samples, (G, P).
 
-    Both bodies move linearly between physics samples, so their relative position q does too and
-    ||q|| is convex in time: the minimum is at an end unless the projection of the origin on the
-    segment falls inside it (0 < -q0.dq < |dq|^2), which happens on few segments, so only those
-    are computed. NaN where the pedestrian is absent at either end; one sample gives one
-    degenerate segment.
+    Both bodies move linearly between physics samples, so the minimum is at an end unless
+    :func:`interior_closest_sq` finds it inside. NaN where the pedestrian is absent at either end;
+    one sample gives one degenerate segment.
     """
     if len(d) < 2:
         return d.copy()
     swept = np.minimum(d[:-1], d[1:])  # NaN if either end is absent
-    dx, dy = np.diff(rx, axis=0), np.diff(ry, axis=0)
-    # q1.dq > 0 > q0.dq, i.e. 0 < -q0.dq < |dq|^2 (in-place: these arrays are large)
-    q0dq = np.multiply(rx[:-1], dx)
-    q0dq += ry[:-1] * dy
-    q1dq = np.multiply(rx[1:], dx)
-    q1dq += ry[1:] * dy
-    s, p = np.nonzero((q0dq < 0) & (q1dq > 0))
-    a = dx[s, p] ** 2 + dy[s, p] ** 2
-    nb = -q0dq[s, p]
-    t = nb / a
-    cx, cy = rx[s, p] + t * dx[s, p], ry[s, p] + t * dy[s, p]
-    swept[s, p] = np.sqrt(cx * cx + cy * cy) - radius
+    inner, sq = interior_closest_sq(rx[:-1], ry[:-1], rx[1:], ry[1:])
+    swept[inner] = np.sqrt(sq) - radius
     return swept
+
+
+def interior_closest_sq(
+    x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray
+) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+    """The segments from ``q0 = (x0, y0)`` to ``q1 = (x1, y1)`` (relative positions, arrays of one
+    shape) that come closest to the origin strictly inside, and ``|q|^2`` there: the closest
+    approach of two bodies moving straight and uniformly over each segment.
+
+    ``||q||`` is convex along a segment, so the minimum is at an end unless the origin's projection
+    falls inside (``q1.dq > 0 > q0.dq``, i.e. ``0 < -q0.dq < |dq|^2``), which happens on few segments:
+    only those are computed, the caller takes the ends. NaN (an absent end) is never inside.
+    """
+    dx, dy = x1 - x0, y1 - y0
+    q0dq = np.multiply(x0, dx)  # in place: these arrays are large
+    q0dq += y0 * dy
+    q1dq = np.multiply(x1, dx)
+    q1dq += y1 * dy
+    inner = np.nonzero((q0dq < 0) & (q1dq > 0))
+    ddx, ddy = dx[inner], dy[inner]
+    t = -q0dq[inner] / (ddx**2 + ddy**2)
+    cx, cy = x0[inner] + t * ddx, y0[inner] + t * ddy
+    return inner, cx * cx + cy * cy
 
 
 def velocities(x: np.ndarray, time_s: np.ndarray) -> np.ndarray:
