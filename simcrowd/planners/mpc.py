@@ -244,10 +244,11 @@ def build_problem(
 
 class _Solver:
     """One OSQP problem, set up once and then only its values updated. Through the compiled
-    solver of the installed osqp where it has one (``OSQP._solver``): osqp's Python wrapper costs
-    about 0.15 ms a solve (the bounds clipped through a module lookup, every info field copied,
-    the infeasibility certificates copied), a tenth of the step's budget; the same calls, the same
-    floats."""
+    solver of the installed osqp where it has one (``OSQP._solver``, private: its presence and its
+    floats are checked in tests/test_private_apis.py): osqp's Python wrapper adds per-solve work
+    this loop does not need (the bounds clipped through a module lookup, every info field copied,
+    the infeasibility certificates copied), a noticeable share of the step's budget
+    (``bench/mpc_speed.py`` measures it); the same calls, the same floats."""
 
     def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray,
                  upper: np.ndarray, settings: dict[str, float]) -> None:  # fmt: skip

@@ -189,7 +189,8 @@ class PEC(nn.Module):
         # counter (bumped by every in-place change: an optimiser step, load_state_dict) and its
         # storage (new on `.data =`, `.double()`, `.to()`, which leave the counter alone; the
         # cache holds a view of the old storage, so its address cannot come back). Patterns made
-        # in inference mode have no counter, so they are never kept.
+        # in inference mode have no counter, so they are never kept. The counter, ``Tensor._version``,
+        # is private to torch: tests/test_private_apis.py checks that it still moves on each change.
         pat = self.patterns
         if torch.is_grad_enabled() or pat.is_inference():
             return self._compute_distance_weights()
