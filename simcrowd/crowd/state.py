@@ -42,6 +42,9 @@ NEVER = np.iinfo(np.int64).max
 MODELS_WITH_NET = ("reactive", "social-pec")
 PED_SHARE = 0.5  # ORCA's reciprocal split between two pedestrians
 ROBOT_TAU_S = 0.4  # nobody aware of the robot walks into it within this time, whatever their share
+# In a jam someone has to give: the robot's disc outweighs a pedestrian's tenfold, so people yield
+# rather than walk into it (RVO2 keeps obstacles hard too), and herding a further tenfold, so that
+# someone hemmed in before a moving robot stands rather than is driven.
 ROBOT_JAM_WEIGHT = 10.0
 NO_HERDING_WEIGHT = 10 * ROBOT_JAM_WEIGHT
 HERDING_RANGE_M = 4.0  # centre distance within which people ahead of a moving robot are not herded
@@ -417,7 +420,6 @@ class Crowd:
             radius = np.hstack([radius, robot_r, robot_r])
             share = np.hstack([share, np.full((n, 1), m.robot_awareness), np.ones((n, 1))])
             tau = np.hstack([tau, np.full((n, 1), m.avoidance.tau_s), np.full((n, 1), ROBOT_TAU_S)])
-            # In a jam someone has to give: not the robot's disc (RVO2 keeps obstacles hard too).
             weight = np.hstack([weight, np.ones((n, 1)), np.full((n, 1), ROBOT_JAM_WEIGHT)])
             no_herding = _no_herding(p, vel[driven], v_pref, robot_p, robot_v, aware)
         p_next, _ = walk(

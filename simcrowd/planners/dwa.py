@@ -31,6 +31,8 @@ from simcrowd.planners.baselines import PATH_DT_S, arc_positions, path_steps, pe
 from simcrowd.robots.diff_drive import DiffDriveParams, wrap_angle
 from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
 
+NEAR_GOAL_M = 0.3  # within this of the goal the heading term is off: any heading does there
+
 
 @dataclass
 class DWA:
@@ -130,7 +132,7 @@ class DWA:
         err = np.abs(wrap_angle(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - heading))
         d_now = float(np.hypot(*(self.goal - pose[:2])))
         progress = (d_now - np.linalg.norm(to_goal, axis=1)) / (self.robot.max_speed_m_s * t[-1])
-        near_goal = d_now < 0.3  # on the goal: the heading does not matter
+        near_goal = d_now < NEAR_GOAL_M
         score = (
             self.heading_weight * (0.0 if near_goal else 1.0) * (1 - err / math.pi)
             + self.progress_weight * progress

@@ -49,6 +49,11 @@ HOMOTOPY_RANGE_M = 1.0  # a pedestrian whose constraint margin along the guess i
 HOMOTOPY_CLEARANCE_M = 0.3  # the via point's distance beyond the constraint's edge
 HYSTERESIS = 0.1  # another class must be this much cheaper (fraction of the cost) to switch to
 HOMOTOPY_CLEAR_M = 0.1  # a first plan this far inside every exact constraint needs no other class
+# The guess's heading controller: a via point this close counts as passed (the robot heads for the
+# next, rather than circling a point its turn rate cannot hit), and a proportional turn rate that
+# closes a heading error in about 1 / gain = 0.5 s, well inside the horizon.
+STEER_PASSED_M = 0.3
+STEER_GAIN_PER_S = 2.0
 
 
 @dataclass
@@ -168,7 +173,7 @@ def braking_inputs(z0: np.ndarray, lim: Limits, dt_s: float, n: int) -> np.ndarr
 def steer(z0: np.ndarray, targets: list[tuple[float, np.ndarray]], lim: Limits, dt_s: float, n: int) -> Guess:
     """A dynamically consistent guess: a heading controller drives the model through
     ``targets`` (``(time s, point)``, the last held), each target left when its time has passed
-    or the robot is within 0.3 m of it, slowing down to stop at the last one."""
+    or the robot is within ``STEER_PASSED_M`` of it, slowing down to stop at the last one."""
     # Plain floats throughout (numpy scalars would dominate the loop); the arrays are filled once.
     times = [float(t) for t, _ in targets]
     points = [(float(p[0]), float(p[1])) for _, p in targets]
@@ -179,13 +184,15 @@ def steer(z0: np.ndarray, targets: list[tuple[float, np.ndarray]], lim: Limits, 
     zs, us = [], []
     i = 0
     for k in range(n):
-        while i < last and (k * dt_s >= times[i] or math.hypot(points[i][0] - x, points[i][1] - y) < 0.3):
+        while i < last and (
+            k * dt_s >= times[i] or math.hypot(points[i][0] - x, points[i][1] - y) < STEER_PASSED_M
+        ):
             i += 1
         tx, ty = points[i]
         err = wrap_angle(math.atan2(ty - y, tx - x) - th)
         dist = math.hypot(gx - x, gy - y) if i == last else math.inf
         v_des = min(v_max, math.sqrt(2 * a_max * dist)) * max(math.cos(err), 0.0)
-        w_des = min(max(2.0 * err, -w_max), w_max)
+        w_des = min(max(STEER_GAIN_PER_S * err, -w_max), w_max)
         a = min(max((v_des - v) / dt_s, -a_max), a_max)
         al = min(max((w_des - w) / dt_s, -alpha_max), alpha_max)
         us.append((a, al))
