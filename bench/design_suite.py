@@ -1,6 +1,6 @@
 """Design the benchmark suite (scenarios/suite/*.toml, scenarios/studies/suite-quick.toml).
 
-Four groups of distinct episodes, at least 50 each (issue 28, item 5):
+Four groups of distinct episodes, at least 50 each:
 
 - ``suite-replay`` (blind replay), ``suite-hand-over`` and ``suite-window`` (Social-PEC windows):
   recorded moments of the five test scenes. A recorded scene with deterministic forecasts plays

@@ -1,6 +1,6 @@
 """How much faster than real time one episode runs, and where the time goes.
 
-The issue's case: a 60 s episode with 20 simulated pedestrians (the reactive crowd, walking
+The case measured: a 60 s episode with 20 simulated pedestrians (the reactive crowd, walking
 counter-flows along an 80 m corridor, so all 20 are there throughout) and the go-to-goal planner,
 on one core; one row with the Social-PEC crowd alone shows what ORCA adds. Prints the
 median over repeats of the wall time, the real-time factor, and the split between physics,

@@ -1,4 +1,4 @@
-"""Closed-loop quality of the MPC beside the baselines people compare against (issue 11's targets).
+"""Closed-loop quality of the MPC beside the baselines people compare against, with its targets.
 
 Runs each planner on every scenario x seed and prints, per scenario group and planner: success,
 collision and robot-caused collision rates (``collision_robot_caused``: the robot approached at the

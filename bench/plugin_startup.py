@@ -7,7 +7,7 @@ Every figure is the median over ``--repeats`` fresh processes, beside its baseli
 same run: the first lookup of a plugin's name (which reads the installed entry points and imports the
 plugin's module) against the first lookup of a shipped name, in a process that has imported
 ``simcrowd.planners`` already; and ``simcrowd --help`` with the three packages on the import path
-against without. Targets (issue 29): a lookup under 50 ms on top of the shipped name's, ``--help``
+against without. Targets: a lookup under 50 ms on top of the shipped name's, ``--help``
 under 1.5 s with the plugins installed.
 """
 

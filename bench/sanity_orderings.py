@@ -1,4 +1,4 @@
-"""Sanity orderings on the benchmark suite (issue 28, item 6), measured through the real batch.
+"""Sanity orderings on the benchmark suite, measured through the real batch.
 
 Orderings any credible evaluator must reproduce (DESIGN.md, "Evaluation protocol"), each a paired
 comparison on common distinct episodes (``simcrowd.stats.paired``: mean of b - a, seeded bootstrap

@@ -17,7 +17,7 @@ import numpy as np
 
 from simcrowd.errors import ConfigError, DataError, UnknownNameError
 from simcrowd.tables import MAX_COORD_M
-from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN  # also importable from here, as before
+from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN  # also importable from here, with the data
 
 # The real time between two frames where it is not DT_S (see at_real_speed).
 REAL_FRAME_S: dict[str, float] = {"biwi_eth": DT_S * 10 / 6}

@@ -22,7 +22,7 @@ def interp_uniform(values: np.ndarray, u: np.ndarray, axis: int = 0) -> np.ndarr
 
     Linear between points; ``u`` is clipped to ``[0, n - 1]``, so values are held at the ends. The
     result has ``values``' shape with ``axis`` of length K. The last point is read as the end of the
-    last interval (weight 1), as every caller did before this helper: the same floats.
+    last interval (weight 1).
     """
     lo, hi, f = uniform_weights(u, values.shape[axis])
     f = f.reshape(f.shape + (1,) * (values.ndim - axis - 1))

@@ -73,7 +73,7 @@ def test_every_axis_names_a_value_of_a_shipped_scenario_or_a_run_option() -> Non
 
 def test_a_scenario_axis_loads_the_scenario_its_file_would() -> None:
     """The value written into the file's table and read again is the dataclass with that field
-    replaced: the same scenario, so the same episode as before the registry."""
+    replaced: the same scenario, so the same episode and key."""
     base = load_scenario("circle-5")
     got = load_with("circle-5", {"pedestrians.inattentive_share": 0.6, "pedestrians.robot_awareness": 0})
     crowd = dataclasses.replace(base.crowd, inattentive_share=0.6, robot_awareness=0.0)
@@ -93,7 +93,7 @@ def test_a_blind_replay_has_no_value_of_the_crowds_axes(tmp_path: Path) -> None:
 
 
 def test_the_sweep_table_and_the_old_key_give_the_very_same_episodes(tmp_path: Path) -> None:
-    """Quoted dotted key, TOML's own nesting and the old top-level key: one axis, the same keys."""
+    """Quoted dotted key, TOML's own nesting and the top-level key: one axis, the same keys."""
     old = expand(load_study(study(tmp_path, "robot_awareness = [0.0, 1.0]\n", name="old.toml")))
     quoted = expand(load_study(study(tmp_path, sweep='"pedestrians.robot_awareness" = [0, 1]\n')))
     nested = expand(
@@ -110,7 +110,7 @@ def test_the_sweep_table_and_the_old_key_give_the_very_same_episodes(tmp_path: P
 def test_an_inattentive_sweep_crosses_the_others_and_enters_the_key_only_when_swept(tmp_path: Path) -> None:
     sweep = '"pedestrians.inattentive_share" = [0.0, 0.3, 0.6]\n"pedestrians.robot_awareness" = [0.0, 1.0]\n'
     s = load_study(study(tmp_path, sweep=sweep))
-    assert s.axes == (  # in the registry's order, the old top-level time limit among them
+    assert s.axes == (  # in the registry's order, the top-level time limit among them
         ("time_limit_s", (2.0,)),
         ("robot_awareness", (0.0, 1.0)),
         ("inattentive_share", (0.0, 0.3, 0.6)),
@@ -229,7 +229,7 @@ def test_a_hand_made_episode_names_axes_the_registry_knows() -> None:
     with pytest.raises(UnknownNameError, match="did you mean 'inattentive_share'"):
         EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("inattentive", 0.3),))
     with pytest.raises(ConfigError, match="expected"):
-        EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, 2.0)  # type: ignore[arg-type]  # the old time_limit_s
+        EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, 2.0)  # type: ignore[arg-type]  # a bare time limit, not settings
 
 
 # ---------------------------------------------------------------- the report

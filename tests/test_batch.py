@@ -359,8 +359,8 @@ def test_awareness_multiplies_the_grid(tmp_path: Path) -> None:
 
 
 def test_keys_without_awareness_are_unchanged(tmp_path: Path) -> None:
-    """A study without the key keeps the keys it always had (the config and its hash as before the
-    sweep existed), so existing stores resume; a swept value changes the key."""
+    """A study without the key keeps the keys it always had (the config and its hash of a study that
+    sweeps nothing), so existing stores resume; a swept value changes the key."""
     (ep,) = expand(load_study(write(tmp_path, AWARE.replace("robot_awareness = [0.0, 1.0]\n", ""))))
     assert ep.setting("robot_awareness") is None and "robot_awareness" not in ep.config()
     old = EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (("time_limit_s", 2.0),))

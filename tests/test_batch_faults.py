@@ -284,7 +284,7 @@ def test_a_ray_address_that_never_answers_times_out(tmp_path: Path) -> None:
 
 def test_a_ray_worker_that_dies_mid_episode_is_a_failed_row(tmp_path: Path) -> None:
     """A real local Ray: the worker running a long episode is killed; that episode is stored as
-    failed with the reason and the batch ends, where it used to wait."""
+    failed with the reason and the batch ends instead of waiting."""
     pytest.importorskip("ray")
     circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
     (tmp_path / "far.toml").write_text(circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"))

@@ -92,7 +92,7 @@ def test_a_checkpoint_from_before_the_calibration_loads_with_identity_calibratio
     save_file(dict(net.state_dict()), str(tmp_path / "old.safetensors"), metadata=meta)
     back, _ = read_checkpoint(tmp_path / "old.safetensors")
     assert back.config.cov_scale == () and back.config.sampled_cov_scale == ()
-    # Identity: the running-sum covariance exactly, as before the calibration existed.
+    # Identity: the running-sum covariance exactly, as an uncalibrated checkpoint gives.
     hist = torch.cumsum(torch.full((3, 8, 2), 0.4), 1) + torch.arange(3.0)[:, None, None]
     fc = SocialPEC(back).forecast(
         History.full(hist.numpy()), horizon=5, n_samples=0, rng=np.random.default_rng(0)

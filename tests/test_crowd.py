@@ -200,7 +200,8 @@ def _closest(model: str, scene, **options) -> float:
 
 
 def test_a_walker_aimed_at_someone_standing_goes_around_them() -> None:
-    """The issue's case: today's crowd deviates by at most 1 cm and passes 2 cm centre to centre."""
+    """Social-PEC's crowd deviates by at most 1 cm and passes 2 cm centre to centre; the reactive one
+    goes around."""
     scene = _walkers({1: [(-8.0, 0.02), (16.0, 0.02)], 2: [(0.0, 0.0), (0.0, 0.0)]})
     assert _closest("social-pec", scene) < 0.4
     assert _closest("reactive", scene) >= 0.6
@@ -385,8 +386,8 @@ def test_crowd_validate_through_the_cli(real_data, capsys, tmp_path) -> None:
 
 
 def test_a_robot_walking_through_herds_nobody() -> None:
-    """The issue's case: a robot that ignores people drove two walkers of circle-10 (seed 0) 6 m east
-    ahead of it. Now those who see it step aside or stop."""
+    """A robot that ignores people walks through circle-10 (seed 0): those who see it step aside or
+    stop rather than be driven ahead of it (two walkers pushed 6 m east is the failure to catch)."""
     from simcrowd.crowd.validation import validate_robot
 
     rows = validate_robot(scenarios=["circle-10"], seeds=[0])

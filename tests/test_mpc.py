@@ -196,8 +196,7 @@ def test_a_two_mode_mixture_gets_one_row_per_mode_and_keeps_the_mixture_risk() -
 
 def test_planning_across_the_heading_wrap_never_falls_back() -> None:
     """Heading west and turning south-west, the measured yaw jumps from +pi to -pi; the plan's
-    heading is continuous. Every step must solve (the old code linearised across a 2 pi jump there
-    and fell back)."""
+    heading is continuous. Every step must solve (linearised across a 2 pi jump, the plan falls back)."""
     goal = np.array([-6.0, -3.0])
     p = make_mpc(DIFF_DRIVE, 0.1)
     p.reset(goal=goal, rng=np.random.default_rng(0))
@@ -247,7 +246,7 @@ def test_with_no_safe_plan_it_evades_instead_of_parking() -> None:
     """A pedestrian 2 m ahead walks at the robot at 1.2 m/s, 0.2 m off its line: standing still
     collides (-0.4 m), and no plan keeps the constraint at first. The QP says it is infeasible
     (exact penalty: slack only then), and the evasive tier backs away and turns, reversing within
-    v_min_m_s; the robot keeps clear. (The old planner drove on with slack into a -0.05 m contact.)"""
+    v_min_m_s; the robot keeps clear. (Driving on with slack ends in a -0.05 m contact.)"""
     p = make_mpc(DIFF_DRIVE, 0.1, delta=0.0, candidates=1)  # one class: no way round to find
     dmin, plans = walker_loop(p, (2.0, 0.2), (-1.2, 0.0))
     assert dmin > 0.0

@@ -302,9 +302,9 @@ def test_joint_noise_correlates_people_who_walk_together_only() -> None:
         SocialPECConfig(noise_corr=1.0)
 
 
-# Forecasts of the code before issue 12's speed work (commit 66e5703), on real windows: circle-20 at
+# Reference forecasts, recorded once, on real windows: circle-20 at
 # 3 s (20 people), 30 people of students003 (univ) and eth-across-high at 2 s (5 people, partly
-# observed), with the shipped weights of folds all and eth. Speed work must leave them as they were.
+# observed), with the shipped weights of folds all and eth. Faster code must reproduce them (to 1e-5).
 REFERENCE = Path(__file__).parent / "data" / "social_pec_reference.npz"
 REFERENCE_WINDOWS = ("circle-20_30", "univ_30", "eth-across-high_20")
 

@@ -1,4 +1,4 @@
-"""Where an episode's time goes (issue 12), and forecasts on the data's clock."""
+"""Where an episode's time goes, and forecasts on the data's clock."""
 
 import dataclasses
 import json

@@ -96,7 +96,7 @@ class Study:
             raise ConfigError(f"{self.name}: {name} is swept over {len(values)} values; read Study.values")
         return values[0]
 
-    # The axes studies set before there was a [sweep] table, by their old names.
+    # The axes a study may also set at its top level, outside [sweep], by their top-level names.
     @property
     def time_limit_s(self) -> float | None:
         """The time limit (s) for every episode; None for the scenarios' own."""

@@ -49,7 +49,7 @@ ROBOT_JAM_WEIGHT = 10.0
 NO_HERDING_WEIGHT = 10 * ROBOT_JAM_WEIGHT
 HERDING_RANGE_M = 4.0  # centre distance within which people ahead of a moving robot are not herded
 # People keep a little more room from a machine than from each other (who pass 0.1 m inside two
-# radii): without it they grazed a slow robot at the ticks' chords (1-4 cm contacts, issue 11).
+# radii): without it they graze a slow robot at the ticks' chords (contacts of 1-4 cm).
 ROBOT_CLEARANCE_M = 0.1
 # Nobody enters the world closer than this to the robot. A recording's tracks begin where the
 # tracker first saw someone, at times beside the robot: in a crowd that reacts, such an entry

@@ -29,8 +29,8 @@ def measure_crowd(log: EpisodeLog, g: Geometry) -> CrowdDisturbance:
     ``e = ||p - p_without||``, at the ticks where it is present in both runs.
     ``peds_displaced_count``: pedestrians whose departure exceeded 0.5 m (``DISPLACED_M``) at some
     tick; ``max_displacement_m``: the largest departure (0.0 when nobody is present in both).
-    ``peds_herded_count``: pedestrians pushed along in front of the robot, the issue's "nobody is
-    pushed more than 0.5 m along the robot's direction beyond their robot-free path", as
+    ``peds_herded_count``: pedestrians pushed along in front of the robot (nobody should be
+    pushed more than 0.5 m along the robot's direction beyond their robot-free path), as
     :func:`simcrowd.encounters.herded` defines it (the robot positions interpolated at the ticks):
     the forward travel along the robot's heading that j made beyond its robot-free path's, summed
     over the ticks on which it was ahead of the moving robot and within 2 m of it, exceeds 0.5 m.

@@ -53,8 +53,8 @@ class SocialPEC:
     velocity yet: the model reads them as standing, and its covariance says so with confidence (a
     standard deviation of 7-17 cm a second ahead, while they walk 1.3 m/s). Their covariance gets
     ``(newcomer_speed_std_m_s * t)^2`` per axis added, the spread of an unknown velocity: 1.0 m/s,
-    the per-axis RMS velocity of the ETH/UCY training splits' people over their first 0.4 s (1.02
-    m/s over 1794 tracks). A full observed window, as in the evaluation protocol, is untouched.
+    about the per-axis RMS velocity of the ETH/UCY training splits' people over their first 0.4 s.
+    A full observed window, as in the evaluation protocol, is untouched.
     """
 
     net: SocialPECNet
