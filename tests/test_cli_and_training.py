@@ -86,6 +86,9 @@ def test_training_learns_is_seeded_and_keeps_its_log(tiny_data: Path, tmp_path: 
     log = [json.loads(line) for line in Path(a["log"]).read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2, 3, 4]
     assert log[-1]["train_nll"] < log[0]["train_nll"]  # it learns
+    log_b = [json.loads(line) for line in (tmp_path / "b.log.jsonl").read_text().splitlines()]
+    losses = ("train_nll", "val_nll", "val_ade", "val_fde")
+    assert [[r[k] for k in losses] for r in log] == [[r[k] for k in losses] for r in log_b]  # bit for bit
     net_a, info = read_checkpoint(tmp_path / "a.safetensors")
     net_b, _ = read_checkpoint(tmp_path / "b.safetensors")
     for k, v in net_a.state_dict().items():

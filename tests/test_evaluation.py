@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from simcrowd.cli import main
-from simcrowd.data import load_split, subset_windows
+from simcrowd.data import Windows, load_split, subset_windows
 from simcrowd.errors import UnknownNameError
 from simcrowd.evaluation import (
     COV_FLOOR_M2,
@@ -32,6 +32,7 @@ from simcrowd.predictors.social_pec import (
     model_config,
     scale_cov,
 )
+from simcrowd.training import calibrate_checkpoint
 from simcrowd.types import Forecast, History
 
 SMALL = SocialPECConfig(
@@ -420,3 +421,45 @@ def test_the_sampled_form_is_the_predictors_own_gaussian(tiny_data: Path) -> Non
     cover_a = np.asarray(a["calibration"]["sampled"]["cover_2sigma_pct"])
     cover_b = np.asarray(b["calibration"]["sampled"]["cover_2sigma_pct"])
     assert (cover_b >= cover_a).all() and (cover_b > cover_a).any()
+
+
+def test_calibrate_checkpoint_fits_the_scales_the_truth_was_drawn_with(
+    tiny_data: Path, tmp_path: Path
+) -> None:
+    """Futures drawn from the raw forecast's own Gaussians with the standard deviations doubled
+    along each pedestrian's heading and halved across it: the checkpoint is rewritten with those
+    scales at every step (the deterministic form's maximum likelihood, to sampling error), its
+    weights and sampling scale untouched."""
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    net = SocialPECNet(SMALL).eval()
+    path = tmp_path / "w.safetensors"
+    save_checkpoint(path, net, {"train": {"fold": "eth"}})
+    val = load_split(tiny_data, "eth", "val")
+    copies = 8  # the same observations, each with its own future: 736 residuals a step
+    obs = np.concatenate([val.traj[:, :8]] * copies)
+    offsets = np.concatenate([[0], *(val.offsets[1:] + c * val.n_peds for c in range(copies))])
+    groups = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    fc = SocialPEC(net).forecast(
+        History.full(obs), horizon=12, n_samples=0, rng=np.random.default_rng(0), groups=groups
+    )
+    rot = ego_frames(torch.from_numpy(obs).float(), SMALL.still_m)[1].double().numpy()
+    true_scale = np.array([[2.0, 0.5]] * 12)
+    chol = np.linalg.cholesky(scale_cov(fc.cov, rot, true_scale))
+    z = np.random.default_rng(1).standard_normal(fc.mean.shape)
+    future = fc.mean + np.einsum("mhij,mhj->mhi", chol, z)
+    drawn = Windows(
+        np.concatenate([obs, future], axis=1).astype(np.float32),
+        offsets,
+        val.scene * copies,
+        np.concatenate([val.start_frame] * copies),
+    )
+    scale, _, report = calibrate_checkpoint(path, drawn, scales=None, n_samples=3, progress=False)
+    back, info = read_checkpoint(path)
+    fitted = np.asarray(back.config.cov_scale)
+    np.testing.assert_allclose(fitted, true_scale, rtol=0.12)  # each step: ~3 % sampling error
+    np.testing.assert_allclose(np.exp(np.log(fitted).mean(0)), true_scale[0], rtol=0.03)  # pooled over steps
+    assert info["cov_calibration"]["deterministic"]["scale"] == report["deterministic"]["scale"]
+    assert scale == back.config.sample_scale == SMALL.sample_scale
+    for k, v in net.state_dict().items():
+        assert torch.equal(back.state_dict()[k], v), k
