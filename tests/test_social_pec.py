@@ -14,7 +14,7 @@ from simcrowd.predictors.social_pec import (
     SocialPECNet,
     ego_frames,
     finite_k_factor,
-    gaussian_nll,
+    gaussian_nll_loss,
     joint_noise,
     params_cov,
     rollout,
@@ -126,7 +126,7 @@ def test_gaussian_nll_matches_torch_distributions() -> None:
     y = torch.randn(6, 2)
     mu, cov, chol = params_cov(out)
     ref = -torch.distributions.MultivariateNormal(mu, scale_tril=chol).log_prob(y)
-    assert torch.allclose(gaussian_nll(out, y), ref, atol=1e-5)
+    assert torch.allclose(gaussian_nll_loss(out, y), ref, atol=1e-5)
     assert torch.allclose(chol @ chol.transpose(1, 2), cov, atol=1e-6)
 
 
@@ -258,7 +258,7 @@ def test_scale_cov_scales_along_and_across_the_heading() -> None:
 
 
 def test_finite_k_factor_makes_a_perfect_samplers_2_sigma_ellipse_nominal() -> None:
-    from simcrowd.forecast_metrics import expected_sample_coverage
+    from simcrowd.forecast_scores import expected_sample_coverage
 
     for k in (3, 5, 20, 100):
         c = finite_k_factor(k)
@@ -302,9 +302,9 @@ def test_joint_noise_correlates_people_who_walk_together_only() -> None:
         SocialPECConfig(noise_corr=1.0)
 
 
-# Forecasts of the code before issue 12's speed work (commit 66e5703), on real windows: circle-20 at
+# Reference forecasts, recorded once, on real windows: circle-20 at
 # 3 s (20 people), 30 people of students003 (univ) and eth-across-high at 2 s (5 people, partly
-# observed), with the shipped weights of folds all and eth. Speed work must leave them as they were.
+# observed), with the shipped weights of folds all and eth. Faster code must reproduce them (to 1e-5).
 REFERENCE = Path(__file__).parent / "data" / "social_pec_reference.npz"
 REFERENCE_WINDOWS = ("circle-20_30", "univ_30", "eth-across-high_20")
 

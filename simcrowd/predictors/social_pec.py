@@ -189,7 +189,8 @@ class PEC(nn.Module):
         # counter (bumped by every in-place change: an optimiser step, load_state_dict) and its
         # storage (new on `.data =`, `.double()`, `.to()`, which leave the counter alone; the
         # cache holds a view of the old storage, so its address cannot come back). Patterns made
-        # in inference mode have no counter, so they are never kept.
+        # in inference mode have no counter, so they are never kept. The counter, ``Tensor._version``,
+        # is private to torch: tests/test_private_apis.py checks that it still moves on each change.
         pat = self.patterns
         if torch.is_grad_enabled() or pat.is_inference():
             return self._compute_distance_weights()
@@ -343,8 +344,10 @@ def split_params(out: Tensor, min_sigma_m: float = 0.0025) -> tuple[Tensor, Tens
     return out[:, :2], log_s[:, 0].exp(), log_s[:, 1].exp(), rho
 
 
-def gaussian_nll(out: Tensor, y: Tensor, min_sigma_m: float = 0.0025) -> Tensor:
-    """Bivariate Gaussian negative log-likelihood of ``y (B, 2)``, nats, shape (B,)."""
+def gaussian_nll_loss(out: Tensor, y: Tensor, min_sigma_m: float = 0.0025) -> Tensor:
+    """The training loss: bivariate Gaussian negative log-likelihood of ``y (B, 2)`` under the
+    network's parameters ``out (B, 5)``, nats, shape (B,). (Forecasts, as mean and covariance, are
+    scored by ``forecast_scores.gaussian_nll``.)"""
     mu, sx, sy, rho = split_params(out, min_sigma_m)
     dx, dy = (y[:, 0] - mu[:, 0]) / sx, (y[:, 1] - mu[:, 1]) / sy
     one_m = 1 - rho.square()
@@ -387,7 +390,7 @@ def finite_k_factor(k: int) -> float:
     """Variance factor for the moment-matched Gaussian of ``k`` samples (unbiased covariance): with it,
     the 2-sigma ellipse covers 86.5 % when the truth and the samples come from one Gaussian.
 
-    Hotelling's prediction ellipse (``forecast_metrics.expected_sample_coverage``): the ``r^2 = 4``
+    Hotelling's prediction ellipse (``forecast_scores.expected_sample_coverage``): the ``r^2 = 4``
     ellipse of ``c S`` covers ``1 - (1 + 4 c k / ((k + 1)(k - 1)))^(-(k - 2) / 2)``, so
     ``c = (e^(4 / (k - 2)) - 1) (k + 1)(k - 1) / (4 k)``: 1.24 for k = 20, 1.11 for 40, -> 1 as k grows.
     1 for k < 3, where the sample covariance is singular and no factor helps.
