@@ -1,8 +1,8 @@
 """What the avoidability check costs per contact, so batch metrics on blind replay stay practical.
 
 Runs each planner on the blind-replay scenarios (seed 0, no robot-free counterfactual: a replay has
-none) and times :func:`simcrowd.feasibility.contact_avoidable` on every contact onset, as
-:func:`~simcrowd.feasibility.measure_avoidability` calls it (sensing radius of the scenario, 2 s
+none) and times :func:`simcrowd.simulation.feasibility.contact_avoidable` on every contact onset, as
+:func:`~simcrowd.simulation.feasibility.measure_avoidability` calls it (sensing radius of the scenario, 2 s
 before the onset to 1 s after). Prints the median, p90 and largest time per contact, the contacts
 per episode, and the episode's own wall time beside its search time.
 
@@ -12,7 +12,7 @@ per episode, and the episode's own wall time beside its search time.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -21,12 +21,12 @@ import time
 import numpy as np
 import torch
 
-from simcrowd.episode import run_episode
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.feasibility import AVOIDABLE_MAX_ONSETS, contact_avoidable
-from simcrowd.metrics import contact_onsets
-from simcrowd.robots.diff_drive import make_robot
-from simcrowd.scenario import list_scenarios, load_scenario
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.feasibility import AVOIDABLE_MAX_ONSETS, contact_avoidable
+from simcrowd.simulation.metrics import contact_onsets
+from simcrowd.simulation.robots.diff_drive import make_robot
+from simcrowd.simulation.scenario import list_scenarios, load_scenario
 
 
 def main() -> None:

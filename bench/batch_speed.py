@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from simcrowd.batch import DB_NAME, load_study, run_batch
+from simcrowd.tooling.batch import DB_NAME, load_study, run_batch
 
 STUDY = """
 scenarios = ["circle-10"]

@@ -6,7 +6,7 @@ from each pedestrian's first 8 recorded steps on (the reactive crowd heading for
 position 2 s on); then a scripted robot walks straight through the synthetic and Social-PEC-window
 scenes (``--robot-seeds`` seeds each) for herding, passing behind, and the synthetic crowds' own
 statistics. See
-``simcrowd/crowd/validation.py`` and ``simcrowd/encounters.py`` for the measures.
+``simcrowd/simulation/crowd/validation.py`` and ``simcrowd/simulation/encounters.py`` for the measures.
 
     python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/results/crowd-validation.png \\
         --page docs/results/crowd-validation.md
@@ -14,7 +14,7 @@ statistics. See
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -25,7 +25,7 @@ import time
 import torch
 from docs_page import write
 
-from simcrowd.crowd.validation import (
+from simcrowd.simulation.crowd.validation import (
     METRICS,
     ROBOT_METRICS,
     ROBOT_SCENARIOS,
@@ -34,7 +34,7 @@ from simcrowd.crowd.validation import (
     validate,
     validate_robot,
 )
-from simcrowd.scenario import CROWD_MODELS
+from simcrowd.simulation.scenario import CROWD_MODELS
 
 HERDING_MAX = 0.01
 SYNTHETIC_HELD = ("corridor", "crossing-groups")  # the issue holds these synthetic scenes to the recordings

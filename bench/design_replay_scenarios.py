@@ -19,7 +19,7 @@ For each of the five test scenes (ETH, Hotel, Univ = students003, Zara1, Zara2):
      (not at the image edges, where people pop in); if none gives 6 m, lines tilted 80, 70, 60,
      50, 45 degrees from the flow: the most perpendicular angle that reaches 6 m, else the longest
      overall; at that angle the longest run (up to 14 m), near-ties (within 85 %) by traffic.
-4. Start times, at real walking speed (``simcrowd.data.at_real_speed``: ETH's frames are 0.667 s
+4. Start times, at real walking speed (``simcrowd.prediction.data.at_real_speed``: ETH's frames are 0.667 s
    apart): the starts whose recording lasts through ``start_s + time_limit_s + 5 s`` (and the
    crowd's 12 forecast ticks + 2), that have the full 8-tick history, and at which nobody comes
    within 1.0 m of the robot's start during the first 3 s. Their traffic (mean pedestrians within
@@ -44,7 +44,7 @@ timeout counts per scene).
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -58,8 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simcrowd.data import Scene, at_real_speed, load_scene
-from simcrowd.timebase import DT_S, OBS_LEN, PRED_LEN
+from simcrowd.core.timebase import DT_S, OBS_LEN, PRED_LEN
+from simcrowd.prediction.data import Scene, at_real_speed, load_scene
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = {  # short name (the fold) -> scene file
@@ -464,8 +464,8 @@ def recorded_lines(desc: str, tags: list[str], limit: float, c: Choice, short: s
 def validate(path: Path, data_dir: Path) -> tuple[float, int]:
     """read_scenario + prepare; returns the nearest pedestrian to the start at t = 0 and the
     crowd's tick count. Raises on any failure."""
-    from simcrowd.prepare import prepare
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.prepare import prepare
+    from simcrowd.simulation.scenario import read_scenario
 
     sc = read_scenario(path)
     _robot, crowd, _bounds, _ = prepare(sc, seed=0, data_dir=data_dir)
@@ -494,10 +494,10 @@ def go_to_goal(args: tuple[str, str, bool]) -> tuple[str, bool, str, dict[str, f
     import torch
 
     torch.set_num_threads(1)
-    import simcrowd.prepare as prepare
-    from simcrowd.episode import run_episode
-    from simcrowd.factories import episode_planner, episode_predictor
-    from simcrowd.scenario import read_scenario
+    import simcrowd.simulation.prepare as prepare
+    from simcrowd.simulation.episode import run_episode
+    from simcrowd.simulation.factories import episode_planner, episode_predictor
+    from simcrowd.simulation.scenario import read_scenario
 
     if empty:
         build = prepare.build_crowd
@@ -621,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
     if args.check:
-        from simcrowd.scenario import read_scenario
+        from simcrowd.simulation.scenario import read_scenario
 
         print(
             "\ngo-to-goal, cv predictor, seed 0 (ignores people: collisions expected; "

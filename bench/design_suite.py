@@ -43,7 +43,7 @@ either is removed and listed. The folder is the script's own: other .toml files 
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -58,8 +58,8 @@ from pathlib import Path
 import design_replay_scenarios as drs
 import numpy as np
 
-from simcrowd.data import at_real_speed, load_scene
-from simcrowd.timebase import DT_S
+from simcrowd.core.timebase import DT_S
+from simcrowd.prediction.data import at_real_speed, load_scene
 
 REPO = Path(__file__).resolve().parents[1]
 SUITE_DIR = REPO / "scenarios" / "suite"
@@ -88,7 +88,7 @@ RULE = "kept as someone comes within 2 m of the straight path within one travers
 
 def shipped_starts(short: str) -> dict[str, list[float]]:
     """The start times (s) of the shipped scenarios of scene ``short`` by path kind."""
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.scenario import read_scenario
 
     out: dict[str, list[float]] = {"along": [], "across": []}
     for p in sorted((REPO / "scenarios" / "replay").glob(f"{short}-*.toml")):
@@ -318,8 +318,8 @@ def robot_free_traffic(path: str) -> tuple[float, int]:
     import torch
 
     torch.set_num_threads(1)
-    from simcrowd.prepare import prepare
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.prepare import prepare
+    from simcrowd.simulation.scenario import read_scenario
 
     sc = read_scenario(path)
     _robot, crowd, _bounds, _ = prepare(sc, seed=0)
@@ -342,15 +342,15 @@ def check_file(args: tuple[str, str]) -> tuple[str, str]:
     import torch
 
     torch.set_num_threads(1)
-    from simcrowd.feasibility import check_scenario
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.feasibility import check_scenario
+    from simcrowd.simulation.scenario import read_scenario
 
     try:
         sc = read_scenario(path)
         if sc.uses_data:
             drs.validate(Path(path), Path(data_dir))
         else:
-            from simcrowd.prepare import prepare
+            from simcrowd.simulation.prepare import prepare
 
             prepare(sc, seed=0)
         r = check_scenario(sc, data_dir=data_dir if sc.uses_data else None)
@@ -365,7 +365,7 @@ QUICK_PLANNERS = ("stand-still", "go-to-goal", "stop-and-wait", "orca", "social-
 
 
 def density_tag(path: Path) -> str:
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.scenario import read_scenario
 
     return next(t for t in read_scenario(path).tags if t in ("low", "medium", "high"))
 

@@ -14,7 +14,7 @@ per 0.4 s tick, shifted in between: ``forecast_clock="ticks"``).
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -24,9 +24,9 @@ import time
 
 import torch
 
-from simcrowd.episode import run_episode
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
 
 def bench_scenario(n_peds: int) -> Scenario:

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
+SIMCROWD = [sys.executable, "-m", "simcrowd.tooling.cli"]
 
 STUDY = """
 scenarios = ["circle-5"]

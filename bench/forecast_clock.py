@@ -10,7 +10,7 @@ outcome and metrics, then the means and the mean absolute per-seed difference of
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -21,9 +21,9 @@ import time
 import numpy as np
 import torch
 
-from simcrowd.episode import run_episode
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.scenario import Scenario, load_scenario
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import Scenario, load_scenario
 
 METRICS = (
     "success",

@@ -30,7 +30,7 @@ Episodes run without the robot-free counterfactual crowd, on ``--workers`` proce
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -45,14 +45,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.episode import run_episode
-from simcrowd.errors import ScenarioError
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.feasibility import contact_avoidable
-from simcrowd.metrics import CAUSES, contact_onsets
-from simcrowd.robots.diff_drive import make_robot
-from simcrowd.scenario import Scenario, list_scenarios, load_scenario
-from simcrowd.types import EpisodeLog
+from simcrowd.core.errors import ScenarioError
+from simcrowd.core.types import EpisodeLog
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.feasibility import contact_avoidable
+from simcrowd.simulation.metrics import CAUSES, contact_onsets
+from simcrowd.simulation.robots.diff_drive import make_robot
+from simcrowd.simulation.scenario import Scenario, list_scenarios, load_scenario
 
 PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "social-force", "stop-and-wait", "go-to-goal")
 GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")

@@ -22,7 +22,7 @@ the baseline lacks). ``--repeat`` runs each episode that many times.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -59,9 +59,9 @@ def spec(text: str) -> tuple[str, dict[str, int | bool]]:
 def episode(name: str, planner: str, data: str | None) -> dict[str, Any]:
     """One episode: per-step solve times (ms, all but the first step, which builds the solver),
     fallback count, homotopy candidates solved per step and the closed-loop metrics."""
-    from simcrowd.episode import run_episode
-    from simcrowd.factories import episode_planner, episode_predictor
-    from simcrowd.scenario import load_scenario
+    from simcrowd.simulation.episode import run_episode
+    from simcrowd.simulation.factories import episode_planner, episode_predictor
+    from simcrowd.simulation.scenario import load_scenario
 
     torch.set_num_threads(1)
     name_of, opts = spec(planner)

@@ -6,7 +6,7 @@ packages installed (examples/plugin and two generated ones, by pip into a folder
 Every figure is the median over ``--repeats`` fresh processes, beside its baseline measured in the
 same run: the first lookup of a plugin's name (which reads the installed entry points and imports the
 plugin's module) against the first lookup of a shipped name, in a process that has imported
-``simcrowd.planners`` already; and ``simcrowd --help`` with the three packages on the import path
+``simcrowd.simulation.planners`` already; and ``simcrowd --help`` with the three packages on the import path
 against without. Targets: a lookup under 50 ms on top of the shipped name's, ``--help``
 under 1.5 s with the plugins installed.
 """
@@ -29,8 +29,8 @@ import docs_page
 ROOT = Path(__file__).resolve().parents[1]
 LOOKUP = textwrap.dedent("""\
     import time
-    import simcrowd.planners as p
-    import simcrowd.predictors.registry as r
+    import simcrowd.simulation.planners as p
+    import simcrowd.prediction.predictors.registry as r
     t0 = time.perf_counter()
     {lookup}
     print((time.perf_counter() - t0) * 1000)
@@ -42,7 +42,7 @@ def make_plugin(root: Path, i: int) -> Path:
     src = root / f"plugin{i}"
     (src / f"simcrowd_bench_plugin_{i}").mkdir(parents=True)
     (src / f"simcrowd_bench_plugin_{i}" / "__init__.py").write_text(
-        "from simcrowd.planners.baselines import GoToGoal as Planner\n\n__all__ = ['Planner']\n"
+        "from simcrowd.simulation.planners.baselines import GoToGoal as Planner\n\n__all__ = ['Planner']\n"
     )
     (src / "pyproject.toml").write_text(
         textwrap.dedent(f"""\

@@ -6,9 +6,9 @@ loop and on simulated windows). Measured for each held-out test scene (``TEST_SC
 Social-PEC's leave-one-out weights that never saw it, ``cv``, and ``cv-speed`` (heading and speed
 sampled, K samples, the moment-matched Gaussian of them):
 
-(a)  recorded windows, the benchmark's protocol: the scene file windowed by ``simcrowd.data``
+(a)  recorded windows, the benchmark's protocol: the scene file windowed by ``simcrowd.prediction.data``
      (20 frames, 8 observed + 12 predicted at 0.4 s, pedestrians present in all 20, windows with at
-     least 2) and scored by ``simcrowd.evaluation.evaluate_windows``;
+     least 2) and scored by ``simcrowd.prediction.evaluation.evaluate_windows``;
 (a') the recording on the simulation's ticks (``run.recorded``: biwi_eth resampled to real time by
      ``at_real_speed``; the other scenes as in (a)), windowed and scored the same way;
 (b)  simulated windows: the scene simulated whole by the reactive crowd (``simulate_scene``: each
@@ -16,7 +16,7 @@ sampled, K samples, the moment-matched Gaussian of them):
      2 s on, the fold's weights driving it; ``run.simulated``), windowed and scored the same way;
 (c)  in the loop: episodes of the reactive-crowd scenarios, once per predictor, paired by
      (scenario, seed), scored by ``forecast_ade_m`` and ``forecast_nll``
-     (``simcrowd.metrics.forecast``). With ``mpc`` the robot acts on the forecasts, so each
+     (``simcrowd.simulation.metrics.forecast``). With ``mpc`` the robot acts on the forecasts, so each
      predictor meets a slightly different crowd; with ``go-to-goal`` the robot only asks for the
      forecasts and ignores them, so every predictor forecasts the same crowd.
 
@@ -31,7 +31,7 @@ mean; NLL of the truth under the Gaussian, nats per pedestrian-step. Fold averag
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -57,9 +57,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.crowd.state import WALKING_M_S, CrowdModel
-from simcrowd.crowd.validation import TEST_SCENES, simulate_scene, validation_fold
-from simcrowd.data import (
+from simcrowd.core.interfaces import Observation, Planner, Predictor
+from simcrowd.core.stats import Paired, holm, paired
+from simcrowd.core.types import Forecast, History, PlanResult
+from simcrowd.prediction.data import (
     DT_S,
     FOLDS,
     OBS_LEN,
@@ -72,14 +73,13 @@ from simcrowd.data import (
     subset_windows,
     windows_from_scenes,
 )
-from simcrowd.episode import run_episode
-from simcrowd.evaluation import evaluate_windows
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.interfaces import Observation, Planner, Predictor
-from simcrowd.predictors.registry import SocialPEC, make_predictor
-from simcrowd.scenario import load_scenario
-from simcrowd.stats import Paired, holm, paired
-from simcrowd.types import Forecast, History, PlanResult
+from simcrowd.prediction.evaluation import evaluate_windows
+from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor
+from simcrowd.simulation.crowd.state import WALKING_M_S, CrowdModel
+from simcrowd.simulation.crowd.validation import TEST_SCENES, simulate_scene, validation_fold
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 PREDICTORS = ("social-pec", "cv", "cv-speed")

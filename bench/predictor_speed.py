@@ -11,7 +11,7 @@ product on the same threads.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from simcrowd.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
+from simcrowd.prediction.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
 
 
 def scene(m: int, seed: int = 0) -> torch.Tensor:

@@ -1,7 +1,7 @@
 """Sanity orderings on the benchmark suite, measured through the real batch.
 
 Orderings any credible evaluator must reproduce (DESIGN.md, "Evaluation protocol"), each a paired
-comparison on common distinct episodes (``simcrowd.stats.paired``: mean of b - a, seeded bootstrap
+comparison on common distinct episodes (``simcrowd.core.stats.paired``: mean of b - a, seeded bootstrap
 interval, Wilcoxon signed-rank), Holm-corrected over every row of the table:
 
 1. go-to-goal is worse than ORCA, social force and the MPC (Social-PEC forecasts, ``simcrowd run``'s
@@ -42,7 +42,7 @@ of safety) and "not shown (n.s., b worse)" where it points the other way.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -61,7 +61,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 PAGE = REPO / "docs" / "results" / "sanity-orderings.md"
 ALPHA = 0.05
-DEFAULT_SHARE = 0.3  # simcrowd.scenario.INATTENTIVE_SHARE (checked in main)
+DEFAULT_SHARE = 0.3  # simcrowd.simulation.scenario.INATTENTIVE_SHARE (checked in main)
 SHARES = (0.0, 0.6)  # beside the default, as scenario files of their own
 DELTAS = (0.01, 0.2)  # the MPC's risk, smaller and larger than its default 0.05
 DEFAULT_PREDICTOR = "social-pec"  # simcrowd run's default forecaster
@@ -197,7 +197,7 @@ def density_pairs(files: Iterable[SuiteFile]) -> dict[str, tuple[str, str]]:
 @functools.cache
 def suite_files() -> tuple[SuiteFile, ...]:
     """Every shipped suite file (scenarios/suite), described, synthetic levels ranked."""
-    from simcrowd.scenario import shipped_scenarios
+    from simcrowd.simulation.scenario import shipped_scenarios
 
     files = []
     for name, path in shipped_scenarios().items():
@@ -253,7 +253,7 @@ def _study(description: str, scenarios: Sequence[str], predictors: Sequence[str]
 
 def write_studies(out: Path, chosen: Mapping[str, Sequence[SuiteFile]], seeds: Sequence[int]) -> list[Path]:
     """The four studies (and the inattentive-share scenario files), in the order they run."""
-    from simcrowd.scenario import shipped_scenarios
+    from simcrowd.simulation.scenario import shipped_scenarios
 
     reactive = [f.name for g in REACTIVE for f in chosen[g]]
     replay = [f.name for f in chosen[REPLAY]]
@@ -302,7 +302,7 @@ def write_studies(out: Path, chosen: Mapping[str, Sequence[SuiteFile]], seeds: S
 def run_studies(out: Path, studies: Sequence[Path], workers: int, timeout_s: float | None) -> None:
     """Each study through ``run_batch`` into ``out/results.sqlite``; wall times appended to
     ``out/runtimes.jsonl``."""
-    from simcrowd.batch import run_batch
+    from simcrowd.tooling.batch import run_batch
 
     for path in studies:
         s = run_batch(path, out, workers=workers, episode_timeout_s=timeout_s, progress=True)
@@ -339,7 +339,7 @@ class Ep:
 
 @functools.cache
 def _share(scenario: str) -> float | None:
-    from simcrowd.scenario import load_scenario
+    from simcrowd.simulation.scenario import load_scenario
 
     crowd = load_scenario(scenario).crowd
     return None if crowd.source == "replay" else float(crowd.inattentive_share)
@@ -349,8 +349,8 @@ def episodes(rows: Sequence[Mapping[str, Any]]) -> tuple[list[Ep], int, int]:
     """The store's rows as :class:`Ep` s: each configuration's newest row, seeds of one episode
     counted once (``report.latest``, ``stats.distinct_episodes``); returns them, the older rows
     and the repeats dropped. Rows with options other than ``delta`` are left out."""
-    from simcrowd.report import episode_values, latest
-    from simcrowd.stats import distinct_episodes
+    from simcrowd.core.stats import distinct_episodes
+    from simcrowd.tooling.report import episode_values, latest
 
     newest, older = latest(rows)
     distinct, repeats = distinct_episodes(newest)
@@ -508,7 +508,7 @@ def measure(
 ) -> list[dict[str, Any]]:
     """Each comparison paired on its common episodes, Holm over all, with its verdict; each row
     keeps its pairs (``episodes``: id, seed, a, b) for a look at where they differ."""
-    from simcrowd.stats import holm, paired
+    from simcrowd.core.stats import holm, paired
 
     out: list[dict[str, Any]] = []
     for i, c in enumerate(comps):
@@ -544,9 +544,9 @@ def measure(
 
 def min_discordant(n: int, threshold: float) -> int | None:
     """The fewest episodes, of ``n`` pairs of a 0/1 metric, that must differ (all the same way, the
-    rest tied) for the Wilcoxon test of :func:`simcrowd.stats.paired` to give p below ``threshold``;
+    rest tied) for the Wilcoxon test of :func:`simcrowd.core.stats.paired` to give p below ``threshold``;
     None where even all ``n`` cannot."""
-    from simcrowd.stats import paired
+    from simcrowd.core.stats import paired
 
     for k in range(1, n + 1):
         res = paired(dict.fromkeys(range(n), 0.0), {i: float(i < k) for i in range(n)}, resamples=1)
@@ -657,7 +657,7 @@ def rate_target(
 ) -> list[str]:
     """The target: go-to-goal's reactive-crowd contact rate at least ``factor`` x the MPC's
     (Social-PEC, default settings) with non-overlapping Wilson intervals, on their common episodes."""
-    from simcrowd.stats import wilson_interval
+    from simcrowd.core.stats import wilson_interval
 
     out = []
     for m in metrics:
@@ -688,7 +688,7 @@ RATES = frozenset({"collision", "collision_robot_caused", "success"})
 def describe_arms(eps: Sequence[Ep]) -> str:
     """Per group and arm (default settings), each metric's mean over the arm's distinct episodes
     (not paired: a reading aid; rates with their Wilson interval)."""
-    from simcrowd.stats import wilson_interval
+    from simcrowd.core.stats import wilson_interval
 
     arms = [Arm(LABEL[p], p) for p in MOVING[:3]]
     arms += [
@@ -874,7 +874,7 @@ def page_body(args: argparse.Namespace, chosen: Mapping[str, Sequence[SuiteFile]
     tests = sum(math.isfinite(r["p"]) for r in rows)
     text = [
         "Issue 28, item 6: orderings any credible evaluator must reproduce, each a paired comparison on "
-        "common distinct episodes (`simcrowd.stats.paired`: mean of b − a with a seeded 95 % bootstrap "
+        "common distinct episodes (`simcrowd.core.stats.paired`: mean of b − a with a seeded 95 % bootstrap "
         f"interval, two-sided Wilcoxon signed-rank), Holm-corrected over the {tests} tests of the table. "
         "The module docstring of `bench/sanity_orderings.py` defines the orderings, the scenario choice "
         "and the verdicts.\n",
@@ -884,7 +884,7 @@ def page_body(args: argparse.Namespace, chosen: Mapping[str, Sequence[SuiteFile]
         f"pooled. Files: {picked}. The store holds {len(stored)} finished episodes"
         f" ({older} older code versions and {repeats} seed repeats of one episode left out), run by "
         f"code version {', '.join(sorted({str(r.get('code_version')) for r in stored}))} "
-        "(`simcrowd.batch.code_version`: the package's version and a digest of its code on disk).\n",
+        "(`simcrowd.tooling.batch.code_version`: the package's version and a digest of its code on disk).\n",
         "Default settings: robot awareness 0.5 and inattentive share 0.3 (the suite files' own), "
         "the MPC's own options (delta 0.05) with Social-PEC forecasts (`simcrowd run`'s default); "
         "go-to-goal, ORCA and social force ask for no forecast. Density: the low and the high file of one "
@@ -944,8 +944,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.episodes_per_group < 1 or args.seeds < 1 or args.workers < 1:
         ap.error("--episodes-per-group, --seeds and --workers must be at least 1")
 
-    from simcrowd.report import load_results
-    from simcrowd.scenario import INATTENTIVE_SHARE
+    from simcrowd.simulation.scenario import INATTENTIVE_SHARE
+    from simcrowd.tooling.report import load_results
 
     if not math.isclose(INATTENTIVE_SHARE, DEFAULT_SHARE):
         ap.error(

@@ -12,7 +12,7 @@ relative to the robot's path, so that scene keeps its start.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -22,9 +22,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from simcrowd.episode import run_episode
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.scenario import load_scenario
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import load_scenario
 
 SCENES = ("circle-10", "circle-20", "corridor", "crossing-groups")
 

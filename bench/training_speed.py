@@ -9,7 +9,7 @@ the shipped weights' own logs recorded.
 
 from __future__ import annotations
 
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import argparse
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import torch
 
-from simcrowd.predictors.registry import WEIGHT_NAMES, shipped_weights
-from simcrowd.predictors.social_pec import model_config
-from simcrowd.training import TrainConfig, train
+from simcrowd.prediction.predictors.registry import WEIGHT_NAMES, shipped_weights
+from simcrowd.prediction.predictors.social_pec import model_config
+from simcrowd.prediction.training import TrainConfig, train
 
 SHIPPED_EPOCHS = 100
 

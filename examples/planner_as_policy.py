@@ -21,7 +21,7 @@ import gymnasium
 import numpy as np
 import torch
 
-from simcrowd.gym.env import PlannerPolicy
+from simcrowd.tooling.gym.env import PlannerPolicy
 
 COLUMNS = ("success", "collision", "timeout", "time_to_goal_s", "path_length_ratio", "min_distance_m")
 

@@ -3,8 +3,8 @@
 REINFORCE with a running-mean baseline: a two-layer torch network maps the flat observation to the
 mean of a Gaussian over (v, w); the reward is CrowdNav's plus progress toward the goal. Training
 stops after ``--minutes`` (or ``--episodes``); the deterministic policy (the Gaussian's mean) then
-becomes a planner (``simcrowd.gym.policy.policy_planner``) and runs the benchmark suite beside the
-shipped baselines (``simcrowd.benchmark.run_benchmark``, what ``simcrowd benchmark`` runs). A few
+becomes a planner (``simcrowd.tooling.gym.policy.policy_planner``) and runs the benchmark suite beside the
+shipped baselines (``simcrowd.tooling.benchmark.run_benchmark``, what ``simcrowd benchmark`` runs). A few
 minutes of training teach little: the numbers are what they are, measured by the same code on the
 same episodes as the baselines'.
 
@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 from simcrowd import register_planner
-from simcrowd.benchmark import run_benchmark
-from simcrowd.gym.env import CrowdNavReward
-from simcrowd.gym.policy import file_digest, policy_planner
+from simcrowd.tooling.benchmark import run_benchmark
+from simcrowd.tooling.gym.env import CrowdNavReward
+from simcrowd.tooling.gym.policy import file_digest, policy_planner
 
 
 class Net(torch.nn.Module):

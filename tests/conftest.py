@@ -1,4 +1,4 @@
-import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/kernels.py)
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
 
 # isort: split
 import os
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.data import ALL_SCENES
+from simcrowd.prediction.data import ALL_SCENES
 
 REPO = Path(__file__).resolve().parents[1]
 

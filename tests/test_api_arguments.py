@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from simcrowd import PlanResult, PlanStatus, episode_planner, episode_predictor, load_scenario, run_episode
-from simcrowd.episode import Episode
-from simcrowd.errors import ConfigError
-from simcrowd.planners import make_planner
-from simcrowd.robots.diff_drive import make_robot
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.episode import Episode
+from simcrowd.simulation.planners import make_planner
+from simcrowd.simulation.robots.diff_drive import make_robot
 
 SC = load_scenario("circle-5")
 SHORT = SC.__class__(**{**SC.__dict__, "time_limit_s": 1.0})  # a second of simulated time
@@ -133,7 +133,7 @@ def test_episode_planner_and_predictor_check_their_arguments() -> None:
 )  # fmt: skip
 def test_the_gym_env_refuses_bad_arguments_at_construction(kwargs: dict[str, Any], match: str) -> None:
     pytest.importorskip("gymnasium")
-    from simcrowd.gym.env import SimcrowdEnv
+    from simcrowd.tooling.gym.env import SimcrowdEnv
 
     with pytest.raises(ConfigError, match=rf"^simcrowd env: {match}") as e:
         SimcrowdEnv("circle-5", **kwargs)
@@ -142,7 +142,7 @@ def test_the_gym_env_refuses_bad_arguments_at_construction(kwargs: dict[str, Any
 
 def test_the_gym_env_takes_numpy_integers() -> None:
     pytest.importorskip("gymnasium")
-    from simcrowd.gym.env import SimcrowdEnv
+    from simcrowd.tooling.gym.env import SimcrowdEnv
 
     env = SimcrowdEnv("circle-5", predictor="cv", k=np.int64(3), time_limit_s=1.0)  # type: ignore[arg-type]
     assert env.observation_space["peds"].shape[0] == 3  # type: ignore[index]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from simcrowd.crowd.avoidance import CHORD_M, AvoidanceParams, closest_permitted, orca_lines, walk
+from simcrowd.simulation.crowd.avoidance import CHORD_M, AvoidanceParams, closest_permitted, orca_lines, walk
 
 DT = 0.4
 

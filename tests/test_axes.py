@@ -14,12 +14,12 @@ from typing import Any
 import matplotlib.image
 import pytest
 
-import simcrowd.batch.executors
-from simcrowd.batch import AXES, EpisodeSpec, expand, load_study, run_batch, run_one
-from simcrowd.batch.axes import BY_NAME, load_with, own_value, read_value
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.report import markdown_table, paired_comparisons, report, summarise
-from simcrowd.scenario import Scenario, load_scenario
+import simcrowd.tooling.batch.executors
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.simulation.scenario import Scenario, load_scenario
+from simcrowd.tooling.batch import AXES, EpisodeSpec, expand, load_study, run_batch, run_one
+from simcrowd.tooling.batch.axes import BY_NAME, load_with, own_value, read_value
+from simcrowd.tooling.report import markdown_table, paired_comparisons, report, summarise
 
 STUDIES = Path(__file__).resolve().parents[1] / "scenarios" / "studies"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -205,7 +205,7 @@ def test_the_shipped_sweeps_load() -> None:
 
 def test_run_one_applies_every_setting(monkeypatch: pytest.MonkeyPatch) -> None:
     seen: list[tuple[float, float, float, str | None]] = []
-    real = simcrowd.batch.executors.run_episode
+    real = simcrowd.tooling.batch.executors.run_episode
 
     def spy(scenario: Scenario, *args: Any, **kwargs: Any) -> Any:
         crowd = scenario.crowd
@@ -213,7 +213,7 @@ def test_run_one_applies_every_setting(monkeypatch: pytest.MonkeyPatch) -> None:
         seen.append((scenario.time_limit_s, crowd.robot_awareness, crowd.inattentive_share, clock))
         return real(scenario, *args, **kwargs)
 
-    monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
+    monkeypatch.setattr(simcrowd.tooling.batch.executors, "run_episode", spy)
     settings = (
         ("time_limit_s", 0.5),
         ("robot_awareness", 0.0),
@@ -261,7 +261,7 @@ def test_the_report_groups_and_pairs_by_the_inattentive_share() -> None:
 
 def test_identical_outcomes_at_two_shares_are_two_episodes() -> None:
     """The statistics' configuration has no inattentive share: the report keeps it apart itself."""
-    from simcrowd.report import _distinct
+    from simcrowd.tooling.report import _distinct
 
     rows = [row("orca", share, s, 0.0) for share in (0.0, 0.6) for s in range(2)]
     kept, dropped = _distinct(rows)

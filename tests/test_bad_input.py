@@ -1,6 +1,6 @@
 """Every bad input refused before any work starts: one line on stderr, exit 2, through the CLI.
 
-Each case runs ``simcrowd.cli.main`` in this process; none of them runs an episode (they are refused
+Each case runs ``simcrowd.tooling.cli.main`` in this process; none of them runs an episode (they are refused
 before one starts), so the whole file takes a few seconds.
 """
 
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from simcrowd.cli import main
-from simcrowd.errors import ConfigError
-from simcrowd.planners import OPTIONS, PLANNERS, make_planner
-from simcrowd.robots.diff_drive import DIFF_DRIVE
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.planners import OPTIONS, PLANNERS, make_planner
+from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE
+from simcrowd.tooling.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 CIRCLE5 = REPO / "simcrowd" / "scenarios" / "synthetic" / "circle-5.toml"
@@ -361,7 +361,7 @@ def test_a_scenario_error_from_the_episode_names_the_file(tmp_path: Path) -> Non
 
 
 def test_predictor_keywords_go_through_the_same_check() -> None:
-    from simcrowd.predictors.registry import make_predictor
+    from simcrowd.prediction.predictors.registry import make_predictor
 
     with pytest.raises(ConfigError, match=r"^social-pec: fold: expected one of .*; did you mean 'eth'\?$"):
         make_predictor("social-pec", fold="ehh")

@@ -22,9 +22,13 @@ from typing import Any
 
 import pytest
 
-import simcrowd.batch.executors
-import simcrowd.batch.study
-from simcrowd.batch import (
+import simcrowd.tooling.batch.executors
+import simcrowd.tooling.batch.study
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import Scenario, load_scenario
+from simcrowd.tooling.batch import (
     DB_NAME,
     EpisodeSpec,
     code_digest,
@@ -34,10 +38,6 @@ from simcrowd.batch import (
     run_batch,
     run_one,
 )
-from simcrowd.episode import run_episode
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -161,7 +161,7 @@ def test_a_study_reruns_its_episodes_after_a_code_change(tmp_path: Path, monkeyp
     assert run_batch(study, out, progress=False)["done"] == 6
     assert run_batch(study, out, progress=False)["skipped"] == 6
     edited = code_version().split("+")[0] + "+" + "0" * 16
-    monkeypatch.setattr(simcrowd.batch.study, "code_version", lambda: edited)
+    monkeypatch.setattr(simcrowd.tooling.batch.study, "code_version", lambda: edited)
     again = run_batch(study, out, progress=False)
     assert (again["done"], again["skipped"]) == (6, 0)
     assert len(rows(out)) == 12  # the old code's rows stay, beside the new ones
@@ -218,7 +218,9 @@ def test_dead_worker_marks_failed_and_goes_on(tmp_path: Path) -> None:
 
 
 def _start_batch(study: Path, out: Path) -> subprocess.Popen[bytes]:
-    code = f"from simcrowd.batch import run_batch; run_batch({str(study)!r}, {str(out)!r}, progress=False)"
+    code = "from simcrowd.tooling.batch import run_batch; " + (
+        f"run_batch({str(study)!r}, {str(out)!r}, progress=False)"
+    )
     return subprocess.Popen([sys.executable, "-c", code], cwd=REPO)
 
 
@@ -309,7 +311,7 @@ def test_recordings_of_failures_only(tmp_path: Path) -> None:
     """``recordings = "failures"`` keeps the rerun files of episodes with a collision, a timeout
     or a solver fallback and drops the others; every kept file is a real recording, named as the
     episode's failure video is (scenario, planner, seed; the key's digits where options differ)."""
-    from simcrowd.batch.run import video_names
+    from simcrowd.tooling.batch.run import video_names
 
     study = write(tmp_path, TINY)
     s = run_batch(study, tmp_path / "out", progress=False, recordings="failures", videos="failures")
@@ -438,13 +440,13 @@ def test_awareness_counts_toward_the_episode_limit(tmp_path: Path) -> None:
 
 def test_run_one_applies_the_awareness(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     seen = []
-    real = simcrowd.batch.executors.run_episode
+    real = simcrowd.tooling.batch.executors.run_episode
 
     def spy(scenario: Scenario, *args: Any, **kwargs: Any) -> Any:
         seen.append(scenario.crowd.robot_awareness)
         return real(scenario, *args, **kwargs)
 
-    monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
+    monkeypatch.setattr(simcrowd.tooling.batch.executors, "run_episode", spy)
     short = ("time_limit_s", 0.5)
     run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (short, ("robot_awareness", 0.0))))
     run_one(EpisodeSpec("circle-5", "go-to-goal", (), "cv", 0, (short,)))
@@ -524,14 +526,14 @@ def test_run_one_forecasts_on_the_study_clock(monkeypatch: pytest.MonkeyPatch) -
     """On the ticks clock the predictor is asked about once per 0.4 s tick instead of every 0.1 s
     control step; the stored metrics are those of run_episode on that clock."""
     calls: list[int] = []
-    real = simcrowd.batch.executors.run_episode
+    real = simcrowd.tooling.batch.executors.run_episode
 
     def spy(*args: Any, **kwargs: Any) -> Any:
         r = real(*args, **kwargs)
         calls.append(r.predictor_calls)
         return r
 
-    monkeypatch.setattr(simcrowd.batch.executors, "run_episode", spy)
+    monkeypatch.setattr(simcrowd.tooling.batch.executors, "run_episode", spy)
     limit = ("time_limit_s", 3.0)
     control = run_one(EpisodeSpec("circle-5", "stop-and-wait", (), "cv", 0, (limit,)))
     ticks = run_one(

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import pytest
 
-from simcrowd.batch import DB_NAME, LOCK_NAME, run_batch
-from simcrowd.errors import ConfigError
+from simcrowd.core.errors import ConfigError
+from simcrowd.tooling.batch import DB_NAME, LOCK_NAME, run_batch
 
 REPO = Path(__file__).resolve().parents[1]
-SIMCROWD = [sys.executable, "-m", "simcrowd.cli"]
+SIMCROWD = [sys.executable, "-m", "simcrowd.tooling.cli"]
 
 # 24 episodes of about 0.2 s: long enough to be caught midway (the signal comes at the first stored
 # one; of 12, an unloaded machine finished them all first), short enough to resume in seconds.
@@ -229,7 +229,7 @@ def _batch_cli(
 def test_a_missing_ray_is_refused_before_anything_is_made(
     tmp_path: Path, check: bool, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     monkeypatch.setitem(sys.modules, "ray", None)  # unimportable, as where it was never installed
     (tmp_path / "study.toml").write_text(STUDY)
@@ -248,7 +248,7 @@ def test_a_missing_ray_is_refused_before_anything_is_made(
 def test_an_unreachable_ray_address_fails_in_one_line(
     tmp_path: Path, check: bool, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     pytest.importorskip("ray")
     (tmp_path / "study.toml").write_text(STUDY)
@@ -379,7 +379,7 @@ def test_recordings_that_cannot_be_written_keep_their_episodes_rows(tmp_path: Pa
 def test_report_says_a_study_is_still_running_and_how_far_it_is(tmp_path: Path) -> None:
     """Two short episodes finish, two that would run for an hour keep the batch writing: the report
     says it is of a study still running, then (the batch stopped) of an incomplete one."""
-    from simcrowd.report import report, study_progress
+    from simcrowd.tooling.report import report, study_progress
 
     circle = (REPO / "scenarios" / "synthetic" / "circle-5.toml").read_text()
     (tmp_path / "far.toml").write_text(circle.replace("goal = [7.0, 0.0]", "goal = [3000.0, 0.0]"))
@@ -420,7 +420,7 @@ def test_report_says_a_study_is_still_running_and_how_far_it_is(tmp_path: Path) 
 def test_check_and_batch_say_what_a_study_costs_and_ask_above_the_threshold(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     (tmp_path / "study.toml").write_text(STUDY.replace("{count = 8}", "[0]"))  # 3 episodes of <= 8 s
     study, out = str(tmp_path / "study.toml"), str(tmp_path / "out")

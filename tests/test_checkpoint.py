@@ -8,11 +8,11 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from simcrowd.errors import DataError
-from simcrowd.predictors.checkpoint import FORMAT, read_checkpoint, save_checkpoint
-from simcrowd.predictors.registry import SocialPEC
-from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
-from simcrowd.types import History
+from simcrowd.core.errors import DataError
+from simcrowd.core.types import History
+from simcrowd.prediction.predictors.checkpoint import FORMAT, read_checkpoint, save_checkpoint
+from simcrowd.prediction.predictors.registry import SocialPEC
+from simcrowd.prediction.predictors.social_pec import SocialPECConfig, SocialPECNet, rollout
 
 SMALL = SocialPECConfig(
     target_patterns=4, target_channels=5, context_patterns=6, context_channels=7, hidden=(9,)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.cli import main
-from simcrowd.predictors.checkpoint import read_checkpoint
-from simcrowd.predictors.social_pec import SocialPECConfig
-from simcrowd.training import TrainConfig, train
+from simcrowd.prediction.predictors.checkpoint import read_checkpoint
+from simcrowd.prediction.predictors.social_pec import SocialPECConfig
+from simcrowd.prediction.training import TrainConfig, train
+from simcrowd.tooling.cli import main
 
 SMALL = SocialPECConfig(
     target_patterns=8, target_channels=8, context_patterns=8, context_channels=8, hidden=(16,)
@@ -18,7 +18,9 @@ SMALL = SocialPECConfig(
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "simcrowd.cli", *args], capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "simcrowd.tooling.cli", *args], capture_output=True, text=True
+    )
 
 
 @pytest.mark.parametrize(
@@ -30,9 +32,9 @@ def test_every_command_has_help(cmd: list[str]) -> None:
 
 
 def test_run_help_names_every_planner_and_predictor() -> None:
-    from simcrowd.cli import build_parser
-    from simcrowd.planners import PLANNERS, planner_plugin
-    from simcrowd.predictors.registry import PREDICTORS, predictor_plugin
+    from simcrowd.prediction.predictors.registry import PREDICTORS, predictor_plugin
+    from simcrowd.simulation.planners import PLANNERS, planner_plugin
+    from simcrowd.tooling.cli import build_parser
 
     commands = next(a for a in build_parser()._actions if a.dest == "command").choices
     assert isinstance(commands, dict)

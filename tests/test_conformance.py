@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.predictors.baselines import ConstantVelocity
-from simcrowd.predictors.conformance import ConformanceError, check_predictor
-from simcrowd.predictors.registry import PREDICTORS, SocialPEC, make_predictor
-from simcrowd.predictors.social_pec import SocialPECConfig, SocialPECNet
-from simcrowd.types import Forecast, History
+from simcrowd.core.types import Forecast, History
+from simcrowd.prediction.predictors.baselines import ConstantVelocity
+from simcrowd.prediction.predictors.conformance import ConformanceError, check_predictor
+from simcrowd.prediction.predictors.registry import PREDICTORS, SocialPEC, make_predictor
+from simcrowd.prediction.predictors.social_pec import SocialPECConfig, SocialPECNet
 
 
 @pytest.mark.parametrize("name", sorted(PREDICTORS))

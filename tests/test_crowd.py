@@ -4,15 +4,22 @@ import json
 import numpy as np
 import pytest
 
-from simcrowd.crowd import PRE, GroundTruth, Oracle, build_crowd
-from simcrowd.crowd.avoidance import AvoidanceParams
-from simcrowd.crowd.state import GOAL_REACHED_M, CrowdModel
-from simcrowd.crowd.validation import METRICS, Tally, simulate_scene, standing, validate, validate_scenes
-from simcrowd.data import DT_S, load_scene, scene_from_rows
-from simcrowd.errors import ConfigError, ScenarioError, UnknownNameError
-from simcrowd.factories import shared_social_pec
-from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
-from simcrowd.types import History
+from simcrowd.core.errors import ConfigError, ScenarioError, UnknownNameError
+from simcrowd.core.types import History
+from simcrowd.prediction.data import DT_S, load_scene, scene_from_rows
+from simcrowd.simulation.crowd import PRE, GroundTruth, Oracle, build_crowd
+from simcrowd.simulation.crowd.avoidance import AvoidanceParams
+from simcrowd.simulation.crowd.state import GOAL_REACHED_M, CrowdModel
+from simcrowd.simulation.crowd.validation import (
+    METRICS,
+    Tally,
+    simulate_scene,
+    standing,
+    validate,
+    validate_scenes,
+)
+from simcrowd.simulation.factories import shared_social_pec
+from simcrowd.simulation.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
 INF = np.array([[-1e9, -1e9], [1e9, 1e9]])
 
@@ -270,7 +277,7 @@ def test_synthetic_walkers_wander_as_recorded_people_turn() -> None:
     """Far apart, nobody avoids anybody: what turns them is their wander, whose tick-to-tick turns
     are of the recordings' size (their 90th percentile 7-14 deg in the five scenes), and the same
     for the same seed."""
-    from simcrowd.crowd.validation import CrowdStats
+    from simcrowd.simulation.crowd.validation import CrowdStats
 
     spawn = SpawnSpec(kind="circle", count=6, radius_m=40.0, speed_m_s=1.2)
     runs = []
@@ -287,7 +294,7 @@ def test_synthetic_walkers_wander_as_recorded_people_turn() -> None:
 
 
 def test_turn_and_speed_change_are_measured_between_walked_steps() -> None:
-    from simcrowd.crowd.validation import CrowdStats
+    from simcrowd.simulation.crowd.validation import CrowdStats
 
     heading = np.radians(10.0) * np.arange(11)
     speed = np.r_[np.full(6, 1.0), np.full(5, 1.2)]
@@ -370,7 +377,7 @@ def test_on_a_real_scene_the_reactive_crowd_comes_closer_to_the_recording(real_d
 
 
 def test_crowd_validate_through_the_cli(real_data, capsys, tmp_path) -> None:
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     rc = main(["crowd", "validate", "--data", str(real_data), "--scene", "biwi_hotel", "--model", "cv",
                "--json", "--quiet", "--plot", str(tmp_path / "h.png"), "--robot-seeds", "0"])  # fmt: skip
@@ -392,7 +399,7 @@ def test_crowd_validate_through_the_cli(real_data, capsys, tmp_path) -> None:
 def test_a_robot_walking_through_herds_nobody() -> None:
     """A robot that ignores people walks through circle-10 (seed 0): those who see it step aside or
     stop rather than be driven ahead of it (two walkers pushed 6 m east is the failure to catch)."""
-    from simcrowd.crowd.validation import validate_robot
+    from simcrowd.simulation.crowd.validation import validate_robot
 
     rows = validate_robot(scenarios=["circle-10"], seeds=[0])
     r = rows["circle-10"]
@@ -404,8 +411,8 @@ def test_a_robot_walking_through_herds_nobody() -> None:
 @pytest.mark.slow
 def test_the_traits_tables_are_what_the_recordings_say(real_data) -> None:
     """people.py's quantile tables are measured, not chosen: recomputed from the data, they agree."""
-    from simcrowd.crowd import people
-    from simcrowd.crowd.validation import recorded_tables
+    from simcrowd.simulation.crowd import people
+    from simcrowd.simulation.crowd.validation import recorded_tables
 
     walking, passing = recorded_tables(real_data)
     np.testing.assert_allclose(walking, people.WALKING_SPEED_M_S, atol=0.005)
@@ -413,7 +420,7 @@ def test_the_traits_tables_are_what_the_recordings_say(real_data) -> None:
 
 
 def test_traits_are_drawn_from_the_seed_and_the_share() -> None:
-    from simcrowd.crowd.people import NOTICE_MAX_M, PASSING_MAX_M, Traits, draw_walking_speeds
+    from simcrowd.simulation.crowd.people import NOTICE_MAX_M, PASSING_MAX_M, Traits, draw_walking_speeds
 
     a, b = Traits.draw(4000, 0.3, np.random.default_rng(1)), Traits.draw(4000, 0.3, np.random.default_rng(1))
     np.testing.assert_array_equal(a.passing_m, b.passing_m)
@@ -426,7 +433,7 @@ def test_traits_are_drawn_from_the_seed_and_the_share() -> None:
 
 
 def test_scenario_refuses_bad_inattention_and_speed_spreads(tmp_path) -> None:
-    from simcrowd.scenario import read_scenario
+    from simcrowd.simulation.scenario import read_scenario
 
     base = (
         '[robot]\nstart = [-7.0, 0.0]\ngoal = [7.0, 0.0]\n[pedestrians]\nsource = "social-pec"\n{crowd}'

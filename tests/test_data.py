@@ -3,7 +3,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.data import (
+from simcrowd.core.errors import ConfigError, DataError, UnknownNameError
+from simcrowd.prediction.data import (
     DT_S,
     FOLDS,
     REAL_FRAME_S,
@@ -14,7 +15,6 @@ from simcrowd.data import (
     scene_from_rows,
     windows_from_scenes,
 )
-from simcrowd.errors import ConfigError, DataError, UnknownNameError
 
 # Test-split and train-split (windows, pedestrian-windows) of the Social-GAN / Social-STGCNN loader.
 TEST_COUNTS = {
@@ -108,7 +108,7 @@ def test_missing_data_and_names(tmp_path: Path, tiny_data: Path, monkeypatch: py
 
 
 def test_fold_files_leave_the_test_scenes_out(tiny_data: Path) -> None:
-    from simcrowd.data import split_files
+    from simcrowd.prediction.data import split_files
 
     train = {p.name for p in split_files(tiny_data, "univ", "train")}
     assert "students001_train.txt" not in train and "students003_train.txt" not in train
@@ -135,7 +135,7 @@ def test_a_split_without_a_window_is_refused_in_one_line(
     """A held-out scene too short for one 20-frame window: nothing to score, said before the work."""
     import shutil
 
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     data = tmp_path / "data"
     shutil.copytree(tiny_data, data)
@@ -152,7 +152,7 @@ def test_a_split_without_a_window_is_refused_in_one_line(
 
 
 def _data_check(capsys: pytest.CaptureFixture[str], data: Path) -> tuple[int, list[str], str]:
-    from simcrowd.cli import main
+    from simcrowd.tooling.cli import main
 
     code = main(["data", "check", str(data)])
     out, err = capsys.readouterr()

@@ -63,9 +63,17 @@ def test_the_pages_hold_references_to_check() -> None:
     assert _references(DOTTED) and _references(PY_PATH)
 
 
+def _entry_point_groups() -> set[str]:
+    """The plugin registries' entry-point groups: names a plugin's pyproject.toml holds, not modules."""
+    from simcrowd.prediction.predictors.registry import REGISTRY as PREDICTORS
+    from simcrowd.simulation.planners import REGISTRY as PLANNERS
+
+    return {PLANNERS.group, PREDICTORS.group}
+
+
 @pytest.mark.parametrize(("page", "name"), _references(DOTTED))
 def test_every_dotted_name_in_the_docs_resolves(page: str, name: str) -> None:
-    assert resolves(name), f"{page}: {name} does not import"
+    assert resolves(name) or name in _entry_point_groups(), f"{page}: {name} does not import"
 
 
 @pytest.mark.parametrize(("page", "path"), _references(PY_PATH))
@@ -74,9 +82,9 @@ def test_every_python_file_the_docs_name_exists(page: str, path: str) -> None:
 
 
 def test_the_resolver_refuses_what_does_not_exist() -> None:
-    assert resolves("simcrowd.metrics.safety.measure_safety")
-    assert resolves("simcrowd.types.Observation.pose")  # a dataclass field
-    assert not resolves("simcrowd.metrics.safety.measure_nothing")
+    assert resolves("simcrowd.simulation.metrics.safety.measure_safety")
+    assert resolves("simcrowd.core.types.Observation.pose")  # a dataclass field
+    assert not resolves("simcrowd.simulation.metrics.safety.measure_nothing")
     assert not resolves("simcrowd.no_such_module")
 
 
@@ -87,7 +95,7 @@ def test_every_metric_key_is_documented() -> None:
 
 
 def test_every_scenario_key_is_documented() -> None:
-    from simcrowd.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
+    from simcrowd.simulation.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
     text = (ROOT / "docs" / "scenarios.md").read_text()
     documented = set(re.findall(r"`\[?([a-z_.]+)\]?`", text))

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from simcrowd.encounters import crossings, head_on_closest, herded
-from simcrowd.timebase import DT_S
+from simcrowd.core.timebase import DT_S
+from simcrowd.simulation.encounters import crossings, head_on_closest, herded
 
 K = 30
 

@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.cli import main
-from simcrowd.episode import run_episode
-from simcrowd.errors import ConfigError, ScenarioError
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.planners import PLANNERS
-from simcrowd.scenario import load_scenario, read_scenario, scenario_names
-from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.core.errors import ConfigError, ScenarioError
+from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.planners import PLANNERS
+from simcrowd.simulation.scenario import load_scenario, read_scenario, scenario_names
+from simcrowd.tooling.cli import main
 
 REPLAY_TOML = """
 description = "a standing pedestrian in the robot's way"
@@ -166,7 +166,7 @@ def test_cli_reports_a_malformed_data_file(blocked, capsys) -> None:
 
 def test_cli_runs_the_default_and_records_it(tmp_path: Path) -> None:
     out, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
-    cmd = [sys.executable, "-m", "simcrowd.cli", "run", "--predictor", "cv", "--json-out", str(out)]
+    cmd = [sys.executable, "-m", "simcrowd.tooling.cli", "run", "--predictor", "cv", "--json-out", str(out)]
     cmd += ["--record", str(rrd)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
@@ -242,8 +242,8 @@ def test_any_scene_file_replays_by_path(blocked, tmp_path: Path) -> None:
 def test_a_recording_named_by_path_replays_as_named_by_scene(real_data: Path) -> None:
     """``scene = ".../biwi_eth.txt"`` is ETH's recording: at its real frame rate, scored by the
     weights that never saw it, the episode the same as ``scene = "biwi_eth"`` gives."""
-    from simcrowd.factories import weights_fold
-    from simcrowd.prepare import load_episode_scene
+    from simcrowd.simulation.factories import weights_fold
+    from simcrowd.simulation.prepare import load_episode_scene
 
     by_name = short(load_scenario("eth-along-low"), 6.0)
     path = str((real_data / "all_data" / "biwi_eth.txt").resolve())

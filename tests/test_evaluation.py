@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.cli import main
-from simcrowd.data import Windows, load_split, subset_windows
-from simcrowd.errors import UnknownNameError
-from simcrowd.evaluation import (
+from simcrowd.core.errors import UnknownNameError
+from simcrowd.core.types import Forecast, History
+from simcrowd.prediction.data import Windows, load_split, subset_windows
+from simcrowd.prediction.evaluation import (
     COV_FLOOR_M2,
     RELIABILITY_LEVELS,
     calibrate_sample_scale,
@@ -20,10 +20,15 @@ from simcrowd.evaluation import (
     fit_cov_calibration,
     window_batches,
 )
-from simcrowd.forecast_scores import chi2_2dof_radius_sq, collisions, expected_sample_coverage, window_pairs
-from simcrowd.predictors.checkpoint import read_checkpoint, save_checkpoint
-from simcrowd.predictors.registry import WEIGHT_NAMES, SocialPEC, shipped_weights
-from simcrowd.predictors.social_pec import (
+from simcrowd.prediction.forecast_scores import (
+    chi2_2dof_radius_sq,
+    collisions,
+    expected_sample_coverage,
+    window_pairs,
+)
+from simcrowd.prediction.predictors.checkpoint import read_checkpoint, save_checkpoint
+from simcrowd.prediction.predictors.registry import WEIGHT_NAMES, SocialPEC, shipped_weights
+from simcrowd.prediction.predictors.social_pec import (
     MODEL_CONFIGS,
     SocialPECConfig,
     SocialPECNet,
@@ -32,8 +37,8 @@ from simcrowd.predictors.social_pec import (
     model_config,
     scale_cov,
 )
-from simcrowd.training import calibrate_checkpoint
-from simcrowd.types import Forecast, History
+from simcrowd.prediction.training import calibrate_checkpoint
+from simcrowd.tooling.cli import main
 
 SMALL = SocialPECConfig(
     target_patterns=6, target_channels=6, context_patterns=6, context_channels=6, hidden=(8,)
@@ -154,7 +159,7 @@ def test_shipped_model_beats_constant_velocity_on_the_eth_test_fold(real_data: P
 
 
 def test_weights_folder_gives_each_fold_its_own(tmp_path: Path) -> None:
-    from simcrowd.evaluation import fold_weights
+    from simcrowd.prediction.evaluation import fold_weights
 
     assert fold_weights(None, "eth") is None
     assert fold_weights(tmp_path, "zara1") == tmp_path / "social_pec_zara1.safetensors"

@@ -8,17 +8,17 @@ import torch
 from conftest import write_scene
 from test_metrics import R_PED, R_ROBOT, make_log
 
-from simcrowd import feasibility
-from simcrowd.cli import main
-from simcrowd.errors import ConfigError
-from simcrowd.feasibility import FeasibilityResult, SearchConfig, check_scenario, segment_contacts
-from simcrowd.metrics import METRICS, contact_onsets, episode_metrics
-from simcrowd.metrics.registry import Avoidability
-from simcrowd.prepare import prepare
-from simcrowd.robots.diff_drive import make_robot
-from simcrowd.scenario import Scenario, load_scenario, read_scenario, scenario_names
-from simcrowd.timebase import DT_S, OBS_LEN
-from simcrowd.types import EpisodeLog
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.timebase import DT_S, OBS_LEN
+from simcrowd.core.types import EpisodeLog
+from simcrowd.simulation import feasibility
+from simcrowd.simulation.feasibility import FeasibilityResult, SearchConfig, check_scenario, segment_contacts
+from simcrowd.simulation.metrics import METRICS, contact_onsets, episode_metrics
+from simcrowd.simulation.metrics.registry import Avoidability
+from simcrowd.simulation.prepare import prepare
+from simcrowd.simulation.robots.diff_drive import make_robot
+from simcrowd.simulation.scenario import Scenario, load_scenario, read_scenario, scenario_names
+from simcrowd.tooling.cli import main
 
 SCENARIO = """description = "{what}"
 time_limit_s = 12.0
@@ -355,7 +355,7 @@ def test_avoidability_is_not_computable_for_a_crowd_that_reacts() -> None:
 
 
 def test_the_batch_measures_avoidability_on_blind_replay(wall: Path) -> None:
-    from simcrowd.batch import EpisodeSpec, run_one
+    from simcrowd.tooling.batch import EpisodeSpec, run_one
 
     out = run_one(EpisodeSpec(str(wall), "go-to-goal", (), "cv", 0))["metrics"]
     assert list(out) == list(METRICS)

@@ -16,12 +16,12 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import simcrowd  # noqa: E402, F401  (registers the environments)
-from simcrowd.episode import run_episode  # noqa: E402
-from simcrowd.errors import ConfigError, UnknownNameError  # noqa: E402
-from simcrowd.factories import episode_planner, episode_predictor  # noqa: E402
-from simcrowd.gym import ANY_SCENARIO_ID, env_id, env_ids  # noqa: E402
-from simcrowd.gym.env import CrowdNavReward, PlannerPolicy, SimcrowdEnv, StepOutcome  # noqa: E402
-from simcrowd.scenario import load_scenario, scenario_names  # noqa: E402
+from simcrowd.core.errors import ConfigError, UnknownNameError  # noqa: E402
+from simcrowd.simulation.episode import run_episode  # noqa: E402
+from simcrowd.simulation.factories import episode_planner, episode_predictor  # noqa: E402
+from simcrowd.simulation.scenario import load_scenario, scenario_names  # noqa: E402
+from simcrowd.tooling.gym import ANY_SCENARIO_ID, env_id, env_ids  # noqa: E402
+from simcrowd.tooling.gym.env import CrowdNavReward, PlannerPolicy, SimcrowdEnv, StepOutcome  # noqa: E402
 
 SHORT_S = 1.0  # the checker resets and steps a few times: a second of episode is plenty
 
@@ -48,7 +48,8 @@ def test_every_shipped_scenario_and_the_generic_id_are_registered() -> None:
 def test_registration_imports_no_environment_code() -> None:
     code = (
         "import sys, simcrowd, gymnasium; "
-        "print(sys.modules.get('simcrowd.gym.env') is None, 'simcrowd/circle-10-v0' in gymnasium.registry)"
+        "print(sys.modules.get('simcrowd.tooling.gym.env') is None, "
+        "'simcrowd/circle-10-v0' in gymnasium.registry)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True

@@ -1,4 +1,4 @@
-"""The AVX2 kernel pins of simcrowd/kernels.py, each case in a fresh interpreter (numpy chooses its
+"""The AVX2 kernel pins of simcrowd/core/kernels.py, each case in a fresh interpreter (numpy chooses its
 kernels once, when it loads)."""
 
 import json
@@ -6,14 +6,14 @@ import os
 import subprocess
 import sys
 
-from simcrowd.kernels import PIN_VARIABLES
+from simcrowd.core.kernels import PIN_VARIABLES
 
 # float64 functions whose AVX-512 and AVX2 kernels round differently, on inputs a closed loop sees.
 PROBE = """
 import hashlib, json, os
 {first}
 import numpy as np
-from simcrowd.kernels import float_kernels
+from simcrowd.core.kernels import float_kernels
 x = np.random.default_rng(0).uniform(-10.0, 10.0, 100_000)
 y = np.concatenate([np.exp(x), np.log(np.abs(x) + 0.1), np.arctan2(x, x[::-1]), np.power(np.abs(x), 1.3)])
 print(json.dumps({{"digest": hashlib.sha256(y.tobytes()).hexdigest(), "kernels": float_kernels(),
@@ -61,7 +61,7 @@ def test_a_cpu_without_avx2_gets_no_avx2_pin_that_would_fault() -> None:
     CPU: where /proc/cpuinfo lists no avx2 neither is set (the MKL ceiling is harmless)."""
     code = """
 import json, os, sys
-import simcrowd.kernels as k
+import simcrowd.core.kernels as k
 for name in k.PIN_VARIABLES:
     os.environ.pop(name, None)
 for name in ("numpy", "torch"):  # as before they load: the pins apply

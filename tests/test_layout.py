@@ -89,8 +89,12 @@ def test_every_imported_third_party_package_is_declared() -> None:
 
 
 def test_top_level_folders_are_links_into_the_package() -> None:
-    for name in ("planners", "robots", "scenarios"):
+    for name, inside in (
+        ("planners", "simulation/planners"),
+        ("robots", "simulation/robots"),
+        ("scenarios", "scenarios"),
+    ):
         link = ROOT / name
         assert link.is_symlink(), f"{name}/ should point into simcrowd/"
-        assert link.resolve() == (ROOT / "simcrowd" / name).resolve()
-        assert not (ROOT / "simcrowd" / name).is_symlink()
+        assert link.resolve() == (ROOT / "simcrowd" / inside).resolve()
+        assert not (ROOT / "simcrowd" / inside).is_symlink()

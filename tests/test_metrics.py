@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from simcrowd.errors import ConfigError
-from simcrowd.forecast_scores import mahalanobis_sq
-from simcrowd.metrics import (
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.types import EpisodeLog, Forecast, PlanResult, PlanStatus
+from simcrowd.prediction.forecast_scores import mahalanobis_sq
+from simcrowd.simulation.metrics import (
     CAUSES,
     GROUPS,
     METRICS,
@@ -25,7 +26,6 @@ from simcrowd.metrics import (
     swept_min_distances,
     time_to_collision_s,
 )
-from simcrowd.types import EpisodeLog, Forecast, PlanResult, PlanStatus
 
 # NaN arithmetic must never warn: absent pedestrians and empty groups are handled explicitly.
 pytestmark = pytest.mark.filterwarnings("error")

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.forecast_scores import best_of_k, displacement_errors, gaussian_nll, mahalanobis_sq
-from simcrowd.predictors.baselines import ConstantVelocity
-from simcrowd.types import Forecast, History
+from simcrowd.core.types import Forecast, History
+from simcrowd.prediction.forecast_scores import best_of_k, displacement_errors, gaussian_nll, mahalanobis_sq
+from simcrowd.prediction.predictors.baselines import ConstantVelocity
 
 
 def test_best_of_k_conventions_differ_as_defined() -> None:

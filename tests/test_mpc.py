@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from simcrowd.errors import ConfigError
-from simcrowd.planners.mpc import Layout, build_problem, cost_matrix, make_mpc
-from simcrowd.planners.mpc_core import Solution, _rk4, simulate, steer
-from simcrowd.planners.mpc_model import (
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.planners.mpc.core import Solution, _rk4, simulate, steer
+from simcrowd.simulation.planners.mpc.model import (
     Limits,
     MPCConfig,
     discrete_model,
@@ -15,9 +15,9 @@ from simcrowd.planners.mpc_model import (
     obstacles,
     step_numpy,
 )
-from simcrowd.robots import DIFF_DRIVE
-from simcrowd.robots.diff_drive import unicycle_step
-from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.planners.mpc.qp import Layout, build_problem, cost_matrix, make_mpc
+from simcrowd.simulation.robots import DIFF_DRIVE
+from simcrowd.simulation.robots.diff_drive import unicycle_step
 
 
 def test_casadi_model_matches_numpy_and_its_jacobians_finite_differences() -> None:
@@ -355,7 +355,7 @@ def test_a_first_plan_clear_of_everyone_solves_no_other_class() -> None:
     trust region); solving it
     (``skip_clear_candidates=False``) leaves every plan the same (to rounding: the other solve
     passes through the shared OSQP solver and leaves its state slightly different)."""
-    from simcrowd.planners.mpc_core import HOMOTOPY_CLEAR_M
+    from simcrowd.simulation.planners.mpc.core import HOMOTOPY_CLEAR_M
 
     obs, fc = one_ped((3.0, 1.1), 0.05)
     runs = []
@@ -377,7 +377,7 @@ def test_a_first_plan_clear_of_everyone_solves_no_other_class() -> None:
 def test_the_buffered_casadi_evaluation_gives_the_same_floats() -> None:
     """``Evaluator`` (casadi's function on preallocated buffers, sparse outputs scattered to dense)
     against the plain casadi call: the linearisation and the rollout, bit for bit."""
-    from simcrowd.planners.mpc_model import Evaluator, rollout_model
+    from simcrowd.simulation.planners.mpc.model import Evaluator, rollout_model
 
     rng = np.random.default_rng(0)
     lin, roll = linearised_model(0.2, 20), rollout_model(0.2, 20)
@@ -392,7 +392,7 @@ def test_the_buffered_casadi_evaluation_gives_the_same_floats() -> None:
 def test_the_direct_osqp_calls_match_the_wrapper() -> None:
     """The backend calls osqp's compiled solver directly (``_Solver``); through osqp's Python
     wrapper (the path taken where the installed osqp has no such solver) every plan is the same."""
-    from simcrowd.planners import mpc
+    from simcrowd.simulation.planners.mpc import qp as mpc
 
     obs, fc = one_ped((3.0, 0.15), 0.3)
     paths = []

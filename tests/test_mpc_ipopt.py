@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from numpy.typing import ArrayLike
 
-from simcrowd.planners.conformance import check_planner
-from simcrowd.planners.mpc_ipopt import IpoptMPC, chance_margin
-from simcrowd.planners.mpc_model import MPCConfig, kappa, obstacles
-from simcrowd.robots import DIFF_DRIVE, unicycle_step
-from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.core.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.planners.conformance import check_planner
+from simcrowd.simulation.planners.mpc.ipopt import IpoptMPC, chance_margin
+from simcrowd.simulation.planners.mpc.model import MPCConfig, kappa, obstacles
+from simcrowd.simulation.robots import DIFF_DRIVE, unicycle_step
 
 DT_C = 0.1  # control period, s
 PED_R = 0.3
@@ -272,8 +272,8 @@ def test_the_two_backends_agree_on_the_same_problem() -> None:
     left is the solvers' tolerances (OSQP 1e-6, IPOPT 1e-4 on scaled residuals), which move the
     plan by well under a millimetre (measured: 4e-5 m, cost 1.5e-5 relative). Tolerances: 1 mm,
     0.1 % of the cost."""
-    from simcrowd.planners import make_mpc
-    from simcrowd.planners.mpc_core import plan_cost, steer
+    from simcrowd.simulation.planners import make_mpc
+    from simcrowd.simulation.planners.mpc.core import plan_cost, steer
 
     osqp_mpc = make_mpc(DIFF_DRIVE, DT_C, sqp_iterations=30, candidates=1)
     osqp_mpc.osqp_settings.update(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000)

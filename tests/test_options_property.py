@@ -20,10 +20,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from simcrowd.cli import main
-from simcrowd.errors import ConfigError
-from simcrowd.planners import OPTIONS, make_planner
-from simcrowd.robots.diff_drive import DIFF_DRIVE
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.planners import OPTIONS, make_planner
+from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE
+from simcrowd.tooling.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "simcrowd" / "scenarios" / "synthetic" / "circle-5.toml"
@@ -159,7 +159,7 @@ def test_random_text_at_every_option_through_run(planner: str, data: st.DataObje
 def test_random_values_through_the_python_api(planner: str, data: st.DataObject) -> None:
     options = data.draw(st.dictionaries(st.sampled_from(sorted(OPTIONS[planner])), SCALARS, max_size=3))
     if planner == "mpc-ipopt":  # building its NLP takes a second: the same checks, without the build
-        from simcrowd.planners import validate_planner
+        from simcrowd.simulation.planners import validate_planner
 
         build: Any = validate_planner
     else:

@@ -3,8 +3,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.planners import (
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.core.types import History, Observation, PlanResult, PlanStatus
+from simcrowd.prediction.predictors.baselines import ConstantVelocity
+from simcrowd.simulation.planners import (
     DWA,
     ORCA,
     PLANNERS,
@@ -16,11 +18,9 @@ from simcrowd.planners import (
     check_planner,
     make_planner,
 )
-from simcrowd.planners.social_force import repulsion
-from simcrowd.predictors.baselines import ConstantVelocity
-from simcrowd.robots import DIFF_DRIVE
-from simcrowd.robots.diff_drive import unicycle_step
-from simcrowd.types import History, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.planners.social_force import repulsion
+from simcrowd.simulation.robots import DIFF_DRIVE
+from simcrowd.simulation.robots.diff_drive import unicycle_step
 
 
 @pytest.mark.parametrize("name", sorted(PLANNERS))

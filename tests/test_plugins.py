@@ -23,18 +23,18 @@ import numpy as np
 import pytest
 
 from simcrowd import DIFF_DRIVE, ConfigError, UnknownNameError, load_scenario, make_planner, make_predictor
-from simcrowd.batch import expand, load_study, run_batch, study_from_dict
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.interfaces import Planner
-from simcrowd.options import Option, check_fields, number
-from simcrowd.planners import REGISTRY as PLANNERS_REG
-from simcrowd.planners import PlannerConformanceError, planner_plugin, register_planner
-from simcrowd.plugins import PluginWarning
-from simcrowd.predictors.conformance import ConformanceError
-from simcrowd.predictors.registry import REGISTRY as PREDICTORS_REG
-from simcrowd.predictors.registry import register_predictor
-from simcrowd.robots import DiffDriveParams
-from simcrowd.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.core.interfaces import Planner
+from simcrowd.core.options import Option, check_fields, number
+from simcrowd.core.plugins import PluginWarning
+from simcrowd.core.types import Forecast, History, Observation, PlanResult, PlanStatus
+from simcrowd.prediction.predictors.conformance import ConformanceError
+from simcrowd.prediction.predictors.registry import REGISTRY as PREDICTORS_REG
+from simcrowd.prediction.predictors.registry import register_predictor
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.planners import REGISTRY as PLANNERS_REG
+from simcrowd.simulation.planners import PlannerConformanceError, planner_plugin, register_planner
+from simcrowd.simulation.robots import DiffDriveParams
+from simcrowd.tooling.batch import expand, load_study, run_batch, study_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "plugin"
@@ -71,7 +71,7 @@ def env_with(*paths: Path) -> dict[str, str]:
 
 
 def cli(*args: str, env: dict[str, str], cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "simcrowd.cli", *args]
+    cmd = [sys.executable, "-m", "simcrowd.tooling.cli", *args]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd)
 
 
@@ -186,7 +186,7 @@ def test_bad_registrations_are_refused_in_one_line() -> None:
         register_planner("test-int", 42)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"expected a planner factory taking robot=, control_dt_s="):
         register_planner("test-lambda", lambda: None)  # type: ignore[arg-type,return-value]
-    with pytest.raises(ConfigError, match=r"options: 'rate': expected a simcrowd.options.Option"):
+    with pytest.raises(ConfigError, match=r"options: 'rate': expected a simcrowd.core.options.Option"):
         register_planner("test-opts", Spinner, options={"rate": 0.5})  # type: ignore[dict-item]
     with pytest.raises(ConfigError, match="no ':' or spaces"):
         register_planner("my planner", Spinner)
@@ -375,7 +375,7 @@ def test_ray_workers_resolve_registered_installed_and_module_attr_plugins(
     ray = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
     local = run_batch(study, tmp_path / "local", workers=1, progress=False)
     assert (ray["done"], ray["failed"], local["done"]) == (2, 0, 2)
-    from simcrowd.report import load_results
+    from simcrowd.tooling.report import load_results
 
     def metrics(out: Path) -> dict[str, Any]:
         return {r["planner"]: r["metrics"]["path_length_m"] for r in load_results(out)}
@@ -396,7 +396,7 @@ def test_predict_evaluate_scores_an_installed_predictor(site: Path, tiny_data: P
 
 
 def test_the_quick_benchmark_reuses_a_stored_quick_suite_run_by_key(site: Path) -> None:
-    from simcrowd.benchmark import benchmark_plan, suite_path
+    from simcrowd.tooling.benchmark import benchmark_plan, suite_path
 
     plan = benchmark_plan(["yield-right"], "quick")
     quick = expand(load_study(suite_path("quick")))
@@ -411,7 +411,7 @@ def test_the_quick_benchmark_reuses_a_stored_quick_suite_run_by_key(site: Path) 
 def test_a_second_benchmark_into_the_same_folder_runs_only_its_planners_episodes(
     site: Path, tmp_path: Path
 ) -> None:
-    from simcrowd.benchmark import run_benchmark
+    from simcrowd.tooling.benchmark import run_benchmark
 
     suite = tmp_path / "mini-suite.toml"
     suite.write_text(

@@ -1,4 +1,4 @@
-"""Learned policies as planners (simcrowd.gym.policy): the episode a policy drives as a planner is
+"""Learned policies as planners (simcrowd.tooling.gym.policy): the episode a policy drives as a planner is
 the one it drives in the Gymnasium environment, and examples/train_policy.py trains one briefly and
 benchmarks it beside the baselines."""
 
@@ -16,11 +16,11 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 from simcrowd import ConfigError, check_planner, load_scenario, run_episode  # noqa: E402
-from simcrowd.factories import episode_predictor  # noqa: E402
-from simcrowd.gym.env import DEFAULT_K, observation_space  # noqa: E402
-from simcrowd.gym.policy import PolicyPlanner, policy_planner, sb3_policy  # noqa: E402
-from simcrowd.robots import DIFF_DRIVE  # noqa: E402
-from simcrowd.types import PlanStatus  # noqa: E402
+from simcrowd.core.types import PlanStatus  # noqa: E402
+from simcrowd.simulation.factories import episode_predictor  # noqa: E402
+from simcrowd.simulation.robots import DIFF_DRIVE  # noqa: E402
+from simcrowd.tooling.gym.env import DEFAULT_K, observation_space  # noqa: E402
+from simcrowd.tooling.gym.policy import PolicyPlanner, policy_planner, sb3_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from simcrowd.planners import mpc
+from simcrowd.simulation.planners.mpc import qp as mpc
 
 
 def _qp() -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
@@ -28,8 +28,8 @@ def test_osqp_private_solver_is_there_and_solves_as_the_wrapper() -> None:
     direct = mpc._Solver(P, q, A, lo, hi, dict(eps_abs=1e-8, eps_rel=1e-8))
     assert direct.ext is not None, (
         "osqp.OSQP()._solver is gone or lacks update_data_vec / update_data_mat / warm_start / "
-        "solve / info / solution: simcrowd.planners.mpc._Solver falls back to osqp's slower public "
-        "wrapper; port _Solver to this osqp's compiled solver or drop the direct path"
+        "solve / info / solution: simcrowd.simulation.planners.mpc.qp._Solver falls back to osqp's "
+        "slower public wrapper; port _Solver to this osqp's compiled solver or drop the direct path"
     )
     wrapper = mpc._Solver(P, q, A, lo, hi, dict(eps_abs=1e-8, eps_rel=1e-8))
     wrapper.ext = None  # the public path

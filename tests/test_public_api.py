@@ -40,15 +40,15 @@ def test_the_readme_imports_only_public_names() -> None:
     "code",
     [
         "import simcrowd",
-        "import simcrowd.cli, contextlib, io\n"
+        "import simcrowd.tooling.cli, contextlib, io\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
         "    try:\n"
-        "        simcrowd.cli.main(['--help'])\n"
+        "        simcrowd.tooling.cli.main(['--help'])\n"
         "    except SystemExit:\n"
         "        pass",
-        "import simcrowd.cli, contextlib, io\n"
+        "import simcrowd.tooling.cli, contextlib, io\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
-        "    simcrowd.cli.main(['scenarios', 'list'])",
+        "    simcrowd.tooling.cli.main(['scenarios', 'list'])",
     ],
     ids=["import", "help", "scenarios-list"],
 )

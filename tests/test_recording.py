@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simcrowd.errors import ConfigError
-from simcrowd.recording import ELLIPSE_POINTS, HANDED_OVER_COLOR, recording_id, write_recording
-from simcrowd.types import EpisodeLog, Forecast, PlanResult, PlanStatus
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.types import EpisodeLog, Forecast, PlanResult, PlanStatus
+from simcrowd.viz.recording import ELLIPSE_POINTS, HANDED_OVER_COLOR, recording_id, write_recording
 
 PHYSICS_DT = 0.005
 CONTROL_DT = 0.1
@@ -275,7 +275,8 @@ def test_bad_paths_and_arguments(tmp_path: Path) -> None:
 
 def test_import_does_not_import_rerun() -> None:
     code = (
-        "import sys, simcrowd.recording; sys.exit('rerun' in sys.modules or 'rerun_bindings' in sys.modules)"
+        "import sys, simcrowd.viz.recording; "
+        "sys.exit('rerun' in sys.modules or 'rerun_bindings' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simcrowd.batch import DB_NAME, run_batch
-from simcrowd.errors import ConfigError
-from simcrowd.metrics import METRICS
-from simcrowd.report import (
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.metrics import METRICS
+from simcrowd.tooling.batch import DB_NAME, run_batch
+from simcrowd.tooling.report import (
     HEALTH_METRICS,
     bootstrap_interval,
     health_table,
@@ -387,13 +387,13 @@ def test_a_configuration_run_again_is_reported_once_by_its_newest_episode(
 ) -> None:
     """Edited code gives the same configuration a new key; the store keeps both episodes, the
     report counts the newest alone (and says so). Another time limit is another group."""
-    import simcrowd.batch.study
+    import simcrowd.tooling.batch.study
 
     study = tmp_path / "tiny.toml"
     study.write_text(AWARE_STUDY.replace("robot_awareness = [0.0, 1.0]\n", ""))
     out = tmp_path / "out"
     for version in ("0+old", "0+new"):
-        monkeypatch.setattr(simcrowd.batch.study, "code_version", lambda v=version: v)
+        monkeypatch.setattr(simcrowd.tooling.batch.study, "code_version", lambda v=version: v)
         assert run_batch(study, out, progress=False)["done"] == 1
     assert len(load_results(out)) == 2  # both kept in the store
     written = report(out)
@@ -591,8 +591,8 @@ def test_the_near_miss_column_is_a_tail_over_episodes_where_someone_came_near() 
 
 
 def test_repeated_seeds_are_counted_once_and_the_report_says_so() -> None:
-    from simcrowd.report import _repeats_text
-    from simcrowd.stats import distinct_episodes
+    from simcrowd.core.stats import distinct_episodes
+    from simcrowd.tooling.report import _repeats_text
 
     rows = [
         episode(
@@ -694,7 +694,7 @@ def test_scenario_info_names_group_density_and_scene(tmp_path: Path) -> None:
 
 
 def test_a_scenario_that_no_longer_loads_leaves_its_csv_cells_empty(tmp_path: Path) -> None:
-    from simcrowd.report import write_csv
+    from simcrowd.tooling.report import write_csv
 
     rows = [episode("orca", 0, str(tmp_path / "deleted.toml"), success=1.0), episode("orca", 0, success=1.0)]
     with write_csv(rows, tmp_path / "r.csv").open(newline="") as f:
@@ -710,7 +710,7 @@ def test_a_scenario_that_no_longer_loads_leaves_its_csv_cells_empty(tmp_path: Pa
 def test_safety_social_plot_draws_every_group(tmp_path: Path) -> None:
     import matplotlib.image
 
-    from simcrowd.report import plot_safety_social, safety_social_figure
+    from simcrowd.tooling.report import plot_safety_social, safety_social_figure
 
     rng = np.random.default_rng(1)
     rows = [

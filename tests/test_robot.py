@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from mujoco import rollout
 
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.robots.diff_drive import (
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.simulation.robots.diff_drive import (
     BASE_GEOM,
     DIFF_DRIVE,
     FLOOR_GEOM,

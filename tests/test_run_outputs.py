@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from simcrowd.cli import main
+from simcrowd.tooling.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 RUN = ["run", "circle-5", "--planner", "go-to-goal", "--predictor", "cv", "--quiet"]
@@ -63,7 +63,7 @@ def test_a_recording_that_cannot_be_written_keeps_the_metrics(tmp_path: Path) ->
     """The recording (~200 KB) is larger than a file may grow: the metrics are printed and their
     JSON written, no truncated .rrd is left, no "open with" line advertises one; exit 1."""
     r = subprocess.run(
-        [sys.executable, "-m", "simcrowd.cli", *RUN, "--record", "ep.rrd", "--json-out", "ep.json"],
+        [sys.executable, "-m", "simcrowd.tooling.cli", *RUN, "--record", "ep.rrd", "--json-out", "ep.json"],
         cwd=tmp_path, capture_output=True, text=True, timeout=180, preexec_fn=lambda: _fsize(120_000),
     )  # fmt: skip
     assert r.returncode == 1, r.stderr
@@ -74,7 +74,7 @@ def test_a_recording_that_cannot_be_written_keeps_the_metrics(tmp_path: Path) ->
     saved = json.loads((tmp_path / "ep.json").read_text())
     assert "cannot write the recording" in saved["recording_error"]
     # The metrics kept are the episode's own: those of the same run with nothing to record.
-    r = subprocess.run([sys.executable, "-m", "simcrowd.cli", *RUN, "--json-out", "whole.json"],
+    r = subprocess.run([sys.executable, "-m", "simcrowd.tooling.cli", *RUN, "--json-out", "whole.json"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=180)  # fmt: skip
     assert r.returncode == 0, r.stderr
     whole = json.loads((tmp_path / "whole.json").read_text())["metrics"]

@@ -2,8 +2,14 @@ from pathlib import Path
 
 import pytest
 
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.scenario import DEFAULT_SCENARIO, list_scenarios, load_scenario, read_scenario, scenario_names
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.simulation.scenario import (
+    DEFAULT_SCENARIO,
+    list_scenarios,
+    load_scenario,
+    read_scenario,
+    scenario_names,
+)
 
 GOOD = """
 description = "test"
@@ -168,7 +174,7 @@ def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None
     """The bounds check looks at where people walk from tick 0 on: a fast walker placed near the
     far end of the corridor has a straight history reaching past the entrance, which refused the
     corridor at 7 of 300 seeds (the Gymnasium env's random seeds found one)."""
-    from simcrowd.prepare import prepare
+    from simcrowd.simulation.prepare import prepare
 
     synthetic = [sc for sc in map(load_scenario, scenario_names()) if sc.crowd.scene is None]
     assert synthetic

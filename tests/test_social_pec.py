@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.errors import ConfigError
-from simcrowd.predictors.registry import SocialPEC
-from simcrowd.predictors.social_pec import (
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.types import History
+from simcrowd.prediction.predictors.registry import SocialPEC
+from simcrowd.prediction.predictors.social_pec import (
     PEC,
     SocialPECConfig,
     SocialPECNet,
@@ -21,7 +22,6 @@ from simcrowd.predictors.social_pec import (
     scale_cov,
     scene_pairs,
 )
-from simcrowd.types import History
 
 
 def random_scene(m: int, seed: int = 0) -> torch.Tensor:
@@ -258,7 +258,7 @@ def test_scale_cov_scales_along_and_across_the_heading() -> None:
 
 
 def test_finite_k_factor_makes_a_perfect_samplers_2_sigma_ellipse_nominal() -> None:
-    from simcrowd.forecast_scores import expected_sample_coverage
+    from simcrowd.prediction.forecast_scores import expected_sample_coverage
 
     for k in (3, 5, 20, 100):
         c = finite_k_factor(k)

@@ -10,14 +10,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simcrowd.cli import main
-from simcrowd.episode import TIMING_PARTS, Episode, run_episode
-from simcrowd.errors import ConfigError, UnknownNameError
-from simcrowd.factories import episode_planner
-from simcrowd.forecast_shift import shift_forecast
-from simcrowd.predictors.baselines import ConstantVelocity
-from simcrowd.scenario import Scenario, load_scenario
-from simcrowd.types import Forecast, History
+from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.core.types import Forecast, History
+from simcrowd.prediction.predictors.baselines import ConstantVelocity
+from simcrowd.simulation.episode import TIMING_PARTS, Episode, run_episode
+from simcrowd.simulation.factories import episode_planner
+from simcrowd.simulation.forecast_shift import shift_forecast
+from simcrowd.simulation.scenario import Scenario, load_scenario
+from simcrowd.tooling.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import torch
 
-from simcrowd.episode import run_episode
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.robots.diff_drive import DIFF_DRIVE, wheel_speeds
-from simcrowd.scenario import Scenario, load_scenario, scenario_names
-from simcrowd.world import World
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE, wheel_speeds
+from simcrowd.simulation.scenario import Scenario, load_scenario, scenario_names
+from simcrowd.simulation.world import World
 
 MAX_DISPLACEMENT_M = 0.3
 MAX_SPEED_M_S = DIFF_DRIVE.max_speed_m_s + 0.1

@@ -1,4 +1,4 @@
-"""simcrowd.stats: Holm's correction by hand, paired intervals and tests on synthetic samples, and
+"""simcrowd.core.stats: Holm's correction by hand, paired intervals and tests on synthetic samples, and
 distinct episodes among seeds that replayed one episode."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simcrowd.stats import bootstrap_quantile, distinct_episodes, holm, paired
+from simcrowd.core.stats import bootstrap_quantile, distinct_episodes, holm, paired
 
 
 def test_holm_against_a_hand_worked_example() -> None:

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.batch.study import check_study, expand, load_study
-from simcrowd.data import Scene, at_real_speed, load_scene
-from simcrowd.scenario import Scenario, list_scenarios, read_scenario, shipped_scenarios
-from simcrowd.timebase import DT_S
+from simcrowd.core.timebase import DT_S
+from simcrowd.prediction.data import Scene, at_real_speed, load_scene
+from simcrowd.simulation.scenario import Scenario, list_scenarios, read_scenario, shipped_scenarios
+from simcrowd.tooling.batch.study import check_study, expand, load_study
 
 REPO = Path(__file__).resolve().parents[1]
 STUDIES = REPO / "scenarios" / "studies"

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from simcrowd.robots.diff_drive import wrap_angle
-from simcrowd.timebase import interp_uniform, whole_steps
+from simcrowd.core.timebase import interp_uniform, whole_steps
+from simcrowd.simulation.robots.diff_drive import wrap_angle
 
 
 def test_interp_uniform_is_the_formula_the_planners_used() -> None:

@@ -13,18 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simcrowd.batch import EpisodeSpec, load_study, run_batch
-from simcrowd.batch.executors import Progress
-from simcrowd.batch.run import video_names
-from simcrowd.cli import main
-from simcrowd.episode import run_episode
-from simcrowd.errors import ConfigError
-from simcrowd.factories import episode_planner, episode_predictor
-from simcrowd.metrics import episode_outcome
-from simcrowd.record import video_frames
-from simcrowd.recording import viewer_command
-from simcrowd.scenario import load_scenario
-from simcrowd.video import (
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.metrics import episode_outcome
+from simcrowd.simulation.record import video_frames
+from simcrowd.simulation.scenario import load_scenario
+from simcrowd.tooling.batch import EpisodeSpec, load_study, run_batch
+from simcrowd.tooling.batch.executors import Progress
+from simcrowd.tooling.batch.run import video_names
+from simcrowd.tooling.cli import main
+from simcrowd.viz.recording import viewer_command
+from simcrowd.viz.video import (
     Renderer,
     count_video_frames,
     episode_frames,

@@ -1,1 +1,1 @@
-"""Shipped scenario and study files (data only), found by name through simcrowd.scenario."""
+"""Shipped scenario and study files (data only), found by name through simcrowd.simulation.scenario."""

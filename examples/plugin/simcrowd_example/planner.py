@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from simcrowd.options import check_fields, number, positive
-from simcrowd.robots import DiffDriveParams
-from simcrowd.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.core.options import check_fields, number, positive
+from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.robots import DiffDriveParams
 
 
 @dataclass

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simcrowd.options import check_fields, non_negative, number
-from simcrowd.types import Forecast, History
+from simcrowd.core.options import check_fields, non_negative, number
+from simcrowd.core.types import Forecast, History
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,394 @@
+"""Chance-constrained MPC by real-time iteration: one QP per control step, solved by OSQP.
+
+The problem is built once with a fixed sparsity pattern (a fixed number of pedestrian slots);
+each step only its values change: the dynamics linearised by casadi around the previous plan
+shifted by one control period and re-simulated from the measured state, the linearised Gaussian
+chance constraints of Zhu & Alonso-Mora (RA-L 2019), the reference and the bounds. OSQP is warm
+started from the shifted primal and the previous dual solution. The slack penalty is exact, so
+slack means the QP has no feasible point; then a relaxed back-off, and when no safe plan exists an
+evasive QP with the same rows maximises clearance (``core.evade_targets``), its slack
+weighted by how soon each row comes (``core.evade_slack_scale``).
+
+Variables, in this order: states ``z_k = (x, y, theta, v, w)`` for k = 0..N, inputs ``u_k = (a,
+alpha)`` for k = 0..N-1, slacks ``s_jk`` for slot j and k = 1..N. ``build_problem`` makes the QP
+data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from simcrowd.core.errors import ConfigError
+from simcrowd.core.options import Option, check_options, declared
+from simcrowd.simulation.planners.mpc.core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
+from simcrowd.simulation.planners.mpc.model import NU, NZ, Evaluator, Limits, MPCConfig, linearised_model
+from simcrowd.simulation.robots.diff_drive import DiffDriveParams
+
+INF = np.inf
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED.value, osqp.SolverStatus.OSQP_SOLVED_INACCURATE.value)
+_MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED.value
+ACCEPT_PRIMAL_RESIDUAL = 0.05  # m (or m/s): a plan this close to feasible is used, marked inaccurate
+
+
+class Layout:
+    """Where each variable and constraint row lives, and the fixed sparsity of P and A.
+
+    A's entries are kept in a fixed COO order; ``to_csc`` maps that order to CSC data (explicit
+    zeros kept), so a step only writes new values and hands OSQP the same pattern.
+    """
+
+    def __init__(self, cfg: MPCConfig, lim: Limits) -> None:
+        n, m = cfg.horizon, cfg.slots
+        self.n, self.m = n, m
+        self.iz = np.arange(NZ * (n + 1)).reshape(n + 1, NZ)
+        self.iu = NZ * (n + 1) + np.arange(NU * n).reshape(n, NU)
+        self.islack = NZ * (n + 1) + NU * n + np.arange(m * n).reshape(n, m)  # [k - 1, j]
+        self.nvar = NZ * (n + 1) + NU * n + m * n
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        vals: list[np.ndarray] = []
+        r = 0
+
+        def add(rr: np.ndarray, cc: np.ndarray, vv: np.ndarray) -> int:
+            """Append entries; return the COO index of the first."""
+            start = sum(len(x) for x in rows)
+            rows.append(np.asarray(rr).ravel())
+            cols.append(np.asarray(cc).ravel())
+            vals.append(np.asarray(vv, dtype=np.float64).ravel())
+            return start
+
+        # Initial state: z_0 = z_now.
+        self.r_init = r
+        add(r + np.arange(NZ), self.iz[0], np.ones(NZ))
+        r += NZ
+        # Dynamics: z_{k+1} - A_k z_k - B_k u_k = c_k, A_k (5x5) and B_k (5x2) dense.
+        self.r_dyn = r
+        k_rows = r + NZ * np.arange(n)[:, None] + np.arange(NZ)[None]  # (n, 5)
+        add(k_rows, self.iz[1:], np.ones((n, NZ)))
+        ar = np.broadcast_to(k_rows[:, :, None], (n, NZ, NZ))
+        ac = np.broadcast_to(self.iz[:-1][:, None, :], (n, NZ, NZ))
+        self.a_idx = add(ar, ac, np.zeros((n, NZ, NZ)))  # [k, row i, col j] = -A_k[i, j]
+        br = np.broadcast_to(k_rows[:, :, None], (n, NZ, NU))
+        bc = np.broadcast_to(self.iu[:, None, :], (n, NZ, NU))
+        self.b_idx = add(br, bc, np.zeros((n, NZ, NU)))
+        r += NZ * n
+        # Wheel speeds: v_k -/+ half_base w_k within the wheel limit; then v, w; then inputs.
+        self.r_wheel = r
+        wr = r + 2 * np.arange(n)[:, None] + np.arange(2)[None]  # (n, 2)
+        hb = lim.half_base
+        add(wr, np.repeat(self.iz[1:, 3:4], 2, axis=1), np.ones((n, 2)))
+        add(wr, np.repeat(self.iz[1:, 4:5], 2, axis=1), np.broadcast_to([-hb, hb], (n, 2)))
+        r += 2 * n
+        self.r_vw = r
+        add(r + np.arange(2 * n), self.iz[1:, 3:5], np.ones(2 * n))
+        r += 2 * n
+        self.r_u = r
+        add(r + np.arange(NU * n), self.iu, np.ones(NU * n))
+        r += NU * n
+        # Trust region on positions around the linearisation point.
+        self.r_trust = r
+        add(r + np.arange(2 * n), self.iz[1:, 0:2], np.ones(2 * n))
+        r += 2 * n
+        # Chance constraints: a_x x_k + a_y y_k + s_jk >= b_jk.
+        self.r_cc = r
+        cr = r + m * np.arange(n)[:, None] + np.arange(m)[None]  # (n, m)
+        self.cx_idx = add(cr, np.broadcast_to(self.iz[1:, 0:1], (n, m)), np.zeros((n, m)))
+        self.cy_idx = add(cr, np.broadcast_to(self.iz[1:, 1:2], (n, m)), np.zeros((n, m)))
+        add(cr, self.islack, np.ones((n, m)))
+        r += m * n
+        self.r_slack = r
+        add(r + np.arange(m * n), self.islack, np.ones(m * n))
+        r += m * n
+        self.nrow = r
+        self._static: tuple[Limits, np.ndarray, np.ndarray] | None = None
+        self.rows, self.cols = np.concatenate(rows), np.concatenate(cols)
+        self.coo_vals = np.concatenate(vals)
+        self.order = np.lexsort((self.rows, self.cols))  # CSC: by column, then row
+        # The entries that change between steps (dynamics Jacobians, chance-constraint normals),
+        # as positions in CSC data: OSQP is handed only those.
+        dyn = np.zeros(len(self.rows), bool)
+        dyn[self.a_idx : self.a_idx + n * NZ * NZ] = True
+        dyn[self.b_idx : self.b_idx + n * NZ * NU] = True
+        dyn[self.cx_idx : self.cx_idx + 2 * n * m] = True  # cx then cy, adjacent
+        self.dyn_csc = np.flatnonzero(dyn[self.order]).astype(np.int64)
+        counts = np.bincount(self.cols, minlength=self.nvar)
+        self.indptr = np.concatenate([[0], np.cumsum(counts)])
+        # The dynamics linearised over the horizon, casadi's function on preallocated buffers.
+        self.linearise = Evaluator(linearised_model(cfg.dt_s, n))
+
+    def static_bounds(self, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh ``(lower, upper)`` with the rows that never change (limits, slack >= 0) filled."""
+        if self._static is None or self._static[0] != lim:
+            n, lo, hi = self.n, np.full(self.nrow, -INF), np.full(self.nrow, INF)
+            lo[self.r_wheel : self.r_wheel + 2 * n], hi[self.r_wheel : self.r_wheel + 2 * n] = (
+                -lim.v_wheel,
+                lim.v_wheel,
+            )
+            lo[self.r_vw : self.r_vw + 2 * n] = np.tile([lim.v_min, -lim.w_max], n)
+            hi[self.r_vw : self.r_vw + 2 * n] = np.tile([lim.v_max, lim.w_max], n)
+            lo[self.r_u : self.r_u + 2 * n] = np.tile([-lim.a_max, -lim.alpha_max], n)
+            hi[self.r_u : self.r_u + 2 * n] = np.tile([lim.a_max, lim.alpha_max], n)
+            lo[self.r_slack : self.r_slack + self.m * n] = 0.0
+            self._static = (lim, lo, hi)
+        return self._static[1].copy(), self._static[2].copy()
+
+    def to_csc(self, csc_data: np.ndarray) -> sp.csc_matrix:
+        """A from its values in CSC order (explicit zeros kept: the pattern never changes)."""
+        return sp.csc_matrix((csc_data, self.rows[self.order], self.indptr), shape=(self.nrow, self.nvar))
+
+
+@dataclass
+class Problem:
+    """One step's QP: minimise 1/2 x'Px + q'x subject to lower <= Ax <= upper."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A_data: np.ndarray  # A's values in the layout's fixed CSC order (``Layout.to_csc`` makes A)
+    lower: np.ndarray
+    upper: np.ndarray
+    normal: np.ndarray  # (S, N, 2) the chance rows' normals a_jk (0 for inactive slots)
+    margin: np.ndarray  # (S, N) the linearised rows' value at the linearisation point (m)
+
+
+def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = None) -> sp.csc_matrix:
+    """The constant, upper-triangular P (the weights never change between steps); ``slack_scale
+    (N,)`` scales each step's slack weight (the evasive problem's, ``evade_slack_scale``)."""
+    n = cfg.horizon
+    diag = np.zeros(lay.nvar)
+    pos_w = np.full(n, 2 * cfg.w_ref)
+    pos_w[-1] += 2 * cfg.w_terminal
+    diag[lay.iz[1:, 0]] = pos_w
+    diag[lay.iz[1:, 1]] = pos_w
+    du = np.full(n, 4 * cfg.w_du)
+    du[-1] = 2 * cfg.w_du  # the last input has one neighbour
+    diag[lay.iu] = (2 * cfg.w_u + du)[:, None]
+    diag[lay.islack] = 2 * cfg.w_slack2 * (1.0 if slack_scale is None else slack_scale[:, None])
+    diag += 1e-6  # strictly convex in every variable, so OSQP's solution is unique
+    off_r = lay.iu[:-1].ravel()
+    off_c = lay.iu[1:].ravel()
+    upper = sp.coo_matrix((np.full(len(off_r), -2 * cfg.w_du), (off_r, off_c)), shape=(lay.nvar, lay.nvar))
+    return (sp.diags(diag) + upper).tocsc()
+
+
+@lru_cache(maxsize=16)
+def _position_weights(n: int, w_ref: float, w_terminal: float) -> np.ndarray:
+    """The positions' weights in q, ``2 w_ref`` and ``2 (w_ref + w_terminal)`` at the last step."""
+    pos_w = np.full(n, 2 * w_ref)
+    pos_w[-1] += 2 * w_terminal
+    pos_w.flags.writeable = False
+    return pos_w
+
+
+def build_problem(
+    lay: Layout,
+    cfg: MPCConfig,
+    lim: Limits,
+    *,
+    z_now: np.ndarray,
+    u_prev: np.ndarray,
+    z_bar: np.ndarray,
+    u_bar: np.ndarray,
+    ref: np.ndarray,
+    mu: np.ndarray,
+    cov: np.ndarray,
+    active: np.ndarray,
+    radius_m: float,
+    kappa_row: float,
+    P: sp.csc_matrix,
+) -> Problem:
+    """The QP linearised at ``z_bar (N+1, 5)``, ``u_bar (N, 2)``.
+
+    ``ref (N, 2)`` reference positions; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``, ``active (S,)`` the
+    pedestrian slots at the MPC's steps; ``radius_m`` the combined radius, ``kappa_row`` the back-off
+    in standard deviations. Numpy and scipy only: testable without OSQP.
+    """
+    n, m = cfg.horizon, cfg.slots
+    fz, a_jac, b_jac = lay.linearise(z_bar[:-1].T, u_bar.T)
+    fz = fz.T  # (n, 5)
+    a_k = a_jac.reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
+    b_k = b_jac.reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
+    c_k = fz - np.einsum("kij,kj->ki", a_k, z_bar[:-1]) - np.einsum("kij,kj->ki", b_k, u_bar)
+    vals = lay.coo_vals.copy()
+    vals[lay.a_idx : lay.a_idx + a_k.size] = -a_k.ravel()
+    vals[lay.b_idx : lay.b_idx + b_k.size] = -b_k.ravel()
+    lo, hi = lay.static_bounds(lim)
+    lo[lay.r_init : lay.r_init + NZ] = hi[lay.r_init : lay.r_init + NZ] = z_now
+    lo[lay.r_dyn : lay.r_dyn + NZ * n] = hi[lay.r_dyn : lay.r_dyn + NZ * n] = c_k.ravel()
+    p_bar = z_bar[1:, :2]
+    lo[lay.r_trust : lay.r_trust + 2 * n] = (p_bar - cfg.trust_m).ravel()
+    hi[lay.r_trust : lay.r_trust + 2 * n] = (p_bar + cfg.trust_m).ravel()
+    # Chance constraints, rows [k, j]: the normal from each slot's mean toward the plan's position.
+    d = p_bar[None] - mu  # (m, n, 2)
+    dist = np.sqrt(np.add.reduce(d * d, axis=-1, keepdims=True))  # np.linalg.norm's floats, less overhead
+    a = np.where(dist > 1e-6, d / np.maximum(dist, 1e-6), np.array([1.0, 0.0]))
+    a = np.where(active[:, None, None], a, 0.0)
+    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov, a), 0.0))
+    b = np.einsum("mki,mki->mk", a, mu) + radius_m + kappa_row * sig
+    vals[lay.cx_idx : lay.cx_idx + n * m] = a[..., 0].T.ravel()
+    vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
+    lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
+    q = np.zeros(lay.nvar)
+    pos_w = _position_weights(n, cfg.w_ref, cfg.w_terminal)
+    q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
+    q[lay.iz[1:, 1]] = -pos_w * ref[:, 1]
+    q[lay.iu[0]] = -2 * cfg.w_du * u_prev
+    q[lay.islack] = cfg.w_slack1
+    margin = np.einsum("mki,ki->mk", a, p_bar) - b
+    return Problem(P, q, vals[lay.order], lo, hi, a, np.where(active[:, None], margin, INF))
+
+
+class _Solver:
+    """One OSQP problem, set up once and then only its values updated. Through the compiled
+    solver of the installed osqp where it has one (``OSQP._solver``, private: its presence and its
+    floats are checked in tests/test_private_apis.py): osqp's Python wrapper adds per-solve work
+    this loop does not need (the bounds clipped through a module lookup, every info field copied,
+    the infeasibility certificates copied), a noticeable share of the step's budget
+    (``bench/mpc_speed.py`` measures it); the same calls, the same floats."""
+
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray,
+                 upper: np.ndarray, settings: dict[str, float]) -> None:  # fmt: skip
+        self.osqp = osqp.OSQP()
+        self.osqp.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True, **settings)
+        ext = getattr(self.osqp, "_solver", None)
+        names = ("update_data_vec", "update_data_mat", "warm_start", "solve", "info", "solution")
+        self.ext = ext if ext is not None and all(hasattr(ext, n) for n in names) else None
+        self.infty = float(osqp.constant("OSQP_INFTY"))
+
+    def update(
+        self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, ax: np.ndarray, ax_idx: np.ndarray
+    ) -> None:
+        """New ``q``, bounds and A's values at ``ax_idx`` (that refactors)."""
+        if self.ext is None:
+            self.osqp.update(q=q, l=lower, u=upper, Ax=ax, Ax_idx=ax_idx)
+            return
+        # As osqp's wrapper does: bounds beyond OSQP_INFTY are infinite.
+        self.ext.update_data_vec(q, np.maximum(lower, -self.infty), np.minimum(upper, self.infty))
+        self.ext.update_data_mat(None, None, ax, ax_idx)
+
+    def solve(self, x0: np.ndarray, y0: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, float, int]:
+        """``(status value, x, y, primal residual, iterations)`` from the warm start ``x0``, ``y0``."""
+        if self.ext is None:
+            self.osqp.warm_start(x=x0, y=y0)
+            res = self.osqp.solve(raise_error=False)
+            info = res.info
+            return info.status_val, res.x, res.y, info.prim_res, info.iter
+        self.ext.warm_start(x0, y0)
+        self.ext.solve()
+        info, sol = self.ext.info, self.ext.solution
+        return info.status_val, sol.x, sol.y, info.prim_res, info.iter
+
+
+class OsqpBackend:
+    """The solve as one QP (real-time iteration): the problem linearised at the guess
+    (``sqp_iterations`` times), OSQP warm started from the guess and, for the previous plan
+    shifted, from that plan's duals. Tracking and evading keep a solver each (their P differ)."""
+
+    _solver_class: type[_Solver] = _Solver  # the tests swap in osqp's wrapper path
+
+    def __init__(self, cfg: MPCConfig, lim: Limits, settings: dict[str, float]) -> None:
+        self.cfg, self.lim, self.settings = cfg, lim, settings
+        self.lay = Layout(cfg, lim)
+        self.evade_slack = evade_slack_scale(cfg)
+        evade_cfg = replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0)
+        self.P = {False: cost_matrix(self.lay, cfg), True: cost_matrix(self.lay, evade_cfg, self.evade_slack)}
+        self.reset()
+
+    def reset(self) -> None:
+        # Fresh solvers: no warm start leaks between episodes.
+        self._solver: dict[bool, _Solver] = {}
+        self._y: dict[bool, np.ndarray | None] = {False: None, True: None}
+
+    def taken(self, solution: Solution | None) -> None:
+        if solution is None:
+            self._y[False] = None
+        else:
+            self._y[solution.evade] = solution.duals
+
+    def _qp(
+        self, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, evade: bool
+    ) -> tuple[int, np.ndarray | None, np.ndarray | None, int]:
+        """One OSQP solve of ``prob`` (set up on first use, else only its values updated)."""
+        solver = self._solver.get(evade)
+        if solver is None:
+            solver = self._solver[evade] = self._solver_class(
+                prob.P, prob.q, self.lay.to_csc(prob.A_data), prob.lower, prob.upper, self.settings
+            )
+        else:
+            dyn = self.lay.dyn_csc
+            solver.update(prob.q, prob.lower, prob.upper, prob.A_data[dyn], dyn)
+        status, x, y, prim_res, iters = solver.solve(x0, np.zeros(self.lay.nrow) if y0 is None else y0)
+        # Out of iterations but nearly primal feasible: a usable, inaccurate plan (this bounds the
+        # worst-case solve time; the core checks the exact constraint on the plan either way).
+        if status == _MAX_ITER and prim_res <= ACCEPT_PRIMAL_RESIDUAL:
+            status = _SOLVED[1]
+        ok = status in _SOLVED and x is not None and np.isfinite(x).all()
+        return status, (x if ok else None), (y if ok else None), iters
+
+    def solve(self, step: Step, guess: Guess, *, evade: bool = False) -> Solution | None:
+        cfg, lay = self.cfg, self.lay
+        z_bar, u_bar = guess.z, guess.u
+        y0 = self._y[evade] if (guess.warm or evade) else None
+        out, iters = None, 0
+        for _ in range(cfg.sqp_iterations):
+            prob = build_problem(
+                lay, cfg, self.lim, z_now=step.z_now, u_prev=step.u_prev, z_bar=z_bar, u_bar=u_bar,
+                ref=step.ref, mu=step.mu, cov=step.cov, active=step.active, radius_m=step.radius_m,
+                kappa_row=step.kappa_row, P=self.P[evade],
+            )  # fmt: skip
+            if evade:  # pulled toward the targets; the terminal weight is 0 in this P
+                prob.q[lay.iz[1:, 0]] = -2 * cfg.w_evade * step.ref[:, 0]
+                prob.q[lay.iz[1:, 1]] = -2 * cfg.w_evade * step.ref[:, 1]
+                prob.q[lay.islack] = cfg.w_slack1 * self.evade_slack[:, None]  # the soonest rows lead
+            x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
+            status, x, y, it = self._qp(prob, x0, y0, evade)
+            iters += it
+            if x is None or y is None:
+                return None
+            z_bar, u_bar, y0 = x[lay.iz], x[lay.iu], y
+            out = Solution(z_bar, u_bar, x[lay.islack], status == _SOLVED[0], iters, y, evade)
+        return out
+
+
+@dataclass
+class MPC(ChanceMPC):
+    """The chance-constrained MPC by real-time iteration (the module docstring; the planning
+    logic is :class:`~simcrowd.simulation.planners.mpc.core.ChanceMPC`'s)."""
+
+    osqp_settings: dict[str, float] = field(
+        default_factory=lambda: {"eps_abs": 1e-2, "eps_rel": 1e-2, "max_iter": 400, "polishing": False}
+    )
+    backend: OsqpBackend = field(init=False, repr=False)
+
+    def make_backend(self) -> OsqpBackend:
+        return OsqpBackend(self.config, self.lim, self.osqp_settings)
+
+
+# make_mpc's options: MPCConfig's fields (declared there, one line each) and the planner's own.
+MPC_OPTIONS: dict[str, Option] = {
+    **declared(MPCConfig),
+    "n_samples": Option(int, lo=0, hi=1000, unit="forecast samples"),
+    "name": Option(str),
+}
+
+
+def make_mpc(
+    robot: DiffDriveParams, control_dt_s: float, *, mean_only: bool = False, **options: object
+) -> MPC:
+    """An MPC with ``MPCConfig`` fields and ``n_samples`` / ``name`` given as plain options, each
+    checked against ``MPC_OPTIONS`` first (one line naming the option, the value and what it takes)."""
+    label = "mpc-mean" if mean_only else "mpc"
+    check_options(MPC_OPTIONS, options, owner=label)
+    if mean_only and options.get("delta", 0.0) != 0.0:
+        raise ConfigError(f"{label}: delta: expected 0 (the mean-only MPC; planner 'mpc' takes a risk), "
+                          f"found {options['delta']!r}")  # fmt: skip
+    cfg_kw = {k: v for k, v in options.items() if k in {f.name for f in fields(MPCConfig)}}
+    if mean_only:
+        cfg_kw["delta"] = 0.0
+    rest = {k: v for k, v in options.items() if k not in cfg_kw}
+    rest.setdefault("name", label)
+    return MPC(robot=robot, control_dt_s=control_dt_s, config=MPCConfig(**cfg_kw), **rest)  # type: ignore[arg-type]

@@ -1,0 +1,104 @@
+"""The MuJoCo world: the robot on its wheels among kinematic pedestrian cylinders.
+
+Pedestrians are mocap bodies that take no part in contacts (``PEDESTRIAN_COLLISION_BITS`` is
+(0, 0)), so physics moves the robot only, by wheel contact on the floor: a pedestrian walks through
+the robot without pushing it (with infinite mass, any contact would throw it). Collisions are
+measured geometrically by the metrics, from the logged positions. The world advances many physics
+steps per call through ``mujoco.rollout`` (one C loop), with the wheel commands and pedestrian
+positions of every step given up front.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from simcrowd.core.errors import ConfigError
+from simcrowd.simulation.robots import diff_drive as dd
+
+PED_HEIGHT_M = 1.7
+PARK_Z_M = -100.0  # absent pedestrians wait under the floor, out of every scene's reach
+
+
+class World:
+    """The robot and ``n_peds`` pedestrian slots of ``ped_radius_m`` in one compiled model."""
+
+    def __init__(
+        self, robot: dd.DiffDriveParams, *, n_peds: int, ped_radius_m: float, physics_dt_s: float
+    ) -> None:
+        if physics_dt_s <= 0:
+            raise ConfigError(f"physics_dt_s: expected a positive step, found {physics_dt_s}")
+        self.robot, self.n_peds, self.dt_s = robot, n_peds, physics_dt_s
+        spec = dd.scene_spec(robot)
+        spec.option.timestep = physics_dt_s
+        for j in range(n_peds):
+            body = spec.worldbody.add_body(name=f"ped{j}", mocap=True, pos=self._park(j))
+            body.add_geom(
+                name=f"ped{j}",
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[ped_radius_m, PED_HEIGHT_M / 2, 0],
+                pos=[0, 0, PED_HEIGHT_M / 2],
+                contype=dd.PEDESTRIAN_COLLISION_BITS.contype,
+                conaffinity=dd.PEDESTRIAN_COLLISION_BITS.conaffinity,
+                rgba=[0.9, 0.5, 0.2, 1],
+            )
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._nstate = mujoco.mj_stateSize(self.model, self._spec)
+        self._control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+        self._rollout = rollout.Rollout(nthread=0)  # runs on the calling thread: one episode per core
+        self._park_xyz = np.array([self._park(j) for j in range(n_peds)]).reshape(n_peds, 3)
+
+    @staticmethod
+    def _park(j: int) -> list[float]:
+        return [3.0 * j, 0.0, PARK_Z_M]
+
+    def reset(self, pose: np.ndarray) -> None:
+        """Robot at ``pose (3,)`` at rest, time zero, every pedestrian parked."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.mocap_pos[:] = self._park_xyz
+        dd.set_pose(self.model, self.data, pose)
+        self._state = np.empty(self._nstate)
+        mujoco.mj_getState(self.model, self.data, self._state, self._spec)
+        self._warmstart = np.zeros(self.model.nv)
+
+    def sync(self) -> mujoco.MjData:
+        """``self.data`` brought to the latest state (rollouts leave it as scratch), for reading."""
+        mujoco.mj_setState(self.model, self.data, self._state, self._spec)
+        mujoco.mj_forward(self.model, self.data)
+        return self.data
+
+    @property
+    def pose(self) -> np.ndarray:
+        return dd.read_pose(self.model, self.sync())
+
+    @property
+    def twist(self) -> np.ndarray:
+        return dd.read_twist(self.model, self.sync())
+
+    def advance(self, wheel_ctrl: np.ndarray, ped_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Run ``n`` physics steps with ``wheel_ctrl (n, 2)`` rad/s and pedestrians at ``ped_xy
+        (n, P, 2)`` (NaN: absent) during each step. Returns the robot's ``poses (n, 3)`` and
+        ``twists (n, 2)`` after each step."""
+        n = len(wheel_ctrl)
+        absent = np.isnan(ped_xy[..., :1])
+        mocap = np.concatenate([np.where(absent, self._park_xyz[None, :, :2], ped_xy), PARK_Z_M * absent], -1)
+        mocap = mocap.reshape(n, -1)
+        control = np.concatenate([wheel_ctrl, mocap], axis=1)[None]
+        states = np.empty((1, n, self._nstate))
+        # Checks skipped: every shape here is built by this class (the checks cost 15 % of a call).
+        # The solver's warm start carries over, so results do not depend on how steps are chunked.
+        self._rollout.rollout(
+            [self.model], [self.data], self._state[None], np.ascontiguousarray(control),
+            initial_warmstart=self._warmstart[None],
+            control_spec=int(self._control_spec), skip_checks=True, nstep=n, state=states,
+            sensordata=np.empty((1, n, self.model.nsensordata)), chunk_size=1,
+        )  # fmt: skip
+        states = states[0]
+        self._state = states[-1].copy()  # the next call starts here; self.data is only scratch
+        self._warmstart = self.data.qacc_warmstart.copy()
+        return dd.poses_from_state(self.model, states, self._spec), dd.twists_from_state(
+            self.model, states, self._spec
+        )
