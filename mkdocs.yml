@@ -46,3 +46,4 @@ nav:
       - Sanity orderings: results/sanity-orderings.md
       - Plugin start-up: results/plugin-startup.md
       - Fault battery: results/fault-battery.md
+      - Installing beside your own torch: results/install-keeps-torch.md
