@@ -144,7 +144,7 @@ def test_batch_writes_one_row_per_episode_and_resumes(tmp_path: Path) -> None:
 def test_the_code_digest_sees_an_uncommitted_edit(tmp_path: Path) -> None:
     """Editing a planner's source changes the digest (committed or not); caches do not."""
     tree = tmp_path / "pkg"
-    shutil.copytree(REPO / "simcrowd" / "planners", tree / "planners")
+    shutil.copytree(REPO / "simcrowd" / "simulation" / "planners", tree / "planners")
     before = code_digest(tree)
     (tree / "planners" / "__pycache__").mkdir(exist_ok=True)
     (tree / "planners" / "__pycache__" / "baselines.cpython-311.pyc").write_bytes(b"stale")

@@ -53,7 +53,7 @@ SKIPPED = {
         ".venv/bin/simcrowd benchmark my_planner:Wary --suite quick -",
         ".venv/bin/simcrowd benchmark my_planner:Bolder      # 12 epi",
         ".venv/bin/pip install -e ../simcrowd/examples/plugin",
-        "from simcrowd.tooling.gym.policy import policy_planner, sb3_policy",
+        "from simcrowd.tooling.gym.policy import policy_planner, sb3_",
         ".venv/bin/simcrowd benchmark my_policy:planner",
     ],
     "docs/getting-started.md": [

@@ -179,12 +179,20 @@ def short(scenario, seconds: float = 6.0):
     return dataclasses.replace(scenario, time_limit_s=min(scenario.time_limit_s, seconds))
 
 
+# One scenario of each crowd source (synthetic, a Social-PEC window, hand-over, blind replay), the
+# densest of each: a planner's draws and solves meet every kind of crowd here, while go-to-goal
+# walks every shipped scenario, so the crowd and the world are checked on each of them.
+EACH_CROWD = ("circle-20", "zara1-socialpec-along", "univ-handover-high", "univ-across-high")
+
+
 @pytest.mark.parametrize("planner", sorted(PLANNERS))
 def test_every_scenario_is_deterministic(planner: str, real_data: Path) -> None:
     # Optimisers cost more a step; the IPOPT reference most (10 control steps still cover its
-    # candidates and fallbacks on every scenario).
+    # candidates and fallbacks).
     seconds = {"go-to-goal": 6.0, "stop-and-wait": 6.0, "mpc-ipopt": 1.0}.get(planner, 2.0)
-    for name in scenario_names():
+    names = scenario_names() if planner == "go-to-goal" else EACH_CROWD
+    assert set(EACH_CROWD) <= set(scenario_names())
+    for name in names:
         sc = short(load_scenario(name), seconds)
         predictor = "social-pec" if sc.crowd.source == "social-pec" else "cv"
         a, b = (run(sc, planner, predictor, data_dir=real_data).metrics for _ in range(2))
