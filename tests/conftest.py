@@ -10,6 +10,12 @@ import pytest
 from simcrowd.prediction.data import ALL_SCENES
 
 REPO = Path(__file__).resolve().parents[1]
+TEST_DATA = Path(__file__).resolve().parent / "data"
+
+
+def shared_toml(name: str) -> str:
+    """tests/data/NAME: a scenario or study that several test files write, kept in one place."""
+    return (TEST_DATA / name).read_text()
 
 
 def real_data_dir() -> Path | None:

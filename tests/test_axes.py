@@ -13,6 +13,7 @@ from typing import Any
 
 import matplotlib.image
 import pytest
+from conftest import shared_toml
 
 import simcrowd.tooling.batch.executors
 from simcrowd.core.errors import ConfigError, UnknownNameError
@@ -35,15 +36,7 @@ PLANNERS = """
 name = "go-to-goal"
 """
 
-REPLAY = """
-[robot]
-start = [-2.1, 4.5]
-goal = [11.8, 5.7]
-
-[pedestrians]
-source = "replay"
-scene = "biwi_eth"
-"""
+REPLAY = shared_toml("replay-biwi-eth.toml")
 
 
 def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:

@@ -14,6 +14,7 @@ from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
+from conftest import shared_toml
 
 from simcrowd.core.errors import ConfigError
 from simcrowd.simulation.planners import OPTIONS, PLANNERS, make_planner
@@ -326,10 +327,7 @@ def test_a_missing_checkpoint_is_refused_before_the_progress_bar(tmp_path: Path)
 
 def test_a_scenario_error_from_the_episode_names_the_file(tmp_path: Path) -> None:
     crowded = tmp_path / "crowded.toml"
-    crowded.write_text(
-        '[robot]\nstart = [0.0, 0.0]\ngoal = [7.0, 0.0]\n\n[pedestrians]\nsource = "social-pec"\n'
-        'model = "cv"\n\n[pedestrians.spawn]\nkind = "circle"\ncount = 1\nradius_m = 0.3\njitter_m = 0.0\n'
-    )
+    crowded.write_text(shared_toml("crowded.toml"))  # the spawn cannot place its pedestrian
     refused(
         "run",
         str(crowded),

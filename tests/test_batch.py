@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import shared_toml
 
 import simcrowd.tooling.batch.executors
 import simcrowd.tooling.batch.study
@@ -58,21 +59,7 @@ name = "stop-and-wait"
 
 # Passes every check a study gets before it runs, then fails as its episodes start (the spawn cannot
 # place its pedestrian clear of the robot): a failure only running can find.
-CROWDED = """
-[robot]
-start = [0.0, 0.0]
-goal = [7.0, 0.0]
-
-[pedestrians]
-source = "social-pec"
-model = "cv"
-
-[pedestrians.spawn]
-kind = "circle"
-count = 1
-radius_m = 0.3
-jitter_m = 0.0
-"""
+CROWDED = shared_toml("crowded.toml")
 
 
 def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
@@ -330,27 +317,10 @@ def test_recordings_of_failures_only(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------- robot-awareness sweeps
 
-AWARE = """
-scenarios = ["circle-5"]
-predictors = ["cv"]
-seeds = [0]
-time_limit_s = 2.0
-robot_awareness = [0.0, 1.0]
-
-[[planners]]
-name = "go-to-goal"
-"""
+AWARE = shared_toml("aware-study.toml")
 
 
-REPLAY = """
-[robot]
-start = [-2.1, 4.5]
-goal = [11.8, 5.7]
-
-[pedestrians]
-source = "replay"
-scene = "biwi_eth"
-"""
+REPLAY = shared_toml("replay-biwi-eth.toml")
 
 
 def test_awareness_multiplies_the_grid(tmp_path: Path) -> None:

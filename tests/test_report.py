@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import shared_toml
 
 from simcrowd.core.errors import ConfigError
 from simcrowd.simulation.metrics import METRICS
@@ -276,16 +277,7 @@ def test_a_study_without_the_awareness_sweep_has_no_awareness_column_in_the_tabl
 
 # ---------------------------------------------------------------- robot-awareness sweeps
 
-AWARE_STUDY = """
-scenarios = ["circle-5"]
-predictors = ["cv"]
-seeds = [0]
-time_limit_s = 2.0
-robot_awareness = [0.0, 1.0]
-
-[[planners]]
-name = "go-to-goal"
-"""
+AWARE_STUDY = shared_toml("aware-study.toml")
 
 
 @pytest.fixture(scope="module")
