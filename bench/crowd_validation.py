@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import torch
 from docs_page import write
@@ -101,18 +102,31 @@ def main() -> None:
     ap.add_argument("--json", help="write the whole result here (.json)")
     ap.add_argument("--page", help="write the tables here (.md)")
     ap.add_argument("--robot-seeds", type=int, default=5, help="seeds per robot-walk scene (default 5)")
+    ap.add_argument("--scene", action="append", help="held-out scenes (repeatable; default every test scene)")
+    ap.add_argument(
+        "--robot-scenario",
+        action="append",
+        help="robot-walk scenarios (repeatable; default the shipped ones)",
+    )
     args = ap.parse_args()
+    if (
+        args.json
+        and args.page
+        and Path(args.json).resolve() == Path(args.page).with_suffix(".json").resolve()
+    ):
+        ap.error(f"--json {args.json}: the page's own JSON goes there; name another file")
     torch.set_num_threads(1)
+    scenes, walks = args.scene or list(TEST_SCENES), args.robot_scenario or list(ROBOT_SCENARIOS)
     t0 = time.perf_counter()
-    res = validate(data_dir=args.data, scenes=TEST_SCENES, models=CROWD_MODELS, progress=True)
-    robot = validate_robot(seeds=range(args.robot_seeds), data_dir=args.data, progress=True)
+    res = validate(data_dir=args.data, scenes=scenes, models=CROWD_MODELS, progress=True)
+    robot = validate_robot(scenarios=walks, seeds=range(args.robot_seeds), data_dir=args.data, progress=True)
     wall = time.perf_counter() - t0
     checks = targets(res["models"], robot)
     per_scene = {f"{s} {m}": rows[m] for s, rows in res["scenes"].items() for m in ("recorded", "reactive")}
     body = "\n\n".join(
         [
-            f"Held-out scenes: {', '.join(TEST_SCENES)}, each simulated whole by each crowd model; "
-            f"robot walks: {', '.join(ROBOT_SCENARIOS)}, {args.robot_seeds} seeds each; {wall:.0f} s on "
+            f"Held-out scenes: {', '.join(scenes)}, each simulated whole by each crowd model; "
+            f"robot walks: {', '.join(walks)}, {args.robot_seeds} seeds each; {wall:.0f} s on "
             "one thread.",
             "## Crowd models against the recordings (pooled over the scenes)",
             _table(res["models"], METRICS, "model"),

@@ -29,12 +29,12 @@ from simcrowd.simulation.factories import episode_planner, episode_predictor
 from simcrowd.simulation.scenario import CrowdSpec, RobotSpec, Scenario, SpawnSpec
 
 
-def bench_scenario(n_peds: int) -> Scenario:
+def bench_scenario(n_peds: int, seconds: float = 60.0) -> Scenario:
     spawn = SpawnSpec(kind="corridor", count=n_peds, length_m=80.0, width_m=5.0)
     crowd = CrowdSpec(source="social-pec", spawn=spawn, sampling="sample", noise_scale=0.25)
     robot = RobotSpec(start=(-36.0, 0.0), goal=(38.0, 0.0))
     return Scenario(
-        "bench-corridor", robot, crowd, time_limit_s=60.0, bounds=((-42.0, -4.0), (42.0, 4.0)), seed=0
+        "bench-corridor", robot, crowd, time_limit_s=seconds, bounds=((-42.0, -4.0), (42.0, 4.0)), seed=0
     )
 
 
@@ -42,9 +42,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--peds", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds an episode")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    sc = bench_scenario(args.peds)
+    sc = bench_scenario(args.peds, args.seconds)
     cases = [
         ("go-to-goal", "cv", True, "reactive", "control"),
         ("go-to-goal", "cv", False, "reactive", "control"),
@@ -53,7 +54,9 @@ def main() -> None:
         ("stop-and-wait", "social-pec", True, "reactive", "control"),
         ("stop-and-wait", "social-pec", True, "reactive", "ticks"),
     ]
-    print(f"60 s episode, {args.peds} simulated pedestrians, 1 thread, median of {args.repeats}")
+    print(
+        f"{args.seconds:g} s episode, {args.peds} simulated pedestrians, 1 thread, median of {args.repeats}"
+    )
     head = (
         f"{'planner':<14} {'predictor':<11} {'clock':<7} {'cf':<3} {'crowd':<10} {'wall s':>7} {'x real':>7}"
     )

@@ -34,7 +34,7 @@ STUDY = """
 scenarios = ["circle-5"]
 predictors = ["cv"]
 seeds = {{count = {seeds}}}
-time_limit_s = 8.0
+time_limit_s = {seconds}
 
 [[planners]]
 name = "go-to-goal"
@@ -208,15 +208,24 @@ def unreachable_ray(
     return "unreachable Ray (127.0.0.1:1)", f"{verdict(out, whole, notes)} (refused in {took:.1f} s: {said})"
 
 
+SIGNALS = ("kill -9", "SIGTERM", "SIGINT to the group")
+OTHER_FAULTS = {"full disk": full_disk, "unreachable Ray": unreachable_ray}
+FAULTS = (*SIGNALS, *OTHER_FAULTS)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=8, help="seeds of the study (3 configurations each)")
+    ap.add_argument("--seconds", type=float, default=8.0, help="simulated seconds an episode")
     ap.add_argument("--page", help="write the results as a docs page (e.g. docs/results/fault-battery.md)")
+    ap.add_argument(
+        "--fault", action="append", choices=FAULTS, help="deal only these (repeatable; default all)"
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fault-battery-") as tmp:
         root = Path(tmp)
         study = root / "study.toml"
-        study.write_text(STUDY.format(seeds=args.seeds))
+        study.write_text(STUDY.format(seeds=args.seeds, seconds=args.seconds))
         n = 3 * args.seeds
         t0 = time.monotonic()
         ref = batch(study, root / "whole")
@@ -224,11 +233,11 @@ def main() -> int:
         whole = rows(root / "whole")
         print(f"uninterrupted: {len(whole)} of {n} episodes in {time.monotonic() - t0:.1f} s", flush=True)
         results = []
-        for how in ("kill -9", "SIGTERM", "SIGINT to the group"):
-            results.append(signal_fault(how, study, root, whole))
-            print(f"{results[-1][0]}: {results[-1][1]}", flush=True)
-        for fault in (full_disk, unreachable_ray):
-            results.append(fault(study, root, whole))
+        for name in args.fault or FAULTS:
+            if name in SIGNALS:
+                results.append(signal_fault(name, study, root, whole))
+            else:
+                results.append(OTHER_FAULTS[name](study, root, whole))
             print(f"{results[-1][0]}: {results[-1][1]}", flush=True)
         # The folders are temporary: named from the battery's root, not by where it happened to be.
         results = [(how, res.replace(str(root), "ROOT")) for how, res in results]
@@ -237,8 +246,9 @@ def main() -> int:
         from docs_page import write
 
         body = (
-            f"Faults dealt to a real `simcrowd batch --workers 2` of {n} short episodes (circle-5, 8 s, "
-            "go-to-goal at two gains and stop-and-wait, CV forecasts) midway, after its third stored "
+            f"Faults dealt to a real `simcrowd batch --workers 2` of {n} short episodes (circle-5, "
+            f"{args.seconds:g} s, go-to-goal at two gains and stop-and-wait, CV forecasts) midway, after its "
+            "third stored "
             'episode; then the same command again. "resumed, identical": the rerun completed the '
             "study and every row equals the uninterrupted run's (all metrics but the wall-clock "
             "solve times), no worker process was left behind and no traceback printed. ROOT is the "

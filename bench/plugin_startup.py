@@ -36,6 +36,13 @@ LOOKUP = textwrap.dedent("""\
     print((time.perf_counter() - t0) * 1000)
     """)
 
+TARGET = "simcrowd_example.planner:YieldRight"
+LOOKUPS = (  # what is looked up, and the code that looks it up
+    ("an installed plugin's name (`yield-right`)", 'p.planner_plugin("yield-right")'),
+    ("an installed predictor's name (`damped-cv`)", 'r.predictor_plugin("damped-cv")'),
+    (f"`{TARGET}`", f'p.planner_plugin("{TARGET}")'),
+)
+
 
 def make_plugin(root: Path, i: int) -> Path:
     """A package ``simcrowd_bench_plugin_I`` holding one planner, registered by an entry point."""
@@ -106,14 +113,23 @@ def main() -> None:
         n = args.repeats
         shipped = lookup_ms('p.planner_plugin("go-to-goal")', site, n)
         rows = [("a shipped planner's name (`go-to-goal`): the baseline", shipped)]
-        target = "simcrowd_example.planner:YieldRight"
-        for what, lookup in (
-            ("an installed plugin's name (`yield-right`)", 'p.planner_plugin("yield-right")'),
-            ("an installed predictor's name (`damped-cv`)", 'r.predictor_plugin("damped-cv")'),
-            (f"`{target}`", f'p.planner_plugin("{target}")'),
-        ):
+        for what, lookup in LOOKUPS:
             rows.append((what, lookup_ms(lookup, site, n)))
         bare, with_plugins = help_s(None, n), help_s(site, n)
+    text = tables(n, rows, bare, with_plugins)
+    print(text)
+    if args.page:
+        data = {
+            "repeats": n,
+            "first_lookup_ms": dict(rows),
+            "help_s": {"without plugins": bare, "with three plugin packages": with_plugins},
+        }
+        print(f"page: {docs_page.write(args.page, 'Plugin start-up', text, data)}")
+
+
+def tables(n: int, rows: list[tuple[str, float]], bare: float, with_plugins: float) -> str:
+    """The page's two tables: first lookups (``rows``, the shipped name's first) and ``--help``."""
+    shipped = rows[0][1]
     lines = [
         f"Medians over {n} fresh processes; three plugin packages installed (examples/plugin and two "
         "generated ones). The first lookup of a plugin reads the installed entry points and imports "
@@ -131,15 +147,7 @@ def main() -> None:
         f"| without plugins | {bare:.3f} |",
         f"| with the three plugin packages on the import path (target < 1.5 s) | {with_plugins:.3f} |",
     ]
-    text = "\n".join(lines)
-    print(text)
-    if args.page:
-        data = {
-            "repeats": n,
-            "first_lookup_ms": dict(rows),
-            "help_s": {"without plugins": bare, "with three plugin packages": with_plugins},
-        }
-        print(f"page: {docs_page.write(args.page, 'Plugin start-up', text, data)}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -128,6 +128,7 @@ def main() -> None:
     ap.add_argument("--peds", type=int, default=30)
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--matmul-size", type=int, default=2048, help="side of the reference matrix product")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -148,7 +149,7 @@ def main() -> None:
     assert torch.allclose(a, b, atol=1e-3), "plain and fast versions disagree"
 
     t_plain = timed(lambda: rollout(plain, hist, horizon=12, n_samples=0), max(3, args.repeats // 3))
-    rate = matmul_rate()
+    rate = matmul_rate(n=args.matmul_size)
     f1 = forecast_flops(net.config, args.peds, 12, 1)
     total = f1["matmul"] + f1["elementwise"]
     med = statistics.median
@@ -189,8 +190,8 @@ def main() -> None:
             f"({near:.0f} of {args.peds * (args.peds - 1)} pairs at the first step)"
         )
     print(
-        f"  a 2048^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
-        f"bf16 {matmul_rate(dtype=torch.bfloat16):.1f} GFLOP/s"
+        f"  a {args.matmul_size}^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
+        f"bf16 {matmul_rate(n=args.matmul_size, dtype=torch.bfloat16):.1f} GFLOP/s"
     )
     d, k, r = results["fp32"]
     print("  targets (fp32, the precision whose forecasts equal the tables'):")

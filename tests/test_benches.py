@@ -1,0 +1,366 @@
+"""Each bench's smallest case, run for real (issue 31): the script's own code path on the tiniest
+inputs (one scenario cut to a second or three, one seed, one repeat, tiny synthetic data), with
+its output checked for the rows and figures it should print or write, so a bench cannot rot.
+
+The benches run in this process (``main()`` with ``sys.argv`` as ``python bench/NAME.py ARGS``
+sets it, from the repository root): a fresh interpreter costs 2-3 s of imports, more than most
+of these cases. Those that start processes of their own (the fault battery's batches, the plugin
+lookups) still do. Pages go to ``tmp_path``, never into docs/.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import re
+import sys
+import tomllib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+from conftest import REPO
+
+from simcrowd.simulation.scenario import shipped_scenarios
+
+BENCH = REPO / "bench"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+Bench = Callable[..., tuple[Any, str]]
+
+
+@pytest.fixture
+def bench(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> Iterator[Bench]:
+    """``bench(NAME, *ARGS)``: bench/NAME.py's ``main()`` as ``python bench/NAME.py ARGS`` runs it;
+    returns what main returned and what it printed."""
+    monkeypatch.syspath_prepend(str(BENCH))  # as a script finds its neighbours (docs_page, ...)
+    monkeypatch.chdir(REPO)
+    threads = torch.get_num_threads()  # most benches pin torch to one thread
+
+    def run(name: str, *args: object) -> tuple[Any, str]:
+        module = importlib.import_module(name)
+        monkeypatch.setattr(sys, "argv", [f"bench/{name}.py", *map(str, args)])
+        capsys.readouterr()
+        rc = module.main()
+        return rc, capsys.readouterr().out
+
+    yield run
+    torch.set_num_threads(threads)
+
+
+def module(name: str) -> Any:
+    """bench/NAME.py as a module, imported as the script imports its neighbours."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def tables(text: str) -> list[dict[str, Any]]:
+    """The markdown tables of ``text``: section, columns, rows (docs_page's parser)."""
+    return module("docs_page").markdown_tables(text)
+
+
+def cut(tmp_path: Path, name: str, seconds: float) -> Path:
+    """The shipped scenario ``name`` with its time limit cut to ``seconds``, as a file of its own."""
+    text = shipped_scenarios()[name].read_text()
+    text, n = re.subn(r"(?m)^time_limit_s = .*$", f"time_limit_s = {seconds}", text)
+    assert n == 1, f"{name}: one time_limit_s expected"
+    path = tmp_path / f"{name}-{seconds:g}s.toml"
+    path.write_text(text)
+    return path
+
+
+def page_json(page: Path) -> dict[str, Any]:
+    """The JSON a bench writes beside its docs page, with the provenance every page carries."""
+    doc = json.loads(page.with_suffix(".json").read_text())
+    assert {"command", "host", "commit", "date", "tables"} <= set(doc)
+    assert doc["command"].startswith("python bench/")
+    return doc
+
+
+# ---------------------------------------------------------------- episodes and their tables
+
+
+def test_baselines_table(bench: Bench, tmp_path: Path) -> None:
+    sc = cut(tmp_path, "circle-5", 3.0)
+    _, out = bench(
+        "baselines_table", "--scenario", sc, "--planner", "go-to-goal", "--planner", "stop-and-wait"
+    )
+    (t,) = tables(out)
+    assert len(t["columns"]) == 15 and t["columns"][:4] == ["scenarios", "planner", "episodes", "success"]
+    assert [r[:3] for r in t["rows"]] == [
+        [sc.stem, "go-to-goal", "1"], [sc.stem, "stop-and-wait", "1"],
+        ["all", "go-to-goal", "1"], ["all", "stop-and-wait", "1"],
+    ]  # fmt: skip
+    timeout = t["columns"].index("timeout")
+    assert all(r[timeout] == "1.00" for r in t["rows"])  # 14 m is out of reach in 3 s
+
+
+def test_mpc_closed_loop(bench: Bench, tmp_path: Path) -> None:
+    sc = cut(tmp_path, "circle-5", 1.0)
+    _, out = bench(
+        "mpc_closed_loop", "--scenario", sc, "--planner", "mpc", "--planner", "go-to-goal@cv",
+        "--seeds", "0", "--workers", "1",
+    )  # fmt: skip
+    (t,) = tables(out)
+    assert len(t["columns"]) == 15 and "homotopy switch" in t["columns"]
+    assert [r[:3] for r in t["rows"]] == [
+        ["synthetic", "mpc", "1"], ["synthetic", "go-to-goal@cv", "1"],
+        ["all reactive", "mpc", "1"], ["all reactive", "go-to-goal@cv", "1"],
+    ]  # fmt: skip
+    solve = t["columns"].index("solve p50 / p99 ms")
+    p50, p99 = map(float, t["rows"][0][solve].split(" / "))
+    assert 0 < p50 <= p99  # the MPC's own solve times, every step but the first
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_avoidability_speed(bench: Bench, tmp_path: Path, real_data: Path) -> None:
+    # The first 3 s of this blind replay hold a contact with a robot heading straight for its goal.
+    sc = cut(tmp_path, "eth-across-high", 3.0)
+    _, out = bench("avoidability_speed", "--data", real_data, "--scenario", sc, "--planner", "go-to-goal")
+    m = re.search(r"^1 episodes \(1 scenarios x go-to-goal\), (\d+) contacts$", out, re.M)
+    assert m and int(m[1]) >= 1, out
+    assert re.search(r"^per contact: median \d+ ms, p90 \d+ ms, max \d+ ms$", out, re.M)
+    assert re.search(r"^episodes with contacts: 1, contacts each median \d+", out, re.M)
+
+
+def test_forecast_clock(bench: Bench, tmp_path: Path) -> None:
+    sc = cut(tmp_path, "circle-5", 1.0)  # the default planner and predictor: the MPC on Social-PEC
+    _, out = bench("forecast_clock", "--seeds", "0", "--scenarios", sc)
+    seeds = re.findall(rf"^  {re.escape(str(sc))}\s+seed 0\s+(control|ticks)\s+wall ", out, re.M)
+    assert seeds == ["control", "ticks"]
+    assert re.search(r"^  speed-up ticks/control: wall [\d.]+x, prediction [\d.]+x$", out, re.M)
+    forecast_clock = module("forecast_clock")
+    rows = re.findall(r"^  (\w+)\s+\S+\s+\S+\s+\S+$", out.split("mean |diff|")[1], re.M)
+    assert rows == list(forecast_clock.METRICS)
+
+
+def test_standing_robot(bench: Bench, tmp_path: Path) -> None:
+    sc = cut(tmp_path, "circle-5", 3.0)
+    _, out = bench("standing_robot", "--seeds", "1", "--scenario", sc, "--awareness", "0", "--awareness", "1")
+    row = rf"^{re.escape(str(sc))}\s+reactive\s+([\d.]+)\s+(\d+)/1\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$"
+    rows = re.findall(row, out, re.M)  # awareness, touched, median and min closest, pushed
+    assert [r[0] for r in rows] == ["0.00", "1.00"]
+    assert all(float(r[4]) < 1e-3 for r in rows)  # a standing robot is never pushed
+    assert len(re.findall(r"^all 1: reactive awareness [\d.]+: touched in \d/1 episodes", out, re.M)) == 2
+
+
+def test_episode_speed(bench: Bench) -> None:
+    _, out = bench("episode_speed", "--repeats", "1", "--peds", "2", "--seconds", "1")
+    assert out.startswith("1 s episode, 2 simulated pedestrians, 1 thread, median of 1\n")
+    rows = [line.split() for line in out.splitlines()[2:]]
+    episode_speed = module("episode_speed")
+    assert len(rows) == 6 and all(r[-3:] == ["(simulated", "1.0", "s)"] for r in rows)
+    assert [r[:3] for r in rows] == [
+        ["go-to-goal", "cv", "control"], ["go-to-goal", "cv", "control"], ["go-to-goal", "cv", "control"],
+        ["stop-and-wait", "cv", "control"], ["stop-and-wait", "social-pec", "control"],
+        ["stop-and-wait", "social-pec", "ticks"],
+    ]  # fmt: skip
+    assert episode_speed.bench_scenario(20).time_limit_s == 60.0  # the published case is unchanged
+    prediction = 9  # after planner, predictor, clock, cf, crowd model, wall s, x real, physics, crowd
+    assert float(rows[4][prediction]) > 0 and float(rows[0][prediction]) < float(rows[4][prediction])
+
+
+# ---------------------------------------------------------------- speed benches
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_mpc_speed(bench: Bench, tmp_path: Path, real_data: Path) -> None:
+    sc = cut(tmp_path, "eth-across-high", 0.5)  # 5 control steps: the IPOPT reference is slow
+    _, out = bench(
+        "mpc_speed", "--data", real_data, "--scenario", sc, "--planner", "mpc", "--planner", "mpc-ipopt"
+    )
+    rows = re.findall(r"^(mpc\S*)\s+(\d+)\s+([\d.]+)\s+[\d.]+\s+[\d.]+\s+[\d.]+\s+(\d+)  ", out, re.M)
+    assert [(r[0], r[1]) for r in rows] == [("mpc", "4"), ("mpc-ipopt", "4")]  # every step but the first
+    assert re.search(r"^median solve time: IPOPT / OSQP = [\d.]+x$", out, re.M)
+
+
+def test_predictor_speed(bench: Bench) -> None:
+    _, out = bench(
+        "predictor_speed", "--peds", "3", "--repeats", "1", "--samples", "2", "--matmul-size", "64"
+    )
+    assert "threads 1, 3 pedestrians, 12 steps" in out  # and the plain transcription agreed (its assert)
+    for precision in ("fp32", "bf16"):
+        block = out.split(f"[{precision}]")[1]
+        assert re.search(r"deterministic\s+median\s+[\d.]+ ms", block)
+        assert re.search(r"2 samples\s+median\s+[\d.]+ ms", block)
+    assert "a 64^2 matmul on the same threads: fp32" in out
+    assert len(re.findall(r"target <= .* (met|MISSED)$", out, re.M)) == 3
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_gym_speed(bench: Bench, real_data: Path) -> None:
+    _, out = bench("gym_speed", "--repeats", "1", "--steps", "5", "--data", real_data)
+    rows = re.findall(r"^(simcrowd/\S+)\s+(.+?)\s+(\d+)$", out, re.M)
+    assert [(r[0], r[1]) for r in rows] == [
+        ("simcrowd/circle-10-v0", "state + pedestrians"),
+        ("simcrowd/circle-10-v0", "+ cv forecasts"),
+        ("simcrowd/circle-10-v0", "+ social-pec forecasts"),
+        ("simcrowd/zara1-along-medium-v0", "state + pedestrians"),
+    ]
+    assert all(int(r[2]) > 0 for r in rows)
+
+
+def test_batch_speed(bench: Bench) -> None:
+    _, out = bench("batch_speed", "--seeds", "1", "--seconds", "1")
+    assert re.search(r"^1 worker : 2 episodes in .* ms an episode; batch overhead [\d.]+ %", out, re.M)
+    assert re.search(r"^2 workers: 2 episodes in .* = [\d.]+ episodes/s", out, re.M)
+    assert re.search(r"^speed-up with 2 workers: [\d.]+x \(target 1.8x\)$", out, re.M)
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_training_speed(bench: Bench, tiny_data: Path) -> None:
+    from simcrowd.prediction.predictors.registry import WEIGHT_NAMES
+
+    _, out = bench("training_speed", "--data", tiny_data, "--fold", "eth", "--epochs", "1", "--threads", "1")
+    assert re.search(r"^fold eth, 1 threads, residual-r4: [\d.]+ s per epoch \(incl. validation\), "
+                     r"calibration \d+ s$", out, re.M)  # fmt: skip
+    assert re.search(r"^  projected 100-epoch run: [\d.]+ min$", out, re.M)
+    shipped = re.findall(r"^  shipped (\w+): (\d+) epochs in [\d.]+ min", out, re.M)
+    assert [s[0] for s in shipped] == list(WEIGHT_NAMES)  # every shipped log read
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_plugin_startup_installs_and_finds_its_plugins(tmp_path: Path) -> None:
+    """Its smallest case, ``--repeats 1``, is 18 s of fresh processes: here its parts once each, the
+    three packages installed into a folder, every name they register found in one process."""
+    ps = module("plugin_startup")
+    site = ps.install(tmp_path)
+    every = "; ".join(
+        [*(code for _, code in ps.LOOKUPS), 'p.planner_plugin("bench-1")', 'p.planner_plugin("bench-2")']
+    )
+    ms = ps.lookup_ms(every, site, 1)  # a name not found fails the lookup's process
+    rows = [("a shipped planner's name", 1.0), *((what, ms) for what, _ in ps.LOOKUPS)]
+    text = ps.tables(1, rows, ps.help_s(None, 1), ps.help_s(site, 1))
+    lookups, helps = tables(text)
+    assert lookups["columns"][:2] == ["first lookup of", "ms"] and len(lookups["rows"]) == 4
+    assert [r[0] for r in helps["rows"]] == [
+        "without plugins",
+        "with the three plugin packages on the import path (target < 1.5 s)",
+    ]
+    assert all(float(r[1]) > 0 for r in lookups["rows"] + helps["rows"])
+
+
+# ---------------------------------------------------------------- benches that write docs pages
+
+
+def test_crowd_validation(bench: Bench, tmp_path: Path, tiny_data: Path) -> None:
+    from simcrowd.simulation.crowd.validation import METRICS, ROBOT_METRICS
+    from simcrowd.simulation.scenario import CROWD_MODELS
+
+    page, plot, js = tmp_path / "cv.md", tmp_path / "cv.png", tmp_path / "result.json"  # cv.json: the page's
+    _, out = bench(
+        "crowd_validation", "--data", tiny_data, "--scene", "crowds_zara01", "--robot-scenario", "circle-10",
+        "--robot-seeds", "1", "--page", page, "--plot", plot, "--json", js,
+    )  # fmt: skip
+    models, scenes, robot = tables(page.read_text())
+    assert models["columns"] == ["model", *METRICS]
+    assert [r[0] for r in models["rows"]] == ["recorded", *CROWD_MODELS]
+    assert [r[0] for r in scenes["rows"]] == ["crowds_zara01 recorded", "crowds_zara01 reactive"]
+    assert robot["columns"] == ["scenario", *ROBOT_METRICS]
+    assert [r[0] for r in robot["rows"]] == ["circle-10", "all"]
+    targets = page_json(page)["data"]["targets"]
+    assert len(targets) == 10 and all(isinstance(t["met"], bool) for t in targets)
+    assert len(re.findall(r"^- (met|\*\*missed\*\*): ", out, re.M)) == 10
+    assert set(json.loads(js.read_text())) == {"models", "scenes", "robot"}
+    assert plot.read_bytes().startswith(PNG)
+
+
+def test_predictor_on_simulated_crowd(bench: Bench, tmp_path: Path, tiny_data: Path) -> None:
+    sc, page = cut(tmp_path, "circle-5", 1.0), tmp_path / "pos.md"
+    bench(
+        "predictor_on_simulated_crowd", "--data", tiny_data, "--scene", "crowds_zara01", "--scenario", sc,
+        "--seeds", "0", "--planner", "go-to-goal", "--max-windows", "2", "--jobs", "1", "--samples", "2",
+        "--docs", page,
+    )  # fmt: skip
+    text = page.read_text()
+    assert [h for h in re.findall(r"^## (\(\w\)|Verdict)", text, re.M)] == ["(a)", "(c)", "Verdict"]
+    verdicts = re.findall(r"^- \((a|b|c)\) .*: Social-PEC >= CV (holds|DOES NOT HOLD)", text, re.M)
+    assert [v[0] for v in verdicts] == ["a", "a", "b", "b", "c", "c"]
+    loop = next(t for t in page_json(page)["tables"] if t["section"].startswith("(c)"))
+    assert [r[:2] for r in loop["rows"]] == [[str(sc), "0"]]
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_fault_battery_one_fault(bench: Bench, tmp_path: Path) -> None:
+    """One fault (kill -9) dealt to a real 2-worker batch of 9 two-second episodes, then resumed."""
+    page = tmp_path / "fb.md"
+    rc, out = bench("fault_battery", "--seeds", "3", "--seconds", "2", "--fault", "kill -9", "--page", page)
+    assert re.search(r"^uninterrupted: 9 of 9 episodes in ", out, re.M)
+    assert rc == 0, out  # every fault dealt resumed to the uninterrupted run's rows
+    (t,) = tables(page.read_text())
+    assert t["columns"] == ["fault", "result"] and [r[0] for r in t["rows"]] == ["kill -9"]
+    assert t["rows"][0][1].startswith("resumed, identical (exit -9")
+    assert page_json(page)["data"]["episodes"] == 9
+
+
+def test_sanity_orderings_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
+    """Its smallest run (``--quick``) is minutes of episodes: here its analysis of a store holding
+    go-to-goal and ORCA on one chosen synthetic file for 2 s, and the page it writes, which keeps
+    its hand-written part."""
+    from simcrowd.tooling.batch import run_batch
+
+    so = module("sanity_orderings")
+    (synthetic,) = so.choose(1)[so.SYNTHETIC]
+    out = tmp_path / "store"
+    study = tmp_path / "tiny.toml"
+    study.write_text(
+        f'scenarios = ["{synthetic.name}"]\npredictors = ["cv"]\nseeds = [0]\ntime_limit_s = 2.0\n'
+        '\n[[planners]]\nname = "go-to-goal"\n\n[[planners]]\nname = "orca"\n'
+    )
+    assert run_batch(study, out, progress=False)["done"] == 2
+    page = tmp_path / "so.md"
+    page.write_text(f"# old\n\n{so.HAND_MARKER}\n\nkept by hand\n")
+    rc, printed = bench(
+        "sanity_orderings", "--episodes-per-group", "1", "--out", out, "--no-run", "--page", page,
+        "--json", tmp_path / "rows.json",
+    )  # fmt: skip
+    assert rc == 0
+    (printed_table,) = tables(printed)
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert len(printed_table["rows"]) == len(rows)
+    assert len(rows) == len(so.comparisons())
+    tested = [(r["a"], r["metric"], r["n"]) for r in rows if r["n"]]
+    assert tested == [("ORCA", m, 1) for m in so.ORDERING1]  # the one pair the store holds
+    assert all(r["verdict"] == "untested" for r in rows)  # one pair is no test
+    written = page.read_text()
+    assert written.endswith(f"{so.HAND_MARKER}\n\nkept by hand\n")
+    assert "## The orderings" in written
+    same = json.dumps(page_json(page)["data"]) == json.dumps(rows)  # as text: NaN != NaN
+    assert same  # the page's JSON holds the rows --json wrote
+
+
+# ---------------------------------------------------------------- the design scripts
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_design_replay_scenarios_reproduces_the_shipped_files(bench: Bench, real_data: Path) -> None:
+    rc, out = bench("design_replay_scenarios", "--data", real_data, "--dry-run")
+    assert rc == 0
+    rows = re.findall(r"^(\w+-(?:along|across|handover)-(?:low|medium|high))\s+\w+\s+\w+\s+\[(.*?)\]\s+"
+                      r"\[(.*?)\]\s+[\d.]+\s+([\d.]+)", out, re.M)  # fmt: skip
+    assert len(rows) == 5 * 9  # per scene: 2 paths x 3 densities, and 3 hand-overs
+    for name, start, goal, start_s in rows:
+        shipped = tomllib.loads((REPO / "scenarios" / "replay" / f"{name}.toml").read_text())
+        assert math.isclose(shipped["pedestrians"]["start_s"], float(start_s)), name
+        assert shipped["robot"]["start"] == [float(v) for v in start.split(",")], name
+        assert shipped["robot"]["goal"] == [float(v) for v in goal.split(",")], name
+
+
+@pytest.mark.slow  # the real ETH/UCY data, or several seconds
+def test_design_suite_reproduces_the_shipped_moments(bench: Bench, real_data: Path) -> None:
+    rc, out = bench("design_suite", "--data", real_data, "--dry-run")
+    assert rc == 0
+    lines = re.findall(r"^  (\w+)\s+(along|across)\s.* chosen (\d+) .*at \[(.*)\]$", out, re.M)
+    assert len(lines) == 5 * 2
+    for short, kind, n, starts in lines:
+        chosen = [float(s) for s in starts.split(",")]
+        assert len(chosen) == int(n)
+        for s in chosen:  # each chosen moment is a shipped suite file, from that start
+            path = REPO / "scenarios" / "suite" / f"suite-replay-{short}-{kind}-{round(s)}s.toml"
+            assert math.isclose(tomllib.loads(path.read_text())["pedestrians"]["start_s"], s), path
