@@ -161,13 +161,8 @@ BENCH_PAGES = [p for p in sorted(RESULTS.glob("*.md")) if header_command(p.read_
 
 def test_the_bench_pages_are_the_results_pages() -> None:
     # Every results page but the index and the hand-written predictor evaluation names its bench.
-    assert {p.name for p in BENCH_PAGES} == {
-        "crowd-validation.md",
-        "fault-battery.md",
-        "plugin-startup.md",
-        "predictor-on-simulated-crowd.md",
-        "sanity-orderings.md",
-    }
+    pages = {p.name for p in RESULTS.glob("*.md")} - {"index.md", "predictor-evaluation.md"}
+    assert len(pages) >= 6 and {p.name for p in BENCH_PAGES} == pages
 
 
 @pytest.mark.parametrize("page", BENCH_PAGES, ids=lambda p: p.name)
