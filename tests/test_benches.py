@@ -213,6 +213,21 @@ def test_batch_speed(bench: Bench) -> None:
     assert re.search(r"^speed-up with 2 workers: [\d.]+x \(target 1.8x\)$", out, re.M)
 
 
+def test_counterfactual_reuse(bench: Bench, tmp_path: Path) -> None:
+    page = tmp_path / "counterfactual-reuse.md"
+    args = ("--seeds", "1", "--seconds", "1.2", "--planners", "go-to-goal,orca", "--scenarios", "circle-5")
+    rc, out = bench("counterfactual_reuse", *args, "--workers", "1", "--page", page)
+    assert rc == 0
+    line = (
+        r"^1 worker : 2 episodes, before +[\d.]+ s, after +[\d.]+ s: -?[\d.]+ % saved; "
+        r"the counterfactual was [\d.]+ % of the episodes' time; metrics identical$"
+    )
+    assert re.search(line, out, re.M)
+    [t] = tables(page.read_text())
+    assert t["rows"][0][0] == "1" and t["rows"][0][-1] == "yes"
+    assert json.loads(page.with_suffix(".json").read_text())["data"][0]["metrics_identical"] is True
+
+
 @pytest.mark.slow  # the real ETH/UCY data, or several seconds
 def test_training_speed(bench: Bench, tiny_data: Path) -> None:
     from simcrowd.prediction.predictors.registry import WEIGHT_NAMES

@@ -31,6 +31,7 @@ from simcrowd.simulation.checks import (
     check_seed,
     kind_of,
 )
+from simcrowd.simulation.counterfactual import CounterfactualCache, counterfactual_key
 from simcrowd.simulation.crowd import PRE, Crowd, GroundTruth, Oracle
 from simcrowd.simulation.forecast_shift import rows_of, shift_forecast
 from simcrowd.simulation.metrics import episode_metrics
@@ -132,6 +133,7 @@ class Episode:
         self.pred_rng, self.plan_rng = streams.predictor, streams.planner
         # The crowd without the robot (counterfactual): the same crowd on a fresh copy of its stream.
         self.base_crowd = self.crowd.reset(episode_streams(scenario, self.seed).crowd)
+        self._data_dir, self._scene = data_dir, scene  # what a cached counterfactual is keyed by
         dt = self.dt = scenario.physics_dt_s or self.robot.timestep_s
         self.ctrl_n = _steps(1.0 / scenario.control_rate_hz, dt, "the control period")
         self.tick_n = _steps(DT_S, dt, "the pedestrian tick (0.4 s)")
@@ -312,15 +314,23 @@ class Episode:
         return log
 
     def finish(
-        self, *, counterfactual: bool = True, record: str | os.PathLike[str] | None = None
+        self,
+        *,
+        counterfactual: bool = True,
+        record: str | os.PathLike[str] | None = None,
+        counterfactual_cache: CounterfactualCache | None = None,
     ) -> EpisodeResult:
         """Measure the ended episode (``counterfactual``: also run the crowd without the robot, for
-        the disturbance metrics) and record it when asked."""
+        the disturbance metrics; ``counterfactual_cache``: take it from there, and leave it there,
+        for the other episodes of this scenario and seed) and record it when asked."""
         if not self.ended:
             raise RuntimeError("Episode.finish: the episode has not ended")
         t0 = time.perf_counter()
         without = None
-        if counterfactual and self.crowd.reacts:
+        if counterfactual and self.crowd.reacts and counterfactual_cache is not None:
+            key = counterfactual_key(self.scenario, self.seed, self._data_dir, self._scene)
+            without = counterfactual_cache.ticks(key, self.base_crowd, self.crowd.tick, keep=self._scene)
+        elif counterfactual and self.crowd.reacts:
             for _ in range(self.crowd.tick):
                 self.base_crowd.step(None)
             without = self.base_crowd.ticks()
@@ -357,12 +367,15 @@ def run_episode(
     counterfactual: bool = True,
     progress: bool = False,
     forecast_clock: str = "control",
+    counterfactual_cache: CounterfactualCache | None = None,
 ) -> EpisodeResult:
     """Run one episode headless and measure it; ``record`` also writes a rerun file (its folder made
     if missing; kept, with whatever was logged, when the episode fails midway). ``n_samples``:
     forecast samples (default: the planner's ``n_samples``, part of the Planner protocol). ``counterfactual``:
     also run a simulated crowd without the robot, for the disturbance metrics. ``progress``: a bar
-    over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`)."""
+    over simulated time. ``forecast_clock``: "control" or "ticks" (see :class:`Episode`).
+    ``counterfactual_cache``: reuse the counterfactual of an earlier episode of the same scenario
+    and seed (the same numbers; a batch passes one per process)."""
     t_start = time.perf_counter()
     check_scenario_arg(scenario, "run_episode")  # the arguments' types first, each in one line
     check_planner_arg(planner, "run_episode")
@@ -409,7 +422,9 @@ def run_episode(
         bar.total = t
     bar.update(t - bar.n)
     bar.close()
-    result = ep.finish(counterfactual=counterfactual, record=record)
+    result = ep.finish(
+        counterfactual=counterfactual, record=record, counterfactual_cache=counterfactual_cache
+    )
     result.wall_s = time.perf_counter() - t_start
     return result
 

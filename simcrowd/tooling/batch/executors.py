@@ -2,6 +2,11 @@
 (``run_inline``), in worker processes of its own (``run_pool``: a hung worker is killed, a dead one
 replaced) or as Ray tasks (``run_ray``) — each handing every finished or failed episode to a
 ``record`` callback in the parent process; and the progress bar.
+
+Every process that runs episodes keeps the robot-free counterfactual crowds it computed
+(:data:`COUNTERFACTUALS`): the planners of a study share each (scenario, seed)'s. So every runner
+takes the episodes grouped by what their counterfactual depends on (:func:`by_crowd`), and the
+pool hands a worker the rest of its group before a new one.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, SimCrowdError, StorageError
 from simcrowd.core.kernels import kernel_pins
+from simcrowd.simulation.counterfactual import CounterfactualCache
 from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
 from simcrowd.simulation.feasibility import add_avoidability
@@ -29,6 +35,28 @@ from simcrowd.simulation.record import video_frames
 from simcrowd.tooling.batch.axes import axis_named, load_with
 from simcrowd.tooling.batch.study import EpisodeSpec, adopt_import_path, adopt_plugins, runtime_plugins
 from simcrowd.viz.video import frames_path, write_video
+
+# This process's counterfactual crowds (a forked worker starts with a copy of its parent's); None
+# computes each episode's afresh (bench/counterfactual_reuse.py's "before").
+COUNTERFACTUALS: CounterfactualCache | None = CounterfactualCache()
+
+
+def crowd_group(episode: EpisodeSpec) -> tuple[str, str, int]:
+    """What an episode's counterfactual crowd depends on among its settings: the scenario, the
+    axes written into it and the seed (not the planner, predictor or run options). Only an order:
+    the cache's own key (:func:`~simcrowd.simulation.counterfactual.counterfactual_key`) decides
+    what is shared."""
+    written = [(name, value) for name, value in episode.settings if axis_named(name).scenario]
+    return episode.scenario, repr(written), episode.seed
+
+
+def by_crowd(todo: list[EpisodeSpec]) -> list[list[EpisodeSpec]]:
+    """``todo`` in groups of one :func:`crowd_group` each, in the order each group first appears
+    (and the episodes within it in theirs)."""
+    groups: dict[tuple[str, str, int], list[EpisodeSpec]] = {}
+    for ep in todo:
+        groups.setdefault(crowd_group(ep), []).append(ep)
+    return list(groups.values())
 
 
 def run_one(episode: EpisodeSpec, data_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
@@ -43,8 +71,9 @@ def run_one(episode: EpisodeSpec, data_dir: str | os.PathLike[str] | None = None
     predictor = episode_predictor(episode.predictor, scenario)
     rec = episode.record_to if episode.record_when != "none" else None
     r = run_episode(
-        scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec, **run_options
-    )
+        scenario, planner, predictor, seed=episode.seed, data_dir=data_dir, record=rec,
+        counterfactual_cache=COUNTERFACTUALS, **run_options,
+    )  # fmt: skip
     add_avoidability(r, scenario)
     m = r.metrics
     failure = m["collision"] > 0 or m["timeout"] > 0 or m["fallback_count"] > 0
@@ -150,6 +179,7 @@ class _Worker:
         self.ready = False
         self.episode: EpisodeSpec | None = None
         self.sent_at = 0.0
+        self.group: deque[EpisodeSpec] = deque()  # what is left of the crowd group it is running
 
     def send(self, ep: EpisodeSpec) -> None:
         self.episode, self.sent_at = ep, time.perf_counter()
@@ -297,7 +327,8 @@ def run_ray(
     path, registered = runtime_plugins()
     plugins = (path, ray.cloudpickle.dumps(registered))
     root = None if data_dir is None else str(Path(data_dir).resolve())
-    queue = list(todo)
+    # Grouped, a Ray worker often gets an episode of a (scenario, seed) it ran a moment ago.
+    queue = [ep for group in by_crowd(todo) for ep in group]
     pending: dict[Any, tuple[EpisodeSpec, float]] = {}
     try:
         while queue or pending:
@@ -343,7 +374,7 @@ def run_inline(todo: list[EpisodeSpec], data_dir: str | os.PathLike[str] | None,
 
 
 def _run_each(todo: list[EpisodeSpec], data_dir: str | os.PathLike[str] | None, record: Any) -> None:
-    for ep in todo:
+    for ep in (ep for group in by_crowd(todo) for ep in group):
         t0 = time.perf_counter()
         try:
             result = run_one(ep, data_dir)
@@ -377,20 +408,34 @@ def run_pool(
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["simcrowd.simulation.episode"])
     dd = None if data_dir is None else str(data_dir)
-    pending = deque(todo)
+    groups = deque(deque(g) for g in by_crowd(todo))
     pool: list[_Worker] = []
 
     def spawn() -> _Worker:  # closes the lock and every other worker's pipe end too
         return _Worker(ctx, dd, (*inherited, *(w.conn.fileno() for w in pool if not w.conn.closed)))
 
+    def left() -> bool:
+        return bool(groups) or any(w.group for w in pool)
+
+    def next_episode(w: _Worker) -> EpisodeSpec | None:
+        """The rest of the worker's group first (its counterfactual is in the worker's cache), then a
+        new group; once none is new, the last episode of the longest group left (the others' work)."""
+        if not w.group:
+            if groups:
+                w.group = groups.popleft()
+            else:
+                donor = max(pool, key=lambda o: len(o.group))
+                return donor.group.pop() if donor.group else None
+        return w.group.popleft()
+
     for _ in range(min(n_workers, len(todo))):
         pool.append(spawn())
     finished = False
     try:
-        while pending or any(w.episode is not None for w in pool):
+        while left() or any(w.episode is not None for w in pool):
             for w in pool:
-                if w.ready and w.episode is None and pending:
-                    w.send(pending.popleft())
+                if w.ready and w.episode is None and (ep := next_episode(w)) is not None:
+                    w.send(ep)
             timeout = None
             if timeout_s is not None:
                 busy = [w.sent_at + timeout_s for w in pool if w.episode is not None]
@@ -431,10 +476,13 @@ def run_pool(
                     elif not w.ready:  # died starting up: respawning would loop forever
                         raise SimCrowdError(f"a batch worker failed to start (exit code {w.proc.exitcode})")
                     dead.add(i)
-            # A dead worker is replaced only while there is work left for it.
+            # A dead worker is replaced only while there is work left for it; the new one takes
+            # over what was left of its group.
             for i in dead:
-                if pending:
+                if left():
+                    rest = pool[i].group
                     pool[i] = spawn()
+                    pool[i].group = rest
             pool = [w for i, w in enumerate(pool) if i not in dead or not w.conn.closed]
         finished = True
     finally:
