@@ -81,8 +81,8 @@ def measure(
                     wall, stored[reuse] = run(study_path, out, workers, reuse)
                     walls[reuse].append(wall)
             before, after = statistics.median(walls[False]), statistics.median(walls[True])
-            old = stored[False].values()
-            share = sum(t["counterfactual"] for _, t in old) / sum(t["wall_s"] for _, t in old)
+            cf = {r: sum(t["counterfactual"] for _, t in stored[r].values()) for r in (False, True)}
+            share = cf[False] / sum(t["wall_s"] for _, t in stored[False].values())
             same = stored[False].keys() == stored[True].keys() and all(
                 {k: v for k, v in stored[False][key][0].items() if k not in CLOCKED}
                 == {k: v for k, v in stored[True][key][0].items() if k not in CLOCKED}
@@ -92,15 +92,17 @@ def measure(
             print(
                 f"{workers} worker{'s' if workers > 1 else ' '}: {n} episodes, before {before:6.1f} s, after "
                 f"{after:6.1f} s: {100 * saved:.1f} % saved; the counterfactual was {100 * share:.1f} % of "
-                f"the episodes' time; metrics {'identical' if same else 'DIFFER'}"
+                f"the episodes' time, {cf[False]:.1f} s -> {cf[True]:.1f} s; metrics "
+                f"{'identical' if same else 'DIFFER'}"
             )
             table.append(
                 f"| {workers} | {n} | {before:.1f} | {after:.1f} | {100 * saved:.1f} % | {100 * share:.1f} % "
-                f"| {100 * share * (1 - 1 / len(planners)):.1f} % | {'yes' if same else 'NO'} |"
+                f"| {cf[False]:.1f} | {cf[True]:.1f} | {'yes' if same else 'NO'} |"
             )
             data.append({
                 "workers": workers, "episodes": n, "before_s": walls[False], "after_s": walls[True],
-                "saved_share": saved, "counterfactual_share": share, "metrics_identical": same,
+                "saved_share": saved, "counterfactual_share": share, "counterfactual_before_s": cf[False],
+                "counterfactual_after_s": cf[True], "metrics_identical": same,
             })  # fmt: skip
             if not same:
                 return None, data
@@ -132,11 +134,14 @@ def main() -> int:
             f"{', '.join(planners)} with CV forecasts, {args.seeds} seeds, {args.seconds:g} s; "
             f"median of {args.repeats} run(s) each. *before*: every episode steps its own robot-free "
             "crowd; *after*: each (scenario, seed)'s first episode does and the others reuse it. "
-            "*counterfactual share*: its part of the *before* episodes' time; *at most*: that share "
-            f"less the one episode in {len(planners)} that still computes it. *same metrics*: every "
-            "stored metric but the wall-clock solve times equal in both stores.\n\n"
-            "| workers | episodes | before (s) | after (s) | saved | counterfactual share | at most "
-            "| same metrics |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(table) + "\n\n"
+            "*counterfactual share*: its part of the *before* episodes' time; *counterfactual (s)*: its "
+            "seconds summed over the episodes of the last run of each (one group's crowd is still "
+            "stepped to its longest episode's end, so *after* is not zero). *same metrics*: every "
+            "stored metric but the wall-clock solve times equal in both stores. Wall times on a "
+            "shared 2-core machine vary by several per cent between runs.\n\n"
+            "| workers | episodes | before (s) | after (s) | saved | counterfactual share "
+            "| counterfactual before (s) | counterfactual after (s) | same metrics |\n"
+            "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(table) + "\n\n"
             "With Social-PEC forecasts (the full stack) an episode spends most of its time forecasting "
             "and the counterfactual's share, and so the saving, is smaller.\n"
         )

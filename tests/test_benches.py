@@ -220,7 +220,7 @@ def test_counterfactual_reuse(bench: Bench, tmp_path: Path) -> None:
     assert rc == 0
     line = (
         r"^1 worker : 2 episodes, before +[\d.]+ s, after +[\d.]+ s: -?[\d.]+ % saved; "
-        r"the counterfactual was [\d.]+ % of the episodes' time; metrics identical$"
+        r"the counterfactual was [\d.]+ % of the episodes' time, [\d.]+ s -> [\d.]+ s; metrics identical$"
     )
     assert re.search(line, out, re.M)
     [t] = tables(page.read_text())
