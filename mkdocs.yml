@@ -46,4 +46,5 @@ nav:
       - Sanity orderings: results/sanity-orderings.md
       - Plugin start-up: results/plugin-startup.md
       - Fault battery: results/fault-battery.md
+      - Reusing the counterfactual crowd: results/counterfactual-reuse.md
       - Installing beside your own torch: results/install-keeps-torch.md

@@ -162,8 +162,10 @@ BENCH_PAGES = [p for p in sorted(RESULTS.glob("*.md")) if header_command(p.read_
 def test_the_bench_pages_are_the_results_pages() -> None:
     # Every results page but the index and the hand-written predictor evaluation names its bench.
     assert {p.name for p in BENCH_PAGES} == {
+        "counterfactual-reuse.md",
         "crowd-validation.md",
         "fault-battery.md",
+        "install-keeps-torch.md",
         "plugin-startup.md",
         "predictor-on-simulated-crowd.md",
         "sanity-orderings.md",
