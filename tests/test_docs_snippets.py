@@ -59,7 +59,6 @@ SKIPPED = {
     "docs/getting-started.md": [
         "python3 -m venv .venv",
         ".venv/bin/simcrowd crowd validate --data ../shared/data/eth_",
-        ".venv/bin/simcrowd batch scenarios/studies/inattention-sweep",
         "python3 -m venv .venv && .venv/bin/pip install -q -c constra",
     ],
     "docs/gym.md": [
@@ -166,6 +165,7 @@ def test_the_collector_finds_code_marks_and_languages() -> None:
 def test_the_collector_finds_the_docs_blocks() -> None:
     # Not vacuous: the README's Python example and the getting-started episode are run.
     assert any(b.page == "README.md" and "run_episode(" in b.code for b in RUNNABLE)
+    assert any(b.page == "docs/getting-started.md" and "simcrowd report" in b.code for b in RUNNABLE)
     assert any(b.page == "docs/getting-started.md" and "simcrowd run" in b.code for b in SHELL)
 
 
