@@ -206,6 +206,18 @@ def test_gym_speed(bench: Bench, real_data: Path) -> None:
     assert all(int(r[2]) > 0 for r in rows)
 
 
+@pytest.mark.slow  # the real ETH/UCY data
+def test_evaluation_speed_keeps_every_score(bench: Bench, tmp_path: Path, real_data: Path) -> None:
+    # Two dense Univ windows, 4 samples: thousands of neighbour pairs, so many pooling chunks. The
+    # bench fails unless the shipped forward and the out-of-place one it replaced agree exactly.
+    page = tmp_path / "evaluation-speed.md"
+    args = ("--data", real_data, "--windows", "2", "--samples", "4", "--repeats", "1", "--page", page)
+    rc, out = bench("evaluation_speed", *args)
+    assert rc == 0 and "scores and forecasts identical: True" in out
+    assert re.search(r"^ratio\s+[\d.]+x$", out, re.M)
+    assert page_json(page)["data"]["identical"] is True
+
+
 def test_batch_speed(bench: Bench) -> None:
     _, out = bench("batch_speed", "--seeds", "1", "--seconds", "1")
     assert re.search(r"^1 worker : 2 episodes in .* ms an episode; batch overhead [\d.]+ %", out, re.M)

@@ -322,7 +322,12 @@ class SocialPECNet(nn.Module):
         for a in range(0, context.shape[0], chunk):
             h_ctx = self.context_enc(context[a : a + chunk], activate=not fast)
             idx = owner[a : a + chunk, None].expand(-1, self.context_dim)
-            pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
+            if fast:  # in place: the out-of-place form copies all of `pooled` (targets x 480 floats)
+                # per chunk, a quarter of a 20-sample evaluation forecast of a dense scene (issue 35);
+                # the max is exact either way. Training keeps the out-of-place form autograd records.
+                pooled.scatter_reduce_(0, idx, h_ctx, "amax", include_self=True)
+            else:
+                pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
         if fast:
             pooled = torch.tanh(pooled)
         out = self.head(torch.cat([h_target, pooled], dim=1))
