@@ -47,4 +47,5 @@ nav:
       - Plugin start-up: results/plugin-startup.md
       - Fault battery: results/fault-battery.md
       - Reusing the counterfactual crowd: results/counterfactual-reuse.md
+      - Evaluation speed: results/evaluation-speed.md
       - Installing beside your own torch: results/install-keeps-torch.md
