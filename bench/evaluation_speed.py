@@ -1,8 +1,8 @@
-"""Speed of the leave-one-out evaluation (``simcrowd predict evaluate``) before and after issue 35's
-change, on the same windows in one run, and where its time goes.
+"""Speed of the leave-one-out evaluation (``simcrowd predict evaluate``) with the context pooling out
+of place and in place, on the same windows in one run, and where its time goes.
 
-*before* is the context pooling as it was (``scatter_reduce`` out of place, which copies the whole
-pooled tensor for every chunk of neighbour pairs); *after* is the shipped code (in place). Each run
+*before* pools out of place (``scatter_reduce``, which copies the whole pooled tensor for every
+chunk of neighbour pairs), as training does; *after* is the shipped inference code (in place). Each run
 is ``evaluation.evaluate_windows`` with every column (``extras``), the CLI's seed for the fold; the
 two must agree exactly, the scores and every forecast array, or the script fails. The breakdown
 splits the after run's time into sampled forecasts, deterministic forecasts and the scores (ADE/FDE,
@@ -36,7 +36,7 @@ from simcrowd.prediction.predictors.social_pec import INFERENCE_CHUNK, SocialPEC
 
 
 class Before(SocialPECNet):
-    """Social-PEC's inference forward as it was before issue 35: out-of-place pooling."""
+    """Social-PEC's inference forward with out-of-place pooling: the baseline the shipped one beats."""
 
     def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
         assert not self.training

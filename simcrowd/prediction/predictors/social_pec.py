@@ -322,9 +322,9 @@ class SocialPECNet(nn.Module):
         for a in range(0, context.shape[0], chunk):
             h_ctx = self.context_enc(context[a : a + chunk], activate=not fast)
             idx = owner[a : a + chunk, None].expand(-1, self.context_dim)
-            if fast:  # in place: the out-of-place form copies all of `pooled` (targets x 480 floats)
-                # per chunk, a quarter of a 20-sample evaluation forecast of a dense scene (issue 35);
-                # the max is exact either way. Training keeps the out-of-place form autograd records.
+            if fast:  # in place: the out-of-place form copies all of `pooled` for every chunk, which
+                # dominates sampled forecasts of dense scenes; a max is exact either way. Training
+                # keeps the out-of-place form, which autograd records.
                 pooled.scatter_reduce_(0, idx, h_ctx, "amax", include_self=True)
             else:
                 pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
