@@ -17,7 +17,6 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 
 # isort: split
 import argparse
-import math
 import os
 import statistics
 import time
@@ -32,25 +31,14 @@ from simcrowd.core.types import Forecast, History
 from simcrowd.prediction.data import FOLDS, load_split, subset_windows
 from simcrowd.prediction.evaluation import evaluate_windows
 from simcrowd.prediction.predictors.registry import SocialPEC
-from simcrowd.prediction.predictors.social_pec import INFERENCE_CHUNK, SocialPECNet
+from simcrowd.prediction.predictors.social_pec import SocialPECNet
 
 
 class Before(SocialPECNet):
     """Social-PEC's inference forward with out-of-place pooling: the baseline the shipped one beats."""
 
-    def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
-        assert not self.training
-        h_target = self.target_enc(target)
-        pooled = target.new_full((target.shape[0], self.context_dim), -math.inf)
-        for a in range(0, context.shape[0], INFERENCE_CHUNK):
-            h_ctx = self.context_enc(context[a : a + INFERENCE_CHUNK], activate=False)
-            idx = owner[a : a + INFERENCE_CHUNK, None].expand(-1, self.context_dim)
-            pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
-        out = self.head(torch.cat([h_target, torch.tanh(pooled)], dim=1))
-        if self.config.residual_cv:
-            cv_step = target[:, -1] - target[:, -2]
-            out = torch.cat([out[:, :2] + cv_step, out[:, 2:]], dim=1)
-        return out
+    def _pool(self, pooled: Tensor, idx: Tensor, h_ctx: Tensor) -> Tensor:
+        return pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
 
 
 class Timed:

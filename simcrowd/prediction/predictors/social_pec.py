@@ -322,12 +322,7 @@ class SocialPECNet(nn.Module):
         for a in range(0, context.shape[0], chunk):
             h_ctx = self.context_enc(context[a : a + chunk], activate=not fast)
             idx = owner[a : a + chunk, None].expand(-1, self.context_dim)
-            if fast:  # in place: the out-of-place form copies all of `pooled` for every chunk, which
-                # dominates sampled forecasts of dense scenes; a max is exact either way. Training
-                # keeps the out-of-place form, which autograd records.
-                pooled.scatter_reduce_(0, idx, h_ctx, "amax", include_self=True)
-            else:
-                pooled = pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
+            pooled = self._pool(pooled, idx, h_ctx)
         if fast:
             pooled = torch.tanh(pooled)
         out = self.head(torch.cat([h_target, pooled], dim=1))
@@ -335,6 +330,15 @@ class SocialPECNet(nn.Module):
             cv_step = target[:, -1] - target[:, -2]
             out = torch.cat([out[:, :2] + cv_step, out[:, 2:]], dim=1)
         return out
+
+    def _pool(self, pooled: Tensor, idx: Tensor, h_ctx: Tensor) -> Tensor:
+        """``pooled`` with the chunk's encoded pairs ``h_ctx`` max-pooled into their targets' rows
+        ``idx``. In inference in place: the out-of-place form copies all of ``pooled`` for every
+        chunk, which dominates sampled forecasts of dense scenes, and a max is exact either way.
+        Training keeps the out-of-place form, which autograd records."""
+        if not self.training:
+            return pooled.scatter_reduce_(0, idx, h_ctx, "amax", include_self=True)
+        return pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
 
 
 # --- Gaussian head --------------------------------------------------------------------------------
