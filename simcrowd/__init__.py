@@ -68,6 +68,9 @@ _LAZY: dict[str, str] = {
     "Forecast": "simcrowd.core.types",
     "History": "simcrowd.core.types",
     "Observation": "simcrowd.core.types",
+    "Obstacle": "simcrowd.core.obstacles",
+    "ObstacleMap": "simcrowd.core.obstacles",
+    "Roadmap": "simcrowd.core.roadmap",
     "PlanResult": "simcrowd.core.types",
     "PlanStatus": "simcrowd.core.types",
     "Planner": "simcrowd.core.interfaces",
@@ -97,11 +100,14 @@ __all__ = [
     "GoToGoal",
     "History",
     "Observation",
+    "Obstacle",
+    "ObstacleMap",
     "PlanResult",
     "PlanStatus",
     "Planner",
     "PlannerConformanceError",
     "Predictor",
+    "Roadmap",
     "Scenario",
     "ScenarioError",
     "SimCrowdError",
@@ -144,6 +150,8 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
     from simcrowd.core.errors import ConfigError, DataError, ScenarioError, SimCrowdError, UnknownNameError
     from simcrowd.core.interfaces import Planner, Predictor
+    from simcrowd.core.obstacles import Obstacle, ObstacleMap
+    from simcrowd.core.roadmap import Roadmap
     from simcrowd.core.types import EpisodeLog, Forecast, History, Observation, PlanResult, PlanStatus
     from simcrowd.prediction.predictors.baselines import ConstantVelocity
     from simcrowd.prediction.predictors.conformance import ConformanceError, check_predictor

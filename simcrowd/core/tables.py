@@ -97,6 +97,17 @@ class Table:
             if not isinstance(v, dict):
                 raise self.fail(key, "a table", v)
             return Table(v, self.where, f"{self.qualified(key)}.")
+        if kind == "tables":  # an array of tables, [[key]] in TOML
+            if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+                raise self.fail(key, "an array of tables ([[" + self.qualified(key) + "]])", v)
+            return [Table(x, self.where, f"{self.qualified(key)}[{i}].") for i, x in enumerate(v)]
+        if kind == "points":
+            ok = isinstance(v, list) and all(isinstance(x, list) and len(x) == 2 for x in v)
+            if not (ok and all(is_finite_number(c) and abs(c) <= MAX_COORD_M for x in v for c in x)):
+                raise self.fail(
+                    key, f"a list of points [[x, y], ...] in metres, each within +-{MAX_COORD_M:g}", v
+                )
+            return tuple((float(x[0]), float(x[1])) for x in v)
         raise AssertionError(kind)
 
     def between(self, key: str, lo: float, hi: float, default: Any = ...) -> Any:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.timebase import DT_S
 
 
@@ -155,7 +156,8 @@ class Observation:
 
     ``pose (3,)`` x, y (m) and heading (rad); ``twist (2,)`` measured v (m/s) and w (rad/s);
     ``goal (2,)``; the pedestrians within the sensing radius: ``ped_ids (M,)`` and their last
-    observed positions ``history`` (M, T, 2) at 0.4 s, the present last.
+    observed positions ``history`` (M, T, 2) at 0.4 s, the present last; the static ``obstacles``
+    (the map, known in advance as a robot's map is).
     """
 
     time_s: float
@@ -166,6 +168,7 @@ class Observation:
     history: History
     robot_radius_m: float
     ped_radius_m: float
+    obstacles: ObstacleMap = EMPTY
 
 
 class PlanStatus(enum.Enum):
@@ -229,7 +232,7 @@ class EpisodeLog:
     log's maker did not say, and :attr:`reacts` reads it off the log. Conventions:
     ``forecasts[c]`` is issued at ``control_time_s[c]`` and its step h is at ``+ h * dt_s``;
     ``time_limit_s`` counts from ``time_s[0]``; ``plans``, ``forecasts`` and ``control_time_s`` have
-    one entry per control step.
+    one entry per control step. ``obstacles``: the scene's static obstacles.
     """
 
     scenario: str
@@ -258,6 +261,7 @@ class EpisodeLog:
     predictor: str = ""
     seed: int = 0
     crowd_reacts: bool | None = None
+    obstacles: ObstacleMap = EMPTY
 
     @property
     def reacts(self) -> bool:

@@ -144,9 +144,11 @@ class Episode:
         heading = scenario.robot.start_heading_rad
         if heading is None:
             heading = math.atan2(self.goal[1] - start[1], self.goal[0] - start[0])
+        self.obstacles = scenario.obstacle_map
         self.world = World(
-            self.robot, n_peds=self.crowd.n_slots, ped_radius_m=self.crowd.radius_m, physics_dt_s=dt
-        )
+            self.robot, n_peds=self.crowd.n_slots, ped_radius_m=self.crowd.radius_m, physics_dt_s=dt,
+            obstacles=self.obstacles,
+        )  # fmt: skip
         self.world.reset(np.array([*start, heading]))
         self.timings = dict.fromkeys(TIMING_PARTS, 0.0)
         self.forecast_clock = forecast_clock
@@ -211,7 +213,7 @@ class Episode:
                 seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
                 obs = Observation(
                     t, read_only(pose), read_only(self.twists[-1][-1]), read_only(self.goal), crowd.ids[seen],
-                    hist, self.robot.radius_m, crowd.radius_m,
+                    hist, self.robot.radius_m, crowd.radius_m, self.obstacles,
                 )  # fmt: skip
                 timings["crowd"] += time.perf_counter() - t0
                 self._seen, self._awaiting = seen, True
@@ -474,6 +476,7 @@ def _make_log(
         end_reason=end_reason,
         bounds=bounds,
         crowd_reacts=crowd.reacts,
+        obstacles=scenario.obstacle_map,
         planner=planner,
         predictor=predictor,
         seed=seed,

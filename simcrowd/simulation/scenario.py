@@ -7,6 +7,7 @@ package ``simcrowd.scenarios``) and are found by file stem; any other file is lo
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from dataclasses import dataclass, field, fields
@@ -14,7 +15,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.core.obstacles import OBSTACLE_KINDS, Obstacle, ObstacleMap
 from simcrowd.core.tables import Table, read_toml
 from simcrowd.core.timebase import DT_S, whole_steps
 from simcrowd.prediction.data import ALL_SCENES
@@ -123,10 +127,16 @@ class Scenario:
     control_rate_hz: float = 10.0
     sensing_radius_m: float = 8.0
     bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+    obstacles: tuple[Obstacle, ...] = ()
     seed: int = 0
     tags: tuple[str, ...] = ()
     description: str = ""
     path: Path | None = field(default=None, compare=False)
+
+    @property
+    def obstacle_map(self) -> ObstacleMap:
+        """The scenario's obstacles, ready for queries."""
+        return ObstacleMap(self.obstacles)
 
     @property
     def uses_data(self) -> bool:
@@ -195,6 +205,71 @@ def _spawn(t: Table) -> SpawnSpec:
             spec.speed_std_m_s,
         )
     return spec
+
+
+# The keys each obstacle kind reads beside ``kind``.
+_OBSTACLE_KEYS = {
+    "box": ("center", "size", "yaw_deg"),
+    "circle": ("center", "radius_m"),
+    "wall": ("points", "thickness_m"),
+}
+
+
+def _obstacle(t: Table) -> Obstacle:
+    kind = t.get("kind", "string", choices=OBSTACLE_KINDS)
+    unused = sorted(set(t.data) - {"kind", *_OBSTACLE_KEYS[kind]})
+    if unused:
+        raise ConfigError(
+            f"{t.where}: key {t.qualified(unused[0])!r}: a {kind} obstacle does not use it "
+            f"(its own keys: {', '.join(_OBSTACLE_KEYS[kind])})"
+        )
+    if kind == "box":
+        size = t.get("size", "point")
+        if min(size) <= 0:
+            raise t.fail("size", "a positive [width, depth] in metres", list(size))
+        ob = Obstacle(
+            kind, center=t.get("center", "point"), size=size, yaw_deg=t.get("yaw_deg", "number", 0.0)
+        )
+    elif kind == "circle":
+        ob = Obstacle(kind, center=t.get("center", "point"), radius_m=t.between("radius_m", 0, 100.0))
+    else:
+        points = t.get("points", "points")
+        if len(points) < 2:
+            raise t.fail("points", "a polyline of at least two points", [list(p) for p in points])
+        for a, b in itertools.pairwise(points):
+            if math.dist(a, b) <= 0:
+                raise t.fail("points", "consecutive points apart (a segment of length 0)", list(a))
+        ob = Obstacle(kind, points=points, thickness_m=t.between("thickness_m", 0, 10.0, 0.2))
+    t.done()
+    return ob
+
+
+def _check_obstacles(
+    where: str, obstacles: tuple[Obstacle, ...], robot: RobotSpec, bounds: tuple | None
+) -> None:
+    """Each obstacle inside the bounds, the robot's start and goal clear of every one."""
+    if not obstacles:
+        return
+    omap = ObstacleMap(obstacles)
+    if bounds is not None:
+        lo, hi = np.array(bounds[0]), np.array(bounds[1])
+        for i, outline in enumerate(omap.outlines()):
+            if not ((outline >= lo - 1e-9).all() and (outline <= hi + 1e-9).all()):
+                k = int(omap.piece_of[i])
+                raise ConfigError(
+                    f"{where}: key 'obstacles[{k}]': the {obstacles[k].kind} reaches outside the bounds "
+                    f"{[list(bounds[0]), list(bounds[1])]}"
+                )
+    radius = ROBOTS[robot.model].radius_m
+    for key, p in (("robot.start", robot.start), ("robot.goal", robot.goal)):
+        d, _ = omap.piece_distances(np.array([p]))
+        k = int(d[0].argmin())
+        if d[0, k] < radius:
+            i = int(omap.piece_of[k])
+            raise ConfigError(
+                f"{where}: key {key!r}: {list(p)} is {d[0, k]:.2f} m from obstacles[{i}] "
+                f"({obstacles[i].kind}), closer than the robot's radius ({radius:g} m)"
+            )
 
 
 def _crowd(t: Table) -> CrowdSpec:
@@ -278,6 +353,7 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         if not (lo[0] < hi[0] and lo[1] < hi[1]):
             raise top.fail("bounds", "min below max on both axes", f"min={lo}, max={hi}")
         bounds = (lo, hi)
+    obstacles = tuple(_obstacle(o) for o in top.get("obstacles", "tables", []))
     seed = top.get("seed", "integer", 0)
     if not 0 <= seed <= MAX_SEED:
         raise top.fail("seed", "an integer from 0 to 2**63 - 1", seed)
@@ -290,6 +366,7 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         control_rate_hz=top.between("control_rate_hz", 1.0, 50.0, 10.0),
         sensing_radius_m=top.between("sensing_radius_m", 0, 100.0, 8.0),
         bounds=bounds,
+        obstacles=obstacles,
         seed=seed,
         tags=top.get("tags", "strings", ()),
         description=top.get("description", "string", ""),
@@ -319,6 +396,7 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
                 f"{where}: key {key!r}: {what} ({period:g} s) must be a whole number of physics steps "
                 f"({step})"
             )
+    _check_obstacles(where, obstacles, robot, bounds)
     if bounds is not None:
         for key, p in (("robot.start", robot.start), ("robot.goal", robot.goal)):
             if not (bounds[0][0] <= p[0] <= bounds[1][0] and bounds[0][1] <= p[1] <= bounds[1][1]):

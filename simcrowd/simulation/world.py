@@ -15,23 +15,48 @@ import numpy as np
 from mujoco import rollout
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.simulation.robots import diff_drive as dd
 
 PED_HEIGHT_M = 1.7
+OBSTACLE_HEIGHT_M = 1.2
 PARK_Z_M = -100.0  # absent pedestrians wait under the floor, out of every scene's reach
 
 
 class World:
-    """The robot and ``n_peds`` pedestrian slots of ``ped_radius_m`` in one compiled model."""
+    """The robot and ``n_peds`` pedestrian slots of ``ped_radius_m`` in one compiled model, among
+    the static ``obstacles`` (boxes and cylinders the robot collides with)."""
 
     def __init__(
-        self, robot: dd.DiffDriveParams, *, n_peds: int, ped_radius_m: float, physics_dt_s: float
+        self,
+        robot: dd.DiffDriveParams,
+        *,
+        n_peds: int,
+        ped_radius_m: float,
+        physics_dt_s: float,
+        obstacles: ObstacleMap = EMPTY,
     ) -> None:
         if physics_dt_s <= 0:
             raise ConfigError(f"physics_dt_s: expected a positive step, found {physics_dt_s}")
         self.robot, self.n_peds, self.dt_s = robot, n_peds, physics_dt_s
         spec = dd.scene_spec(robot)
         spec.option.timestep = physics_dt_s
+        bits = dd.STATIC_COLLISION_BITS
+        half_h = OBSTACLE_HEIGHT_M / 2
+        for i, (c, h, yaw) in enumerate(
+            zip(obstacles.rect_center, obstacles.rect_half, obstacles.rect_yaw, strict=True)
+        ):
+            spec.worldbody.add_geom(
+                name=f"obstacle{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[h[0], h[1], half_h],
+                pos=[c[0], c[1], half_h], quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)],
+                contype=bits.contype, conaffinity=bits.conaffinity, rgba=[0.45, 0.45, 0.5, 1],
+            )  # fmt: skip
+        for i, (c, r) in enumerate(zip(obstacles.circle_center, obstacles.circle_radius, strict=True)):
+            spec.worldbody.add_geom(
+                name=f"pillar{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, half_h, 0],
+                pos=[c[0], c[1], half_h], contype=bits.contype, conaffinity=bits.conaffinity,
+                rgba=[0.45, 0.45, 0.5, 1],
+            )  # fmt: skip
         for j in range(n_peds):
             body = spec.worldbody.add_body(name=f"ped{j}", mocap=True, pos=self._park(j))
             body.add_geom(

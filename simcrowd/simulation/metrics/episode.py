@@ -12,6 +12,7 @@ from simcrowd.simulation.metrics.check import check_log
 from simcrowd.simulation.metrics.crowd import measure_crowd
 from simcrowd.simulation.metrics.forecast import measure_forecasts
 from simcrowd.simulation.metrics.geometry import bin_means, bin_reduce, control_bins, geometry
+from simcrowd.simulation.metrics.obstacles import measure_obstacles
 from simcrowd.simulation.metrics.outcome import measure_efficiency, measure_outcome
 from simcrowd.simulation.metrics.planner_health import measure_planner
 from simcrowd.simulation.metrics.registry import GROUPS, METRICS, Avoidability
@@ -24,7 +25,9 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
 
     Units are in the key (see :mod:`simcrowd.simulation.metrics.registry`); flags are 0.0 / 1.0. Each family's
     ``measure_*`` function defines its keys: ``outcome.measure_outcome``,
-    ``outcome.measure_efficiency``, ``safety.measure_safety``, ``smoothness.measure_smoothness``,
+    ``outcome.measure_efficiency``, ``obstacles.measure_obstacles`` (a contact with an obstacle
+    voids ``success`` as one with a person does),
+    ``safety.measure_safety``, ``smoothness.measure_smoothness``,
     ``crowd.measure_crowd``, ``planner_health.measure_planner``, ``forecast.measure_forecasts``.
     The avoidability keys are NaN here: whether a contact was avoidable takes the robot's limits and
     a search per contact, which :func:`simcrowd.simulation.feasibility.measure_avoidability` runs (the batch
@@ -33,10 +36,14 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
     log = check_log(log)
     g = geometry(log)
     outcome = measure_outcome(log, g)
+    walls = measure_obstacles(log)
+    if walls.obstacle_contact:  # touching a wall is no success either
+        outcome = outcome._replace(success=0.0, success_no_robot_caused=0.0, time_to_goal_s=math.nan)
     families = (
         outcome,
         Avoidability(math.nan, math.nan, math.nan),
         measure_efficiency(log, g, outcome.success),
+        walls,
         measure_safety(log, g),
         measure_smoothness(log),
         measure_crowd(log, g),

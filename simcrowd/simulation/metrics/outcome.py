@@ -7,6 +7,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.types import EpisodeLog
 from simcrowd.simulation.metrics.check import check_log
 from simcrowd.simulation.metrics.contacts import appeared_mask, at_rest_events, find_onsets
@@ -89,12 +90,19 @@ def _reached(log: EpisodeLog, goal_idx: int | None) -> bool:
 def measure_efficiency(log: EpisodeLog, g: Geometry, success: float) -> Efficiency:
     """Path length until the goal (m), straight line start to goal (m), their ratio, SPL, freezing time.
 
+    Among obstacles ``straight_line_m`` is the shortest route past them for the robot's disc
+    (:class:`~simcrowd.core.roadmap.Roadmap`), the straight line where it sees its goal.
     ``path_length_ratio`` = length / straight (NaN when start == goal); ``spl`` = success *
     straight / max(length, straight), taken as ``success`` when both are 0. The path stops at the
     goal tolerance, so a direct path has a ratio a little below 1 (down to 1 - tolerance / straight).
     """
     length = _path_length(log, g.goal_idx)
     straight = float(np.hypot(*(log.goal[:2] - log.start[:2])))
+    if log.obstacles:
+        route = Roadmap(log.obstacles, log.robot_radius_m, log.bounds).route_length(
+            log.start[:2], log.goal[:2]
+        )
+        straight = route if math.isfinite(route) else straight
     longest = max(length, straight)
     return Efficiency(
         path_length_m=length,
@@ -134,7 +142,8 @@ def _freezing(log: EpisodeLog, goal_idx: int | None) -> float:
 
 
 def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
-    """How an episode ended, in words: "goal ...", "collision ...", "time limit ..." or "error: ...".
+    """How an episode ended, in words: "goal ...", "collision ...", "obstacle contact ...", "time
+    limit ..." or "error: ...".
 
     A collision outranks the end reason (the episode goes on after it, and success needs none), so
     a run that reached its goal after touching someone says both.
@@ -150,6 +159,12 @@ def episode_outcome(metrics: Mapping[str, float], end_reason: str) -> str:
             f"goal reached at {duration:.1f} s" if end_reason == "goal" else f"time limit ({duration:.1f} s)"
         )
         return f"collision ({count} contact{'s' * (count != 1)}), then {then}: no success"
+    if metrics.get("obstacle_contact", 0) > 0:
+        first = float(metrics.get("obstacle_first_contact_s", float("nan")))
+        then = (
+            f"goal reached at {duration:.1f} s" if end_reason == "goal" else f"time limit ({duration:.1f} s)"
+        )
+        return f"obstacle contact at {first:.1f} s, then {then}: no success"
     if end_reason == "goal":
         return f"goal reached at {duration:.1f} s"
     if end_reason == "timeout":

@@ -54,6 +54,15 @@ class Efficiency(NamedTuple):
     freezing_time_s: float
 
 
+class ObstacleContact(NamedTuple):
+    """:func:`simcrowd.simulation.metrics.obstacles.measure_obstacles`."""
+
+    obstacle_contact: float
+    obstacle_contact_count: float
+    obstacle_first_contact_s: float
+    min_obstacle_clearance_m: float
+
+
 class Safety(NamedTuple):
     """:func:`simcrowd.simulation.metrics.safety.measure_safety`."""
 
@@ -121,6 +130,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "outcome": Outcome._fields,
     "avoidability": Avoidability._fields,
     "efficiency": Efficiency._fields,
+    "obstacles": ObstacleContact._fields,
     "safety/comfort": Safety._fields,
     "smoothness": Smoothness._fields,
     "crowd": CrowdDisturbance._fields,

@@ -1,0 +1,95 @@
+"""Routes around static obstacles: a visibility roadmap built once per scene.
+
+The nodes are the obstacles' corners pushed ``clearance_m`` out (:meth:`ObstacleMap.corners`), the
+edges every pair of nodes that sees the other past the obstacles grown by a little less than the
+clearance, and all-pairs shortest paths are computed once (Floyd-Warshall). A walker at ``p`` with
+goal ``g`` heads straight for ``g`` when it sees it, else for the visible node ``n`` that minimises
+``|p - n| + route(n, g)``: the shortest path around convex obstacles, in one array operation for
+everyone at once. Free space is not checked for connectivity: a goal walled off entirely is
+reported by :meth:`Roadmap.route_length` as ``inf``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simcrowd.core.obstacles import ObstacleMap
+
+SIGHT_SHRINK = 0.98  # sight lines are checked against obstacles grown by this share of the clearance
+
+
+class Roadmap:
+    """Shortest routes past ``obstacles`` for a disc that keeps ``clearance_m`` from them, within
+    ``bounds`` ((xmin, ymin), (xmax, ymax)) when given."""
+
+    def __init__(self, obstacles: ObstacleMap, clearance_m: float, bounds: np.ndarray | None = None) -> None:
+        self.obstacles, self.clearance_m = obstacles, clearance_m
+        self._inflate = SIGHT_SHRINK * clearance_m
+        nodes = obstacles.corners(clearance_m)
+        if len(nodes):
+            keep = obstacles.clear(nodes, self._inflate)
+            if bounds is not None:
+                lo, hi = np.asarray(bounds, dtype=float)
+                keep &= ((nodes >= lo + clearance_m) & (nodes <= hi - clearance_m)).all(axis=1)
+            nodes = nodes[keep]
+        self.nodes = nodes
+        k = len(nodes)
+        i, j = np.triu_indices(k, 1)
+        seen = ~obstacles.blocked(nodes[i], nodes[j], self._inflate) if k else np.zeros(0, bool)
+        dist = np.full((k, k), np.inf)
+        np.fill_diagonal(dist, 0.0)
+        length = np.linalg.norm(nodes[i] - nodes[j], axis=1)
+        dist[i[seen], j[seen]] = length[seen]
+        dist[j[seen], i[seen]] = length[seen]
+        for m in range(k):  # Floyd-Warshall, one row-and-column relaxation per node
+            dist = np.minimum(dist, dist[:, m : m + 1] + dist[m : m + 1, :])
+        self.node_dist = dist
+
+    def _grow(self, points: np.ndarray) -> np.ndarray:
+        """The obstacles' growth for sight lines from each point: less for a point already closer
+        than the clearance (pressed against a wall), which would otherwise see nothing."""
+        d = self.obstacles.distance(points)[0]
+        return np.clip(d - 1e-3, 0.0, self._inflate)
+
+    def _sight(self, points: np.ndarray) -> np.ndarray:
+        """``(N, K)`` whether each point sees each node."""
+        n, k = len(points), len(self.nodes)
+        if not k:
+            return np.zeros((n, 0), bool)
+        a = np.repeat(points, k, axis=0)
+        b = np.tile(self.nodes, (n, 1))
+        return ~self.obstacles.blocked(a, b, np.repeat(self._grow(points), k)).reshape(n, k)
+
+    def _to_goal(self, goals: np.ndarray) -> np.ndarray:
+        """``(N, K)`` route length from every node to each goal."""
+        sight = self._sight(goals)
+        last = np.where(sight, np.linalg.norm(self.nodes[None] - goals[:, None], axis=-1), np.inf)  # (N, K)
+        return (self.node_dist[None] + last[:, None, :]).min(-1)  # via the node that sees the goal
+
+    def next_waypoints(self, points: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where each walker at ``points (N, 2)`` heads next on its way to ``goals (N, 2)``, and the
+        route length that remains ``(N,)`` (``inf`` where no route is found; the waypoint is then
+        the goal itself)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        g = np.asarray(goals, dtype=float).reshape(-1, 2)
+        direct = np.linalg.norm(g - p, axis=1)
+        if not self.obstacles:
+            return g.copy(), direct
+        sees_goal = ~self.obstacles.blocked(p, g, np.minimum(self._grow(p), self._grow(g)))
+        out, remaining = g.copy(), np.where(sees_goal, direct, np.inf)
+        rows = np.flatnonzero(~sees_goal)
+        if len(rows) and len(self.nodes):
+            first = np.where(
+                self._sight(p[rows]), np.linalg.norm(self.nodes[None] - p[rows, None], axis=-1), np.inf
+            )
+            total = first + self._to_goal(g[rows])
+            best = total.argmin(axis=1)
+            length = total[np.arange(len(rows)), best]
+            found = np.isfinite(length)
+            out[rows[found]] = self.nodes[best[found]]
+            remaining[rows] = length
+        return out, remaining
+
+    def route_length(self, start: np.ndarray, goal: np.ndarray) -> float:
+        """The shortest route's length from ``start`` to ``goal`` (``inf``: none found)."""
+        return float(self.next_waypoints(np.asarray(start)[None], np.asarray(goal)[None])[1][0])
