@@ -227,7 +227,9 @@ def _wait_for_done_row(out: Path, proc: subprocess.Popen[bytes], timeout_s: floa
     raise AssertionError("no episode finished in time")
 
 
-LONGER = TINY.replace("{count = 2}", "{count = 40}").replace("time_limit_s = 3.0", "time_limit_s = 8.0")
+# 30 episodes: enough that a batch is still running when its first row lands, few enough to rerun.
+LONGER = TINY.replace("{count = 2}", "{count = 10}").replace("time_limit_s = 3.0", "time_limit_s = 8.0")
+N_LONGER = 30
 
 
 def test_sigkill_midway_then_rerun_completes_each_once(tmp_path: Path) -> None:
@@ -241,11 +243,11 @@ def test_sigkill_midway_then_rerun_completes_each_once(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     before = {k for k, status, _ in rows(out) if status == "done"}
-    assert 0 < len(before) < 120
+    assert 0 < len(before) < N_LONGER
     s = run_batch(study, out, progress=False, workers=2)
-    assert s["skipped"] == len(before) and s["done"] == 120 - len(before) and s["failed"] == 0
+    assert s["skipped"] == len(before) and s["done"] == N_LONGER - len(before) and s["failed"] == 0
     got = rows(out)
-    assert len(got) == 120 == len({k for k, _, _ in got}) and all(st == "done" for _, st, _ in got)
+    assert len(got) == N_LONGER == len({k for k, _, _ in got}) and all(st == "done" for _, st, _ in got)
     assert sorted(k for k, _, _ in got) == sorted(e.key for e in expand(load_study(study)))
 
 

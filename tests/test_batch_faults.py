@@ -55,6 +55,10 @@ def _rows(out: Path) -> dict[str, tuple[str, dict[str, float]]]:
     }
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _done(out: Path) -> int:
     try:
         with contextlib.closing(sqlite3.connect(out / DB_NAME)) as db:
@@ -111,8 +115,10 @@ def test_an_interrupted_two_worker_batch_leaves_nothing_and_resumes_identical(
     study, whole = uninterrupted
     out = tmp_path / "out"
     cmd = [*SIMCROWD, "batch", str(study), "--out", str(out), "--workers", "2", "--quiet"]
+    # Its own group, as a shell's job; Ctrl-C's default restored, which a test run started in the
+    # background of a shell inherits as ignored (and Python then never raises KeyboardInterrupt).
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip  # its own group, as a shell's job
+                            start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
     try:
         deadline = time.monotonic() + 60
         while _done(out) < 1:
