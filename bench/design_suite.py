@@ -362,6 +362,9 @@ def check_file(args: tuple[str, str]) -> tuple[str, str]:
 QUICK_RECORDED = (("eth", "along", "low"), ("zara1", "along", "medium"), ("hotel", "across", "high"))
 QUICK_SYNTHETIC = (("groups-3", "low"), ("circle-r4", "medium"), ("corridor-24x6", "high"))
 QUICK_PLANNERS = ("stand-still", "go-to-goal", "stop-and-wait", "orca", "social-force", "mpc")
+# The structured scenes (scenarios/structured, tag "structured", written by hand) in the quick
+# study: one per density, each a different layout.
+QUICK_STRUCTURED = ("hallway-pass-low", "doorway-medium", "bottleneck-high")
 
 
 def density_tag(path: Path) -> str:
@@ -385,7 +388,7 @@ def quick_names(written: dict[str, list[Path]]) -> list[str]:
     for family, density in QUICK_SYNTHETIC:
         pool = [p for p in written["suite-synthetic"] if p.stem.startswith(f"suite-synthetic-{family}-")]
         names.append(next((p for p in pool if density_tag(p) == density), pool[0]).stem)
-    return names
+    return names + list(QUICK_STRUCTURED)
 
 
 def write_quick(names: list[str]) -> None:
@@ -394,9 +397,9 @@ def write_quick(names: list[str]) -> None:
     QUICK_STUDY.write_text(
         f'''description = """The suite, quick (CI): three episodes of each group, one per density (blind
 replay, hand-over and Social-PEC windows at the same ETH, Zara1 and Hotel moments; three synthetic
-layouts), {len(QUICK_PLANNERS)} planners ({", ".join(QUICK_PLANNERS)}), CV forecasts, seed 0
-({len(names) * len(QUICK_PLANNERS)} episodes). A subset of suite.toml (tests/test_suite.py), written by
-bench/design_suite.py"""
+layouts; three structured scenes: a hallway, a doorway, a bottleneck), {len(QUICK_PLANNERS)} planners ({", ".join(QUICK_PLANNERS[:2])},
+{", ".join(QUICK_PLANNERS[2:])}), CV forecasts, seed 0 ({len(names) * len(QUICK_PLANNERS)} episodes). A subset
+of suite.toml (tests/test_suite.py), written by bench/design_suite.py"""
 scenarios = [
 {listed},
 ]

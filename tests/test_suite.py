@@ -18,8 +18,13 @@ from simcrowd.tooling.batch.study import check_study, expand, load_study
 REPO = Path(__file__).resolve().parents[1]
 STUDIES = REPO / "scenarios" / "studies"
 SUITE_DIR = REPO / "scenarios" / "suite"
-GROUPS = ("suite-replay", "suite-hand-over", "suite-window", "suite-synthetic")
+GROUPS = ("suite-replay", "suite-hand-over", "suite-window", "suite-synthetic", "structured")
 RECORDED = GROUPS[:3]
+STRUCTURED_DIR = REPO / "scenarios" / "structured"
+LAYOUTS = (
+    "hallway-pass", "hallway-overtake", "doorway", "blind-corner", "intersection", "bottleneck",
+    "plaza-pillars",
+)  # fmt: skip
 SCENES = {"biwi_eth": "eth", "biwi_hotel": "hotel", "students003": "univ", "crowds_zara01": "zara1"}
 SCENES["crowds_zara02"] = "zara2"
 DENSITIES = ("low", "medium", "high")
@@ -29,7 +34,8 @@ ROBOT_SPEED_M_S = 1.2  # ... during one traversal at this speed, plus 3 s
 
 @functools.cache
 def suite() -> dict[str, Scenario]:
-    return {s.name: s for s in list_scenarios("suite")}
+    """The suite's scenarios: the files of scenarios/suite and the structured scenes."""
+    return {s.name: s for s in list_scenarios() if {"suite", "structured"} & set(s.tags)}
 
 
 def group_of(sc: Scenario) -> str:
@@ -43,7 +49,7 @@ def traversal_ticks(sc: Scenario) -> int:
 
 def test_every_suite_file_loads_with_its_group_scene_and_density() -> None:
     files = sorted(SUITE_DIR.glob("*.toml"))
-    assert len(files) == len(suite()) > 0
+    assert len(files) == len(list_scenarios("suite")) > 0
     for p in files:
         sc = read_scenario(p)
         assert sc.name in suite() and shipped_scenarios()[sc.name].resolve() == p.resolve()  # not shadowed
@@ -65,6 +71,21 @@ def test_every_suite_file_loads_with_its_group_scene_and_density() -> None:
             assert sc.crowd.source == "social-pec" and spawn is not None and spawn.kind == "window"
         # The shipped studies select by tag: the suite must not join them.
         assert not {"replay", "hand-over", "window", "synthetic"} & set(sc.tags)
+
+
+def test_the_structured_group_holds_every_layout_at_three_densities() -> None:
+    files = sorted(STRUCTURED_DIR.glob("*.toml"))
+    assert len(files) == len(LAYOUTS) * len(DENSITIES) == len(list_scenarios("structured"))
+    for p in files:
+        sc = read_scenario(p)
+        assert sc.obstacles and sc.bounds is not None and "suite" not in sc.tags
+        (layout,) = [t for t in sc.tags if t in LAYOUTS]
+        (density,) = [t for t in sc.tags if t in DENSITIES]
+        assert sc.name == f"{layout}-{density}" and sc.crowd.spawn is not None
+    for layout in LAYOUTS:  # each denser than the one before
+        spawns = [read_scenario(STRUCTURED_DIR / f"{layout}-{d}.toml").crowd.spawn for d in DENSITIES]
+        counts = [s.count for s in spawns if s is not None]
+        assert counts == sorted(set(counts)) and len(counts) == 3, (layout, counts)
 
 
 def moment(sc: Scenario) -> tuple[object, ...]:
@@ -107,7 +128,7 @@ def test_recorded_moments_are_not_the_shipped_ones() -> None:
         kind = "across" if "-across-" in p.stem else "along"
         shipped.setdefault((str(sc.crowd.scene), kind), []).append(sc.crowd.start_s)
     for sc in suite().values():
-        if group_of(sc) == "suite-synthetic":
+        if group_of(sc) not in RECORDED:
             continue
         kind = "across" if "across" in sc.tags else "along"
         gap = min(abs(sc.crowd.start_s - s) for s in shipped[str(sc.crowd.scene), kind])
@@ -139,7 +160,7 @@ def test_every_recorded_suite_path_passes_near_someone_on_the_recording(real_dat
     far = {
         sc.name: nearest_to_path_m(sc, real_data)
         for sc in suite().values()
-        if group_of(sc) != "suite-synthetic"
+        if group_of(sc) in RECORDED
     }
     assert far and {n: d for n, d in far.items() if not d <= NEAR_PATH_M} == {}
 

@@ -14,6 +14,7 @@ from simcrowd.core.errors import ScenarioError
 from simcrowd.prediction.data import Scene, at_real_speed, load_scene, resolve_data_dir
 from simcrowd.prediction.predictors.social_pec import SocialPECNet
 from simcrowd.simulation.crowd import PRE, Crowd, build_crowd
+from simcrowd.simulation.crowd.spawns import route_of_pedestrian
 from simcrowd.simulation.factories import shared_social_pec
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, make_robot
 from simcrowd.simulation.scenario import Scenario
@@ -62,6 +63,35 @@ def _load_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None) -> 
     return at_real_speed(load_scene(root / "all_data" / f"{scenario.crowd.scene}.txt"))
 
 
+def _check_spawn_clear(scenario: Scenario, crowd: Crowd) -> None:
+    """Every spawned pedestrian's start (where it enters the world) and goal at least its radius
+    from every obstacle: one placed inside a wall would have to be pushed out of it, and its goal
+    could never be reached. Checked per seed, since a spawn is drawn per seed."""
+    spawn = scenario.crowd.spawn
+    if not scenario.obstacles or spawn is None or spawn.kind == "window":
+        return
+    omap = scenario.obstacle_map
+    n = crowd.pos.shape[1]
+    cols = np.arange(n)
+    start = crowd.pos[crowd.known.argmax(axis=0) + PRE, cols]  # the last row of each history
+    key = "pedestrians.spawn"
+    for what, points in (("starts at", start), ("walks to", crowd.goal)):
+        dist, _ = omap.piece_distances(points)
+        piece = dist.argmin(axis=1)
+        gap = dist[cols, piece]
+        bad = np.flatnonzero(gap < crowd.radius_m)
+        if len(bad):
+            j = int(bad[np.argmin(gap[bad])])
+            i = int(omap.piece_of[piece[j]])
+            if spawn.kind == "routes":
+                key += f".routes[{int(route_of_pedestrian(spawn)[j])}]"
+            raise ScenarioError(
+                f"{scenario.path or scenario.name}: key {key!r}: pedestrian {int(crowd.ids[j])} {what} "
+                f"{points[j].round(2).tolist()}, {gap[j]:.2f} m from obstacles[{i}] "
+                f"({scenario.obstacles[i].kind}), closer than the pedestrian radius ({crowd.radius_m:g} m)"
+            )
+
+
 def load_episode_scene(scenario: Scenario, data_dir: str | os.PathLike[str] | None = None) -> Scene | None:
     """The recorded scene ``scenario`` replays (None for a synthetic crowd), as episodes load it."""
     return _load_scene(scenario, data_dir)
@@ -93,6 +123,7 @@ def prepare(
         bounds=np.array([[-np.inf] * 2, [np.inf] * 2]),
         robot_radius_m=robot.radius_m,
     )
+    _check_spawn_clear(scenario, crowd)
     extent = np.concatenate([crowd.pos[crowd.visible], crowd.goal])  # where they are and are going
     bounds = _bounds(scenario, scene, extent)
     crowd.bounds = bounds

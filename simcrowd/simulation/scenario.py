@@ -26,7 +26,7 @@ from simcrowd.prediction.predictors.weights import WEIGHT_NAMES
 from simcrowd.simulation.robots.diff_drive import ROBOTS
 
 SOURCES = ("replay", "social-pec", "hand-over")
-SPAWNS = ("window", "circle", "corridor", "groups")
+SPAWNS = ("window", "circle", "corridor", "groups", "routes")
 SAMPLING = ("sample", "mean")
 # How simulated pedestrians move (simcrowd.simulation.crowd.state): Social-PEC's intent with goal and ORCA
 # avoidance, Social-PEC alone, ORCA alone, constant velocity.
@@ -53,14 +53,29 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
+class Route:
+    """One stream of a routes spawn: from ``start`` to ``goal`` (the file's ``from`` and ``to``),
+    ``count`` pedestrians, or a ``share`` of the spawn's count, starting and ending within
+    ``spread_m`` across the line between them (centred on it)."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    share: float | None = None
+    count: int | None = None
+    spread_m: float = 0.0
+
+
+@dataclass(frozen=True)
 class SpawnSpec:
     """Synthetic pedestrians with a straight 8-step history toward their goal.
 
     circle: ``count`` on a circle of ``radius_m`` around ``center``, each heading to the opposite
     point; corridor: ``count`` along a corridor of ``length_m`` x ``width_m`` on the x axis around
     ``center``, half each way, entering over ``enter_over_s``; groups: ``count`` pedestrians in
-    ``n_groups`` tight groups crossing the robot's path at right angles. Speeds are drawn from
-    N(``speed_m_s``, ``speed_std_m_s``) and clipped to 0.4-2.0 m/s.
+    ``n_groups`` tight groups crossing the robot's path at right angles; routes: ``count``
+    pedestrians split over ``routes`` (:class:`Route`), each entering at its route's start, over
+    ``enter_over_s``. Speeds are drawn from the recordings, or from N(``speed_m_s``,
+    ``speed_std_m_s``) clipped to 0.4-2.0 m/s.
     """
 
     kind: str
@@ -74,6 +89,7 @@ class SpawnSpec:
     speed_std_m_s: float = 0.15
     jitter_m: float = 0.3
     enter_over_s: float = 0.0
+    routes: tuple[Route, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -153,14 +169,86 @@ _SPAWN_KEYS = {
     "circle": frozenset({"radius_m", "center"}),
     "corridor": frozenset({"length_m", "width_m", "center"}),
     "groups": frozenset({"n_groups", "radius_m"}),  # placed along the robot's path, not at a centre
+    "routes": frozenset({"routes"}),
 }
+# Common keys a kind does not read: a route's spread_m bounds where its people start and end, and
+# an unbounded jitter would put some of them inside a wall beside the route at some seed.
+_SPAWN_UNUSED = {"routes": frozenset({"jitter_m"})}
+
+
+def _route(t: Table) -> Route:
+    start, goal = t.get("from", "point"), t.get("to", "point")
+    share = t.get("share", "number", None)
+    count = t.get("count", "integer", None)
+    spread = t.get("spread_m", "number", 0.0)
+    t.done()
+    if (share is None) == (count is None):
+        raise ConfigError(f"{t.where}: key {t.qualified('share')!r}: give a route either share or count")
+    if share is not None and share <= 0:
+        raise t.fail("share", "a positive number", share)
+    if count is not None and not 1 <= count <= MAX_PEDS:
+        raise t.fail("count", f"an integer from 1 to {MAX_PEDS}", count)
+    if spread < 0:
+        raise t.fail("spread_m", "a non-negative number", spread)
+    if math.dist(start, goal) < 1.0:  # under a metre nobody walks a route, and no heading is defined
+        raise t.fail("to", f"a point at least 1 m from 'from' {list(start)}", list(goal))
+    return Route(start, goal, share=share, count=count, spread_m=spread)
+
+
+def route_counts(spec: SpawnSpec) -> tuple[int, ...]:
+    """How many pedestrians each route of a routes spawn gets: its ``count``, or its share of the
+    spawn's ``count`` (largest remainders, so they add up)."""
+    if not spec.routes or spec.routes[0].count is not None:
+        return tuple(int(r.count or 0) for r in spec.routes)
+    shares = np.array([float(r.share or 0.0) for r in spec.routes])
+    exact = spec.count * shares / shares.sum()
+    counts = np.floor(exact).astype(int)
+    # Ties go to the earlier route: the split is a function of the file alone.
+    order = sorted(range(len(exact)), key=lambda i: (-(exact[i] - counts[i]), i))
+    for i in order[: spec.count - int(counts.sum())]:
+        counts[i] += 1
+    return tuple(int(c) for c in counts)
+
+
+def _routes(t: Table) -> tuple[tuple[Route, ...], int]:
+    """A routes spawn's routes and its whole count (the top-level count with shares, their sum
+    with counts)."""
+    routes = tuple(_route(r) for r in t.get("routes", "tables", []))
+    if not routes:
+        raise ConfigError(
+            f"{t.where}: key {t.qualified('routes')!r}: a routes spawn needs "
+            f"[[{t.qualified('routes')}]] tables (from, to, share or count, spread_m)"
+        )
+    by_count = [r.count is not None for r in routes]
+    if any(by_count) and not all(by_count):
+        k = by_count.index(not by_count[0])
+        raise ConfigError(
+            f"{t.where}: key {t.qualified(f'routes[{k}]')!r}: every route gives a share, or every "
+            "route a count, not some of each"
+        )
+    if all(by_count):
+        if "count" in t.data:
+            raise ConfigError(
+                f"{t.where}: key {t.qualified('count')!r}: the routes give their own counts "
+                "(a count here is for routes with shares)"
+            )
+        return routes, sum(int(r.count or 0) for r in routes)
+    if "count" not in t.data:
+        raise ConfigError(f"{t.where}: missing key {t.qualified('count')!r}: routes with shares split it")
+    return routes, t.get("count", "integer")
 
 
 def _spawn(t: Table) -> SpawnSpec:
     d = {f.name: f.default for f in fields(SpawnSpec)}
+    kind = t.get("kind", "string", choices=SPAWNS)
+    routes: tuple[Route, ...] = ()
+    if kind == "routes":
+        routes, count = _routes(t)
+    else:
+        count = t.get("count", "integer", 0)
     spec = SpawnSpec(
-        kind=t.get("kind", "string", choices=SPAWNS),
-        count=t.get("count", "integer", 0),
+        kind=kind,
+        count=count,
         radius_m=t.positive("radius_m", d["radius_m"]),
         length_m=t.positive("length_m", d["length_m"]),
         width_m=t.positive("width_m", d["width_m"]),
@@ -170,7 +258,9 @@ def _spawn(t: Table) -> SpawnSpec:
         speed_std_m_s=t.get("speed_std_m_s", "number", d["speed_std_m_s"]),
         jitter_m=t.get("jitter_m", "number", d["jitter_m"]),
         enter_over_s=t.get("enter_over_s", "number", d["enter_over_s"]),
+        routes=routes,
     )
+    t.get("routes", "tables", [])  # read, so a stray routes key is refused below, naming the kind
     t.done()
     if spec.kind == "window" and set(t.data) != {"kind"}:
         extra = sorted(set(t.data) - {"kind"})
@@ -178,7 +268,8 @@ def _spawn(t: Table) -> SpawnSpec:
             f"{t.where}: key {t.qualified(extra[0])!r}: a window spawn takes its pedestrians from the scene"
         )
     if spec.kind != "window":
-        unused = sorted(set(t.data) - _SPAWN_COMMON - _SPAWN_KEYS[spec.kind])
+        common = _SPAWN_COMMON - _SPAWN_UNUSED.get(spec.kind, frozenset())
+        unused = sorted(set(t.data) - common - _SPAWN_KEYS[spec.kind])
         if unused:
             uses = ", ".join(sorted(_SPAWN_KEYS[spec.kind]))
             raise ConfigError(

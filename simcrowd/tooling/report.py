@@ -125,6 +125,7 @@ _UNCOUNTED = tuple(a.name for a in _AXES if a.name not in CONFIG_KEYS)
 SCENARIO_COLUMNS = ("tag", "group", "density", "scene")  # from the scenario file, beside the axes
 _TAIL_COLUMNS = ("repeat_of_seed", "end_reason", "wall_s", "finished_at", "code_version")
 BLIND_REPLAY = "blind replay"
+STRUCTURED = "structured"  # the group of a synthetic crowd among static obstacles
 
 
 # ---------------------------------------------------------------- loading
@@ -271,10 +272,11 @@ def _distinct(rows: Sequence[Row]) -> tuple[list[Row], int]:
 @dataclass(frozen=True)
 class ScenarioInfo:
     """What the CSV and the headline need of a scenario file: ``tag`` (its tags, joined by ";"),
-    ``group`` ("blind replay", "hand-over", "Social-PEC window" or "synthetic"), ``density`` (its
-    low/medium/high tag, else a spawn's count), ``scene`` (the recording, or None), ``own``
-    ((axis name, value) of each scenario-key axis: the file's own value, None where the file may
-    not set the key, as a blind replay's robot awareness: its people never see the robot)."""
+    ``group`` ("blind replay", "hand-over", "Social-PEC window", "structured": a synthetic crowd
+    among obstacles, or "synthetic"), ``density`` (its low/medium/high tag, else a spawn's count),
+    ``scene`` (the recording, or None), ``own`` ((axis name, value) of each scenario-key axis: the
+    file's own value, None where the file may not set the key, as a blind replay's robot awareness:
+    its people never see the robot)."""
 
     tag: str
     group: str
@@ -302,6 +304,8 @@ def scenario_info(name: str) -> ScenarioInfo | None:
         group = "hand-over"
     elif crowd.spawn is not None and crowd.spawn.kind == "window":
         group = "Social-PEC window"
+    elif sc.obstacles:  # walls, doorways, pillars: a scene of its own kind, not open floor
+        group = STRUCTURED
     else:
         group = "synthetic"
     levels = [t for t in sc.tags if t in ("low", "medium", "high")]

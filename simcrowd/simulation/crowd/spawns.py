@@ -1,22 +1,48 @@
-"""Synthetic pedestrians: circle, corridor and crossing-group spawns with straight histories."""
+"""Synthetic pedestrians: circle, corridor, crossing-group and route spawns with straight histories."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from simcrowd.core.errors import ScenarioError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
+from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.timebase import DT_S, OBS_LEN
 from simcrowd.simulation.crowd.people import SPEED_RANGE_M_S, draw_walking_speeds
 from simcrowd.simulation.crowd.state import ENTRY_CLEARANCE_M, PRE
-from simcrowd.simulation.scenario import Scenario, SpawnSpec
+from simcrowd.simulation.scenario import Scenario, SpawnSpec, route_counts
 
 GROUP_SPACING_M = 0.8  # centre to centre within a crossing group
 
 
+def _unit(d: np.ndarray) -> np.ndarray:
+    return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+
+
+def route_ends(
+    spec: SpawnSpec, roadmap: Roadmap | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each route's start ``(R, 2)`` and goal ``(R, 2)`` and the unit directions ``(R, 2)`` its
+    spread lies across there: across the route's first and last legs, which past obstacles
+    (``roadmap``) are not the straight line between its ends (around a corner, that one points
+    into the wall)."""
+    a = np.array([r.start for r in spec.routes], dtype=float).reshape(-1, 2)
+    b = np.array([r.goal for r in spec.routes], dtype=float).reshape(-1, 2)
+    first, last = b, a
+    if roadmap is not None:
+        first, last = roadmap.next_waypoints(a, b)[0], roadmap.next_waypoints(b, a)[0]
+    ua, ub = _unit(first - a), _unit(b - last)
+    return a, b, np.stack([-ua[:, 1], ua[:, 0]], 1), np.stack([-ub[:, 1], ub[:, 0]], 1)
+
+
+def route_of_pedestrian(spec: SpawnSpec) -> np.ndarray:
+    """``(count,)`` the route index of each pedestrian of a routes spawn, in spawn order."""
+    return np.repeat(np.arange(len(spec.routes)), route_counts(spec))
+
+
 def _straight_history(start: np.ndarray, goal: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """``(OBS_LEN, n, 2)``: walking straight toward ``goal`` and arriving at ``start`` now."""
-    d = goal - start
-    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    u = _unit(goal - start)
     back = np.arange(-PRE, 1)[:, None, None] * DT_S
     return start[None] + back * speed[None, :, None] * u[None]
 
@@ -28,14 +54,20 @@ def spawn_pedestrians(
     robot_goal: np.ndarray,
     clearance_m: float,
     rng: np.random.Generator,
+    roadmap: Roadmap | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Synthetic starts ``(n, 2)``, goals ``(n, 2)``, speeds ``(n,)`` and entry ticks ``(n,)``.
 
     Starts keep ``clearance_m`` (centre to centre) from the robot's start, so no episode begins in
-    contact; the draw is retried with new randomness until they do.
+    contact; the draw is retried with new randomness until they do. ``roadmap``: the routes past
+    the scene's obstacles, which set the directions a route's spread lies across.
     """
     c = np.asarray(spec.center)
     n = spec.count
+    if spec.kind == "routes":
+        route = route_of_pedestrian(spec)
+        ra, rb, na, nb = route_ends(spec, roadmap)
+        half = np.array([r.spread_m / 2 for r in spec.routes])[route]
     for _ in range(200):
         if spec.speed_m_s is None:  # the recorded distribution (simcrowd.simulation.crowd.people)
             speed = draw_walking_speeds(n, rng)
@@ -55,6 +87,9 @@ def spawn_pedestrians(
             x0 = np.where(enter > 0, -sign * half_l, rng.uniform(-half_l, half_l * 0.6, n) * sign)
             start = c + np.stack([x0, y], 1)
             goal = c + np.stack([sign * half_l, y + spec.jitter_m * rng.standard_normal(n)], 1)
+        elif spec.kind == "routes":  # each enters at its route's start, wherever it is by then
+            start = ra[route] + rng.uniform(-1.0, 1.0, n)[:, None] * half[:, None] * na[route]
+            goal = rb[route] + rng.uniform(-1.0, 1.0, n)[:, None] * half[:, None] * nb[route]
         else:  # groups crossing the robot's path at right angles
             path = robot_goal - robot_start
             length = float(np.linalg.norm(path))
@@ -84,19 +119,27 @@ def spawn_pedestrians(
 def synthetic_crowd(
     spec: SpawnSpec, *, scenario: Scenario, clearance_m: float, rng: np.random.Generator, n_ticks: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays ``pos, visible, known, goal, speed`` for spawned pedestrians over ``n_ticks`` ticks."""
+    """Arrays ``pos, visible, known, goal, speed`` for spawned pedestrians over ``n_ticks`` ticks.
+
+    Past obstacles, each history comes straight toward the pedestrian's first waypoint around them
+    rather than its goal, which may lie behind a wall."""
+    obstacles: ObstacleMap = scenario.obstacle_map if scenario.obstacles else EMPTY
+    bounds = None if scenario.bounds is None else np.array(scenario.bounds, dtype=float)
+    roadmap = Roadmap(obstacles, scenario.crowd.radius_m, bounds) if obstacles else None
     start, goal, speed, enter = spawn_pedestrians(
         spec,
         robot_start=np.asarray(scenario.robot.start),
         robot_goal=np.asarray(scenario.robot.goal),
         clearance_m=clearance_m,
         rng=rng,
+        roadmap=roadmap,
     )
     n = len(start)
     pos = np.full((PRE + n_ticks, n, 2), np.nan)
     visible = np.zeros((PRE + n_ticks, n), bool)
     known = np.zeros_like(visible)
-    hist = _straight_history(start, goal, speed)  # (OBS_LEN, n, 2)
+    toward = goal if roadmap is None else roadmap.next_waypoints(start, goal)[0]
+    hist = _straight_history(start, toward, speed)  # (OBS_LEN, n, 2)
     for j in range(n):
         e = int(min(enter[j], n_ticks - 1))
         pos[e : e + OBS_LEN, j] = hist[:, j]
