@@ -394,11 +394,13 @@ def quick_names(written: dict[str, list[Path]]) -> list[str]:
 def write_quick(names: list[str]) -> None:
     listed = ",\n".join(f'    "{n}"' for n in names)
     planners = "\n".join(f'\n[[planners]]\nname = "{p}"' for p in QUICK_PLANNERS)
+    first, rest = ", ".join(QUICK_PLANNERS[:2]), ", ".join(QUICK_PLANNERS[2:])
+    n_planners, n_episodes = len(QUICK_PLANNERS), len(names) * len(QUICK_PLANNERS)
     QUICK_STUDY.write_text(
         f'''description = """The suite, quick (CI): three episodes of each group, one per density (blind
 replay, hand-over and Social-PEC windows at the same ETH, Zara1 and Hotel moments; three synthetic
-layouts; three structured scenes: a hallway, a doorway, a bottleneck), {len(QUICK_PLANNERS)} planners ({", ".join(QUICK_PLANNERS[:2])},
-{", ".join(QUICK_PLANNERS[2:])}), CV forecasts, seed 0 ({len(names) * len(QUICK_PLANNERS)} episodes). A subset
+layouts; three structured scenes: a hallway, a doorway, a bottleneck), {n_planners} planners ({first},
+{rest}), CV forecasts, seed 0 ({n_episodes} episodes). A subset
 of suite.toml (tests/test_suite.py), written by bench/design_suite.py"""
 scenarios = [
 {listed},

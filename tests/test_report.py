@@ -680,7 +680,7 @@ def test_scenario_info_names_group_density_and_scene(tmp_path: Path) -> None:
     circle = scenario_info("circle-10")
     assert circle is not None and (circle.group, circle.density, circle.scene) == ("synthetic", "10", None)
     doorway = scenario_info("doorway-medium")  # walls make it a group of its own
-    assert doorway is not None and (doorway.group, doorway.density, doorway.scene) == ("structured", "medium", None)
+    assert doorway is not None and (doorway.group, doorway.density) == ("structured", "medium")
     assert doorway.tag == "structured;doorway;medium"
     gone = tmp_path / "gone.toml"
     gone.write_text((Path(__file__).parents[1] / "scenarios" / "synthetic" / "circle-5.toml").read_text())

@@ -157,11 +157,7 @@ def nearest_to_path_m(sc: Scenario, data: Path) -> float:
 
 @pytest.mark.slow
 def test_every_recorded_suite_path_passes_near_someone_on_the_recording(real_data: Path) -> None:
-    far = {
-        sc.name: nearest_to_path_m(sc, real_data)
-        for sc in suite().values()
-        if group_of(sc) in RECORDED
-    }
+    far = {sc.name: nearest_to_path_m(sc, real_data) for sc in suite().values() if group_of(sc) in RECORDED}
     assert far and {n: d for n, d in far.items() if not d <= NEAR_PATH_M} == {}
 
 
