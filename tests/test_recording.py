@@ -286,3 +286,36 @@ def test_rerun_switched_off_is_an_error(tmp_path: Path, monkeypatch: pytest.Monk
     with pytest.raises(ConfigError, match="RERUN"):
         write_recording(make_log(duration_s=0.5), tmp_path / "off.rrd")
     assert not (tmp_path / "off.rrd").exists()
+
+
+def test_a_walled_scenario_records_its_obstacles_once(tmp_path: Path) -> None:
+    import dataclasses
+
+    from simcrowd.core.obstacles import Obstacle, ObstacleMap
+    from simcrowd.simulation.episode import run_episode
+    from simcrowd.simulation.factories import episode_planner, episode_predictor
+    from simcrowd.simulation.scenario import load_scenario
+
+    sc = dataclasses.replace(load_scenario("doorway-low"), time_limit_s=1.0)
+    r = run_episode(sc, episode_planner("go-to-goal", sc), episode_predictor("cv", sc), seed=0)
+    write_recording(r.log, tmp_path / "walls.rrd")
+    _, rows = read_rrd(tmp_path / "walls.rrd")
+    (outline,) = rows["/world/obstacles"]  # logged once, static (no time)
+    assert outline[0] is None
+    strips = outline[1]["LineStrips3D:strips"]
+    assert len(strips) == sc.obstacle_map.n_pieces == 4
+    door_wall = np.array(strips[2])  # the dividing wall's upper half: x within its 0.2 m thickness
+    assert np.abs(door_wall[:, 0]).max() == pytest.approx(0.1) and door_wall[:, 1].min() == pytest.approx(0.5)
+    assert outline[1]["LineStrips3D:labels"][2] == "obstacles[2] (wall)"
+    (solid,) = rows["/world/obstacles/solid"]
+    assert solid[0] is None and len(solid[1]["Boxes3D:half_sizes"]) == 4
+    assert "/world/obstacles/pillars" not in rows  # no circle in this scene
+    # Circles as cylinders; an open floor logs no obstacle entity at all.
+    pillar = ObstacleMap([Obstacle("circle", center=(2.0, 1.0), radius_m=0.4)])
+    write_recording(dataclasses.replace(make_log(), obstacles=pillar), tmp_path / "pillar.rrd")
+    _, rows = read_rrd(tmp_path / "pillar.rrd")
+    (cyl,) = rows["/world/obstacles/pillars"]
+    assert cyl[1]["Cylinders3D:radii"] == [pytest.approx(0.4)]
+    assert "/world/obstacles/solid" not in rows
+    write_recording(make_log(), tmp_path / "open.rrd")
+    assert not any(e.startswith("/world/obstacles") for e in read_rrd(tmp_path / "open.rrd")[1])

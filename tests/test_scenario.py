@@ -1,5 +1,6 @@
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
@@ -181,3 +182,154 @@ def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None
     for sc in synthetic:
         for seed in range(300):
             prepare(sc, seed=seed)
+
+
+ROUTES = """
+description = "routes"
+tags = ["t"]
+time_limit_s = 20.0
+
+[robot]
+start = [-8.0, 0.0]
+goal = [8.0, 0.0]
+
+[bounds]
+min = [-10.5, -1.5]
+max = [10.5, 1.5]
+
+[pedestrians]
+source = "social-pec"
+
+[pedestrians.spawn]
+kind = "routes"
+count = 7
+enter_over_s = 10.0
+
+[[pedestrians.spawn.routes]]
+from = [9.5, 0.0]
+to = [-9.5, 0.0]
+share = 2
+spread_m = 1.6
+
+[[pedestrians.spawn.routes]]
+from = [-5.0, 0.5]
+to = [9.5, 0.5]
+share = 1
+
+[[obstacles]]
+kind = "wall"
+points = [[-10.0, 1.3], [10.0, 1.3]]
+
+[[obstacles]]
+kind = "wall"
+points = [[-10.0, -1.3], [10.0, -1.3]]
+"""
+
+
+def test_a_routes_spawn_splits_its_count_and_enters_at_each_start(tmp_path: Path) -> None:
+    from simcrowd.simulation.crowd import PRE
+    from simcrowd.simulation.prepare import prepare
+    from simcrowd.simulation.scenario import route_counts
+
+    sc = read_scenario(write(tmp_path, ROUTES))
+    spawn = sc.crowd.spawn
+    assert spawn is not None and spawn.kind == "routes" and spawn.count == 7
+    assert route_counts(spawn) == (5, 2)  # 7 * 2/3 = 4.67 and 2.33: the larger remainder first
+    assert (spawn.routes[0].start, spawn.routes[0].goal, spawn.routes[1].spread_m) == (
+        (9.5, 0.0),
+        (-9.5, 0.0),
+        0.0,
+    )
+    for seed in range(5):
+        _, crowd, _, _ = prepare(sc, seed=seed)
+        first = crowd.known.argmax(axis=0)
+        start = crowd.pos[first + PRE, np.arange(7)]
+        np.testing.assert_allclose(start[:5, 0], 9.5)  # a route's spread lies across it
+        assert np.abs(start[:5, 1]).max() <= 0.8 and np.ptp(start[:5, 1]) > 0
+        np.testing.assert_allclose(start[5:], [[-5.0, 0.5]] * 2)
+        np.testing.assert_allclose(crowd.goal[5:], [[9.5, 0.5]] * 2)
+        assert (first <= round(10.0 / 0.4)).all()  # entering within enter_over_s
+    by_count = (
+        ROUTES.replace("count = 7\n", "").replace("share = 2", "count = 3").replace("share = 1", "count = 1")
+    )
+    counted = read_scenario(write(tmp_path, by_count)).crowd.spawn
+    assert counted is not None and counted.count == 4 and route_counts(counted) == (3, 1)
+
+
+R = r"'pedestrians\.spawn\.routes"  # the start of each route key in the messages
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("share = 1\n", "share = 1\ncount = 2\n"), R + r"\[1\]\.share': give a route either share or count"),
+        (("share = 1\n", ""), R + r"\[1\]\.share': give a route either share or count"),
+        (("share = 1\n", "count = 2\n"), R + r"\[1\]': every route gives a share, or every route a count"),
+        (("count = 7\n", ""), r"missing key 'pedestrians.spawn.count': routes with shares split it"),
+        (("share = 2", "share = -1"), R + r"\[0\]\.share': expected a positive number"),
+        (("spread_m = 1.6", "spread_m = -1"), R + r"\[0\]\.spread_m': expected a non-negative"),
+        (("to = [9.5, 0.5]", "to = [-5.0, 0.9]"), R + r"\[1\]\.to': expected a point at least 1 m"),
+        (("from = [9.5, 0.0]", "form = [9.5, 0.0]"), r"missing key " + R + r"\[0\]\.from' \(point\)"),
+        (
+            ("count = 7\n", "count = 7\njitter_m = 0.2\n"),
+            r"'pedestrians.spawn.jitter_m': a routes spawn does not",
+        ),
+        (('kind = "routes"', 'kind = "corridor"'), R + r"': a corridor spawn does not use it"),
+    ],
+)
+def test_bad_routes_name_the_route_and_key(tmp_path: Path, edit: tuple[str, str], message: str) -> None:
+    text = ROUTES.replace(*edit)
+    assert text != ROUTES  # the edit applies
+    p = write(tmp_path, text)
+    with pytest.raises(ConfigError, match=message) as e:
+        read_scenario(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+PILLAR = '[[obstacles]]\nkind = "circle"\ncenter = [-9.5, 0.0]\nradius_m = 0.3\n'  # on route 0's goal
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (  # a spread reaching into the wall: the face is 1.2 m off the axis, the radius 0.3 m
+            ("spread_m = 1.6", "spread_m = 2.2"),
+            r"key "
+            + R
+            + r"\[0\]': pedestrian \d+ (starts at|walks to) .* m from obstacles\[[01]\] \(wall\), "
+            r"closer than the pedestrian radius \(0.3 m\)$",
+        ),
+        (  # goals around a pillar
+            ("[[obstacles]]", PILLAR + "\n[[obstacles]]"),
+            r"key "
+            + R
+            + r"\[0\]': pedestrian [0-4] walks to \[-9.5, .*\], -?0.\d\d m from obstacles\[0\] \(circle\)",
+        ),
+    ],
+)
+def test_a_spawn_into_an_obstacle_is_refused_before_the_episode(
+    tmp_path: Path, edit: tuple[str, str], message: str
+) -> None:
+    from simcrowd.core.errors import ScenarioError
+    from simcrowd.simulation.prepare import prepare
+
+    p = write(tmp_path, ROUTES.replace(*edit))
+    sc = read_scenario(p)  # the file is valid; where a seed puts its people is not
+    with pytest.raises(ScenarioError, match=message) as e:
+        for seed in range(20):
+            prepare(sc, seed=seed)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_any_synthetic_spawn_is_checked_against_the_obstacles(tmp_path: Path) -> None:
+    from simcrowd.core.errors import ScenarioError
+    from simcrowd.simulation.prepare import prepare
+
+    # A corridor spawn's walkers head for its ends, x = +-8: one end walled off.
+    boxed = GOOD + '\n[[obstacles]]\nkind = "box"\ncenter = [8.0, 0.0]\nsize = [0.4, 6.0]\n'
+    sc = read_scenario(write(tmp_path, boxed.replace('kind = "circle"', 'kind = "corridor"')))
+    with pytest.raises(
+        ScenarioError,
+        match=r"key 'pedestrians.spawn': pedestrian \d walks to \[8.0, .*obstacles\[0\] \(box\)",
+    ):
+        prepare(sc, seed=0)

@@ -25,6 +25,7 @@ from simcrowd.tooling.batch.run import video_names
 from simcrowd.tooling.cli import main
 from simcrowd.viz.recording import viewer_command
 from simcrowd.viz.video import (
+    OBSTACLE_COLOR,
     Renderer,
     count_video_frames,
     episode_frames,
@@ -270,3 +271,25 @@ def test_the_final_progress_line_is_drawn_once(capsys) -> None:
     lines = [ln.strip() for ln in capsys.readouterr().err.replace("\r", "\n").splitlines() if ln.strip()]
     assert sum("3/3" in ln for ln in lines) == 1 and "success=100%" in lines[-1]
     assert [ln.split("|")[2].split()[0] for ln in lines] == ["0/3", "1/3", "2/3", "3/3"]
+
+
+def test_a_frame_fills_the_walls_in_their_colour(tmp_path: Path) -> None:
+    sc = dataclasses.replace(load_scenario("doorway-low"), time_limit_s=1.0)
+    r = run_episode(sc, episode_planner("go-to-goal", sc), episode_predictor("cv", sc), seed=0)
+    frames = episode_frames(r.log)
+    assert frames.obstacles.shape[0] == sc.obstacle_map.n_pieces
+    back = load_frames(save_frames(frames, tmp_path / "walls.frames.npz"))
+    np.testing.assert_array_equal(back.obstacles, frames.obstacles)
+    wall_colour = np.array([int(OBSTACLE_COLOR[i : i + 2], 16) for i in (1, 3, 5)])
+
+    def colour_at(renderer: Renderer, xy: tuple[float, float]) -> np.ndarray:
+        image = renderer.draw(0)
+        x, y = renderer.ax.transData.transform(xy)
+        return image[image.shape[0] - 1 - round(y), round(x)].astype(int)
+
+    walls = Renderer(back, size_px=400)
+    # Inside the dividing wall's upper half, on the floor of a room, and the same point undrawn.
+    assert np.abs(colour_at(walls, (0.0, 2.2)) - wall_colour).sum() < 30
+    assert np.abs(colour_at(walls, (-3.0, 2.2)) - wall_colour).sum() > 100
+    bare = Renderer(dataclasses.replace(back, obstacles=np.zeros((0, 0, 2))), size_px=400)
+    assert np.abs(colour_at(bare, (0.0, 2.2)) - wall_colour).sum() > 100

@@ -11,6 +11,11 @@ static
     ``world/bounds``              LineStrips3D, the bounds' outline
     ``world/start``               Points3D, labelled
     ``world/goal``                Points3D, labelled; ``world/goal/tolerance`` LineStrips3D circle
+    ``world/obstacles``           LineStrips3D, each obstacle piece's outline at z = 0, labelled
+                                  ``obstacles[i] (kind)`` (when the scene has obstacles)
+    ``world/obstacles/solid``     Boxes3D (rectangles: boxes, wall segments) and
+                                  ``world/obstacles/pillars`` Cylinders3D (circles), solid,
+                                  ``OBSTACLE_DRAW_HEIGHT_M`` tall
     ``episode``                   TextDocument (markdown): name, end reason, durations, counts
     ``episode/metrics``           TextDocument (markdown table), when ``metrics`` is given
 per frame
@@ -72,6 +77,10 @@ GOAL_COLOR = (30, 190, 80, 255)
 START_COLOR = (150, 150, 150, 255)
 FLOOR_COLOR = (225, 225, 220, 255)
 BOUNDS_COLOR = (90, 90, 90, 255)
+OBSTACLE_COLOR = (120, 95, 70, 255)
+OBSTACLE_OUTLINE_COLOR = (60, 45, 30, 255)
+# Lower than the physical walls, so an oblique view still shows the people beside them.
+OBSTACLE_DRAW_HEIGHT_M = 0.5
 _HANDED_PACKED = np.uint32(int.from_bytes(bytes(HANDED_OVER_COLOR), "big"))  # as 0xRRGGBBAA
 _PLAN_COLORS = {
     PlanStatus.SOLVED: (20, 170, 220, 255),
@@ -171,6 +180,7 @@ def write_recording(
     try:
         rec.send_recording_name(log.scenario)
         _log_static(rec, log, metrics)
+        _log_obstacles(rec, log)
         _log_frames(rec, log, frames)
         _log_control_columns(rec, log)
         for name, (times, values) in checked_series.items():
@@ -417,6 +427,60 @@ def _log_static(rec: rr.RecordingStream, log: EpisodeLog, metrics: Mapping[str, 
         rows = "".join(f"| {_md_cell(k)} | {_format_number(v)} |\n" for k, v in metrics.items())
         text = f"| metric | value |\n|---|---|\n{rows}"
         rec.log("episode/metrics", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def _log_obstacles(rec: rr.RecordingStream, log: EpisodeLog) -> None:
+    """The scene's static obstacles, once: outlines on the floor and solid shapes above them."""
+    import rerun as rr
+
+    omap = log.obstacles
+    if not omap:
+        return
+    kinds = [ob.kind for ob in omap.obstacles]
+    labels = [f"obstacles[{int(i)}] ({kinds[int(i)]})" for i in omap.piece_of]
+    rec.log(
+        "world/obstacles",
+        rr.LineStrips3D([_xyz(o) for o in omap.outlines()], colors=[OBSTACLE_OUTLINE_COLOR], labels=labels),
+        static=True,
+    )
+    half_h = OBSTACLE_DRAW_HEIGHT_M / 2
+    n_rect = len(omap.rect_yaw)
+    if n_rect:
+        centers = np.zeros((n_rect, 3), dtype=np.float32)
+        centers[:, :2], centers[:, 2] = omap.rect_center, half_h
+        half = np.full((n_rect, 3), half_h, dtype=np.float32)
+        half[:, :2] = omap.rect_half
+        rec.log(
+            "world/obstacles/solid",
+            rr.Boxes3D(
+                centers=centers,
+                half_sizes=half,
+                rotation_axis_angles=[
+                    rr.RotationAxisAngle(axis=[0, 0, 1], radians=float(y)) for y in omap.rect_yaw
+                ],
+                colors=[OBSTACLE_COLOR],
+                fill_mode=rr.components.FillMode.Solid,
+                labels=labels[:n_rect],
+                show_labels=False,
+            ),
+            static=True,
+        )
+    if len(omap.circle_radius):
+        centers = np.zeros((len(omap.circle_radius), 3), dtype=np.float32)
+        centers[:, :2], centers[:, 2] = omap.circle_center, half_h
+        rec.log(
+            "world/obstacles/pillars",
+            rr.Cylinders3D(
+                lengths=np.full(len(omap.circle_radius), OBSTACLE_DRAW_HEIGHT_M, dtype=np.float32),
+                radii=omap.circle_radius.astype(np.float32),
+                centers=centers,
+                colors=[OBSTACLE_COLOR],
+                fill_mode=rr.components.FillMode.Solid,
+                labels=labels[n_rect:],
+                show_labels=False,
+            ),
+            static=True,
+        )
 
 
 def _log_control_columns(rec: rr.RecordingStream, log: EpisodeLog) -> None:

@@ -49,6 +49,7 @@ HANDED_COLOR = "#eb28a0"
 GOAL_COLOR = "#1ebe50"
 FORECAST_COLOR = "#7a4bd0"
 CONTACT_COLOR = "#e00000"
+OBSTACLE_COLOR = "#786046"
 CONTACT_SHOWN_S = 1.5  # how long a contact stays named in the corner after its onset
 PLAN_COLORS = {
     PlanStatus.SOLVED: "#14aadc",
@@ -81,7 +82,9 @@ class Frames:
     planned path (NaN-padded) and ``plan_status (F,)`` its PlanStatus index (-1: none). The rest is
     the episode's static setup, and what it came to: ``contact_time_s (K,)`` (on the frames' clock),
     ``contact_xy (K, 2)`` and ``contact_label (K,)`` of its contacts, ``outcome`` in words (empty
-    where not given; frames saved before these existed load with none).
+    where not given; frames saved before these existed load with none), and the scene's static
+    obstacles as closed outlines ``obstacles (K, V, 2)``, one per piece, NaN-padded to the longest
+    (frames saved before obstacles existed load with none).
     """
 
     time_s: np.ndarray
@@ -106,6 +109,7 @@ class Frames:
     contact_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     contact_label: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U1"))
     outcome: str = ""
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
 
     @property
     def n_frames(self) -> int:
@@ -235,7 +239,18 @@ def episode_frames(
         contact_xy=np.array([(c.x, c.y) for c in contacts], dtype=np.float64).reshape(-1, 2),
         contact_label=np.array([c.label for c in contacts], dtype=str).reshape(-1),
         outcome=outcome,
+        obstacles=obstacle_outlines(log),
     )
+
+
+def obstacle_outlines(log: EpisodeLog) -> np.ndarray:
+    """The log's obstacle pieces as closed outlines ``(K, V, 2)``, NaN-padded to the longest."""
+    outlines = log.obstacles.outlines()
+    v = max((len(o) for o in outlines), default=0)
+    out = np.full((len(outlines), v, 2), np.nan)
+    for k, o in enumerate(outlines):
+        out[k, : len(o)] = o
+    return out
 
 
 def frames_path(path: str | os.PathLike[str]) -> Path:
@@ -282,7 +297,7 @@ def load_frames(path: str | os.PathLike[str]) -> Frames:
     return Frames(**kw)
 
 
-_LATER = ("contact_time_s", "contact_xy", "contact_label", "outcome")
+_LATER = ("contact_time_s", "contact_xy", "contact_label", "outcome", "obstacles")
 
 
 class Renderer:
@@ -290,11 +305,12 @@ class Renderer:
     RGB image ``(size_px, size_px, 3) uint8`` of frame ``i``."""
 
     def __init__(self, frames: Frames, *, size_px: int = SIZE_PX, dpi: int = 100) -> None:
+        from matplotlib.artist import Artist
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.collections import LineCollection, PolyCollection
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
-        from matplotlib.patches import Circle
+        from matplotlib.patches import Circle, Patch
 
         if size_px < 64 or size_px % 2:
             raise ConfigError(
@@ -321,6 +337,7 @@ class Renderer:
         ax.plot(*frames.start, marker="o", markersize=5, color="#999999", linestyle="none")
         ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="#777777", linewidth=0.8)
         ax.set_title(frames.title + (f"\n{frames.outcome}" if frames.outcome else ""), fontsize=9)
+        self._draw_obstacles(ax)
         theta = np.linspace(0, 2 * np.pi, _CIRCLE, endpoint=False)
         self._unit = np.stack([np.cos(theta), np.sin(theta)], axis=1)
         self.hist = LineCollection([], linewidths=0.8, zorder=2)
@@ -353,7 +370,7 @@ class Renderer:
             0.02, 0.97, "", transform=ax.transAxes, fontsize=10, va="top", family="monospace",
             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"}, zorder=8,
         )  # fmt: skip
-        handles = [
+        handles: list[Artist] = [
             Line2D([], [], marker="o", color=ROBOT_COLOR, linestyle="none", label="robot"),
             Line2D([], [], marker="o", color=PED_COLOR, linestyle="none", label="pedestrian"),
             Line2D([], [], marker="o", color=HANDED_COLOR, mec="black", ls="none", label="handed over"),
@@ -361,6 +378,8 @@ class Renderer:
             Line2D([], [], color=PLAN_COLORS[PlanStatus.SOLVED], linewidth=2, label="planned path"),
             Line2D([], [], marker="*", color=GOAL_COLOR, linestyle="none", markersize=10, label="goal"),
         ]
+        if len(frames.obstacles):
+            handles.append(Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="obstacle"))
         if len(frames.contact_time_s):
             handles.append(
                 Line2D([], [], marker="X", color=CONTACT_COLOR, mec="white", ls="none", label="contact")
@@ -377,6 +396,18 @@ class Renderer:
             a.set_animated(True)
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _draw_obstacles(self, ax: Any) -> None:
+        """The static obstacles, filled, into the background drawn once."""
+        from matplotlib.collections import PolyCollection
+
+        polygons = [o[np.isfinite(o).all(axis=1)] for o in np.asarray(self.frames.obstacles)]
+        if polygons:
+            ax.add_collection(
+                PolyCollection(
+                    polygons, facecolors=OBSTACLE_COLOR, edgecolors=OBSTACLE_COLOR, linewidths=0.5, zorder=1
+                )
+            )
 
     def _draw_contacts(self, i: int) -> None:
         fr = self.frames
