@@ -51,7 +51,7 @@ SKIPPED = {
     "docs/evaluate-your-planner.md": [
         "mkdir my-planner && cd my-planner",
         ".venv/bin/simcrowd benchmark my_planner:Wary --suite quick -",
-        ".venv/bin/simcrowd benchmark my_planner:Bolder      # 12 epi",
+        ".venv/bin/simcrowd benchmark my_planner:Bolder      # 15 epi",
         ".venv/bin/pip install -e ../simcrowd/examples/plugin",
         "from simcrowd.tooling.gym.policy import policy_planner, sb3_",
         ".venv/bin/simcrowd benchmark my_policy:planner",

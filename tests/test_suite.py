@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.timebase import DT_S
 from simcrowd.prediction.data import Scene, at_real_speed, load_scene
+from simcrowd.simulation.robots.diff_drive import ROBOTS
 from simcrowd.simulation.scenario import Scenario, list_scenarios, read_scenario, shipped_scenarios
 from simcrowd.tooling.batch.study import check_study, expand, load_study
 
@@ -82,6 +84,12 @@ def test_the_structured_group_holds_every_layout_at_three_densities() -> None:
         (layout,) = [t for t in sc.tags if t in LAYOUTS]
         (density,) = [t for t in sc.tags if t in DENSITIES]
         assert sc.name == f"{layout}-{density}" and sc.crowd.spawn is not None
+        # Passable for the robot: a route past the walls, kept its radius clear of them, in bounds.
+        road = Roadmap(sc.obstacle_map, ROBOTS[sc.robot.model].radius_m, np.array(sc.bounds))
+        length = road.route_length(np.array(sc.robot.start), np.array(sc.robot.goal))
+        assert (
+            math.dist(sc.robot.start, sc.robot.goal) <= length < 2 * math.dist(sc.robot.start, sc.robot.goal)
+        )
     for layout in LAYOUTS:  # each denser than the one before
         spawns = [read_scenario(STRUCTURED_DIR / f"{layout}-{d}.toml").crowd.spawn for d in DENSITIES]
         counts = [s.count for s in spawns if s is not None]
