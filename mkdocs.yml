@@ -41,6 +41,7 @@ nav:
   - Results:
       - Overview: results/index.md
       - Crowd validation: results/crowd-validation.md
+      - Pedestrian dynamics: results/pedestrian-dynamics.md
       - Predictor evaluation: results/predictor-evaluation.md
       - Predictors on the simulated crowd: results/predictor-on-simulated-crowd.md
       - Sanity orderings: results/sanity-orderings.md

@@ -397,6 +397,8 @@ def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Pat
             "must end in .png",
         ),
         (["crowd", "validate", "--plot", "out.txtx"], "a plot must end in .png"),
+        (["crowd", "validate", "--density", "6"], "expected a density in (0, 5.4) ped/m^2, found 6"),
+        (["crowd", "validate", "--width", "0.1"], "expected a bottleneck width in [0.3, 4] m, found 0.1"),
         (["run", "circle-5", "--record", "x.mp4"], "a recording must end in .rrd"),
         (
             ["predict", "train", "--fold", "hotel", "--out", "model.pt"],

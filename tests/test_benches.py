@@ -298,6 +298,19 @@ def test_crowd_validation(bench: Bench, tmp_path: Path, tiny_data: Path) -> None
     assert plot.read_bytes().startswith(PNG)
 
 
+def test_pedestrian_dynamics(bench: Bench, tmp_path: Path) -> None:
+    page, plot = tmp_path / "pd.md", tmp_path / "pd.png"
+    bench("pedestrian_dynamics", "--density", "0.5", "--width", "1.0", "--warmup-s", "0.8",
+          "--measure-s", "0.8", "--page", page, "--plot", plot)  # fmt: skip
+    fd, bn = tables(page.read_text())
+    assert fd["columns"][0].startswith("density") and [r[0] for r in fd["rows"]] == ["0.50"]
+    assert bn["columns"][0] == "width (m)" and [r[0] for r in bn["rows"]] == ["1.00"]
+    assert bn["rows"][0][1] == "80"  # the whole waiting crowd got through
+    data = page_json(page)["data"]
+    assert set(data) == {"corridor", "bottleneck"}
+    assert plot.read_bytes().startswith(PNG)
+
+
 def test_predictor_on_simulated_crowd(bench: Bench, tmp_path: Path, tiny_data: Path) -> None:
     sc, page = cut(tmp_path, "circle-5", 1.0), tmp_path / "pos.md"
     bench(

@@ -380,7 +380,8 @@ def test_crowd_validate_through_the_cli(real_data, capsys, tmp_path) -> None:
     from simcrowd.tooling.cli import main
 
     rc = main(["crowd", "validate", "--data", str(real_data), "--scene", "biwi_hotel", "--model", "cv",
-               "--json", "--quiet", "--plot", str(tmp_path / "h.png"), "--robot-seeds", "0"])  # fmt: skip
+               "--json", "--quiet", "--plot", str(tmp_path / "h.png"), "--robot-seeds", "0",
+               "--dynamics-seeds", "0"])  # fmt: skip
 
     def strict(name: str) -> None:  # NaN is not JSON: a strict parser refuses it
         raise ValueError(f"bare {name} in the JSON")

@@ -8,7 +8,9 @@ import pytest
 
 from simcrowd.core.errors import ConfigError
 from simcrowd.prediction.predictors.registry import SocialPEC
+from simcrowd.prediction.predictors.social_pec import SocialPECNet
 from simcrowd.simulation.crowd.dynamics import (
+    CorridorResult,
     bottleneck_run,
     bottleneck_scenario,
     corridor_run,
@@ -18,7 +20,7 @@ from simcrowd.simulation.crowd.dynamics import (
 
 
 @pytest.fixture(scope="module")
-def net():  # type: ignore[no-untyped-def]
+def net() -> SocialPECNet:
     return SocialPEC.load(fold="all").net
 
 
@@ -41,17 +43,20 @@ def test_the_settings_are_walled_scenarios() -> None:
         bottleneck_scenario(9.0)
 
 
-def test_speed_falls_with_density_in_the_corridor(net) -> None:  # type: ignore[no-untyped-def]
-    kw = {"net": net, "length_m": 8.0, "width_m": 2.5, "measure_m": 4.0, "warmup_s": 2.4, "measure_s": 3.2}
-    sparse = corridor_run(0.3, **kw)
-    dense = corridor_run(2.5, **kw)
+def test_speed_falls_with_density_in_the_corridor(net: SocialPECNet) -> None:
+    def run(rho: float) -> CorridorResult:
+        return corridor_run(
+            rho, net=net, length_m=8.0, width_m=2.5, measure_m=4.0, warmup_s=2.4, measure_s=3.2
+        )
+
+    sparse, dense = run(0.3), run(2.5)
     assert dense.measured_density > 4 * sparse.measured_density
     # Against each crowd's own preferred pace: a handful of walkers draws far from the mean speed.
     assert dense.speed_m_s / dense.pref_speed_m_s < sparse.speed_m_s / sparse.pref_speed_m_s - 0.1
     assert dense.wall_push_m < 0.05  # the walls keep them in without dragging them back far
 
 
-def test_flow_rises_with_bottleneck_width(net) -> None:  # type: ignore[no-untyped-def]
+def test_flow_rises_with_bottleneck_width(net: SocialPECNet) -> None:
     narrow = bottleneck_run(0.8, net=net, n_peds=24, room_m=(4.0, 4.0))
     wide = bottleneck_run(2.0, net=net, n_peds=24, room_m=(4.0, 4.0))
     assert narrow.passed == wide.passed == 24

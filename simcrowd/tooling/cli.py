@@ -479,6 +479,15 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     plot_path = _plot_path(args.plot, "plot")
+    dynamics_plot = _plot_path(args.dynamics_plot, "dynamics plot")
+    if dynamics_plot is not None and not args.dynamics_seeds:
+        raise ConfigError("--dynamics-plot: the pedestrian dynamics are skipped (--dynamics-seeds 0)")
+    for d in args.density or ():
+        if not 0 < d < 5.4:
+            raise ConfigError(f"--density: expected a density in (0, 5.4) ped/m^2, found {d:g}")
+    for w in args.width or ():
+        if not 0.3 <= w <= 4.0:
+            raise ConfigError(f"--width: expected a bottleneck width in [0.3, 4] m, found {w:g}")
     result = validate(
         data_dir=args.data,
         scenes=args.scene or TEST_SCENES,
@@ -490,8 +499,22 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
         result["robot"] = validate_robot(
             scenarios=ROBOT_SCENARIOS, seeds=seeds, data_dir=args.data, progress=not args.quiet
         )
+    if args.dynamics_seeds:
+        from simcrowd.prediction.predictors.registry import SocialPEC
+        from simcrowd.simulation.crowd.dynamics import DENSITIES, WIDTHS_M, pedestrian_dynamics
+
+        result["dynamics"] = pedestrian_dynamics(
+            net=SocialPEC.load(fold="all").net,
+            densities=args.density or DENSITIES,
+            widths_m=args.width or WIDTHS_M,
+            seeds=range(args.dynamics_seeds),
+        )
     if plot_path is not None:
         plot(result, plot_path)
+    if dynamics_plot is not None:
+        from simcrowd.simulation.crowd.dynamics import plot_dynamics
+
+        plot_dynamics(result["dynamics"], dynamics_plot)
     if args.json:
         print(json.dumps(_json_safe({k: v for k, v in result.items() if k != "histograms"}), indent=2))
     else:
@@ -499,8 +522,14 @@ def cmd_crowd_validate(args: argparse.Namespace) -> int:
         if args.robot_seeds:
             print(f"\nthe reactive crowd, a robot walking straight through it ({args.robot_seeds} seeds):")
             print(format_robot_table(result["robot"]))
-        if plot_path is not None:
-            print(f"plot: {plot_path}")
+        if args.dynamics_seeds:
+            from simcrowd.simulation.crowd.dynamics import format_dynamics
+
+            print(f"\nthe reactive crowd against pedestrian dynamics ({args.dynamics_seeds} seeds):")
+            print(format_dynamics(result["dynamics"]))
+        for p in (plot_path, dynamics_plot):
+            if p is not None:
+                print(f"plot: {p}")
     return 0
 
 
@@ -823,6 +852,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="seeds of the robot walks through the synthetic and window scenes (herding, passing "
         "behind, the synthetic crowds' statistics; default 3, 0 skips them)",
     )
+    v.add_argument(
+        "--dynamics-seeds",
+        type=_count(0, 100),
+        default=1,
+        help="seeds of the pedestrian-dynamics settings (the speed-density relation in a walled corridor "
+        "against Weidmann's, bottleneck flow against laboratory experiments; default 1, 0 skips them)",
+    )
+    v.add_argument(
+        "--density",
+        type=float,
+        action="append",
+        help="corridor density, ped/m^2 (repeatable; default 0.25-3)",
+    )
+    v.add_argument(
+        "--width", type=float, action="append", help="bottleneck width, m (repeatable; default 0.8-2)"
+    )
+    v.add_argument("--dynamics-plot", help="write speed against density and flow against width (.png)")
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_crowd_validate)
 
