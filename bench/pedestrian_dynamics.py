@@ -111,12 +111,13 @@ def main() -> None:
             "## What falls short, and why",
             "The corridor's speed hardly falls with density: ORCA's velocity obstacles depend only on the "
             "relative velocity, so a walker may follow one ahead at its own speed at any spacing. The "
-            "crowd slows only where faster walkers are held behind slower ones, and so levels off near "
-            "the slow end of the recorded speeds instead of falling toward zero. People need more room "
-            "per step the faster they walk (the headway grows with speed, Seyfried et al., J. Stat. "
-            "Mech. 2005, P10002), which no part of the crowd models. The bottleneck's flow is set by how "
-            "closely the crowd packs through the opening (two radii less the avoidance's gap), which does "
-            "not depend on that headway, and lands near the published figures.",
+            "crowd slows only where faster walkers are held behind slower ones, so its speed falls by a "
+            "fifth or so up to 3 ped/m² instead of toward zero. People need more room per step the "
+            "faster they walk (the headway grows with speed, Seyfried et al., J. Stat. Mech. 2005, "
+            "P10002), which no part of the crowd models. At the lowest density the gap is the free "
+            "speed: the recorded walkers' preferred speeds average below Weidmann's 1.34 m/s. The "
+            "bottleneck flows land in the band over the widths it covers (0.8 m at its edge), but grow "
+            "less than linearly from 0.8 to 1.2 m, where Seyfried et al. measured linear growth.",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
         ]
     )
