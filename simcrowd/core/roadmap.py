@@ -93,3 +93,25 @@ class Roadmap:
     def route_length(self, start: np.ndarray, goal: np.ndarray) -> float:
         """The shortest route's length from ``start`` to ``goal`` (``inf``: none found)."""
         return float(self.next_waypoints(np.asarray(start)[None], np.asarray(goal)[None])[1][0])
+
+    def route(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The corners of the shortest route from ``start`` to ``goal``, ``(K, 2)``: the nodes it
+        passes in order, then the goal (the goal alone where it is in sight or no route is found)."""
+        p = np.asarray(start, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        wp, remaining = self.next_waypoints(p[None], g[None])
+        if not np.isfinite(remaining[0]) or np.array_equal(wp[0], g):
+            return g[None].copy()
+        to_goal = self._to_goal(g[None])[0]  # (K,)
+        i = int(np.argmin(np.linalg.norm(self.nodes - wp[0], axis=1)))
+        corners = [self.nodes[i]]
+        others = np.arange(len(self.nodes))
+        for _ in range(len(self.nodes)):
+            # The next hop lies on a shortest path from node i (its distance plus the rest equals
+            # node i's route) and is the nearest such node; none: node i sees the goal.
+            on_path = np.isclose(self.node_dist[i] + to_goal, to_goal[i], rtol=0.0, atol=1e-9) & (others != i)
+            if not on_path.any():
+                break
+            i = int(others[on_path][np.argmin(self.node_dist[i, on_path])])
+            corners.append(self.nodes[i])
+        return np.vstack([*corners, g])

@@ -12,9 +12,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.options import check_fields, non_negative, number, positive
 from simcrowd.core.timebase import interp_uniform
 from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
+from simcrowd.simulation.planners.route import next_waypoint
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
 PATH_DT_S = 0.2  # step of the drawn path
@@ -68,6 +70,9 @@ class GoToGoal:
     ``heading_gain`` (1/s) turns the heading error into a turn rate; forward speed falls with the
     cosine of the heading error (no driving away from the goal) and with the distance left, so the
     robot can stop within ``max_accel`` of the goal. ``horizon_s`` only shapes the reported path.
+    With obstacles it heads for the next waypoint of the route around them
+    (:mod:`~simcrowd.simulation.planners.route`), the speed following the route's length left: it
+    ignores people, not walls.
     """
 
     robot: DiffDriveParams
@@ -76,6 +81,7 @@ class GoToGoal:
     horizon_s: float = positive(4.0, hi=60.0, unit="s")
     name: str = "go-to-goal"
     goal: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
+    obstacles: ObstacleMap = field(default=EMPTY, init=False, repr=False)  # the last observation's
 
     def __post_init__(self) -> None:
         check_fields(self, self.name)  # a subclass's own options too
@@ -93,9 +99,14 @@ class GoToGoal:
         self.goal = np.asarray(goal, dtype=np.float64)
 
     def command(self, pose: np.ndarray | tuple[float, float, float]) -> tuple[float, float]:
-        """The (v, w) that heads for the goal from ``pose (3,)``, within the robot's limits."""
-        dx, dy = float(self.goal[0]) - float(pose[0]), float(self.goal[1]) - float(pose[1])
-        dist = math.hypot(dx, dy)
+        """The (v, w) that heads for the goal (or the route's next waypoint) from ``pose (3,)``,
+        within the robot's limits."""
+        if self.obstacles:
+            target, dist = next_waypoint(self.obstacles, self.robot.radius_m, np.asarray(pose[:2]), self.goal)
+        else:
+            target = self.goal
+            dist = math.hypot(float(self.goal[0]) - float(pose[0]), float(self.goal[1]) - float(pose[1]))
+        dx, dy = float(target[0]) - float(pose[0]), float(target[1]) - float(pose[1])
         err = wrap_angle(math.atan2(dy, dx) - float(pose[2]))
         v = goal_speed(self.robot, dist) * max(math.cos(err), 0.0)
         return clip_command(self.robot, v, self.heading_gain * err)
@@ -120,6 +131,7 @@ class GoToGoal:
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
+        self.obstacles = observation.obstacles
         cmd = self.command(observation.pose)
         path = self.rollout(observation.pose, cmd)
         return PlanResult(PlanStatus.SOLVED, np.array(cmd), path, time.perf_counter() - t0)
@@ -163,6 +175,7 @@ class StopAndWait(GoToGoal):
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
+        self.obstacles = observation.obstacles
         v, w = self.command(observation.pose)
         path = self.rollout(observation.pose, (v, w), max(self.horizon_s, self.lookahead_s))
         blocked = self.blocked(observation, forecast, path)
@@ -182,11 +195,15 @@ def goal_speed(robot: DiffDriveParams, dist_m: float) -> float:
     return min(robot.max_speed_m_s, math.sqrt(2 * robot.max_accel_m_s2 * max(dist_m - 0.05, 0.0)))
 
 
-def preferred_velocity(robot: DiffDriveParams, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """``(2,)`` toward the goal at :func:`goal_speed` (0 on it)."""
-    to_goal = goal - pos
-    dist = float(np.hypot(*to_goal))
-    return to_goal / dist * goal_speed(robot, dist) if dist > 1e-9 else np.zeros(2)
+def preferred_velocity(
+    robot: DiffDriveParams, pos: np.ndarray, goal: np.ndarray, obstacles: ObstacleMap = EMPTY
+) -> np.ndarray:
+    """``(2,)`` toward the goal at :func:`goal_speed` (0 on it); with ``obstacles``, toward the
+    route's next waypoint at the speed of the route's length left."""
+    target, dist = next_waypoint(obstacles, robot.radius_m, pos, goal)
+    to_target = target - pos
+    length = float(np.hypot(*to_target))
+    return to_target / length * goal_speed(robot, dist) if length > 1e-9 else np.zeros(2)
 
 
 def follow_velocity(

@@ -16,6 +16,12 @@ obstacle" within the rollout). Among the admissible ones the planner maximises
 (ROS's ``path_distance_bias`` / ``goal_distance_bias`` / ``occdist_scale`` in Fox's form). When
 no sample is admissible it takes the one whose clearance over the rollout is largest
 (``info["admissible"] = 0``). Everything is one numpy array over samples x steps x pedestrians.
+
+Static obstacles count as pedestrians do: a rollout's clearance is the smaller of its gap to the
+pedestrians and its gap to the obstacles (the robot's centre to the nearest surface, less its
+radius), so a sample that comes within ``safety_m`` of a wall is inadmissible, and the heading and
+progress terms aim at the route's next waypoint (:mod:`~simcrowd.simulation.planners.route`)
+instead of the goal.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from simcrowd.simulation.planners.baselines import (
     pedestrians_at,
     require,
 )
+from simcrowd.simulation.planners.route import next_waypoint
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, wrap_angle
 
 NEAR_GOAL_M = 0.3  # within this of the goal the heading term is off: any heading does there
@@ -120,7 +127,7 @@ class DWA:
         self, observation: Observation, forecast: Forecast | None, v: np.ndarray, w: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(score, admissible, clearance)`` per sample ``(S,)``: clearance is the smallest surface
-        distance to a pedestrian over the rollout (inf without pedestrians)."""
+        distance to a pedestrian or an obstacle over the rollout (inf without either)."""
         pose = np.asarray(observation.pose, dtype=np.float64)
         t = self._t
         path = arc_positions(pose, v, w, t)  # (S, K, 2)
@@ -130,15 +137,20 @@ class DWA:
             gap = gap.min(-1) - observation.robot_radius_m - observation.ped_radius_m  # (S, K)
         else:
             gap = np.full(path.shape[:2], np.inf)
+        obstacles = observation.obstacles
+        if obstacles:
+            wall = obstacles.distance(path.reshape(-1, 2))[0].reshape(path.shape[:2])
+            gap = np.minimum(gap, wall - observation.robot_radius_m)
         clearance = gap.min(1)
         admissible = clearance >= self.safety_m  # held for the rollout, a slow sample travels less
         end = path[:, -1]
         heading = pose[2] + w * t[-1]
-        to_goal = self.goal[None] - end
+        target, _ = next_waypoint(obstacles, observation.robot_radius_m, pose[:2], self.goal)
+        to_goal = target[None] - end
         err = np.abs(wrap_angle(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - heading))
-        d_now = float(np.hypot(*(self.goal - pose[:2])))
+        d_now = float(np.hypot(*(target - pose[:2])))
         progress = (d_now - np.linalg.norm(to_goal, axis=1)) / (self.robot.max_speed_m_s * t[-1])
-        near_goal = d_now < NEAR_GOAL_M
+        near_goal = float(np.hypot(*(self.goal - pose[:2]))) < NEAR_GOAL_M
         score = (
             self.heading_weight * (0.0 if near_goal else 1.0) * (1 - err / math.pi)
             + self.progress_weight * progress

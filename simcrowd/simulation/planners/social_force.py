@@ -21,6 +21,15 @@ there the push is square to their way, to their left. The defaults are the paper
 (Kreiss's socialforce package takes a 0.4 s step; here that brings the robot into contact with
 someone walking straight at it.) The velocity, holonomic, is driven as a differential drive, as
 ORCA's is.
+
+Static obstacles: the goal term pulls toward the route's next waypoint
+(:mod:`~simcrowd.simulation.planners.route`), and each of the ``obstacle_pieces`` pieces nearest the
+robot within ``obstacle_range_m`` pushes it away from the piece's closest point with a border
+potential ``U(d) = obstacle_strength * exp(-d / obstacle_sigma_m)``, ``d`` the gap to the surface
+less the robot's radius and ``safety_m``. The paper's border potential (10 m^2/s^2, 0.2 m) pushes
+harder than the goal pulls at the route's corners, so the robot settled in front of a pillar;
+1 m^2/s^2 and 0.05 m make a short-range barrier, about the goal's pull 0.15 m out
+(``ROUTE_MARGIN_M`` less ``safety_m``) and ten times it at contact.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simcrowd.core.options import non_negative, number, positive
+from simcrowd.core.options import integer, non_negative, number, positive
 from simcrowd.core.types import Observation
 from simcrowd.simulation.planners.baselines import (
     VelocityFollower,
@@ -39,6 +48,7 @@ from simcrowd.simulation.planners.baselines import (
     preferred_velocity,
     require,
 )
+from simcrowd.simulation.planners.route import nearest_pieces
 
 
 def repulsion(
@@ -80,6 +90,10 @@ class SocialForce(VelocityFollower):
     step_s: float = non_negative(2.0, hi=60.0, unit="s")
     fov_deg: float = number(200.0, lo=0.0, hi=360.0, what="an angle", unit="degrees")
     behind_weight: float = number(0.5, lo=0.0, hi=1.0, what="a weight")
+    obstacle_strength: float = non_negative(1.0, hi=1000.0, unit="m^2/s^2")
+    obstacle_sigma_m: float = positive(0.05, hi=100.0, unit="m")
+    obstacle_range_m: float = positive(2.0, hi=100.0, unit="m")
+    obstacle_pieces: int = integer(4, lo=0, hi=100, unit="obstacle pieces")
     name: str = "social-force"
     INFO_PREFIX = "sf"
 
@@ -91,12 +105,13 @@ class SocialForce(VelocityFollower):
 
     def forces(self, observation: Observation, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(goal, social)`` accelerations ``(2,)`` in the world frame for this step, the robot
-        moving at ``vel (2,)``."""
+        moving at ``vel (2,)`` (social: the pedestrians' push and the obstacles')."""
         pos = np.asarray(observation.pose[:2], dtype=np.float64)
-        v_pref = preferred_velocity(self.robot, pos, self.goal)
+        v_pref = preferred_velocity(self.robot, pos, self.goal, observation.obstacles)
         goal = (v_pref - vel) / self.tau_s
+        walls = self.obstacle_force(observation, pos)
         if observation.history.n_peds == 0:
-            return goal, np.zeros(2)
+            return goal, walls
         clearance = observation.robot_radius_m + observation.ped_radius_m + self.safety_m
         r = pos[None] - observation.history.positions[:, -1]
         f = repulsion(r, observed_velocity(observation) * self.step_s, clearance, self.strength, self.sigma_m)
@@ -104,7 +119,18 @@ class SocialForce(VelocityFollower):
         to_goal = self.goal - pos
         e = to_goal / max(float(np.hypot(*to_goal)), 1e-9)
         in_view = -(f @ e) >= np.linalg.norm(f, axis=1) * math.cos(math.radians(self.fov_deg / 2))
-        return goal, (np.where(in_view, 1.0, self.behind_weight)[:, None] * f).sum(0)
+        return goal, (np.where(in_view, 1.0, self.behind_weight)[:, None] * f).sum(0) + walls
+
+    def obstacle_force(self, observation: Observation, pos: np.ndarray) -> np.ndarray:
+        """``(2,)`` the push away from the nearest obstacle pieces (the module docstring)."""
+        if not observation.obstacles:
+            return np.zeros(2)
+        dist, _, normal = nearest_pieces(
+            observation.obstacles, pos[None], self.obstacle_pieces, self.obstacle_range_m
+        )
+        gap = dist[0] - observation.robot_radius_m - self.safety_m  # inf where unused: no push
+        push = self.obstacle_strength / self.obstacle_sigma_m * np.exp(-gap / self.obstacle_sigma_m)
+        return (push[:, None] * normal[0]).sum(0)
 
     def velocity(self, observation: Observation) -> np.ndarray:
         """The velocity ``(2,)`` the forces give after one control period, within the speed limit."""

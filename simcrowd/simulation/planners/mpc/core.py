@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.timebase import interp_uniform
 from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
 from simcrowd.simulation.planners.mpc.model import (
@@ -41,6 +42,7 @@ from simcrowd.simulation.planners.mpc.model import (
     rollout_model,
     row_kappa,
 )
+from simcrowd.simulation.planners.route import route_corners
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
 # Which tier gave a plan (``info["tier"]``), in the order they are tried.
@@ -60,7 +62,10 @@ STEER_GAIN_PER_S = 2.0
 class Step:
     """One control step's problem: the measured state ``z_now (5,)``, the last applied input
     ``u_prev (2,)``, the reference ``ref (N, 2)``, the slots ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``,
-    ``active (S,)``, the combined radius and the back-off in standard deviations per row."""
+    ``active (S,)``, the combined radius and the back-off in standard deviations per row; the
+    static ``obstacles``, the clearance the plan keeps from them (``obstacle_radius_m``: the
+    robot's radius and ``obstacle_margin_m``) and the route's ``corners (K, 2)`` the reference
+    follows (the goal last; None without obstacles)."""
 
     z_now: np.ndarray
     u_prev: np.ndarray
@@ -70,6 +75,9 @@ class Step:
     active: np.ndarray
     radius_m: float
     kappa_row: float
+    obstacles: ObstacleMap = EMPTY
+    obstacle_radius_m: float = 0.0
+    corners: np.ndarray | None = None
     _min_cache: dict[bytes, float] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def margin(self, path: np.ndarray) -> np.ndarray:
@@ -84,6 +92,13 @@ class Step:
         if key not in self._min_cache:
             self._min_cache[key] = float(self.margin(path).min()) if self.active.any() else math.inf
         return self._min_cache[key]
+
+    def obstacle_margin_min(self, path: np.ndarray) -> float:
+        """The smallest clearance of ``path (N, 2)`` from the obstacles beyond ``obstacle_radius_m``
+        (the exact distance, not the half-planes); +inf without obstacles."""
+        if not self.obstacles:
+            return math.inf
+        return float(self.obstacles.distance(path)[0].min()) - self.obstacle_radius_m
 
 
 @dataclass
@@ -240,7 +255,9 @@ def homotopy_guesses(
             s = -side if (i >> b) & 1 else side
             targets.append(((k + 1) * cfg.dt_s, centre + s * reach * left))
         targets.sort(key=lambda t: t[0])
-        out.append(steer(z0, [*targets, (math.inf, goal)], lim, cfg.dt_s, cfg.horizon))
+        # Past the pedestrians, along the route (its corners are left within STEER_PASSED_M).
+        rest = [(math.inf, goal)] if step.corners is None else [(math.inf, c) for c in step.corners]
+        out.append(steer(z0, [*targets, *rest], lim, cfg.dt_s, cfg.horizon))
     return out
 
 
@@ -358,8 +375,11 @@ class ChanceMPC:
             mu, cov, active = obstacles(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 2, 2)), 1.0,
                                         robot_xy, cfg)  # fmt: skip
         radius = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m
-        step = Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max), mu, cov,
-                    active, radius, row_kappa(cfg, int(active.sum())))  # fmt: skip
+        walls = observation.obstacles
+        corners = route_corners(walls, observation.robot_radius_m, robot_xy, self.goal) if walls else None
+        step = Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max, corners), mu,
+                    cov, active, radius, row_kappa(cfg, int(active.sum())), walls,
+                    observation.robot_radius_m + cfg.obstacle_margin_m, corners)  # fmt: skip
         return step, first
 
     def _first_guess(self, z_now: np.ndarray) -> Guess:
@@ -481,7 +501,8 @@ class ChanceMPC:
         self._failures += 1
         if least is None and self._plan is not None and self._failures <= cfg.fallback_steps:
             z = simulate(step.z_now, first.u, cfg.dt_s)
-            if step.margin_min(z[1:, :2]) >= -cfg.slack_tol_m:  # still safe against the new forecast
+            safe = min(step.margin_min(z[1:, :2]), step.obstacle_margin_min(z[1:, :2]))
+            if safe >= -cfg.slack_tol_m:  # still safe against the new forecast and the walls
                 prev = Solution(z, first.u, np.zeros_like(self._plan.slack), True, 0)
                 self.backend.taken(None)
                 return self._result(prev, step, t0, info, TIER_PREVIOUS, PlanStatus.FALLBACK_PREVIOUS)
@@ -515,7 +536,9 @@ class ChanceMPC:
         info["tier"] = float(tier)
         path = sol.z[1:, :2].copy()
         info["true_constraint_min_m"] = step.margin_min(path)
-        slack = sol.slack[:, step.active]
+        info["obstacle_clearance_min_m"] = step.obstacle_margin_min(path)
+        slots = self.config.slots  # the pedestrians' slacks, then the obstacle rows'
+        slack = np.concatenate([sol.slack[:, :slots][:, step.active], sol.slack[:, slots:]], axis=1)
         used = float(slack.max(initial=0.0)) if (slack > self.config.slack_tol_m).any() else 0.0
         return PlanResult(status, self._command(sol.z, sol.u), path, time.perf_counter() - t0, used, info)
 
@@ -535,6 +558,7 @@ class ChanceMPC:
         v = math.copysign(max(abs(z_now[3]) - self.lim.a_max * self.control_dt_s, 0.0), z_now[3])
         path = np.repeat(z_now[None, :2], self.config.horizon, axis=0)
         info["true_constraint_min_m"] = step.margin_min(path)
+        info["obstacle_clearance_min_m"] = step.obstacle_margin_min(path)
         self._u_prev = np.zeros(NU)
         return PlanResult(
             PlanStatus.FALLBACK_BRAKE, np.array([v, 0.0]), path, time.perf_counter() - t0, 0.0, info

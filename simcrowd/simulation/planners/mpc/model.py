@@ -16,8 +16,10 @@ import casadi as ca
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import ObstacleMap
 from simcrowd.core.options import check_fields, choice, flag, integer, non_negative, number, positive
 from simcrowd.core.timebase import uniform_weights
+from simcrowd.simulation.planners.route import nearest_pieces
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 
 NZ, NU = 5, 2
@@ -77,6 +79,9 @@ class MPCConfig:
     candidates: int = integer(2, lo=1, hi=8, unit="homotopy candidates")
     # Off: it saved 4 % of the median step but raised blind-replay robot-caused contacts 3 -> 7 %.
     skip_clear_candidates: bool = flag(False)
+    obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
+    obstacle_margin_m: float = non_negative(0.05)
+    obstacle_range_m: float = positive(2.0)
 
     @property
     def slots(self) -> int:
@@ -290,13 +295,37 @@ def obstacles(
     return mu, cov, active
 
 
-def reference(robot_xy: np.ndarray, goal: np.ndarray, cfg: MPCConfig, v_ref: float) -> np.ndarray:
-    """``(N, 2)`` the straight line to the goal at ``v_ref``, stopping on it."""
+def reference(
+    robot_xy: np.ndarray, goal: np.ndarray, cfg: MPCConfig, v_ref: float, corners: np.ndarray | None = None
+) -> np.ndarray:
+    """``(N, 2)`` the straight line to the goal at ``v_ref``, stopping on it; with ``corners (K,
+    2)`` (a route, the goal last), along the polyline through them."""
+    if corners is not None and len(corners) > 1:
+        pts = np.vstack([robot_xy[None], corners])
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        s = np.minimum(v_ref * cfg.dt_s * np.arange(1, cfg.horizon + 1), cum[-1])
+        return np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], axis=-1)
     d = goal - robot_xy
     dist = float(np.hypot(*d))
     unit = d / dist if dist > 1e-9 else np.zeros(2)
     along = np.minimum(v_ref * cfg.dt_s * np.arange(1, cfg.horizon + 1), dist)
     return robot_xy + along[:, None] * unit
+
+
+def obstacle_rows(
+    obstacles: ObstacleMap, p_bar: np.ndarray, cfg: MPCConfig, radius_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The static obstacles as half-planes ``normal . p >= offset`` per step, linearised at the
+    positions ``p_bar (N, 2)``: ``normal (N, O, 2)``, ``offset (N, O)``, ``active (N, O)`` with O =
+    ``cfg.obstacle_slots``. Row ``(k, o)`` is the o-th nearest piece to ``p_bar[k]`` within
+    ``obstacle_range_m``, its tangent at the closest surface point ``c`` moved out by ``radius_m``:
+    ``n . p >= n . c + radius_m``, ``n`` the outward normal at ``c``. Each piece is convex, so every
+    point of the half-plane keeps ``radius_m`` from the whole piece (a conservative row, exact along
+    a straight wall)."""
+    dist, closest, normal = nearest_pieces(obstacles, p_bar, cfg.obstacle_slots, cfg.obstacle_range_m)
+    active = np.isfinite(dist)
+    offset = np.einsum("noi,noi->no", normal, closest) + radius_m
+    return np.where(active[..., None], normal, 0.0), np.where(active, offset, -np.inf), active
 
 
 def row_kappa(cfg: MPCConfig, n_active: int) -> float:

@@ -9,8 +9,13 @@ slack means the QP has no feasible point; then a relaxed back-off, and when no s
 evasive QP with the same rows maximises clearance (``core.evade_targets``), its slack
 weighted by how soon each row comes (``core.evade_slack_scale``).
 
+Static obstacles are rows of the same QP: per step a fixed number of half-planes, each at the
+closest point of one of the pieces nearest the linearisation point (``model.obstacle_rows``),
+with a slack each under the same exact penalty; unused rows are free.
+
 Variables, in this order: states ``z_k = (x, y, theta, v, w)`` for k = 0..N, inputs ``u_k = (a,
-alpha)`` for k = 0..N-1, slacks ``s_jk`` for slot j and k = 1..N. ``build_problem`` makes the QP
+alpha)`` for k = 0..N-1, slacks ``s_jk`` for slot j (the pedestrians' S, then the obstacles' O)
+and k = 1..N. ``build_problem`` makes the QP
 data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
 """
 
@@ -24,9 +29,18 @@ import osqp
 import scipy.sparse as sp
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.options import Option, check_options, declared
 from simcrowd.simulation.planners.mpc.core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
-from simcrowd.simulation.planners.mpc.model import NU, NZ, Evaluator, Limits, MPCConfig, linearised_model
+from simcrowd.simulation.planners.mpc.model import (
+    NU,
+    NZ,
+    Evaluator,
+    Limits,
+    MPCConfig,
+    linearised_model,
+    obstacle_rows,
+)
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 
 INF = np.inf
@@ -43,12 +57,13 @@ class Layout:
     """
 
     def __init__(self, cfg: MPCConfig, lim: Limits) -> None:
-        n, m = cfg.horizon, cfg.slots
-        self.n, self.m = n, m
+        n, m, mo = cfg.horizon, cfg.slots, cfg.obstacle_slots
+        self.n, self.m, self.mo = n, m, mo
+        self.n_slack = (m + mo) * n
         self.iz = np.arange(NZ * (n + 1)).reshape(n + 1, NZ)
         self.iu = NZ * (n + 1) + np.arange(NU * n).reshape(n, NU)
-        self.islack = NZ * (n + 1) + NU * n + np.arange(m * n).reshape(n, m)  # [k - 1, j]
-        self.nvar = NZ * (n + 1) + NU * n + m * n
+        self.islack = NZ * (n + 1) + NU * n + np.arange(self.n_slack).reshape(n, m + mo)  # [k - 1, j]
+        self.nvar = NZ * (n + 1) + NU * n + self.n_slack
         rows: list[np.ndarray] = []
         cols: list[np.ndarray] = []
         vals: list[np.ndarray] = []
@@ -99,11 +114,18 @@ class Layout:
         cr = r + m * np.arange(n)[:, None] + np.arange(m)[None]  # (n, m)
         self.cx_idx = add(cr, np.broadcast_to(self.iz[1:, 0:1], (n, m)), np.zeros((n, m)))
         self.cy_idx = add(cr, np.broadcast_to(self.iz[1:, 1:2], (n, m)), np.zeros((n, m)))
-        add(cr, self.islack, np.ones((n, m)))
+        add(cr, self.islack[:, :m], np.ones((n, m)))
         r += m * n
+        # Obstacle half-planes: n_x x_k + n_y y_k + s_ok >= b_ok.
+        self.r_ob = r
+        orow = r + mo * np.arange(n)[:, None] + np.arange(mo)[None]  # (n, mo)
+        self.ox_idx = add(orow, np.broadcast_to(self.iz[1:, 0:1], (n, mo)), np.zeros((n, mo)))
+        self.oy_idx = add(orow, np.broadcast_to(self.iz[1:, 1:2], (n, mo)), np.zeros((n, mo)))
+        add(orow, self.islack[:, m:], np.ones((n, mo)))
+        r += mo * n
         self.r_slack = r
-        add(r + np.arange(m * n), self.islack, np.ones(m * n))
-        r += m * n
+        add(r + np.arange(self.n_slack), self.islack, np.ones(self.n_slack))
+        r += self.n_slack
         self.nrow = r
         self._static: tuple[Limits, np.ndarray, np.ndarray] | None = None
         self.rows, self.cols = np.concatenate(rows), np.concatenate(cols)
@@ -115,6 +137,7 @@ class Layout:
         dyn[self.a_idx : self.a_idx + n * NZ * NZ] = True
         dyn[self.b_idx : self.b_idx + n * NZ * NU] = True
         dyn[self.cx_idx : self.cx_idx + 2 * n * m] = True  # cx then cy, adjacent
+        dyn[self.ox_idx : self.ox_idx + 2 * n * mo] = True  # ox then oy, adjacent
         self.dyn_csc = np.flatnonzero(dyn[self.order]).astype(np.int64)
         counts = np.bincount(self.cols, minlength=self.nvar)
         self.indptr = np.concatenate([[0], np.cumsum(counts)])
@@ -133,7 +156,7 @@ class Layout:
             hi[self.r_vw : self.r_vw + 2 * n] = np.tile([lim.v_max, lim.w_max], n)
             lo[self.r_u : self.r_u + 2 * n] = np.tile([-lim.a_max, -lim.alpha_max], n)
             hi[self.r_u : self.r_u + 2 * n] = np.tile([lim.a_max, lim.alpha_max], n)
-            lo[self.r_slack : self.r_slack + self.m * n] = 0.0
+            lo[self.r_slack : self.r_slack + self.n_slack] = 0.0
             self._static = (lim, lo, hi)
         return self._static[1].copy(), self._static[2].copy()
 
@@ -153,6 +176,8 @@ class Problem:
     upper: np.ndarray
     normal: np.ndarray  # (S, N, 2) the chance rows' normals a_jk (0 for inactive slots)
     margin: np.ndarray  # (S, N) the linearised rows' value at the linearisation point (m)
+    obstacle_normal: np.ndarray  # (N, O, 2) the obstacle rows' normals (0 for unused rows)
+    obstacle_offset: np.ndarray  # (N, O) their right-hand sides (-inf for unused rows)
 
 
 def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = None) -> sp.csc_matrix:
@@ -200,12 +225,15 @@ def build_problem(
     radius_m: float,
     kappa_row: float,
     P: sp.csc_matrix,
+    obstacles: ObstacleMap = EMPTY,
+    obstacle_radius_m: float = 0.0,
 ) -> Problem:
     """The QP linearised at ``z_bar (N+1, 5)``, ``u_bar (N, 2)``.
 
     ``ref (N, 2)`` reference positions; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``, ``active (S,)`` the
     pedestrian slots at the MPC's steps; ``radius_m`` the combined radius, ``kappa_row`` the back-off
-    in standard deviations. Numpy and scipy only: testable without OSQP.
+    in standard deviations; ``obstacles`` kept ``obstacle_radius_m`` clear through half-planes at
+    their pieces nearest ``z_bar``'s positions. Numpy and scipy only: testable without OSQP.
     """
     n, m = cfg.horizon, cfg.slots
     fz, a_jac, b_jac = lay.linearise(z_bar[:-1].T, u_bar.T)
@@ -232,6 +260,14 @@ def build_problem(
     vals[lay.cx_idx : lay.cx_idx + n * m] = a[..., 0].T.ravel()
     vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
     lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
+    mo = lay.mo
+    if mo and obstacles:
+        o_normal, o_offset, _ = obstacle_rows(obstacles, p_bar, cfg, obstacle_radius_m)
+    else:
+        o_normal, o_offset = np.zeros((n, mo, 2)), np.full((n, mo), -INF)
+    vals[lay.ox_idx : lay.ox_idx + n * mo] = o_normal[..., 0].ravel()
+    vals[lay.oy_idx : lay.oy_idx + n * mo] = o_normal[..., 1].ravel()
+    lo[lay.r_ob : lay.r_ob + n * mo] = o_offset.ravel()
     q = np.zeros(lay.nvar)
     pos_w = _position_weights(n, cfg.w_ref, cfg.w_terminal)
     q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
@@ -239,7 +275,8 @@ def build_problem(
     q[lay.iu[0]] = -2 * cfg.w_du * u_prev
     q[lay.islack] = cfg.w_slack1
     margin = np.einsum("mki,ki->mk", a, p_bar) - b
-    return Problem(P, q, vals[lay.order], lo, hi, a, np.where(active[:, None], margin, INF))
+    margin = np.where(active[:, None], margin, INF)
+    return Problem(P, q, vals[lay.order], lo, hi, a, margin, o_normal, o_offset)
 
 
 class _Solver:
@@ -286,21 +323,42 @@ class _Solver:
 class OsqpBackend:
     """The solve as one QP (real-time iteration): the problem linearised at the guess
     (``sqp_iterations`` times), OSQP warm started from the guess and, for the previous plan
-    shifted, from that plan's duals. Tracking and evading keep a solver each (their P differ)."""
+    shifted, from that plan's duals. Tracking and evading keep a solver each (their P differ).
+
+    A scene without obstacles is solved without obstacle rows (``lay``), one with obstacles on a
+    second layout with ``obstacle_slots`` rows per step (``lay_walls``, built on first use): open
+    floor pays nothing for the walls."""
 
     _solver_class: type[_Solver] = _Solver  # the tests swap in osqp's wrapper path
 
     def __init__(self, cfg: MPCConfig, lim: Limits, settings: dict[str, float]) -> None:
         self.cfg, self.lim, self.settings = cfg, lim, settings
-        self.lay = Layout(cfg, lim)
         self.evade_slack = evade_slack_scale(cfg)
-        evade_cfg = replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0)
-        self.P = {False: cost_matrix(self.lay, cfg), True: cost_matrix(self.lay, evade_cfg, self.evade_slack)}
+        self._layouts: dict[bool, tuple[Layout, dict[bool, sp.csc_matrix]]] = {}
+        self.lay = self.layout(False)[0]
+        self.P = self.layout(False)[1]
         self.reset()
+
+    def layout(self, walls: bool) -> tuple[Layout, dict[bool, sp.csc_matrix]]:
+        """The QP's layout with obstacle rows (``walls``) or without, and its P for tracking and
+        for evading."""
+        if walls not in self._layouts:
+            cfg = self.cfg if walls else replace(self.cfg, obstacle_slots=0)
+            lay = Layout(cfg, self.lim)
+            evade_cfg = replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0)
+            self._layouts[walls] = (
+                lay,
+                {False: cost_matrix(lay, cfg), True: cost_matrix(lay, evade_cfg, self.evade_slack)},
+            )
+        return self._layouts[walls]
+
+    @property
+    def lay_walls(self) -> Layout:
+        return self.layout(True)[0]
 
     def reset(self) -> None:
         # Fresh solvers: no warm start leaks between episodes.
-        self._solver: dict[bool, _Solver] = {}
+        self._solver: dict[tuple[bool, bool], _Solver] = {}
         self._y: dict[bool, np.ndarray | None] = {False: None, True: None}
 
     def taken(self, solution: Solution | None) -> None:
@@ -310,18 +368,21 @@ class OsqpBackend:
             self._y[solution.evade] = solution.duals
 
     def _qp(
-        self, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, evade: bool
+        self, lay: Layout, prob: Problem, x0: np.ndarray, y0: np.ndarray | None, evade: bool
     ) -> tuple[int, np.ndarray | None, np.ndarray | None, int]:
-        """One OSQP solve of ``prob`` (set up on first use, else only its values updated)."""
-        solver = self._solver.get(evade)
+        """One OSQP solve of ``prob`` on ``lay`` (set up on first use, else only its values updated)."""
+        key = (evade, lay.mo > 0)
+        solver = self._solver.get(key)
         if solver is None:
-            solver = self._solver[evade] = self._solver_class(
-                prob.P, prob.q, self.lay.to_csc(prob.A_data), prob.lower, prob.upper, self.settings
+            solver = self._solver[key] = self._solver_class(
+                prob.P, prob.q, lay.to_csc(prob.A_data), prob.lower, prob.upper, self.settings
             )
         else:
-            dyn = self.lay.dyn_csc
+            dyn = lay.dyn_csc
             solver.update(prob.q, prob.lower, prob.upper, prob.A_data[dyn], dyn)
-        status, x, y, prim_res, iters = solver.solve(x0, np.zeros(self.lay.nrow) if y0 is None else y0)
+        if y0 is None or len(y0) != lay.nrow:  # no duals, or a previous plan's of the other layout
+            y0 = np.zeros(lay.nrow)
+        status, x, y, prim_res, iters = solver.solve(x0, y0)
         # Out of iterations but nearly primal feasible: a usable, inaccurate plan (this bounds the
         # worst-case solve time; the core checks the exact constraint on the plan either way).
         if status == _MAX_ITER and prim_res <= ACCEPT_PRIMAL_RESIDUAL:
@@ -330,7 +391,8 @@ class OsqpBackend:
         return status, (x if ok else None), (y if ok else None), iters
 
     def solve(self, step: Step, guess: Guess, *, evade: bool = False) -> Solution | None:
-        cfg, lay = self.cfg, self.lay
+        lay, P = self.layout(bool(step.obstacles) and self.cfg.obstacle_slots > 0)
+        cfg = self.cfg
         z_bar, u_bar = guess.z, guess.u
         y0 = self._y[evade] if (guess.warm or evade) else None
         out, iters = None, 0
@@ -338,14 +400,15 @@ class OsqpBackend:
             prob = build_problem(
                 lay, cfg, self.lim, z_now=step.z_now, u_prev=step.u_prev, z_bar=z_bar, u_bar=u_bar,
                 ref=step.ref, mu=step.mu, cov=step.cov, active=step.active, radius_m=step.radius_m,
-                kappa_row=step.kappa_row, P=self.P[evade],
+                kappa_row=step.kappa_row, P=P[evade], obstacles=step.obstacles,
+                obstacle_radius_m=step.obstacle_radius_m,
             )  # fmt: skip
             if evade:  # pulled toward the targets; the terminal weight is 0 in this P
                 prob.q[lay.iz[1:, 0]] = -2 * cfg.w_evade * step.ref[:, 0]
                 prob.q[lay.iz[1:, 1]] = -2 * cfg.w_evade * step.ref[:, 1]
                 prob.q[lay.islack] = cfg.w_slack1 * self.evade_slack[:, None]  # the soonest rows lead
-            x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.m * lay.n)])
-            status, x, y, it = self._qp(prob, x0, y0, evade)
+            x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.n_slack)])
+            status, x, y, it = self._qp(lay, prob, x0, y0, evade)
             iters += it
             if x is None or y is None:
                 return None

@@ -1,0 +1,128 @@
+"""The global route every planner follows past static obstacles, and the obstacle queries they share.
+
+A planner heads for the next waypoint of the shortest route to its goal (a visibility
+:class:`~simcrowd.core.roadmap.Roadmap` for a disc of the robot's radius plus ``ROUTE_MARGIN_M``)
+rather than for the goal, whenever the observation carries obstacles; its speed still follows the
+distance left along the route, so it brakes on the goal and not on a corner. The roadmap is built
+once per obstacle map (the runner hands the same map to every step of an episode) and clearance.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from simcrowd.core.obstacles import ObstacleMap
+from simcrowd.core.roadmap import Roadmap
+
+# Beyond the robot's radius: the route's corners keep this from every obstacle, more than the
+# planners' own obstacle margins, so a robot that cuts a corner a little still keeps clear.
+ROUTE_MARGIN_M = 0.2
+# A waypoint this close counts as reached: the next corner is headed for when in sight. The
+# roadmap's sight lines graze the obstacles grown by almost the clearance, so from a point a few
+# centimetres short of a corner node the next one is hidden, and a follower that slows on its
+# waypoint (DWA's progress term) would creep toward that node for ever.
+WAYPOINT_REACHED_M = 0.15
+
+_ROADMAPS: weakref.WeakKeyDictionary[ObstacleMap, dict[float, Roadmap]] = weakref.WeakKeyDictionary()
+
+
+def roadmap(obstacles: ObstacleMap, clearance_m: float) -> Roadmap:
+    """The roadmap of ``obstacles`` for ``clearance_m``, built on first use and kept while the map lives."""
+    per_map = _ROADMAPS.setdefault(obstacles, {})
+    key = round(float(clearance_m), 9)
+    if key not in per_map:
+        per_map[key] = Roadmap(obstacles, key)
+    return per_map[key]
+
+
+def route_clearance(robot_radius_m: float) -> float:
+    return robot_radius_m + ROUTE_MARGIN_M
+
+
+def next_waypoint(
+    obstacles: ObstacleMap, robot_radius_m: float, position: np.ndarray, goal: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Where to head from ``position (2,)`` toward ``goal (2,)``, and the route length left (m):
+    the goal and the straight distance without obstacles, or where no route is found."""
+    p = np.asarray(position, dtype=np.float64)[:2]
+    g = np.asarray(goal, dtype=np.float64)
+    direct = float(np.hypot(*(g - p)))
+    if not obstacles:
+        return g.copy(), direct
+    road = roadmap(obstacles, route_clearance(robot_radius_m))
+    wp, remaining = road.next_waypoints(p[None], g[None])
+    rest = float(remaining[0])
+    if not np.isfinite(rest):
+        return wp[0], direct
+    if float(np.hypot(*(wp[0] - p))) < WAYPOINT_REACHED_M and not np.array_equal(wp[0], g):
+        corners = road.route(p, g)
+        if len(corners) > 1 and not obstacles.blocked(p[None], corners[1][None], robot_radius_m)[0]:
+            return corners[1], rest
+    return wp[0], rest
+
+
+def route_corners(
+    obstacles: ObstacleMap, robot_radius_m: float, position: np.ndarray, goal: np.ndarray
+) -> np.ndarray:
+    """The route's corners from ``position`` to ``goal``, ``(K, 2)``, the goal last (the goal alone
+    without obstacles, in sight, or with no route found)."""
+    g = np.asarray(goal, dtype=np.float64)
+    if not obstacles:
+        return g[None].copy()
+    return roadmap(obstacles, route_clearance(robot_radius_m)).route(np.asarray(position)[:2], g)
+
+
+def along(start: np.ndarray, corners: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points ``(len(s), 2)`` at arc lengths ``s`` along the polyline from ``start`` through
+    ``corners (K, 2)``, held at its end."""
+    pts = np.vstack([np.asarray(start, dtype=np.float64)[None, :2], corners])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, cum[-1])
+    return np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], axis=-1)
+
+
+def nearest_pieces(
+    obstacles: ObstacleMap, points: np.ndarray, count: int, range_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``count`` obstacle pieces nearest each of ``points (N, 2)`` within ``range_m``: signed
+    distance ``(N, count)`` (inf where unused), the closest surface point ``(N, count, 2)`` and the
+    outward unit normal there ``(N, count, 2)`` (from the surface toward the point: the half-plane
+    ``normal . (p - closest) >= 0`` holds the whole piece on its far side, each piece being convex)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = len(p)
+    dist = np.full((n, count), np.inf)
+    closest = np.zeros((n, count, 2))
+    normal = np.zeros((n, count, 2))
+    normal[..., 0] = 1.0
+    if not obstacles.n_pieces or count == 0:
+        return dist, closest, normal
+    d_all, c_all = obstacles.piece_distances(p)
+    take = min(count, d_all.shape[1])
+    order = np.argsort(d_all, axis=1, kind="stable")[:, :take]
+    d = np.take_along_axis(d_all, order, axis=1)
+    c = np.take_along_axis(c_all, order[..., None], axis=1)
+    away = p[:, None] - c
+    length = np.linalg.norm(away, axis=-1)
+    sign = np.where(d < 0, -1.0, 1.0)[..., None]  # inside: the closest point is out through a face
+    nrm = sign * away / np.maximum(length, 1e-12)[..., None]
+    flat = length < 1e-6
+    if flat.any():  # on the surface: the signed distance's gradient, by central differences
+        h = 1e-4
+        rows, cols = np.nonzero(flat)
+        piece = order[rows, cols]
+        grad = np.zeros((len(rows), 2))
+        for axis in (0, 1):
+            e = np.zeros(2)
+            e[axis] = h
+            hi = obstacles.piece_distances(p[rows] + e)[0][np.arange(len(rows)), piece]
+            lo = obstacles.piece_distances(p[rows] - e)[0][np.arange(len(rows)), piece]
+            grad[:, axis] = (hi - lo) / (2 * h)
+        nrm[rows, cols] = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)[:, None]
+    near = d <= range_m
+    dist[:, :take] = np.where(near, d, np.inf)
+    closest[:, :take] = c
+    normal[:, :take] = np.where(near[..., None], nrm, normal[:, :take])
+    return dist, closest, normal
