@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from pathlib import Path
@@ -114,7 +115,11 @@ def test_the_robot_is_stopped_by_a_wall_and_the_contact_is_measured(tmp_path: Pa
         + '[[obstacles]]\nkind = "wall"\npoints = [[0.0, -3.0], [0.0, 3.0]]\nthickness_m = 0.3\n'
     )
     scenario = read_scenario(path)
-    result = run_episode(scenario, episode_planner("go-to-goal", scenario), Oracle(), seed=0)
+    # Go-to-goal follows the route around walls it is shown; shown none, it drives into this one.
+    blind = episode_planner("go-to-goal", scenario)
+    plan = blind.plan
+    blind.plan = lambda obs, fc: plan(dataclasses.replace(obs, obstacles=ObstacleMap()), fc)  # type: ignore[method-assign, assignment]
+    result = run_episode(scenario, blind, Oracle(), seed=0)
     log, m = result.log, result.metrics
     # Physics keeps the base out of the wall (millimetres of soft contact at most).
     assert log.robot_pose[:, 0].max() < -0.15 - log.robot_radius_m + 0.01

@@ -44,6 +44,7 @@ class Roadmap:
         for m in range(k):  # Floyd-Warshall, one row-and-column relaxation per node
             dist = np.minimum(dist, dist[:, m : m + 1] + dist[m : m + 1, :])
         self.node_dist = dist
+        self._to_goal_cache: dict[bytes, np.ndarray] = {}  # route()'s, for the last few goals
 
     def _grow(self, points: np.ndarray) -> np.ndarray:
         """The obstacles' growth for sight lines from each point: less for a point already closer
@@ -96,14 +97,27 @@ class Roadmap:
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The corners of the shortest route from ``start`` to ``goal``, ``(K, 2)``: the nodes it
-        passes in order, then the goal (the goal alone where it is in sight or no route is found)."""
+        passes in order, then the goal (the goal alone where it is in sight or no route is found).
+        The route lengths from the nodes to a goal are kept for the last few goals asked: a robot
+        asks for the same goal at every control step."""
         p = np.asarray(start, dtype=float).reshape(2)
         g = np.asarray(goal, dtype=float).reshape(2)
-        wp, remaining = self.next_waypoints(p[None], g[None])
-        if not np.isfinite(remaining[0]) or np.array_equal(wp[0], g):
+        if not self.obstacles or not len(self.nodes):
             return g[None].copy()
-        to_goal = self._to_goal(g[None])[0]  # (K,)
-        i = int(np.argmin(np.linalg.norm(self.nodes - wp[0], axis=1)))
+        grow = min(self._grow(p[None])[0], self._grow(g[None])[0])
+        if not self.obstacles.blocked(p[None], g[None], grow)[0]:
+            return g[None].copy()
+        key = g.tobytes()
+        cache = self._to_goal_cache
+        if key not in cache:
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            cache[key] = self._to_goal(g[None])[0]  # (K,)
+        to_goal = cache[key]
+        first = np.where(self._sight(p[None])[0], np.linalg.norm(self.nodes - p, axis=1), np.inf) + to_goal
+        i = int(np.argmin(first))
+        if not np.isfinite(first[i]):
+            return g[None].copy()
         corners = [self.nodes[i]]
         others = np.arange(len(self.nodes))
         for _ in range(len(self.nodes)):

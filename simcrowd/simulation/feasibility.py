@@ -17,6 +17,9 @@ The robot keeps its own limits and knows exactly where every pedestrian will be:
   and the runner sees the goal only at control steps, so without it a witness path played open
   loop in the runner grazed someone in 3 of the shipped replays (with it, none; set 0 for the
   bare definition);
+- static obstacles: the robot's centre keeps its radius (plus ``SearchConfig.margin_m``) from every
+  obstacle along each 0.1 s chord, and the heuristic measures the way to the goal along the
+  shortest route around them (a :class:`~simcrowd.core.roadmap.Roadmap`, on a grid computed once);
 - knowledge: the pedestrians' positions over time from the crowd. Replayed pedestrians do not
   depend on the robot. Simulated ones (source "social-pec", and "hand-over" near the robot) do:
   for them the crowd is stepped with the robot standing at its start throughout, the best
@@ -53,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.types import EpisodeLog
 from simcrowd.prediction.data import DT_S, OBS_LEN
 from simcrowd.simulation.crowd import Crowd
@@ -67,6 +71,7 @@ from simcrowd.simulation.scenario import Scenario
 SAMPLE_DT_S = 0.1  # contact and goal checks
 SAMPLES = round(DT_S / SAMPLE_DT_S)  # per primitive (4)
 SUBSTEPS = 2  # integration steps per sample (0.05 s)
+ROUTE_CELL_M = 0.25  # the grid of route lengths the heuristic reads around obstacles
 PROGRESS_TOL_M = 0.1  # "stalled": the closest approach to the goal stays within this of its best
 BLAME_WINDOW_S = 2.0  # the blocking pedestrian is counted over this long around the moment
 REASONS = {
@@ -387,9 +392,43 @@ class _Problem:
         self.reach_m = robot.max_speed_m_s * DT_S + self.contact_m
         self.n_cells = np.ceil((bounds[1] - bounds[0]) / cfg.cell_m).astype(np.int64) + 1
         self.n_speeds = math.ceil(robot.max_speed_m_s / cfg.speed_bin_m_s) + 2
+        self.obstacles = scenario.obstacle_map
+        self.wall_m = robot.radius_m + cfg.margin_m
+        self.route: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        if self.obstacles and np.isfinite(bounds).all():
+            self.route = self._route_grid(bounds)
+
+    def _route_grid(self, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The route length left to the goal and the next waypoint at every cell centre of a
+        ``ROUTE_CELL_M`` grid over the bounds (NaN where no route is found), and its origin."""
+        lo, hi = bounds
+        shape = np.ceil((hi - lo) / ROUTE_CELL_M).astype(np.int64) + 1
+        gx, gy = np.meshgrid(*(lo[i] + ROUTE_CELL_M * np.arange(shape[i]) for i in (0, 1)), indexing="ij")
+        pts = np.stack([gx.ravel(), gy.ravel()], -1)
+        road = Roadmap(self.obstacles, self.wall_m, bounds)
+        wp, rest = road.next_waypoints(pts, np.broadcast_to(self.goal, pts.shape))
+        rest = np.where(np.isfinite(rest), rest, np.nan)
+        return rest.reshape(*shape), wp.reshape(*shape, 2), lo
 
     def cost_to_go(self, pose: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _cost_to_go(self.robot, pose, v, self.goal, self.tol_m, self.w_turn)
+        """The heuristic ``(m,)`` [s] and the straight distance to the goal ``(m,)`` [m]; with
+        obstacles, the heuristic drives the route (toward its next waypoint, its length left)."""
+        h, dist = _cost_to_go(self.robot, pose, v, self.goal, self.tol_m, self.w_turn)
+        if self.route is None:
+            return h, dist
+        rest, wp, origin = self.route
+        cell = np.clip(np.rint((pose[:, :2] - origin) / ROUTE_CELL_M).astype(np.int64), 0,
+                       np.array(rest.shape) - 1)  # fmt: skip
+        length, target = rest[cell[:, 0], cell[:, 1]], wp[cell[:, 0], cell[:, 1]]
+        routed = np.isfinite(length) & (length > dist + 1e-6)  # around something: not straight there
+        if not routed.any():
+            return h, dist
+        hr, _ = _cost_to_go(self.robot, pose[routed], v[routed], target[routed], 0.0, self.w_turn)
+        to_wp = np.hypot(*(target[routed] - pose[routed, :2]).T)
+        extra = (length[routed] - to_wp - self.tol_m) / self.robot.max_speed_m_s  # beyond the waypoint
+        h = h.copy()
+        h[routed] = hr + np.maximum(extra, 0.0)
+        return h, dist
 
     def expand(self, pose: np.ndarray, wheels: np.ndarray, k: np.ndarray) -> _Expansion:
         targets = _primitives(self.robot, wheels, self.cfg)  # (n, C, 2)
@@ -403,6 +442,9 @@ class _Problem:
         hit = segment_contacts(xy, near[:, None], self.contact_m)  # (n, C, S, Q)
         seg_hit = hit.any(axis=-1)
         inside = ((samples[..., :2] >= self.bounds[0]) & (samples[..., :2] <= self.bounds[1])).all(axis=-1)
+        if self.obstacles:  # each 0.1 s chord against the obstacles grown by the robot's radius and margin
+            a, b = xy[:, :, :-1].reshape(-1, 2), xy[:, :, 1:].reshape(-1, 2)
+            inside &= ~self.obstacles.blocked(a, b, self.wall_m).reshape(inside.shape)
         clear = ~np.logical_or.accumulate(seg_hit | ~inside, axis=-1)
         stopped_by = np.full((n, c), -1, np.int64)
         if slots.shape[1]:  # the first pedestrian touched on the first segment with contact

@@ -16,7 +16,7 @@ from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.options import check_fields, non_negative, number, positive
 from simcrowd.core.timebase import interp_uniform
 from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
-from simcrowd.simulation.planners.route import next_waypoint
+from simcrowd.simulation.planners.route import WAYPOINT_REACHED_M, next_waypoint, route_corners
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
 PATH_DT_S = 0.2  # step of the drawn path
@@ -106,6 +106,12 @@ class GoToGoal:
         else:
             target = self.goal
             dist = math.hypot(float(self.goal[0]) - float(pose[0]), float(self.goal[1]) - float(pose[1]))
+        return self._steer(pose, target, dist)
+
+    def _steer(
+        self, pose: np.ndarray | tuple[float, float, float], target: np.ndarray, dist: float
+    ) -> tuple[float, float]:
+        """The (v, w) that turns toward ``target`` at the speed of ``dist`` left to the goal."""
         dx, dy = float(target[0]) - float(pose[0]), float(target[1]) - float(pose[1])
         err = wrap_angle(math.atan2(dy, dx) - float(pose[2]))
         v = goal_speed(self.robot, dist) * max(math.cos(err), 0.0)
@@ -118,15 +124,27 @@ class GoToGoal:
         over ``horizon_s`` (default the planner's own).
 
         Plain floats and Euler steps: this runs at every control step and only shapes the drawn path.
+        With obstacles it follows the route's corners as found from ``pose`` (one roadmap query, not
+        one a step), each left once within ``WAYPOINT_REACHED_M``.
         """
         steps = path_steps(self.horizon_s if horizon_s is None else horizon_s)
         path = np.empty((steps, 2))
         x, y, th = (float(c) for c in pose)
         v, w = command
+        corners = None
+        if self.obstacles:
+            corners = route_corners(self.obstacles, self.robot.radius_m, pose, self.goal)
         for k in range(steps):
             x, y, th = x + v * math.cos(th) * PATH_DT_S, y + v * math.sin(th) * PATH_DT_S, th + w * PATH_DT_S
             path[k] = x, y
-            v, w = self.command((x, y, th))
+            if corners is None:
+                v, w = self.command((x, y, th))
+                continue
+            while len(corners) > 1 and math.hypot(corners[0, 0] - x, corners[0, 1] - y) < WAYPOINT_REACHED_M:
+                corners = corners[1:]
+            rest = float(np.linalg.norm(np.diff(corners, axis=0), axis=1).sum())
+            to_first = math.hypot(corners[0, 0] - x, corners[0, 1] - y)
+            v, w = self._steer((x, y, th), corners[0], to_first + rest)
         return path
 
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:

@@ -51,16 +51,14 @@ def next_waypoint(
     direct = float(np.hypot(*(g - p)))
     if not obstacles:
         return g.copy(), direct
-    road = roadmap(obstacles, route_clearance(robot_radius_m))
-    wp, remaining = road.next_waypoints(p[None], g[None])
-    rest = float(remaining[0])
-    if not np.isfinite(rest):
-        return wp[0], direct
-    if float(np.hypot(*(wp[0] - p))) < WAYPOINT_REACHED_M and not np.array_equal(wp[0], g):
-        corners = road.route(p, g)
-        if len(corners) > 1 and not obstacles.blocked(p[None], corners[1][None], robot_radius_m)[0]:
+    corners = roadmap(obstacles, route_clearance(robot_radius_m)).route(p, g)
+    if len(corners) == 1:  # in sight, or no route found
+        return corners[0], direct
+    rest = float(np.linalg.norm(np.diff(corners, axis=0), axis=1).sum())
+    if float(np.hypot(*(corners[0] - p))) < WAYPOINT_REACHED_M:
+        if not obstacles.blocked(p[None], corners[1][None], robot_radius_m)[0]:
             return corners[1], rest
-    return wp[0], rest
+    return corners[0], float(np.hypot(*(corners[0] - p))) + rest
 
 
 def route_corners(

@@ -53,11 +53,12 @@ class Layout:
     """Where each variable and constraint row lives, and the fixed sparsity of P and A.
 
     A's entries are kept in a fixed COO order; ``to_csc`` maps that order to CSC data (explicit
-    zeros kept), so a step only writes new values and hands OSQP the same pattern.
+    zeros kept), so a step only writes new values and hands OSQP the same pattern. With ``walls``,
+    ``cfg.obstacle_slots`` obstacle rows per step (and their slacks); without, none.
     """
 
-    def __init__(self, cfg: MPCConfig, lim: Limits) -> None:
-        n, m, mo = cfg.horizon, cfg.slots, cfg.obstacle_slots
+    def __init__(self, cfg: MPCConfig, lim: Limits, walls: bool = False) -> None:
+        n, m, mo = cfg.horizon, cfg.slots, (cfg.obstacle_slots if walls else 0)
         self.n, self.m, self.mo = n, m, mo
         self.n_slack = (m + mo) * n
         self.iz = np.arange(NZ * (n + 1)).reshape(n + 1, NZ)
@@ -343,8 +344,8 @@ class OsqpBackend:
         """The QP's layout with obstacle rows (``walls``) or without, and its P for tracking and
         for evading."""
         if walls not in self._layouts:
-            cfg = self.cfg if walls else replace(self.cfg, obstacle_slots=0)
-            lay = Layout(cfg, self.lim)
+            cfg = self.cfg
+            lay = Layout(cfg, self.lim, walls)
             evade_cfg = replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0)
             self._layouts[walls] = (
                 lay,
