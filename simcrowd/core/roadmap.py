@@ -44,6 +44,7 @@ class Roadmap:
         for m in range(k):  # Floyd-Warshall, one row-and-column relaxation per node
             dist = np.minimum(dist, dist[:, m : m + 1] + dist[m : m + 1, :])
         self.node_dist = dist
+        self._to_goal_cache: dict[bytes, np.ndarray] = {}  # route()'s, for the last few goals
 
     def _grow(self, points: np.ndarray) -> np.ndarray:
         """The obstacles' growth for sight lines from each point: less for a point already closer
@@ -93,3 +94,38 @@ class Roadmap:
     def route_length(self, start: np.ndarray, goal: np.ndarray) -> float:
         """The shortest route's length from ``start`` to ``goal`` (``inf``: none found)."""
         return float(self.next_waypoints(np.asarray(start)[None], np.asarray(goal)[None])[1][0])
+
+    def route(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The corners of the shortest route from ``start`` to ``goal``, ``(K, 2)``: the nodes it
+        passes in order, then the goal (the goal alone where it is in sight or no route is found).
+        The route lengths from the nodes to a goal are kept for the last few goals asked: a robot
+        asks for the same goal at every control step."""
+        p = np.asarray(start, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        if not self.obstacles or not len(self.nodes):
+            return g[None].copy()
+        grow = min(self._grow(p[None])[0], self._grow(g[None])[0])
+        if not self.obstacles.blocked(p[None], g[None], grow)[0]:
+            return g[None].copy()
+        key = g.tobytes()
+        cache = self._to_goal_cache
+        if key not in cache:
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            cache[key] = self._to_goal(g[None])[0]  # (K,)
+        to_goal = cache[key]
+        first = np.where(self._sight(p[None])[0], np.linalg.norm(self.nodes - p, axis=1), np.inf) + to_goal
+        i = int(np.argmin(first))
+        if not np.isfinite(first[i]):
+            return g[None].copy()
+        corners = [self.nodes[i]]
+        others = np.arange(len(self.nodes))
+        for _ in range(len(self.nodes)):
+            # The next hop lies on a shortest path from node i (its distance plus the rest equals
+            # node i's route) and is the nearest such node; none: node i sees the goal.
+            on_path = np.isclose(self.node_dist[i] + to_goal, to_goal[i], rtol=0.0, atol=1e-9) & (others != i)
+            if not on_path.any():
+                break
+            i = int(others[on_path][np.argmin(self.node_dist[i, on_path])])
+            corners.append(self.nodes[i])
+        return np.vstack([*corners, g])
