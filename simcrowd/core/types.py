@@ -151,13 +151,25 @@ def read_only(a: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Scan:
+    """One lidar sweep: ``ranges_m (B,)`` along beams at ``angles_rad (B,)`` in the robot's frame
+    (0 ahead, counter-clockwise), ``range_m`` where a beam that hit nothing reads."""
+
+    ranges_m: np.ndarray
+    angles_rad: np.ndarray
+    range_m: float
+
+
+@dataclass(frozen=True)
 class Observation:
     """What the robot knows at one control step.
 
     ``pose (3,)`` x, y (m) and heading (rad); ``twist (2,)`` measured v (m/s) and w (rad/s);
-    ``goal (2,)``; the pedestrians within the sensing radius: ``ped_ids (M,)`` and their last
-    observed positions ``history`` (M, T, 2) at 0.4 s, the present last; the static ``obstacles``
-    (the map, known in advance as a robot's map is).
+    ``goal (2,)``; the pedestrians the robot's sensor tracks (all within the sensing radius for the
+    perfect sensor): ``ped_ids (M,)`` and their last observed positions ``history`` (M, T, 2) at
+    0.4 s, the present last (mask False where a tracked person was not seen); the static
+    ``obstacles`` (the map, known in advance as a robot's map is); ``scan`` the lidar's sweep
+    (None without a lidar).
     """
 
     time_s: float
@@ -169,6 +181,26 @@ class Observation:
     robot_radius_m: float
     ped_radius_m: float
     obstacles: ObstacleMap = EMPTY
+    scan: Scan | None = None
+
+
+@dataclass
+class SensingLog:
+    """What the robot's sensor saw, per control step (C steps, P pedestrian columns of the log).
+
+    ``kind`` the sensor ("perfect", "fov", "lidar"), ``range_m`` and ``fov_rad`` its reach;
+    ``observed (C, P)`` whom it sensed at each step, ``tracked (C, P)`` whom the planner was given
+    (the sensed and the lost ones still held); for a lidar ``scan_angles_rad (B,)`` and
+    ``scan_ranges_m (C, B)``, else None.
+    """
+
+    kind: str
+    range_m: float
+    fov_rad: float
+    observed: np.ndarray
+    tracked: np.ndarray
+    scan_angles_rad: np.ndarray | None = None
+    scan_ranges_m: np.ndarray | None = None
 
 
 class PlanStatus(enum.Enum):
@@ -232,7 +264,8 @@ class EpisodeLog:
     log's maker did not say, and :attr:`reacts` reads it off the log. Conventions:
     ``forecasts[c]`` is issued at ``control_time_s[c]`` and its step h is at ``+ h * dt_s``;
     ``time_limit_s`` counts from ``time_s[0]``; ``plans``, ``forecasts`` and ``control_time_s`` have
-    one entry per control step. ``obstacles``: the scene's static obstacles.
+    one entry per control step. ``obstacles``: the scene's static obstacles. ``sensing``: what the
+    sensor saw at each control step (None where the log's maker did not record it).
     """
 
     scenario: str
@@ -262,6 +295,7 @@ class EpisodeLog:
     seed: int = 0
     crowd_reacts: bool | None = None
     obstacles: ObstacleMap = EMPTY
+    sensing: SensingLog | None = None
 
     @property
     def reacts(self) -> bool:

@@ -1,9 +1,10 @@
 """One episode: the loop that owns the timing and wires world, crowd, predictor and planner together.
 
 Three clocks, all whole multiples of the physics step: physics (a few ms), control (the scenario's
-rate) and the crowd's 0.4 s ticks. At each control step the robot observes the pedestrians within
-its sensing radius with their last 8 positions at 0.4 s, the predictor forecasts them (if the
-planner asks), the planner returns a command and the wheels ramp toward it within their limits.
+rate) and the crowd's 0.4 s ticks. At each control step the robot observes the pedestrians its
+sensor tracks (:mod:`simcrowd.simulation.sensing`; by default everyone within its sensing radius)
+with their last 8 positions at 0.4 s, the predictor forecasts them (if the planner asks), the
+planner returns a command and the wheels ramp toward it within their limits.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from simcrowd.core.errors import ConfigError, StorageError
 from simcrowd.core.interfaces import Planner, Predictor
 from simcrowd.core.paths import check_output_path
 from simcrowd.core.timebase import whole_steps
-from simcrowd.core.types import EpisodeLog, Forecast, History, Observation, PlanResult, read_only
+from simcrowd.core.types import EpisodeLog, Forecast, History, Observation, PlanResult, SensingLog, read_only
 from simcrowd.prediction.data import DT_S, OBS_LEN, PRED_LEN, Scene
 from simcrowd.simulation.checks import (
     check_forecast_clock,
@@ -38,12 +39,16 @@ from simcrowd.simulation.metrics import episode_metrics
 from simcrowd.simulation.prepare import episode_streams, prepare
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wheel_ramp, wheel_speeds
 from simcrowd.simulation.scenario import Scenario
+from simcrowd.simulation.sensing import Sensing, perfect_log
 from simcrowd.simulation.world import World
 
 # The parts of an episode's wall time in ``EpisodeResult.timings_s`` (seconds): MuJoCo physics, the
-# crowd (its ticks, the interpolation to the physics rate, observing it), the predictor, the
-# planner, the robot-free counterfactual crowd, the metrics and, when asked, writing the recording.
-TIMING_PARTS = ("physics", "crowd", "prediction", "planning", "counterfactual", "metrics", "recording")
+# crowd (its ticks, the interpolation to the physics rate), sensing it (the sensor and the tracker),
+# the predictor, the planner, the robot-free counterfactual crowd, the metrics and, when asked,
+# writing the recording.
+TIMING_PARTS = (
+    "physics", "crowd", "sensing", "prediction", "planning", "counterfactual", "metrics", "recording",
+)  # fmt: skip
 
 
 @dataclass
@@ -150,6 +155,13 @@ class Episode:
             obstacles=self.obstacles,
         )  # fmt: skip
         self.world.reset(np.array([*start, heading]))
+        sensor = scenario.robot.sensor
+        self.sensing = None  # the perfect sensor keeps _observe, and every stored number with it
+        if sensor.kind != "perfect":
+            self.sensing = Sensing(
+                sensor, world=self.world, obstacles=self.obstacles, crowd=self.crowd, rng=streams.sensor
+            )
+        self._observed: list[np.ndarray] = []  # the perfect sensor's, per control step
         self.timings = dict.fromkeys(TIMING_PARTS, 0.0)
         self.forecast_clock = forecast_clock
         # The last forecast the predictor made (ticks clock): its crowd tick, time, ids and forecast.
@@ -210,12 +222,19 @@ class Episode:
                 timings["crowd"] += time.perf_counter() - t0
             if s % ctrl_n == 0:  # apply() moves past this step, so each is observed once
                 t0 = time.perf_counter()
-                seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
+                scan = None
+                if self.sensing is None:
+                    seen, hist = _observe(crowd, t, pose, self.scenario.sensing_radius_m)
+                    row = np.zeros(crowd.n_slots, dtype=bool)
+                    row[seen] = True
+                    self._observed.append(row)
+                else:
+                    seen, hist, scan = self.sensing.observe(crowd, t, pose)
                 obs = Observation(
                     t, read_only(pose), read_only(self.twists[-1][-1]), read_only(self.goal), crowd.ids[seen],
-                    hist, self.robot.radius_m, crowd.radius_m, self.obstacles,
+                    hist, self.robot.radius_m, crowd.radius_m, self.obstacles, scan,
                 )  # fmt: skip
-                timings["crowd"] += time.perf_counter() - t0
+                timings["sensing"] += time.perf_counter() - t0
                 self._seen, self._awaiting = seen, True
                 return obs
             self._advance()
@@ -297,8 +316,14 @@ class Episode:
             self.scenario, self.robot, self.crowd, self.bounds, self.dt, self.poses, self.twists, self.peds,
             self.control_t, self.plans, self.forecasts, end_reason or self.end_reason,
             planner=self.planner_name, predictor="" if self.predictor is None else self.predictor.name,
-            seed=self.seed, without_robot=without_robot,
+            seed=self.seed, without_robot=without_robot, sensing=self._sensing_log(),
         )  # fmt: skip
+
+    def _sensing_log(self) -> SensingLog:
+        n = self.crowd.n_slots
+        if self.sensing is None:
+            return perfect_log(self.scenario.robot.sensor, self.scenario.sensing_radius_m, self._observed, n)
+        return self.sensing.log(n)
 
     def fail(self, error: BaseException, record: str | os.PathLike[str] | None = None) -> EpisodeLog:
         """End on ``error``: the log so far, with end reason "error: ...", recorded when asked."""
@@ -449,6 +474,7 @@ def _make_log(
     predictor: str,
     seed: int,
     without_robot: np.ndarray | None,
+    sensing: SensingLog | None = None,
 ) -> EpisodeLog:
     pose = np.concatenate(poses)
     ticks = crowd.ticks()
@@ -477,6 +503,7 @@ def _make_log(
         bounds=bounds,
         crowd_reacts=crowd.reacts,
         obstacles=scenario.obstacle_map,
+        sensing=sensing,
         planner=planner,
         predictor=predictor,
         seed=seed,

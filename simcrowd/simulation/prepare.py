@@ -26,18 +26,19 @@ def episode_seed(scenario: Scenario, seed: int) -> np.random.SeedSequence:
 
 class EpisodeStreams(NamedTuple):
     """The episode's random streams, each its own generator: the crowd's draws as it walks, the
-    predictor's samples, the planner's draws and where the crowd is spawned."""
+    predictor's samples, the planner's draws, where the crowd is spawned and the sensor's noise."""
 
     crowd: np.random.Generator
     predictor: np.random.Generator
     planner: np.random.Generator
     spawn: np.random.Generator
+    sensor: np.random.Generator
 
 
 def episode_streams(scenario: Scenario, seed: int) -> EpisodeStreams:
     """Fresh generators of the episode's streams, children of :func:`episode_seed` in this order
     (the order is part of every stored number: a new stream goes last)."""
-    return EpisodeStreams(*(np.random.default_rng(s) for s in episode_seed(scenario, seed).spawn(4)))
+    return EpisodeStreams(*(np.random.default_rng(s) for s in episode_seed(scenario, seed).spawn(5)))
 
 
 def _bounds(scenario: Scenario, scene: Scene | None, crowd_extent: np.ndarray) -> np.ndarray:

@@ -39,17 +39,41 @@ MAX_SEED = 2**63 - 1  # seeds are hashed into numpy's SeedSequence and torch's g
 # 29.8 % of the pedestrians observed at road crossings were distracted (Thompson et al., Injury
 # Prevention 19, 2013): the default share of those who notice the robot late or not at all.
 INATTENTIVE_SHARE = 0.3
+SENSOR_KINDS = ("perfect", "fov", "lidar")
+MAX_BEAMS = 4096
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """What the robot senses people with (:mod:`simcrowd.simulation.sensing`).
+
+    "perfect": everyone within the scenario's ``sensing_radius_m``, through walls and people;
+    "fov": everyone within ``range_m`` and ``fov_deg`` (centred on the heading) whose line of sight
+    is clear of obstacles and of other people's discs; "lidar": ``beams`` MuJoCo rays over
+    ``fov_deg`` up to ``range_m``, ranges with Gaussian noise of ``noise_std_m``, a person seen when
+    a beam hits them. ``hold_s``: how long the tracker keeps a person it has lost (fov, lidar).
+    ``range_m`` defaults to the scenario's ``sensing_radius_m``.
+    """
+
+    kind: str = "perfect"
+    range_m: float = 8.0
+    fov_deg: float = 360.0
+    beams: int = 360
+    noise_std_m: float = 0.0
+    hold_s: float = 1.0
 
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """Robot model by name, start and goal (m); ``start_heading_rad`` None faces the goal."""
+    """Robot model by name, start and goal (m); ``start_heading_rad`` None faces the goal;
+    ``sensor`` how it senses people (``[robot.sensor]``)."""
 
     start: tuple[float, float]
     goal: tuple[float, float]
     model: str = "diff-drive"
     start_heading_rad: float | None = None
     goal_tolerance_m: float = 0.3
+    sensor: SensorSpec = SensorSpec()
 
 
 @dataclass(frozen=True)
@@ -272,6 +296,41 @@ def _check_obstacles(
             )
 
 
+# The keys each sensor kind reads beside ``kind``.
+_SENSOR_KEYS = {
+    "perfect": (),
+    "fov": ("range_m", "fov_deg", "hold_s"),
+    "lidar": ("beams", "range_m", "noise_std_m", "fov_deg", "hold_s"),
+}
+
+
+def _sensor(t: Table, range_m: float) -> SensorSpec:
+    kind = t.get("kind", "string", "perfect", choices=SENSOR_KINDS)
+    unused = sorted(set(t.data) - {"kind", *_SENSOR_KEYS[kind]})
+    if unused:
+        own = ", ".join(_SENSOR_KEYS[kind]) or "none: it uses sensing_radius_m"
+        raise ConfigError(
+            f"{t.where}: key {t.qualified(unused[0])!r}: a {kind} sensor does not use it "
+            f"(its own keys: {own})"
+        )
+    d = SensorSpec()
+    spec = SensorSpec(
+        kind=kind,
+        range_m=t.between("range_m", 0, 100.0, range_m),
+        fov_deg=t.between("fov_deg", 0, 360.0, d.fov_deg),
+        beams=t.get("beams", "integer", d.beams),
+        noise_std_m=t.get("noise_std_m", "number", d.noise_std_m),
+        hold_s=t.get("hold_s", "number", d.hold_s),
+    )
+    t.done()
+    if not 1 <= spec.beams <= MAX_BEAMS:
+        raise t.fail("beams", f"an integer from 1 to {MAX_BEAMS}", spec.beams)
+    for key in ("noise_std_m", "hold_s"):
+        if getattr(spec, key) < 0:
+            raise t.fail(key, "a non-negative number", getattr(spec, key))
+    return spec
+
+
 def _crowd(t: Table) -> CrowdSpec:
     d = {f.name: f.default for f in fields(CrowdSpec)}
     source = t.get("source", "string", choices=SOURCES)
@@ -336,12 +395,17 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
     """Validate a parsed scenario table; ``where`` names it in errors (usually the file)."""
     top = Table(data, where)
     rob = top.get("robot", "table")
+    sensing_radius_m = top.between("sensing_radius_m", 0, 100.0, 8.0)
+    sensor_t = rob.get("sensor", "table", None)
     robot = RobotSpec(
         start=rob.get("start", "point"),
         goal=rob.get("goal", "point"),
         model=rob.get("model", "string", "diff-drive", choices=tuple(ROBOTS)),
         start_heading_rad=rob.get("start_heading_rad", "number", None),
         goal_tolerance_m=rob.positive("goal_tolerance_m", 0.3),
+        sensor=SensorSpec(range_m=sensing_radius_m)
+        if sensor_t is None
+        else _sensor(sensor_t, sensing_radius_m),
     )
     rob.done()
     crowd = _crowd(top.get("pedestrians", "table"))
@@ -364,7 +428,7 @@ def scenario_from_dict(data: dict[str, Any], *, name: str, where: str, path: Pat
         time_limit_s=top.between("time_limit_s", 0, MAX_TIME_LIMIT_S, 60.0),
         physics_dt_s=top.between("physics_dt_s", 1e-4, 0.02, None),
         control_rate_hz=top.between("control_rate_hz", 1.0, 50.0, 10.0),
-        sensing_radius_m=top.between("sensing_radius_m", 0, 100.0, 8.0),
+        sensing_radius_m=sensing_radius_m,
         bounds=bounds,
         obstacles=obstacles,
         seed=seed,

@@ -21,6 +21,9 @@ from simcrowd.simulation.robots import diff_drive as dd
 PED_HEIGHT_M = 1.7
 OBSTACLE_HEIGHT_M = 1.2
 PARK_Z_M = -100.0  # absent pedestrians wait under the floor, out of every scene's reach
+# The lidar's beams: level, just above the base's top (0.37 m with the nose), so they leave the robot
+# at once and meet every obstacle (1.2 m) and person (1.7 m) they pass.
+LIDAR_HEIGHT_M = 0.4
 
 
 class World:
@@ -75,6 +78,10 @@ class World:
         self._control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
         self._rollout = rollout.Rollout(nthread=0)  # runs on the calling thread: one episode per core
         self._park_xyz = np.array([self._park(j) for j in range(n_peds)]).reshape(n_peds, 3)
+        self._ped_of_geom = np.full(self.model.ngeom + 1, -1, dtype=np.int64)  # [-1]: no geom hit
+        for j in range(n_peds):
+            self._ped_of_geom[self.model.geom(f"ped{j}").id] = j
+        self._robot_body = self.model.body(dd.ROBOT_BODY).id
 
     @staticmethod
     def _park(j: int) -> list[float]:
@@ -127,3 +134,34 @@ class World:
         return dd.poses_from_state(self.model, states, self._spec), dd.twists_from_state(
             self.model, states, self._spec
         )
+
+    # ---------------------------------------------------------------- sensing
+
+    def cast_rays(
+        self, pose: np.ndarray, ped_xy: np.ndarray, angles_rad: np.ndarray, range_m: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Level rays from the robot at ``pose (3,)`` at ``LIDAR_HEIGHT_M``, at ``angles_rad (B,)``
+        from its heading, with the pedestrians at ``ped_xy (P, 2)`` (NaN: absent), by MuJoCo's own
+        ray casting against the compiled scene (obstacles and pedestrian cylinders; the robot's
+        own body is left out). Returns ``dist (B,)`` to the first hit (``inf`` within none of
+        ``range_m``) and ``ped (B,)``, the pedestrian slot hit (-1: an obstacle or nothing)."""
+        m, d = self.model, self.data
+        # self.data is the rollout's scratch: bring the robot to its state and the people to now.
+        mujoco.mj_setState(m, d, self._state, self._spec)
+        absent = np.isnan(ped_xy[:, :1])
+        d.mocap_pos[:] = np.concatenate(
+            [np.where(absent, self._park_xyz[:, :2], ped_xy), PARK_Z_M * absent], -1
+        )
+        mujoco.mj_kinematics(m, d)
+        heading = pose[2] + np.asarray(angles_rad, dtype=np.float64)
+        n = len(heading)
+        vec = np.zeros((n, 3))
+        vec[:, 0], vec[:, 1] = np.cos(heading), np.sin(heading)
+        geomid = np.empty(n, dtype=np.int32)
+        dist = np.empty(n)
+        origin = np.array([pose[0], pose[1], LIDAR_HEIGHT_M])
+        mujoco.mj_multiRay(
+            m, d, origin, vec.reshape(-1), None, 1, self._robot_body, geomid, dist, None, n, range_m
+        )
+        missed = (geomid < 0) | (dist > range_m)
+        return np.where(missed, np.inf, dist), np.where(missed, -1, self._ped_of_geom[geomid])

@@ -9,6 +9,7 @@ import numpy as np
 
 from simcrowd.core.types import EpisodeLog
 from simcrowd.simulation.metrics.check import check_log
+from simcrowd.simulation.metrics.contacts import appeared_mask, find_onsets
 from simcrowd.simulation.metrics.crowd import measure_crowd
 from simcrowd.simulation.metrics.forecast import measure_forecasts
 from simcrowd.simulation.metrics.geometry import bin_means, bin_reduce, control_bins, geometry
@@ -17,6 +18,7 @@ from simcrowd.simulation.metrics.outcome import measure_efficiency, measure_outc
 from simcrowd.simulation.metrics.planner_health import measure_planner
 from simcrowd.simulation.metrics.registry import GROUPS, METRICS, Avoidability
 from simcrowd.simulation.metrics.safety import measure_safety, ttc_matrix
+from simcrowd.simulation.metrics.sensing import measure_sensing
 from simcrowd.simulation.metrics.smoothness import measure_smoothness
 
 
@@ -26,7 +28,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
     Units are in the key (see :mod:`simcrowd.simulation.metrics.registry`); flags are 0.0 / 1.0. Each family's
     ``measure_*`` function defines its keys: ``outcome.measure_outcome``,
     ``outcome.measure_efficiency``, ``obstacles.measure_obstacles`` (a contact with an obstacle
-    voids ``success`` as one with a person does),
+    voids ``success`` as one with a person does), ``sensing.measure_sensing``,
     ``safety.measure_safety``, ``smoothness.measure_smoothness``,
     ``crowd.measure_crowd``, ``planner_health.measure_planner``, ``forecast.measure_forecasts``.
     The avoidability keys are NaN here: whether a contact was avoidable takes the robot's limits and
@@ -44,6 +46,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, float]:
         Avoidability(math.nan, math.nan, math.nan),
         measure_efficiency(log, g, outcome.success),
         walls,
+        measure_sensing(log, find_onsets(log, g, appeared_mask(log))),
         measure_safety(log, g),
         measure_smoothness(log),
         measure_crowd(log, g),

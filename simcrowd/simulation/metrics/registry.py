@@ -63,6 +63,13 @@ class ObstacleContact(NamedTuple):
     min_obstacle_clearance_m: float
 
 
+class SensingContacts(NamedTuple):
+    """:func:`simcrowd.simulation.metrics.sensing.measure_sensing`."""
+
+    contacts_unobserved_frac: float
+    tracked_before_contact_s: float
+
+
 class Safety(NamedTuple):
     """:func:`simcrowd.simulation.metrics.safety.measure_safety`."""
 
@@ -131,6 +138,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "avoidability": Avoidability._fields,
     "efficiency": Efficiency._fields,
     "obstacles": ObstacleContact._fields,
+    "sensing": SensingContacts._fields,
     "safety/comfort": Safety._fields,
     "smoothness": Smoothness._fields,
     "crowd": CrowdDisturbance._fields,
