@@ -5,9 +5,9 @@ counter-flows along an 80 m corridor, so all 20 are there throughout) and the go
 on one core; one row with the Social-PEC crowd alone shows what ORCA adds. Prints the
 median over repeats of the wall time, the real-time factor, and the split between physics,
 pedestrians (crowd ticks and interpolation), prediction, planning, the robot-free counterfactual
-crowd and the metrics (``EpisodeResult.timings_s``). Extra rows put a forecasting planner in the
-loop for comparison, with Social-PEC forecasts at every control step and on the data's clock (one
-per 0.4 s tick, shifted in between: ``forecast_clock="ticks"``).
+crowd, the metrics and sensing the crowd (``EpisodeResult.timings_s``). Extra rows put a
+forecasting planner in the loop for comparison, with Social-PEC forecasts at every control step
+and on the data's clock (one per 0.4 s tick, shifted in between: ``forecast_clock="ticks"``).
 
     python bench/episode_speed.py --repeats 5
 """
@@ -60,7 +60,7 @@ def main() -> None:
     head = (
         f"{'planner':<14} {'predictor':<11} {'clock':<7} {'cf':<3} {'crowd':<10} {'wall s':>7} {'x real':>7}"
     )
-    parts = ("physics", "crowd", "prediction", "planning", "counterfactual", "metrics", "other")
+    parts = ("physics", "crowd", "prediction", "planning", "counterfactual", "metrics", "sensing", "other")
     print(head + "".join(f" {p[:11]:>11}" for p in parts))
     base = sc
     for planner, predictor, cf, model, clock in cases:

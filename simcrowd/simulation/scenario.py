@@ -302,11 +302,13 @@ _SENSOR_KEYS = {
     "fov": ("range_m", "fov_deg", "hold_s"),
     "lidar": ("beams", "range_m", "noise_std_m", "fov_deg", "hold_s"),
 }
+_ALL_SENSOR_KEYS = frozenset(k for keys in _SENSOR_KEYS.values() for k in keys)
 
 
 def _sensor(t: Table, range_m: float) -> SensorSpec:
     kind = t.get("kind", "string", "perfect", choices=SENSOR_KINDS)
-    unused = sorted(set(t.data) - {"kind", *_SENSOR_KEYS[kind]})
+    # Another kind's key is named as such; any other stray key is a typo, which done() names.
+    unused = sorted(set(t.data) & _ALL_SENSOR_KEYS - set(_SENSOR_KEYS[kind]))
     if unused:
         own = ", ".join(_SENSOR_KEYS[kind]) or "none: it uses sensing_radius_m"
         raise ConfigError(

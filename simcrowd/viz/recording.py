@@ -27,6 +27,8 @@ per frame
     ``world/forecast/sigma1``     LineStrips3D, 1-sigma ellipses, M*H of ``ELLIPSE_POINTS`` points
     ``world/forecast/sigma2``     LineStrips3D, 2-sigma ellipses
     ``world/plan``                LineStrips3D, the planned path, labelled with the plan status
+    ``world/robot/fov``           LineStrips3D, the sensor's field of view (fov and lidar sensors)
+    ``world/scan``                Points3D, where the latest lidar scan's beams hit (lidar)
 per control step (columns)
     ``plan/status``               TextLog, status and message, level WARN/ERROR for fallbacks
     ``plan/solve_time_ms``        Scalars
@@ -54,7 +56,7 @@ from simcrowd.core.errors import ConfigError
 from simcrowd.core.paths import write_whole
 from simcrowd.core.timebase import TIME_EPS_S, at_or_before
 from simcrowd.core.types import EpisodeLog, Forecast, PlanStatus
-from simcrowd.viz.video import physics_samples, scene_bounds, sigma_offsets, tick_samples
+from simcrowd.viz.video import fov_outline, physics_samples, scene_bounds, sigma_offsets, tick_samples
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -72,6 +74,8 @@ GOAL_COLOR = (30, 190, 80, 255)
 START_COLOR = (150, 150, 150, 255)
 FLOOR_COLOR = (225, 225, 220, 255)
 BOUNDS_COLOR = (90, 90, 90, 255)
+SENSOR_COLOR = (90, 140, 90, 200)
+SCAN_COLOR = (210, 30, 100, 255)
 _HANDED_PACKED = np.uint32(int.from_bytes(bytes(HANDED_OVER_COLOR), "big"))  # as 0xRRGGBBAA
 _PLAN_COLORS = {
     PlanStatus.SOLVED: (20, 170, 220, 255),
@@ -172,6 +176,7 @@ def write_recording(
         rec.send_recording_name(log.scenario)
         _log_static(rec, log, metrics)
         _log_frames(rec, log, frames)
+        _log_sensing(rec, log, frames)
         _log_control_columns(rec, log)
         for name, (times, values) in checked_series.items():
             _send_scalars(rec, "metrics/" + _entity_path(name), times, values)
@@ -302,6 +307,39 @@ def _log_frames(rec: rr.RecordingStream, log: EpisodeLog, frames: _Frames) -> No
             )
         else:
             rec.log("world/plan", rr.LineStrips3D(empty_strips))
+
+
+def _log_sensing(rec: rr.RecordingStream, log: EpisodeLog, frames: _Frames) -> None:
+    """The sensor's field of view around the robot and the latest scan's hits, per frame; nothing
+    for the perfect sensor, which has no field of view to show."""
+    import rerun as rr
+
+    s = log.sensing
+    n_phys = physics_samples(log)
+    if s is None or s.kind == "perfect" or len(frames.times_s) == 0:
+        return
+    pose = np.asarray(log.robot_pose, dtype=np.float64)[:n_phys, :3]
+    control_t = np.asarray(log.control_time_s, dtype=np.float64).reshape(-1)
+    scan_phys = np.clip(at_or_before(np.asarray(log.time_s)[:n_phys], control_t), 0, n_phys - 1)
+    ranges = None if s.scan_ranges_m is None else np.asarray(s.scan_ranges_m, dtype=np.float64)
+    angles = None if s.scan_angles_rad is None else np.asarray(s.scan_angles_rad, dtype=np.float64)
+    for f, t in enumerate(frames.times_s):
+        rec.set_time(TIMELINE, duration=float(t))
+        p = pose[int(frames.physics[f])]
+        if np.isfinite(p).all():
+            outline = _xyz(fov_outline(p, s.range_m, s.fov_rad))
+            rec.log("world/robot/fov", rr.LineStrips3D([outline], colors=[SENSOR_COLOR], radii=0.01))
+        if ranges is None or angles is None:
+            continue
+        c = int(frames.control[f])
+        if not 0 <= c < len(ranges):
+            rec.log("world/scan", rr.Points3D(np.zeros((0, 3), np.float32)))
+            continue
+        at = pose[scan_phys[c]]
+        hit = ranges[c] < s.range_m
+        beam = at[2] + angles[hit]
+        xy = at[:2] + ranges[c, hit, None] * np.stack([np.cos(beam), np.sin(beam)], -1)
+        rec.log("world/scan", rr.Points3D(_xyz(xy), radii=0.03, colors=[SCAN_COLOR]))
 
 
 def _histories(

@@ -6,8 +6,9 @@ software); a ``.gif`` is written by Pillow. Each frame shows the scene bounds, t
 goal with its tolerance circle, the robot's footprint, heading and trail, the pedestrians present
 (handed-over ones, moved by the model since, in magenta with a black rim) with their last 8 ticks,
 the latest forecast's means and 2-sigma ellipses, the latest planned path (coloured by plan
-status), and a clock. Given the episode's contacts and outcome (``simcrowd.simulation.record.video_frames``
-measures them), every contact is marked where it happened from its onset on, named while it is
+status), the sensor's field of view and the lidar's hits (fov and lidar sensors), and a clock.
+Given the episode's contacts and outcome (``simcrowd.simulation.record.video_frames`` measures
+them), every contact is marked where it happened from its onset on, named while it is
 recent, and the title says how the episode ended (what made a failure a failure).
 
 What a frame needs is kept in :class:`Frames`, built from a log by :func:`episode_frames` and
@@ -49,6 +50,8 @@ HANDED_COLOR = "#eb28a0"
 GOAL_COLOR = "#1ebe50"
 FORECAST_COLOR = "#7a4bd0"
 CONTACT_COLOR = "#e00000"
+FOV_COLOR = "#5a8a5a"
+SCAN_COLOR = "#d02060"
 CONTACT_SHOWN_S = 1.5  # how long a contact stays named in the corner after its onset
 PLAN_COLORS = {
     PlanStatus.SOLVED: "#14aadc",
@@ -106,6 +109,11 @@ class Frames:
     contact_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     contact_label: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U1"))
     outcome: str = ""
+    # The sensor (fov, lidar; NaN: the perfect one, nothing drawn): its reach and, per frame, where
+    # the latest scan's beams hit ``(F, B, 2)`` (NaN where a beam hit nothing).
+    sensor_range_m: float = math.nan
+    sensor_fov_rad: float = math.nan
+    scan_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2), dtype=np.float32))
 
     @property
     def n_frames(self) -> int:
@@ -235,7 +243,46 @@ def episode_frames(
         contact_xy=np.array([(c.x, c.y) for c in contacts], dtype=np.float64).reshape(-1, 2),
         contact_label=np.array([c.label for c in contacts], dtype=str).reshape(-1),
         outcome=outcome,
+        **_sensing_frames(log, c, n),
     )
+
+
+# -- the sensor ------------------------------------------------------------------------------------
+
+
+def _sensing_frames(log: EpisodeLog, control: np.ndarray, n: int) -> dict[str, Any]:
+    """The sensor's fields of :class:`Frames` for frames showing control steps ``control (F,)``
+    (-1: none yet): its reach, and each frame's scan hits from where the robot stood at that step."""
+    s = log.sensing
+    if s is None or s.kind == "perfect":
+        return {}
+    out: dict[str, Any] = {"sensor_range_m": float(s.range_m), "sensor_fov_rad": float(s.fov_rad)}
+    if s.scan_ranges_m is None or s.scan_angles_rad is None:
+        return out
+    ranges = np.asarray(s.scan_ranges_m, dtype=np.float64)
+    angles = np.asarray(s.scan_angles_rad, dtype=np.float64)
+    control_t = np.asarray(log.control_time_s, dtype=np.float64)[: len(ranges)]
+    phys = np.clip(at_or_before(np.asarray(log.time_s, dtype=np.float64)[:n], control_t), 0, n - 1)
+    pose = np.asarray(log.robot_pose, dtype=np.float64)[:n][phys]  # (C, 3) where each scan was taken
+    beam = pose[:, None, 2] + angles[None]
+    hits = np.where(ranges < s.range_m, ranges, np.nan)
+    xy = pose[:, None, :2] + hits[..., None] * np.stack([np.cos(beam), np.sin(beam)], -1)  # (C, B, 2)
+    scan_xy = np.full((len(control), len(angles), 2), np.nan, dtype=np.float32)
+    shown = (control >= 0) & (control < len(xy))
+    scan_xy[shown] = xy[control[shown]]
+    out["scan_xy"] = scan_xy
+    return out
+
+
+def fov_outline(pose: np.ndarray, range_m: float, fov_rad: float, points: int = 33) -> np.ndarray:
+    """The field of view's outline ``(V, 2)`` from the robot at ``pose (3,)``: a closed wedge, or a
+    circle for a full turn."""
+    if fov_rad >= 2 * math.pi - 1e-9:
+        theta = pose[2] + np.linspace(-math.pi, math.pi, points)
+        return pose[:2] + range_m * np.stack([np.cos(theta), np.sin(theta)], -1)
+    theta = pose[2] + np.linspace(-fov_rad / 2, fov_rad / 2, points)
+    arc = pose[:2] + range_m * np.stack([np.cos(theta), np.sin(theta)], -1)
+    return np.concatenate([pose[None, :2], arc, pose[None, :2]])
 
 
 def frames_path(path: str | os.PathLike[str]) -> Path:
@@ -274,15 +321,17 @@ def load_frames(path: str | os.PathLike[str]) -> Frames:
                 raise KeyError(f"no {missing[0]}")
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"{path}: not a simcrowd frames file ({e})") from None
-    for key in ("goal_tolerance_m", "robot_radius_m", "ped_radius_m", "time_limit_s"):
-        kw[key] = float(kw[key])
+    for key in ("goal_tolerance_m", "robot_radius_m", "ped_radius_m", "time_limit_s", *_SENSOR_NUMBERS):
+        if key in kw:
+            kw[key] = float(kw[key])
     for key in ("title", "end_reason", "outcome"):
         if key in kw:
             kw[key] = str(kw[key])
     return Frames(**kw)
 
 
-_LATER = ("contact_time_s", "contact_xy", "contact_label", "outcome")
+_SENSOR_NUMBERS = ("sensor_range_m", "sensor_fov_rad")
+_LATER = ("contact_time_s", "contact_xy", "contact_label", "outcome", *_SENSOR_NUMBERS, "scan_xy")
 
 
 class Renderer:
@@ -365,13 +414,14 @@ class Renderer:
             handles.append(
                 Line2D([], [], marker="X", color=CONTACT_COLOR, mec="white", ls="none", label="contact")
             )
+        handles += self._init_sensing(ax)
         fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=7, frameon=False)  # off the scene
         self.ax = ax
         # Blitting: the static scene is drawn once, each frame restores it and draws only what moves.
         self.dynamic = [
             self.hist, self.ellipses, self.means, self.trail, self.plan, self.peds, self.ped_rims,
             self.robot, self.heading, self.clock, self.contact_rings, self.contact_marks,
-            self.contact_text, *self.contact_numbers,
+            self.contact_text, *self.contact_numbers, *self.sensing_artists,
         ]  # fmt: skip
         for a in self.dynamic:
             a.set_animated(True)
@@ -392,6 +442,34 @@ class Renderer:
         lines = [f"contact {k + 1} at {fr.contact_time_s[k]:.1f} s: {fr.contact_label[k]}" for k in recent]
         self.contact_text.set_text("\n".join(lines))
         self.contact_text.set_visible(bool(lines))
+
+    def _init_sensing(self, ax: Any) -> list[Any]:
+        """The field of view's outline and the scan's hits (none for the perfect sensor); returns
+        their legend handles."""
+        from matplotlib.lines import Line2D
+
+        fr = self.frames
+        self.sensing_artists: list[Any] = []
+        if not math.isfinite(fr.sensor_range_m):
+            return []
+        (self.fov,) = ax.plot([], [], color=FOV_COLOR, linewidth=0.9, alpha=0.7, zorder=1)
+        (self.scan,) = ax.plot([], [], marker=".", markersize=2.5, color=SCAN_COLOR, ls="none", zorder=3)
+        self.sensing_artists = [self.fov, self.scan]
+        handles = [Line2D([], [], color=FOV_COLOR, label="field of view")]
+        if fr.scan_xy.size:
+            handles.append(Line2D([], [], marker=".", color=SCAN_COLOR, ls="none", label="lidar hits"))
+        return handles
+
+    def _draw_sensing(self, i: int) -> None:
+        fr = self.frames
+        if not self.sensing_artists:
+            return
+        outline = fov_outline(fr.robot_pose[i].astype(np.float64), fr.sensor_range_m, fr.sensor_fov_rad)
+        self.fov.set_data(outline[:, 0], outline[:, 1])
+        if fr.scan_xy.size:
+            xy = fr.scan_xy[i]
+            xy = xy[np.isfinite(xy).all(axis=1)]
+            self.scan.set_data(xy[:, 0], xy[:, 1])
 
     def _discs(self, centres: np.ndarray, radius: float) -> np.ndarray:
         return centres[:, None, :] + radius * self._unit[None]
@@ -433,6 +511,7 @@ class Renderer:
             text += "\n" + textwrap.fill(f"end: {fr.outcome or fr.end_reason}", 44, subsequent_indent="     ")
         self.clock.set_text(text)
         self._draw_contacts(i)
+        self._draw_sensing(i)
         self.canvas.restore_region(self.background)
         for a in self.dynamic:
             self.ax.draw_artist(a)

@@ -22,7 +22,13 @@ first; empty slots zero and masked):
 - ``peds_mask (k, 8)`` (MultiBinary): 1 where that position was observed;
 - with ``predictor=``: ``forecast (k, 12, 2)``, the predictor's mean positions over the next
   12 steps of 0.4 s (m), and ``forecast_cov (k, 12, 3)``, their covariance (var_x, cov_xy,
-  var_y in m²); slots follow ``peds``.
+  var_y in m²); slots follow ``peds``;
+- with ``scan=True`` (a scenario whose ``[robot.sensor]`` is a lidar): ``scan (B,)``, the lidar's
+  ranges (m) over its beams, in the order of its angles (``Observation.scan.angles_rad``, from the
+  heading counter-clockwise); a beam that hits nothing reads the lidar's range.
+
+With a ``fov`` or ``lidar`` sensor, ``peds`` holds the people the robot's tracker holds, not
+everyone within the radius (:mod:`simcrowd.simulation.sensing`).
 
 ``gymnasium.wrappers.FlattenObservation`` makes it one flat Box.
 
@@ -114,9 +120,11 @@ def action_space(robot: DiffDriveParams) -> spaces.Box:
     return spaces.Box(-hi, hi, dtype=np.float32)
 
 
-def observation_space(robot: DiffDriveParams, k: int, *, forecast: bool) -> spaces.Dict:
+def observation_space(
+    robot: DiffDriveParams, k: int, *, forecast: bool, scan_beams: int = 0, scan_range_m: float = 0.0
+) -> spaces.Dict:
     """The observation space (module docstring) for ``k`` pedestrian slots, with the forecast keys
-    when ``forecast``."""
+    when ``forecast`` and the lidar's ``scan_beams`` ranges up to ``scan_range_m`` when given."""
     lim, twist = POS_LIMIT_M, 2.0 * action_space(robot).high  # measured speeds may overshoot a command
     robot_hi = np.array([lim, lim, 1.0, 1.0, *twist], dtype=np.float32)
     goal_lo, goal_hi = np.array([-lim, -lim, 0.0], np.float32), np.array([lim, lim, 2 * lim], np.float32)
@@ -131,6 +139,8 @@ def observation_space(robot: DiffDriveParams, k: int, *, forecast: bool) -> spac
     if forecast:
         obs["forecast"] = spaces.Box(-lim, lim, (k, PRED_LEN, 2), np.float32)
         obs["forecast_cov"] = spaces.Box(cov_lo, cov_hi.copy(), dtype=np.float32)
+    if scan_beams:
+        obs["scan"] = spaces.Box(0.0, scan_range_m, (scan_beams,), np.float32)
     return spaces.Dict(obs)
 
 
@@ -173,7 +183,18 @@ def encode_observation(
             out["forecast"][:m, :h] = (fc.mean[order, :h] - origin) @ rot.T
             cov = rot @ fc.cov[order, :h] @ rot.T  # R Σ Rᵀ per pedestrian and step
             out["forecast_cov"][:m, :h] = np.stack([cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]], -1)
+    if "scan" in space.spaces:
+        out["scan"] = _scan(ob, space)
     return _clip(out, space)
+
+
+def _scan(ob: Observation | None, space: spaces.Dict) -> np.ndarray:
+    """The scan's ranges, or every beam at the lidar's range where there is none (the episode is over)."""
+    box = space.spaces["scan"]
+    assert isinstance(box, spaces.Box)
+    if ob is None or ob.scan is None:
+        return np.array(box.high, dtype=np.float32)
+    return np.asarray(ob.scan.ranges_m, dtype=np.float32)
 
 
 def _frame(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +213,8 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
     (``<scenario>_s<seed>.rrd``, with the frames for ``simcrowd render``). ``counterfactual``: run the
     crowd without the robot at the end, for the disturbance metrics (as run_episode does).
     ``forecast_clock``: "control" (a forecast at every step) or "ticks" (one per 0.4 s crowd tick,
-    shifted in between), as in run_episode.
+    shifted in between), as in run_episode. ``scan``: add the lidar's ranges to the observation
+    (the scenario's ``[robot.sensor]`` must be a lidar).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (as gymnasium.Env declares it)
@@ -214,6 +236,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         render_mode: str | None = None,
         render_size_px: int = 480,
         policy_name: str = "policy",
+        scan: bool = False,
     ) -> None:
         if scenario is None:
             raise ConfigError(
@@ -222,7 +245,7 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         _check_args(
             scenario=scenario, predictor=predictor, reward=reward, time_limit_s=time_limit_s, k=k,
             terminate_on_collision=terminate_on_collision, counterfactual=counterfactual,
-            render_size_px=render_size_px, policy_name=policy_name, record=record,
+            render_size_px=render_size_px, policy_name=policy_name, record=record, scan=scan,
         )  # fmt: skip
         k, render_size_px = int(k), int(render_size_px)
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -250,7 +273,16 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self.robot = make_robot(sc.robot.model)
         self.box = action_space(self.robot)
         self.action_space = self.box
-        self.obs_space = observation_space(self.robot, k, forecast=self.predictor is not None)
+        sensor = sc.robot.sensor
+        if scan and sensor.kind != "lidar":
+            raise ConfigError(
+                f"{sc.name}: scan=True needs a lidar: the scenario's [robot.sensor] kind is {sensor.kind!r} "
+                "(set kind = 'lidar')"
+            )
+        self.obs_space = observation_space(
+            self.robot, k, forecast=self.predictor is not None,
+            scan_beams=sensor.beams if scan else 0, scan_range_m=sensor.range_m,
+        )  # fmt: skip
         self.observation_space = self.obs_space  # type: ignore[assignment]  # gymnasium types it loosely
         self.episode: Episode | None = None
         self.result: EpisodeResult | None = None
@@ -381,6 +413,8 @@ class SimcrowdEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         if self.predictor is not None:
             out["forecast"] = np.zeros((self.k, PRED_LEN, 2), np.float32)
             out["forecast_cov"] = np.zeros((self.k, PRED_LEN, 3), np.float32)
+        if "scan" in self.obs_space.spaces:
+            out["scan"] = _scan(None, self.obs_space)
         return self._clip(out)
 
 
@@ -449,7 +483,7 @@ def _check_args(**args: object) -> None:
         raise refuse("time_limit_s", "None or a positive number of seconds")
     if not (whole(args["k"]) and args["k"] >= 1):  # type: ignore[operator]  # whole() checked it
         raise refuse("k", "a positive number of pedestrian slots")
-    for key in ("terminate_on_collision", "counterfactual"):
+    for key in ("terminate_on_collision", "counterfactual", "scan"):
         if not isinstance(args[key], bool | np.bool_):
             raise refuse(key, "True or False")
     if not (whole(args["render_size_px"]) and 16 <= args["render_size_px"] <= 4096):  # type: ignore[operator]

@@ -1,0 +1,86 @@
+"""What a lidar costs an episode: wall time with the perfect sensor against a 360-beam lidar cast
+by MuJoCo at the control rate, on the same scenario and seed.
+
+The case: episode_speed's (a 60 s episode, 20 simulated pedestrians in counter-flows along an 80 m
+corridor, the go-to-goal planner with constant-velocity forecasts, no counterfactual crowd, one
+thread), with a row of pillars along the corridor so the beams have walls to meet. Prints, per
+sensor, the median over repeats of the episode's wall time and of its sensing part
+(``EpisodeResult.timings_s["sensing"]``: the sensor and the tracker), then the lidar's extra
+wall time as a share of the lidar episode's (the issue's target: at most 10 %) and the ratio of
+the two medians.
+
+    python bench/lidar_cost.py --repeats 5
+"""
+
+from __future__ import annotations
+
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
+
+# isort: split
+import argparse
+import dataclasses
+import statistics
+import time
+
+import torch
+from episode_speed import bench_scenario
+
+from simcrowd.core.obstacles import Obstacle
+from simcrowd.simulation.episode import run_episode
+from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.scenario import Scenario, SensorSpec
+
+TARGET = 0.10  # the issue's: a lidar costs at most 10 % of an episode's wall time
+
+
+def sensed(sc: Scenario, sensor: SensorSpec) -> Scenario:
+    return dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, sensor=sensor))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--peds", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds an episode")
+    ap.add_argument("--beams", type=int, default=360)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    base = bench_scenario(args.peds, args.seconds)
+    # Pillars along the corridor's walls, clear of the robot's line and the spawn lanes' middle.
+    pillars = tuple(
+        Obstacle("circle", center=(x, y), radius_m=0.25) for x in range(-30, 31, 10) for y in (-3.6, 3.6)
+    )
+    base = dataclasses.replace(base, obstacles=pillars)
+    sensors = {
+        "perfect": SensorSpec(range_m=base.sensing_radius_m),
+        "lidar": SensorSpec(kind="lidar", beams=args.beams, range_m=base.sensing_radius_m, noise_std_m=0.02),
+    }
+    print(
+        f"{args.seconds:g} s episode, {args.peds} simulated pedestrians, {len(pillars)} pillars, "
+        f"{base.control_rate_hz:g} Hz control, 1 thread, median of {args.repeats}"
+    )
+    print(f"{'sensor':<8} {'wall s':>8} {'sensing s':>10} {'sensing %':>10}")
+    walls: dict[str, float] = {}
+    for name, sensor in sensors.items():
+        sc = sensed(base, sensor)
+        runs = []
+        for _ in range(args.repeats + 1):  # the first warms caches and loads weights
+            pl, pr = episode_planner("go-to-goal", sc), episode_predictor("cv", sc)
+            t0 = time.perf_counter()
+            res = run_episode(sc, pl, pr, counterfactual=False)
+            runs.append((time.perf_counter() - t0, res.timings_s["sensing"]))
+        runs = runs[1:]
+        wall, part = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+        walls[name] = wall
+        print(f"{name:<8} {wall:8.3f} {part:10.4f} {100 * part / wall:9.2f}%")
+    extra = (walls["lidar"] - walls["perfect"]) / walls["lidar"]
+    ratio = walls["lidar"] / walls["perfect"]
+    verdict = "within" if extra <= TARGET else "over"
+    print(
+        f"lidar ({args.beams} beams) costs {100 * extra:.1f} % of its episode's wall time "
+        f"({verdict} the {100 * TARGET:g} % target); wall-time ratio lidar / perfect {ratio:.3f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
