@@ -5,7 +5,8 @@ The case: episode_speed's (a 60 s episode, 20 simulated pedestrians in counter-f
 corridor, the go-to-goal planner with constant-velocity forecasts, no counterfactual crowd, one
 thread), with a row of pillars along the corridor so the beams have walls to meet. Prints, per
 sensor, the median over repeats of the episode's wall time and of its sensing part
-(``EpisodeResult.timings_s["sensing"]``: the sensor and the tracker), then the lidar's extra
+(``EpisodeResult.timings_s["sensing"]``: the sensor and the tracker; the two sensors' runs
+interleaved), then the lidar's extra
 wall time as a share of the lidar episode's (the issue's target: at most 10 %) and the ratio of
 the two medians.
 
@@ -60,17 +61,19 @@ def main() -> None:
         f"{base.control_rate_hz:g} Hz control, 1 thread, median of {args.repeats}"
     )
     print(f"{'sensor':<8} {'wall s':>8} {'sensing s':>10} {'sensing %':>10}")
-    walls: dict[str, float] = {}
-    for name, sensor in sensors.items():
-        sc = sensed(base, sensor)
-        runs = []
-        for _ in range(args.repeats + 1):  # the first warms caches and loads weights
+    # Interleaved, each repeat running both, so a load that changes over time weighs on both alike.
+    runs: dict[str, list[tuple[float, float]]] = {name: [] for name in sensors}
+    for r in range(args.repeats + 1):  # the first warms caches and loads weights
+        for name, sensor in sensors.items():
+            sc = sensed(base, sensor)
             pl, pr = episode_planner("go-to-goal", sc), episode_predictor("cv", sc)
             t0 = time.perf_counter()
             res = run_episode(sc, pl, pr, counterfactual=False)
-            runs.append((time.perf_counter() - t0, res.timings_s["sensing"]))
-        runs = runs[1:]
-        wall, part = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+            if r:
+                runs[name].append((time.perf_counter() - t0, res.timings_s["sensing"]))
+    walls: dict[str, float] = {}
+    for name, rows in runs.items():
+        wall, part = statistics.median(w for w, _ in rows), statistics.median(p for _, p in rows)
         walls[name] = wall
         print(f"{name:<8} {wall:8.3f} {part:10.4f} {100 * part / wall:9.2f}%")
     extra = (walls["lidar"] - walls["perfect"]) / walls["lidar"]

@@ -166,6 +166,15 @@ def test_episode_speed(bench: Bench) -> None:
     assert float(rows[4][prediction]) > 0 and float(rows[0][prediction]) < float(rows[4][prediction])
 
 
+def test_lidar_cost(bench: Bench) -> None:
+    _, out = bench("lidar_cost", "--repeats", "1", "--peds", "2", "--seconds", "1", "--beams", "36")
+    lines = out.splitlines()
+    assert lines[0].startswith("1 s episode, 2 simulated pedestrians, 14 pillars, 10 Hz control")
+    assert [line.split()[0] for line in lines[2:4]] == ["perfect", "lidar"]
+    assert re.fullmatch(r"lidar \(36 beams\) costs -?[0-9.]+ % of its episode's wall time \((within|over) "
+                        r"the 10 % target\); wall-time ratio lidar / perfect [0-9.]+", lines[4])  # fmt: skip
+
+
 # ---------------------------------------------------------------- speed benches
 
 

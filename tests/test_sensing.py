@@ -183,7 +183,7 @@ def test_perfect_sensing_leaves_observations_as_they_were(tmp_path: Path) -> Non
         ('kind = "fov"\nfov_deg = 400.0', "key 'robot.sensor.fov_deg': expected a number in (0, 360]"),
         ('kind = "lidar"\nnoise_std_m = -0.1', "key 'robot.sensor.noise_std_m': expected a non-negative"),
         ('kind = "fov"\nbeams = 90', "key 'robot.sensor.beams': a fov sensor does not use it"),
-        ('range_m = 5.0', "key 'robot.sensor.range_m': a perfect sensor does not use it"),
+        ("range_m = 5.0", "key 'robot.sensor.range_m': a perfect sensor does not use it"),
         ('kind = "lidar"\nrange = 5.0', "did you mean 'robot.sensor.range_m'?"),
         ('kind = "fov"\nrange_m = "far"', "key 'robot.sensor.range_m': expected a finite number"),
     ],

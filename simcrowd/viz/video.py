@@ -259,9 +259,10 @@ def _sensing_frames(log: EpisodeLog, control: np.ndarray, n: int) -> dict[str, A
     out: dict[str, Any] = {"sensor_range_m": float(s.range_m), "sensor_fov_rad": float(s.fov_rad)}
     if s.scan_ranges_m is None or s.scan_angles_rad is None:
         return out
-    ranges = np.asarray(s.scan_ranges_m, dtype=np.float64)
+    control_t = np.asarray(log.control_time_s, dtype=np.float64)
+    m = min(len(control_t), len(s.scan_ranges_m))  # a log cut short by an error may disagree
+    ranges, control_t = np.asarray(s.scan_ranges_m, dtype=np.float64)[:m], control_t[:m]
     angles = np.asarray(s.scan_angles_rad, dtype=np.float64)
-    control_t = np.asarray(log.control_time_s, dtype=np.float64)[: len(ranges)]
     phys = np.clip(at_or_before(np.asarray(log.time_s, dtype=np.float64)[:n], control_t), 0, n - 1)
     pose = np.asarray(log.robot_pose, dtype=np.float64)[:n][phys]  # (C, 3) where each scan was taken
     beam = pose[:, None, 2] + angles[None]
