@@ -238,7 +238,7 @@ def test_recordings_and_videos_draw_the_field_of_view_and_the_scan(tmp_path: Pat
     again = load_frames(save_frames(frames, tmp_path / "f.frames.npz"))
     np.testing.assert_array_equal(again.scan_xy, frames.scan_xy)
     with_sensor = Renderer(again, size_px=128).draw(0)
-    plain = Renderer(dataclasses.replace(again, sensor_range_m=math.nan), size_px=128).draw(0)
+    plain = Renderer(dataclasses.replace(again, sensor_range_m=0.0), size_px=128).draw(0)
     assert (with_sensor != plain).any()
 
     record_episode(log, tmp_path / "e.rrd")

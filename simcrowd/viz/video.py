@@ -109,10 +109,10 @@ class Frames:
     contact_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     contact_label: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U1"))
     outcome: str = ""
-    # The sensor (fov, lidar; NaN: the perfect one, nothing drawn): its reach and, per frame, where
+    # The sensor (fov, lidar; 0: the perfect one, nothing drawn): its reach and, per frame, where
     # the latest scan's beams hit ``(F, B, 2)`` (NaN where a beam hit nothing).
-    sensor_range_m: float = math.nan
-    sensor_fov_rad: float = math.nan
+    sensor_range_m: float = 0.0
+    sensor_fov_rad: float = 0.0
     scan_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2), dtype=np.float32))
 
     @property
@@ -451,7 +451,7 @@ class Renderer:
 
         fr = self.frames
         self.sensing_artists: list[Any] = []
-        if not math.isfinite(fr.sensor_range_m):
+        if not fr.sensor_range_m > 0:
             return []
         (self.fov,) = ax.plot([], [], color=FOV_COLOR, linewidth=0.9, alpha=0.7, zorder=1)
         (self.scan,) = ax.plot([], [], marker=".", markersize=2.5, color=SCAN_COLOR, ls="none", zorder=3)
