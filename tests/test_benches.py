@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 import torch
-from conftest import REPO
+from conftest import REPO, TEST_DATA
 
 from simcrowd.simulation.scenario import shipped_scenarios
 
@@ -216,6 +216,18 @@ def test_evaluation_speed_keeps_every_score(bench: Bench, tmp_path: Path, real_d
     assert rc == 0 and "scores and forecasts identical: True" in out
     assert re.search(r"^ratio\s+[\d.]+x$", out, re.M)
     assert page_json(page)["data"]["identical"] is True
+
+
+def test_crowd_obstacles_speed(bench: Bench) -> None:
+    scene = TEST_DATA / "obstacles-doorway.toml"
+    _, out = bench("crowd_obstacles_speed", "--seconds", "0.8", "--models", "orca", "cv", "--scenes", scene)
+    lines = out.splitlines()
+    assert lines[0] == "crowd step with and without obstacles, same states, 0.8 s per scene, 1 thread"
+    rows = [line.split() for line in lines[2:]]
+    assert [r[:2] for r in rows] == [["obstacles-doorway", "orca"], ["obstacles-doorway", "cv"]]
+    for r in rows:
+        with_ms, without_ms, ratio = map(float, r[2:])
+        assert with_ms > 0 and without_ms > 0 and ratio == pytest.approx(with_ms / without_ms, rel=0.1)
 
 
 def test_batch_speed(bench: Bench) -> None:

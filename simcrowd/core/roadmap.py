@@ -51,14 +51,15 @@ class Roadmap:
         d = self.obstacles.distance(points)[0]
         return np.clip(d - 1e-3, 0.0, self._inflate)
 
-    def _sight(self, points: np.ndarray) -> np.ndarray:
-        """``(N, K)`` whether each point sees each node."""
+    def _sight(self, points: np.ndarray, grow: np.ndarray | None = None) -> np.ndarray:
+        """``(N, K)`` whether each point sees each node (``grow``: :meth:`_grow` of the points)."""
         n, k = len(points), len(self.nodes)
         if not k:
             return np.zeros((n, 0), bool)
         a = np.repeat(points, k, axis=0)
         b = np.tile(self.nodes, (n, 1))
-        return ~self.obstacles.blocked(a, b, np.repeat(self._grow(points), k)).reshape(n, k)
+        grow = self._grow(points) if grow is None else grow
+        return ~self.obstacles.blocked(a, b, np.repeat(grow, k)).reshape(n, k)
 
     def _to_goal(self, goals: np.ndarray) -> np.ndarray:
         """``(N, K)`` route length from every node to each goal."""
@@ -66,23 +67,34 @@ class Roadmap:
         last = np.where(sight, np.linalg.norm(self.nodes[None] - goals[:, None], axis=-1), np.inf)  # (N, K)
         return (self.node_dist[None] + last[:, None, :]).min(-1)  # via the node that sees the goal
 
-    def next_waypoints(self, points: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def routes_to(self, goals: np.ndarray) -> np.ndarray:
+        """``(N, K)`` the route length from every node to each of ``goals (N, 2)``; for goals that
+        stay put, computed once and passed to :meth:`next_waypoints` at every step."""
+        g = np.asarray(goals, dtype=float).reshape(-1, 2)
+        return self._to_goal(g) if len(self.nodes) else np.zeros((len(g), 0))
+
+    def next_waypoints(
+        self, points: np.ndarray, goals: np.ndarray, routes: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Where each walker at ``points (N, 2)`` heads next on its way to ``goals (N, 2)``, and the
         route length that remains ``(N,)`` (``inf`` where no route is found; the waypoint is then
-        the goal itself)."""
+        the goal itself). ``routes``: :meth:`routes_to` of these goals, if already known."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         g = np.asarray(goals, dtype=float).reshape(-1, 2)
         direct = np.linalg.norm(g - p, axis=1)
         if not self.obstacles:
             return g.copy(), direct
-        sees_goal = ~self.obstacles.blocked(p, g, np.minimum(self._grow(p), self._grow(g)))
+        grow = self._grow(p)
+        sees_goal = ~self.obstacles.blocked(p, g, np.minimum(grow, self._grow(g)))
         out, remaining = g.copy(), np.where(sees_goal, direct, np.inf)
         rows = np.flatnonzero(~sees_goal)
         if len(rows) and len(self.nodes):
             first = np.where(
-                self._sight(p[rows]), np.linalg.norm(self.nodes[None] - p[rows, None], axis=-1), np.inf
+                self._sight(p[rows], grow[rows]),
+                np.linalg.norm(self.nodes[None] - p[rows, None], axis=-1),
+                np.inf,
             )
-            total = first + self._to_goal(g[rows])
+            total = first + (self._to_goal(g[rows]) if routes is None else routes[rows])
             best = total.argmin(axis=1)
             length = total[np.arange(len(rows)), best]
             found = np.isfinite(length)

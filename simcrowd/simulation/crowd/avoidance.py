@@ -19,8 +19,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simcrowd.core.obstacles import ObstacleMap
+
 EPS = 1e-9
 CHORD_M = 0.03  # the world's straight line between ticks cuts up to ~3 cm off ORCA's curved path
+# Pieces avoided at once: a doorway's two posts and the walls on either side.
+OBSTACLE_LINES = 4
+# Farther than this (surface to centre) a piece cannot bind within OBSTACLE_TAU_S at any walking
+# speed ORCA permits (2.6 m/s at most).
+OBSTACLE_RANGE_M = 3.0
+# A wall does not move, so a pedestrian needs only the time it takes to stop: a second at walking
+# pace. The pedestrians' own horizon (2 s) would have people veer off a wall they walk beside.
+OBSTACLE_TAU_S = 1.0
+# RVO2 never relaxes an obstacle's line in a jam; here it outweighs every other line (the robot's
+# disc 10, herding 100), so when something has to give it is never the wall.
+OBSTACLE_JAM_WEIGHT = 1000.0
 
 
 @dataclass(frozen=True)
@@ -48,7 +61,8 @@ class AvoidanceParams:
 @dataclass(frozen=True)
 class Line:
     """One half-plane of permitted velocities per pedestrian: ``normal (N, 2) . v <= offset (N,)``,
-    counted in a jam with ``weight (N,)``; a weight of 0 switches it off."""
+    counted in a jam with ``weight (N,)``; a weight of 0 switches it off. Several per pedestrian:
+    ``normal (N, L, 2)``, ``offset, weight (N, L)``."""
 
     normal: np.ndarray
     offset: np.ndarray
@@ -206,6 +220,77 @@ def _least_violation(v_pref: np.ndarray, v_max: np.ndarray, nrm: np.ndarray, off
     return c[np.arange(n), score.argmin(1)]
 
 
+def outward_normals(pos: np.ndarray, dist: np.ndarray, closest: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``(N, L, 2)`` the unit normals out of pieces at their closest surface points ``closest (N, L,
+    2)`` to ``pos (N, 2)`` (signed distances ``dist (N, L)``, the pieces' centres ``centre (N, L,
+    2)``): from the surface toward a point outside, from a point inside toward the surface."""
+    d = pos[:, None] - closest
+    d = np.where((dist < 0)[..., None], -d, d)
+    # On the surface itself the direction is undefined: away from the piece's centre instead.
+    d = np.where((np.linalg.norm(d, axis=-1) > 1e-9)[..., None], d, pos[:, None] - centre)
+    return d / np.maximum(np.linalg.norm(d, axis=-1), EPS)[..., None]
+
+
+def piece_centres(obstacles: ObstacleMap) -> np.ndarray:
+    """``(P, 2)`` the centre of each piece, in the map's order (rectangles, then circles)."""
+    return np.concatenate([obstacles.rect_center, obstacles.circle_center])
+
+
+def obstacle_lines(
+    obstacles: ObstacleMap,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    radius_m: float,
+    *,
+    dt_s: float,
+    tau_s: float = OBSTACLE_TAU_S,
+    count: int = OBSTACLE_LINES,
+) -> Line:
+    """ORCA's half-planes ``normal (N, count, 2) . v <= offset (N, count)`` that keep discs of
+    ``radius_m`` at ``pos, vel (N, 2)`` off their ``count`` nearest pieces within OBSTACLE_RANGE_M
+    for ``tau_s`` (touching: out within ``dt_s``), with full responsibility.
+
+    A circle is a static agent of the combined radius: ORCA's own line (the cone's legs, truncated
+    at ``tau_s``). A rectangle is convex, so it lies beyond the tangent at its closest point:
+    keeping the disc on this side, ``-n . v <= (d - r) / tau``, is the cut-off line of van den
+    Berg et al.'s obstacle velocity obstacle, exact against a wall's face and a little cautious
+    round a corner, where RVO2 would use the legs. Lines never far enough in reach to bind are off
+    (weight 0); the count is fixed, so the arithmetic does not depend on who is near a wall.
+    """
+    n, p = len(pos), obstacles.n_pieces
+    dist, closest = obstacles.piece_distances(pos)  # (N, P), (N, P, 2)
+    k = min(count, p)
+    near = np.argpartition(dist, k - 1, axis=1)[:, :k] if p > k else np.broadcast_to(np.arange(p), (n, p))
+    near = np.sort(near, axis=1)  # by piece, as the neighbours' lines are by column
+    rows = np.arange(n)[:, None]
+    d = dist[rows, near]
+    out = outward_normals(pos, d, closest[rows, near], piece_centres(obstacles)[near])
+    touching = d <= radius_m
+    offset = (d - radius_m) / np.where(touching, dt_s, tau_s)
+    normal = -out
+    n_rect = len(obstacles.rect_yaw)
+    circle = near >= n_rect
+    if circle.any():
+        ci = np.where(circle, near - n_rect, 0)
+        cn, co = orca_lines(
+            obstacles.circle_center[ci] - pos[:, None],
+            np.repeat(vel[:, None], k, axis=1),
+            np.repeat(vel[:, None], k, axis=1),
+            obstacles.circle_radius[ci] + radius_m,
+            np.ones((n, k)),
+            tau_s=tau_s,
+            dt_s=dt_s,
+        )
+        normal = np.where(circle[..., None], cn, normal)
+        offset = np.where(circle, co, offset)
+    weight = np.where(d <= OBSTACLE_RANGE_M, OBSTACLE_JAM_WEIGHT, 0.0)
+    if k < count:  # fewer pieces than lines: the rest off
+        pad = ((0, 0), (0, count - k))
+        normal = np.pad(normal, (*pad, (0, 0)))
+        offset, weight = np.pad(offset, pad, constant_values=1.0), np.pad(weight, pad)
+    return Line(normal, offset, weight)
+
+
 def avoid(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -221,6 +306,7 @@ def avoid(
     tau_s: np.ndarray | None = None,
     weight: np.ndarray | None = None,
     extra: Line | None = None,
+    walls: Line | None = None,
 ) -> np.ndarray:
     """New velocities ``(N, 2)`` of the pedestrians at ``pos, vel (N, 2)`` who would rather walk at
     ``v_pref (N, 2)``, among agents at ``others_pos, others_vel (M, 2)``, for one step of ``dt_s``.
@@ -229,11 +315,15 @@ def avoid(
     oneself); ``share (N, M)``: the pedestrian's share of avoiding it; ``tau_s (N, M)``: the time
     horizon per agent (default ``params.tau_s``); ``weight (N, M)``: how much more a violation
     counts in a jam (default 1). Only the ``params.neighbours`` nearest within ``params.range_m``
-    count. ``extra``: one more half-plane per pedestrian (:class:`Line`), beside the neighbours'.
+    count. ``extra``: one more half-plane per pedestrian (:class:`Line`), beside the neighbours';
+    ``walls``: a fixed number of them per pedestrian (``normal (N, L, 2)``, :func:`obstacle_lines`).
     """
     n = len(pos)
-    if n == 0 or len(others_pos) == 0:
+    if n == 0 or (len(others_pos) == 0 and walls is None):
         return v_pref * np.minimum(1.0, v_max / np.maximum(np.linalg.norm(v_pref, axis=1), EPS))[:, None]
+    if len(others_pos) == 0:  # nobody else: the walls' lines alone, beside one agent that is ignored
+        others_pos, others_vel = np.zeros((1, 2)), np.zeros((1, 2))
+        radius_m, share, tau_s, weight = np.full((n, 1), np.nan), np.zeros((n, 1)), None, None
     rel = others_pos[None] - pos[:, None]  # (N, M, 2)
     dist = np.linalg.norm(rel, axis=-1)
     usable = np.isfinite(radius_m) & (share > 0) & (dist <= params.range_m)
@@ -263,6 +353,11 @@ def avoid(
         offset = np.concatenate([offset, extra.offset[:, None]], axis=1)
         active = np.concatenate([active, (extra.weight > 0)[:, None]], axis=1)
         w = np.concatenate([w, extra.weight[:, None]], axis=1)
+    if walls is not None:
+        normal = np.concatenate([normal, walls.normal], axis=1)
+        offset = np.concatenate([offset, walls.offset], axis=1)
+        active = np.concatenate([active, walls.weight > 0], axis=1)
+        w = np.concatenate([w, walls.weight], axis=1)
     return closest_permitted(v_pref, v_max, normal, offset, active, w)
 
 
@@ -282,22 +377,29 @@ def walk(
     tau_s: np.ndarray | None = None,
     weight: np.ndarray | None = None,
     extra: Line | None = None,
+    obstacles: ObstacleMap | None = None,
+    obstacle_radius_m: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions and velocities ``(N, 2)`` after ``dt_s`` of ORCA in ``params.substeps`` steps.
 
     ORCA resolves a jam only at its own step: at the data's 0.4 s a dense crossing ends in deep
     overlaps, at 0.1 s in a few centimetres. ``me (N,)``: each pedestrian's column among the
     others (they move with the solution); every other agent keeps ``others_vel`` over the step.
+    ``obstacles``: static pieces each pedestrian (a disc of ``obstacle_radius_m``) avoids alone
+    (:func:`obstacle_lines`). Their lines are drawn once, where it starts: a static piece's line
+    with a horizon no shorter than ``dt_s`` holds for the whole step whatever the substeps do, as
+    their mean velocity lies in the same half-plane; neighbours, who move, are looked at each time.
     """
     h = dt_s / params.substeps
     p, v = pos.copy(), vel.copy()
+    walls = obstacle_lines(obstacles, pos, vel, obstacle_radius_m, dt_s=dt_s) if obstacles else None
     for s in range(params.substeps):
         op = others_pos + (s * h) * others_vel
         ov = others_vel.copy()
         op[me], ov[me] = p, v
         v = avoid(
             p, v, v_pref, v_max, op, ov, radius_m, share, params=params, dt_s=h, tau_s=tau_s, weight=weight,
-            extra=extra,
+            extra=extra, walls=walls,
         )  # fmt: skip
         p = p + h * v
     return p, v

@@ -83,4 +83,5 @@ def build_crowd(
         robot_radius_m=robot_radius_m,
         stands=stands,
         recorded=recorded,
+        obstacles=scenario.obstacle_map,
     )

@@ -13,6 +13,9 @@ simulated pedestrian moves by one of the crowd models:
 - ``cv``: constant velocity, avoiding nobody.
 
 Between ticks the world interpolates linearly, which is exact for ORCA's constant-velocity steps.
+Among static obstacles every simulated pedestrian routes around them, ORCA avoids them, a step
+from the model or constant velocity is kept out of them, and whoever still overlaps one after a
+tick is pushed out (:mod:`simcrowd.simulation.crowd.walls`); replayed pedestrians are never moved.
 Randomness comes from one generator drawn in a fixed shape per tick, so the same seed gives the
 same crowd with or without the robot (the counterfactual that disturbance is measured against).
 """
@@ -28,11 +31,14 @@ import numpy as np
 import torch
 
 from simcrowd.core.errors import ConfigError, ScenarioError, UnknownNameError
+from simcrowd.core.obstacles import EMPTY, ObstacleMap
+from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.timebase import DT_S, OBS_LEN
 from simcrowd.core.types import History
 from simcrowd.prediction.predictors.social_pec import SocialPECNet, rollout
 from simcrowd.simulation.crowd.avoidance import CHORD_M, AvoidanceParams, Line, give_way, walk
 from simcrowd.simulation.crowd.people import INATTENTIVE_SHARE, Traits
+from simcrowd.simulation.crowd.walls import keep_out, route_map, toward_waypoints
 from simcrowd.simulation.scenario import CROWD_MODELS
 
 PRE = OBS_LEN - 1  # ticks of history before the episode's first tick
@@ -157,7 +163,8 @@ class Crowd:
     ``traits``: who each one is (:class:`simcrowd.simulation.crowd.people.Traits`, drawn at :meth:`reset`);
     ``recorded (PRE + K, P, 2)`` the recording (NaN where there is none), which simulated recorded
     pedestrians follow (LOOKAHEAD_TICKS); ``wander (P, 2)`` each one's heading offset (rad) and log
-    pace factor now (WANDER_TAU_S).
+    pace factor now (WANDER_TAU_S); ``obstacles``: the scene's static obstacles, which simulated
+    pedestrians walk round (their roadmap is built for the ``bounds`` at the first step).
     """
 
     ids: np.ndarray
@@ -182,6 +189,8 @@ class Crowd:
     traits: Traits = field(default_factory=lambda: Traits.uniform(0))
     recorded: np.ndarray | None = None
     wander: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    obstacles: ObstacleMap = EMPTY
+    _routes: tuple[bytes, Roadmap, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.traits.attentive) != self.n_slots:
@@ -251,7 +260,13 @@ class Crowd:
             replayed &= ~newly
         driven = vis & ~replayed
         if driven.any():
-            self.pos[i + 1, driven] = self._next_positions(i, driven, robot_track, noise)
+            nxt = self._next_positions(i, driven, robot_track, noise)
+            if self.obstacles:
+                # The last resort behind routing and avoidance: ORCA gives way on a wall's line only
+                # in a jam that leaves no other way out, and the model-driven crowds have no
+                # avoidance at all. Nobody ends a tick inside a wall or on its far side.
+                nxt = keep_out(self.obstacles, self.pos[i, driven], nxt, self.radius_m, swept=False)
+            self.pos[i + 1, driven] = nxt
         # Replayed slots keep their recording at i + 1; driven ones leave at their goal or the bounds.
         # A slot driven from k on owns its future: wipe the recording so it cannot reappear.
         self.visible[i + 1 :, driven] = False
@@ -282,6 +297,20 @@ class Crowd:
                 self.model_from[j] += 1
             self.recorded_end[j] += 1
 
+    def roadmap(self) -> Roadmap:
+        """The routes past the obstacles within the bounds, built once for those bounds (and shared
+        by the copies made after)."""
+        return self._route_data()[1]
+
+    def _route_data(self) -> tuple[bytes, Roadmap, np.ndarray]:
+        """The bounds' bytes, the roadmap for them and every slot's route from each node to its goal
+        (goals stay put: the most expensive part of finding the next waypoint, done once)."""
+        key = self.bounds.tobytes()
+        if self._routes is None or self._routes[0] != key:
+            roadmap = route_map(self.obstacles, self.radius_m, self.bounds)
+            self._routes = (key, roadmap, roadmap.routes_to(self.goal))
+        return self._routes
+
     def _velocities(self, i: int) -> np.ndarray:
         """``(P, 2)`` each slot's velocity over the last tick (zero where unknown)."""
         v = (self.pos[i] - self.pos[i - 1]) / DT_S if i > 0 else np.zeros((self.n_slots, 2))
@@ -299,12 +328,12 @@ class Crowd:
         # if need be) until it walks on.
         stands = np.zeros(len(p), bool) if self.stands is None else self.stands[i, driven]
         if m.name == "cv":
-            return np.where(stands[:, None], p, p + DT_S * vel[driven])
+            return np.where(stands[:, None], p, self._within_reach(p, p + DT_S * vel[driven]))
         v_goal = self._toward_goal(i, driven, p)
         if m.name == "orca":
             v_pref = v_goal
         else:
-            v_pec = (self._social_pec_step(i, driven, robot_track, noise) - p) / DT_S
+            v_pec = (self._within_reach(p, self._social_pec_step(i, driven, robot_track, noise)) - p) / DT_S
             if m.name == "social-pec":
                 return np.where(stands[:, None], p, p + DT_S * v_pec)
             v_pref = (1 - m.goal_weight) * v_pec + m.goal_weight * v_goal
@@ -319,6 +348,11 @@ class Crowd:
             v_pref[aware] = give_way(p[aware], v_pref[aware], robot_p, robot_v, clearance[aware])
         return self._avoid(i, driven, p, vel, v_pref, v_max, robot_track, aware)
 
+    def _within_reach(self, p: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        """The steps from ``p`` to ``nxt (n, 2)`` kept off the obstacles: the model knows nothing
+        of walls, and an intent through one would have ORCA press people against it."""
+        return keep_out(self.obstacles, p, nxt, self.radius_m, swept=True) if self.obstacles else nxt
+
     def _following(self, i: int) -> np.ndarray:
         """``(P,)`` whether each slot has a recording beyond row ``i`` to follow (or be replayed by)."""
         if self.recorded is None:
@@ -329,21 +363,27 @@ class Crowd:
         """``(n, 2)`` where the ``driven`` slots at ``p`` would walk on their own: a recorded one
         toward its recorded position LOOKAHEAD_TICKS on, in that time (at most speed_margin times
         its preferred speed); past its recording, and for synthetic ones, straight to the goal at the
-        preferred speed, a synthetic one's heading and pace wandering about that line."""
+        preferred speed, a synthetic one's heading and pace wandering about that line. Among
+        obstacles each heads, at that pace, for the next waypoint of its route to where it would go."""
         idx = np.flatnonzero(driven)
         speed = self.pref_speed[idx]
         to_goal = self.goal[idx] - p
         v = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1), 1e-9)[:, None] * speed[:, None]
         own = np.zeros(len(idx), bool)
+        target = self.goal[idx]
         if self.recorded is not None:
             last = np.minimum(self.recorded_end[idx] + PRE, self.recorded.shape[0] - 1)
             r = np.minimum(i + LOOKAHEAD_TICKS, last)
-            target = self.recorded[r, idx]
-            own = (r > i) & np.isfinite(target[:, 0])
-            v_own = (target - p) / (np.maximum(r - i, 1) * DT_S)[:, None]
+            ahead = self.recorded[r, idx]
+            own = (r > i) & np.isfinite(ahead[:, 0])
+            v_own = (ahead - p) / (np.maximum(r - i, 1) * DT_S)[:, None]
             cap = self.model.speed_margin * np.maximum(speed, STEP_ASIDE_M_S)
             v_own *= np.minimum(1.0, cap / np.maximum(np.linalg.norm(v_own, axis=1), 1e-9))[:, None]
             v[own] = v_own[own]
+            target = np.where(own[:, None], ahead, target)
+        if self.obstacles:
+            _, roadmap, goal_routes = self._route_data()
+            v = toward_waypoints(roadmap, p, target, v, None if own.any() else goal_routes[idx])
         synthetic = self.recorded_end[idx] >= NEVER // 4
         th, pace = self.wander[idx, 0], np.exp(self.wander[idx, 1])
         c, s = np.cos(th), np.sin(th)
@@ -435,6 +475,8 @@ class Crowd:
             tau_s=tau,
             weight=weight,
             extra=no_herding,
+            obstacles=self.obstacles if self.obstacles else None,
+            obstacle_radius_m=self.radius_m,
             params=m.avoidance,
             dt_s=DT_S,
         )
