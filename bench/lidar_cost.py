@@ -6,9 +6,9 @@ corridor, the go-to-goal planner with constant-velocity forecasts, no counterfac
 thread), with a row of pillars along the corridor so the beams have walls to meet. Prints, per
 sensor, the median over repeats of the episode's wall time and of its sensing part
 (``EpisodeResult.timings_s["sensing"]``: the sensor and the tracker; the two sensors' runs
-interleaved), then the lidar's extra
-wall time as a share of the lidar episode's (the issue's target: at most 10 %) and the ratio of
-the two medians.
+interleaved), then the lidar's extra sensing time (its sensing part less the perfect sensor's) as
+a share of the lidar episode's wall time (the issue's target: at most 10 %), the same share by the
+difference of the two wall times (noisier), and the ratio of the two medians.
 
     python bench/lidar_cost.py --repeats 5
 """
@@ -72,16 +72,21 @@ def main() -> None:
             if r:
                 runs[name].append((time.perf_counter() - t0, res.timings_s["sensing"]))
     walls: dict[str, float] = {}
+    parts: dict[str, float] = {}
     for name, rows in runs.items():
         wall, part = statistics.median(w for w, _ in rows), statistics.median(p for _, p in rows)
-        walls[name] = wall
+        walls[name], parts[name] = wall, part
         print(f"{name:<8} {wall:8.3f} {part:10.4f} {100 * part / wall:9.2f}%")
-    extra = (walls["lidar"] - walls["perfect"]) / walls["lidar"]
+    # The lidar's own clock (its sensing part less the perfect sensor's) is the verdict: the
+    # difference of two whole episodes' wall times carries the machine's noise of both.
+    extra = (parts["lidar"] - parts["perfect"]) / walls["lidar"]
+    by_wall = (walls["lidar"] - walls["perfect"]) / walls["lidar"]
     ratio = walls["lidar"] / walls["perfect"]
     verdict = "within" if extra <= TARGET else "over"
     print(
-        f"lidar ({args.beams} beams) costs {100 * extra:.1f} % of its episode's wall time "
-        f"({verdict} the {100 * TARGET:g} % target); wall-time ratio lidar / perfect {ratio:.3f}"
+        f"lidar ({args.beams} beams) costs {100 * extra:.1f} % of its episode's wall time by its "
+        f"sensing clock ({verdict} the {100 * TARGET:g} % target); by the wall-time difference "
+        f"{100 * by_wall:.1f} %, ratio lidar / perfect {ratio:.3f}"
     )
 
 

@@ -171,8 +171,9 @@ def test_lidar_cost(bench: Bench) -> None:
     lines = out.splitlines()
     assert lines[0].startswith("1 s episode, 2 simulated pedestrians, 14 pillars, 10 Hz control")
     assert [line.split()[0] for line in lines[2:4]] == ["perfect", "lidar"]
-    assert re.fullmatch(r"lidar \(36 beams\) costs -?[0-9.]+ % of its episode's wall time \((within|over) "
-                        r"the 10 % target\); wall-time ratio lidar / perfect [0-9.]+", lines[4])  # fmt: skip
+    assert re.fullmatch(r"lidar \(36 beams\) costs -?[0-9.]+ % of its episode's wall time by its sensing "
+                        r"clock \((within|over) the 10 % target\); by the wall-time difference -?[0-9.]+ %, "
+                        r"ratio lidar / perfect [0-9.]+", lines[4])  # fmt: skip
 
 
 # ---------------------------------------------------------------- speed benches

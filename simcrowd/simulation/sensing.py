@@ -104,7 +104,7 @@ class Sensor:
         self.spec, self.world, self.obstacles = spec, world, obstacles
         self.ped_radius_m, self.rng = ped_radius_m, rng
         self.fov_rad = math.radians(spec.fov_deg)
-        self.angles = beam_angles(spec.beams, self.fov_rad) if spec.kind == "lidar" else None
+        self.angles = _frozen(beam_angles(spec.beams, self.fov_rad)) if spec.kind == "lidar" else None
 
     def sense(self, pose: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, Scan | None]:
         """Whom the sensor senses of the people at ``xy (P, 2)`` (NaN: absent) from ``pose (3,)``,
@@ -123,7 +123,7 @@ class Sensor:
             noise = self.rng.normal(0.0, spec.noise_std_m, len(dist))  # every step, hit or not
             dist = np.where(hit, np.clip(dist + noise, 0.0, spec.range_m), dist)
         ranges = np.where(hit, dist, spec.range_m)
-        return seen, Scan(_frozen(ranges), _frozen(self.angles), spec.range_m)
+        return seen, Scan(_frozen(ranges), self.angles, spec.range_m)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -141,7 +141,8 @@ class Tracker:
         self.last_seen_s = np.full(n_cols, -np.inf)
         self.last_xy = np.zeros((n_cols, 2))
         self.velocity = np.zeros((n_cols, 2))  # m/s, between the last two sensings of a track
-        self.times: list[float] = []
+        self.times = np.zeros(0)  # the control times so far, grown by doubling
+        self.n = 0
         self.sensed: list[np.ndarray] = []
 
     def update(
@@ -160,11 +161,14 @@ class Tracker:
             0.0,
         )
         self.last_seen_s[cols], self.last_xy[cols] = t, xy[cols]
-        self.times.append(t)
+        if self.n == len(self.times):
+            self.times = np.concatenate([self.times, np.full(max(self.n, 64), np.inf)])
+        self.times[self.n] = t
+        self.n += 1
         self.sensed.append(sensed.copy())
         tracked = np.flatnonzero(t - self.last_seen_s <= self.hold_s + _EPS_S)
         steps = t - DT_S * np.arange(OBS_LEN - 1, -1, -1)
-        row = np.searchsorted(np.asarray(self.times), steps + _EPS_S, side="right") - 1
+        row = np.searchsorted(self.times[: self.n], steps + _EPS_S, side="right") - 1
         mask = np.stack([self.sensed[r] for r in np.maximum(row, 0)])[:, tracked].T  # (M, T)
         p = hist[:, tracked].transpose(1, 0, 2).copy()
         mask &= np.isfinite(p[..., 0])
