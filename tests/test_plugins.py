@@ -401,7 +401,7 @@ def test_the_quick_benchmark_reuses_a_stored_quick_suite_run_by_key(site: Path) 
     plan = benchmark_plan(["yield-right"], "quick")
     quick = expand(load_study(suite_path("quick")))
     mine = [e for e in expand(plan.study) if e.planner == "yield-right"]
-    assert len(mine) == 12 and len(expand(plan.study)) == len(quick) + 12 == 84
+    assert len(mine) == 15 and len(expand(plan.study)) == len(quick) + 15 == 105
     # The baselines' episodes are the quick suite's own, key for key: a stored run of the quick
     # suite (or an earlier benchmark) is reused whole.
     assert {e.key for e in quick} == {e.key for e in expand(plan.study) if e.planner != "yield-right"}
