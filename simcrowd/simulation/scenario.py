@@ -7,6 +7,7 @@ package ``simcrowd.scenarios``) and are found by file stem; any other file is lo
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -173,9 +174,10 @@ class Scenario:
     description: str = ""
     path: Path | None = field(default=None, compare=False)
 
-    @property
+    @functools.cached_property
     def obstacle_map(self) -> ObstacleMap:
-        """The scenario's obstacles, ready for queries."""
+        """The scenario's obstacles, ready for queries (one map per scenario: the roadmaps built on
+        it are kept with it)."""
         return ObstacleMap(self.obstacles)
 
     @property
