@@ -134,8 +134,12 @@ class Roadmap:
         others = np.arange(len(self.nodes))
         for _ in range(len(self.nodes)):
             # The next hop lies on a shortest path from node i (its distance plus the rest equals
-            # node i's route) and is the nearest such node; none: node i sees the goal.
-            on_path = np.isclose(self.node_dist[i] + to_goal, to_goal[i], rtol=0.0, atol=1e-9) & (others != i)
+            # node i's route) and is the nearest such node; none: node i sees the goal. Two walls
+            # meeting at a corner give it one node each: a node at no distance is no hop (the route
+            # would step between the two for ever).
+            on_path = np.isclose(self.node_dist[i] + to_goal, to_goal[i], rtol=0.0, atol=1e-9) & (
+                self.node_dist[i] > 1e-9
+            )
             if not on_path.any():
                 break
             i = int(others[on_path][np.argmin(self.node_dist[i, on_path])])

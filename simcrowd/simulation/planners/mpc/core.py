@@ -144,7 +144,13 @@ def plan_cost(cfg: MPCConfig, step: Step, z: np.ndarray, u: np.ndarray, slack: n
     plans from different guesses compare)."""
     e = z[1:, :2] - step.ref
     du = np.diff(np.vstack([step.u_prev[None], u]), axis=0)
-    return float(
+    walls = slack[:, cfg.slots :]
+    if walls.size:  # the obstacle rows' slack, at its own weight
+        slack = slack[:, : cfg.slots]
+        extra = cfg.w_obstacle_slack * (cfg.w_slack1 * walls.sum() + cfg.w_slack2 * (walls**2).sum())
+    else:
+        extra = 0.0
+    return extra + float(
         cfg.w_ref * (e**2).sum()
         + cfg.w_terminal * (e[-1] ** 2).sum()
         + cfg.w_u * (u**2).sum()

@@ -110,7 +110,10 @@ def _build(cfg: MPCConfig, lim: Limits) -> _NLP:
         du = u[:, k] - (u_prev if k == 0 else u[:, k - 1])
         cost += cfg.w_u * ca.sumsqr(u[:, k]) + cfg.w_du * ca.sumsqr(du)
     for k in range(n):
-        cost += slack_scale[k] * (cfg.w_slack1 * ca.sum1(s[:, k]) + cfg.w_slack2 * ca.sumsqr(s[:, k]))
+        sp, so = s[:m, k], s[m:, k]  # the pedestrians' slacks fade when evading, the walls' do not
+        cost += slack_scale[k] * (cfg.w_slack1 * ca.sum1(sp) + cfg.w_slack2 * ca.sumsqr(sp))
+        if mo:
+            cost += cfg.w_obstacle_slack * (cfg.w_slack1 * ca.sum1(so) + cfg.w_slack2 * ca.sumsqr(so))
 
     dyn = [z[:, 0] - z0] + [z[:, k + 1] - f(z[:, k], u[:, k]) for k in range(n)]
     hb = lim.half_base

@@ -82,6 +82,10 @@ class MPCConfig:
     obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
     obstacle_margin_m: float = non_negative(0.05)
     obstacle_range_m: float = positive(2.0)
+    # A wall is where it is, a pedestrian's row is a forecast with a back-off: when both cannot be
+    # kept, the plan gives way on the pedestrians' rows first (the evasive plan included, where the
+    # walls' rows do not fade with time either).
+    w_obstacle_slack: float = number(100.0, lo=1.0, what="a multiple of the slack penalty")
 
     @property
     def slots(self) -> int:

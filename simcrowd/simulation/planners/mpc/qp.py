@@ -194,6 +194,7 @@ def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = No
     du[-1] = 2 * cfg.w_du  # the last input has one neighbour
     diag[lay.iu] = (2 * cfg.w_u + du)[:, None]
     diag[lay.islack] = 2 * cfg.w_slack2 * (1.0 if slack_scale is None else slack_scale[:, None])
+    diag[lay.islack[:, lay.m :]] = 2 * cfg.w_slack2 * cfg.w_obstacle_slack
     diag += 1e-6  # strictly convex in every variable, so OSQP's solution is unique
     off_r = lay.iu[:-1].ravel()
     off_c = lay.iu[1:].ravel()
@@ -275,6 +276,7 @@ def build_problem(
     q[lay.iz[1:, 1]] = -pos_w * ref[:, 1]
     q[lay.iu[0]] = -2 * cfg.w_du * u_prev
     q[lay.islack] = cfg.w_slack1
+    q[lay.islack[:, m:]] = cfg.w_slack1 * cfg.w_obstacle_slack
     margin = np.einsum("mki,ki->mk", a, p_bar) - b
     margin = np.where(active[:, None], margin, INF)
     return Problem(P, q, vals[lay.order], lo, hi, a, margin, o_normal, o_offset)
@@ -407,7 +409,7 @@ class OsqpBackend:
             if evade:  # pulled toward the targets; the terminal weight is 0 in this P
                 prob.q[lay.iz[1:, 0]] = -2 * cfg.w_evade * step.ref[:, 0]
                 prob.q[lay.iz[1:, 1]] = -2 * cfg.w_evade * step.ref[:, 1]
-                prob.q[lay.islack] = cfg.w_slack1 * self.evade_slack[:, None]  # the soonest rows lead
+                prob.q[lay.islack[:, : lay.m]] = cfg.w_slack1 * self.evade_slack[:, None]  # the soonest lead
             x0 = np.concatenate([z_bar.ravel(), u_bar.ravel(), np.zeros(lay.n_slack)])
             status, x, y, it = self._qp(lay, prob, x0, y0, evade)
             iters += it
