@@ -49,4 +49,5 @@ nav:
       - Fault battery: results/fault-battery.md
       - Reusing the counterfactual crowd: results/counterfactual-reuse.md
       - Evaluation speed: results/evaluation-speed.md
+      - Structured scenes in closed loop: results/structured-closed-loop.md
       - Installing beside your own torch: results/install-keeps-torch.md

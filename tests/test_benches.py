@@ -425,3 +425,22 @@ def test_design_suite_reproduces_the_shipped_moments(bench: Bench, real_data: Pa
         for s in chosen:  # each chosen moment is a shipped suite file, from that start
             path = REPO / "scenarios" / "suite" / f"suite-replay-{short}-{kind}-{round(s)}s.toml"
             assert math.isclose(tomllib.loads(path.read_text())["pedestrians"]["start_s"], s), path
+
+
+def test_structured_closed_loop(bench: Bench, tmp_path: Path) -> None:
+    page = tmp_path / "scl.md"
+    bench("structured_closed_loop", "--only", "doorway-1.4m", "--quick", "--time-limit-s", "1.5",
+          "--workers", "1", "--page", page)  # fmt: skip
+    (t,) = tables(page.read_text())
+    assert t["section"] == "Layouts the project does not ship"
+    assert [r[:3] for r in t["rows"]] == [["doorway-1.4m", "1", "0"], ["**all unshipped**", "1", "0"]]
+    timeout = t["columns"].index("timeout")
+    assert t["rows"][0][timeout] == "1"  # 10 m is out of reach in 1.5 s
+    p50, p99 = map(float, t["rows"][0][-1].split(" / "))
+    assert 0 < p50 <= p99
+    data = page_json(page)["data"]
+    assert data["episodes"][0]["scenario"] == "doorway-1.4m" and data["seeds"]["unshipped"] == [0]
+    scl = module("structured_closed_loop")
+    assert len(scl.scenes("unshipped", None, None)) == len(scl.VARIANTS)  # every layout validates
+    goal = scl.blind_corner(60.0)["robot"]["goal"]  # 60 degrees between the legs: a 120-degree turn
+    assert math.isclose(math.degrees(math.atan2(goal[1], goal[0])), 120.0)
