@@ -25,10 +25,12 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 import argparse
 import concurrent.futures
 import copy
+import functools
 import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -131,7 +133,7 @@ def pillars_staggered() -> dict[str, Any]:
     return d
 
 
-VARIANTS = {
+VARIANTS: dict[str, Callable[[], dict[str, Any]]] = {
     "hallway-pass-2.0m": lambda: hallway(2.0),
     "hallway-pass-3.0m": lambda: hallway(3.0),
     "doorway-0.9m": lambda: doorway(0.9),
@@ -148,10 +150,9 @@ VARIANTS = {
 def scenes(set_: str, only: str | None, limit_s: float | None) -> list[Scenario]:
     """The shipped medium scenes or the generated variants, those whose name contains ``only``."""
     out = []
+    tables: dict[str, Callable[[], dict[str, Any]]] = VARIANTS
     if set_ == "shipped":
-        tables = {f"{k}-medium": (lambda k=k: shipped(k)) for k in KINDS}
-    else:
-        tables = VARIANTS
+        tables = {f"{k}-medium": functools.partial(shipped, k) for k in KINDS}
     for name, make in tables.items():
         if only and only not in name:
             continue
