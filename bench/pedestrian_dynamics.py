@@ -63,21 +63,29 @@ def main() -> None:
     wall = time.perf_counter() - t0
     corr, neck = res["corridor"], res["bottleneck"]
     fd = ["| density set (ped/m²) | measured (ped/m²) | speed (m/s) | Weidmann (m/s) | error | "
-          "preferred (m/s) | wall push (m) |", "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+          "preferred (m/s) | max overlap (m) |", "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in corr:
         fd.append(
             f"| {r['density']:.2f} | {r['measured_density']:.2f} | {r['speed_m_s']:.2f} | "
             f"{r['weidmann_m_s']:.2f} | {_pct(r['rel_error'])} | {r['pref_speed_m_s']:.2f} | "
-            f"{r['wall_push_m']:.3f} |"
+            f"{r['max_overlap_m']:.3f} |"
         )
-    bn = ["| width (m) | passed | J (ped/s) | J_s (ped/(m s)) | Seyfried J_s | error | wall push (m) |",
+    bn = ["| width (m) | passed | J (ped/s) | J_s (ped/(m s)) | Seyfried J_s | error | max overlap (m) |",
           "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in neck:
         covered = bool(r["covered"])
         bn.append(
             f"| {r['width_m']:.2f} | {r['passed']:.0f} | {r['flow_per_s']:.2f} | {r['specific_flow']:.2f} | "
             f"{f'{SEYFRIED_JS:.1f}' if covered else '–'} | {_pct(r['rel_error']) if covered else '–'} | "
-            f"{r['wall_push_m']:.3f} |"
+            f"{r['max_overlap_m']:.3f} |"
+        )
+    dw = ["| door width (m) | walkers | reached the far side | last arrival (s) | max overlap (m) |",
+          "|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in res["doorway"]:
+        last = "–" if not math.isfinite(r["last_s"]) else f"{r['last_s']:.1f}"
+        dw.append(
+            f"| {r['width_m']:.2f} | {r['n_peds']:.0f} | {r['reached']:.1f} ({r['reached_share']:.0%}) | "
+            f"{last} | {r['max_overlap_m']:.3f} |"
         )
     fd_in = [r for r in corr if abs(r["rel_error"]) <= TOLERANCE]
     bn_cov = [r for r in neck if r["covered"]]
@@ -93,8 +101,8 @@ def main() -> None:
             f"{args.warmup_s:g} s of warm-up, {args.measure_s:g} s measured in the middle 6 m: the mean "
             "speed along the corridor and the "
             "density there. Reference: Weidmann (1993), v(rho) = 1.34 (1 - exp(-1.913 (1/rho - 1/5.4))) "
-            "m/s, at the measured density. Wall push: the harness's mean correction per pedestrian and "
-            "tick that keeps people out of the walls while the crowd does not see them.",
+            "m/s, at the measured density. Max overlap: the deepest any pedestrian was inside a wall (the "
+            "crowd keeps clear of them itself).",
             "\n".join(fd),
             f"Within {TOLERANCE:.0%} of Weidmann: {len(fd_in)} of {len(corr)} densities.",
             "## Bottleneck",
@@ -108,16 +116,24 @@ def main() -> None:
             "tables). Widths beyond 1.2 m are outside Seyfried et al.'s range and held to no figure.",
             "\n".join(bn),
             f"Within {TOLERANCE:.0%} of Seyfried et al.: {len(bn_in)} of {len(bn_cov)} widths they cover.",
+            "## Counter-flow through a door",
+            "Six walkers on each side of a door in a wall across a hallway 10 m x 4 m, all heading at "
+            "once for the mirror image of their start on the other side, 40 s allowed. A door "
+            "narrower than two people abreast (1.2 m) is passed in single file: whoever is farther "
+            "from it waits outside while someone coming the other way is in it or nearer "
+            "(simcrowd/simulation/crowd/walls.py, yield_at_passages).",
+            "\n".join(dw),
             "## What falls short, and why",
-            "The corridor's speed hardly falls with density: ORCA's velocity obstacles depend only on the "
-            "relative velocity, so a walker may follow one ahead at its own speed at any spacing. The "
-            "crowd slows only where faster walkers are held behind slower ones, so its speed falls by a "
-            "fifth or so up to 3 ped/m² instead of toward zero. People need more room per step the "
-            "faster they walk (the headway grows with speed, Seyfried et al., J. Stat. Mech. 2005, "
-            "P10002), which no part of the crowd models. At the lowest density the gap is the free "
-            "speed: the recorded walkers' preferred speeds average below Weidmann's 1.34 m/s. The "
-            "bottleneck flows land in the band over the widths it covers (0.8 m at its edge), but grow "
-            "less than linearly from 0.8 to 1.2 m, where Seyfried et al. measured linear growth.",
+            "Each walker's speed toward the one ahead in its way is capped by the single-file headway "
+            "relation d = 0.36 m + 1.06 s v (Seyfried et al., J. Stat. Mech. 2005, P10002), so the "
+            "speed now falls with density. Where it misses Weidmann: at low density the recorded "
+            "walkers' preferred speeds average below Weidmann's 1.34 m/s, and a walker held behind a "
+            "slower one in its lane overtakes only where the lane beside is free; at the highest "
+            "density the single-file relation, measured in one lane, is stricter than the "
+            "two-dimensional diagram (at 0.6 m spacing it allows 0.23 m/s). The bottleneck is "
+            "uni-directional and so untouched by the door rule. Counter-flow through a door one "
+            "person wide alternates one by one or in short platoons, slower than a uni-directional "
+            "flow through the same door.",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
         ]
     )

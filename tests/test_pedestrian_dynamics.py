@@ -15,8 +15,13 @@ from simcrowd.simulation.crowd.dynamics import (
     bottleneck_scenario,
     corridor_run,
     corridor_scenario,
+    doorway_run,
+    doorway_scenario,
     weidmann_speed,
 )
+from simcrowd.simulation.crowd.people import HEADWAY_A_M, HEADWAY_B_S
+from simcrowd.simulation.crowd.state import headway_cap
+from simcrowd.simulation.crowd.walls import passage_width, yield_at_passages
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +48,26 @@ def test_the_settings_are_walled_scenarios() -> None:
         bottleneck_scenario(9.0)
 
 
+def test_the_headway_caps_the_speed_toward_the_one_ahead() -> None:
+    # A walker at the origin heading east at 1.3 m/s; others at 1 m, each case on its own.
+    p, v = np.zeros((1, 2)), np.array([[1.3, 0.0]])
+    cap = (1.0 - HEADWAY_A_M) / HEADWAY_B_S  # Seyfried et al. 2005: d = a + b v
+
+    def capped(other: tuple[float, float], other_v: tuple[float, float], ignore: bool = False) -> np.ndarray:
+        return headway_cap(p, v, np.array([other]), np.array([other_v]), np.array([[ignore]]), 0.6)[0]
+
+    assert capped((1.0, 0.0), (1.0, 0.0)) == pytest.approx([cap, 0.0])  # straight ahead, same way
+    assert capped((1.0, 0.0), (0.0, 0.0)) == pytest.approx([cap, 0.0])  # standing ahead
+    assert capped((1.0, 0.0), (-1.0, 0.0)) == pytest.approx([1.3, 0.0])  # oncoming: the avoidance's
+    assert capped((0.2, 0.6), (1.0, 0.0)) == pytest.approx([1.3, 0.0])  # beside, not ahead
+    assert capped((1.0, 0.0), (1.0, 0.0), ignore=True) == pytest.approx([1.3, 0.0])  # own group
+    # Slightly off the line: only the closing component is capped, the walker drifts aside.
+    off = capped((0.95, 0.3), (1.0, 0.0))
+    n = np.array([0.95, 0.3]) / np.hypot(0.95, 0.3)
+    assert off @ n == pytest.approx((np.hypot(0.95, 0.3) - HEADWAY_A_M) / HEADWAY_B_S)
+    assert off[1] < 0
+
+
 def test_speed_falls_with_density_in_the_corridor(net: SocialPECNet) -> None:
     def run(rho: float) -> CorridorResult:
         return corridor_run(
@@ -52,13 +77,44 @@ def test_speed_falls_with_density_in_the_corridor(net: SocialPECNet) -> None:
     sparse, dense = run(0.3), run(2.5)
     assert dense.measured_density > 4 * sparse.measured_density
     # Against each crowd's own preferred pace: a handful of walkers draws far from the mean speed.
-    assert dense.speed_m_s / dense.pref_speed_m_s < sparse.speed_m_s / sparse.pref_speed_m_s - 0.1
-    assert dense.wall_push_m < 0.05  # the walls keep them in without dragging them back far
+    # Without the headway relation the dense crowd kept about 80 % of its pace (ORCA lets a walker
+    # follow at any spacing); at 2.5 ped/m^2 (0.63 m apart) the relation allows a fraction of it.
+    assert dense.speed_m_s / dense.pref_speed_m_s < 0.5 * sparse.speed_m_s / sparse.pref_speed_m_s
+    assert dense.speed_m_s < (1 / np.sqrt(dense.measured_density) + 0.3 - HEADWAY_A_M) / HEADWAY_B_S
+    assert dense.max_overlap_m < 0.01  # the crowd keeps out of the walls itself
 
 
 def test_flow_rises_with_bottleneck_width(net: SocialPECNet) -> None:
     narrow = bottleneck_run(0.8, net=net, n_peds=24, room_m=(4.0, 4.0))
     wide = bottleneck_run(2.0, net=net, n_peds=24, room_m=(4.0, 4.0))
     assert narrow.passed == wide.passed == 24
+    assert max(narrow.max_overlap_m, wide.max_overlap_m) < 0.01
     assert wide.flow_per_s > 1.3 * narrow.flow_per_s
     assert 0.5 < narrow.specific_flow < 4.0
+
+
+def test_a_single_file_door_is_found_from_the_walls() -> None:
+    door = doorway_scenario(1.0).obstacle_map
+    across = passage_width(door, np.array([[0.0, 0.0], [0.0, 0.3], [-1.5, 0.0], [-3.0, 1.5]]))
+    assert across[:2] == pytest.approx([1.0, 1.0])  # in the door: its width
+    assert (across[2:] > 1.2).all()  # before it and beside a hallway wall: room for two abreast
+    assert passage_width(doorway_scenario(1.6).obstacle_map, np.zeros((1, 2)))[0] == pytest.approx(1.6)
+
+
+def test_the_farther_walker_waits_outside_a_single_file_door() -> None:
+    door = doorway_scenario(1.0).obstacle_map
+    # West walker 1.75 m before the door heading east; east walker 0.5 m before it heading west.
+    pos = np.array([[-1.75, 0.0], [0.6, 0.0]])
+    v = np.array([[1.2, 0.0], [-1.2, 0.0]])
+    out = yield_at_passages(door, pos, v, pos, v, np.arange(2), 0.3)
+    assert out[1] == pytest.approx(v[1])  # nearer: goes
+    assert np.linalg.norm(out[0]) < 0.6  # farther: slows to wait 1.2 m before the door
+    # Through a door wide enough for two abreast nobody waits.
+    wide = doorway_scenario(1.6).obstacle_map
+    assert yield_at_passages(wide, pos, v, pos, v, np.arange(2), 0.3) == pytest.approx(v)
+
+
+def test_counter_flow_through_a_single_file_door_resolves(net: SocialPECNet) -> None:
+    r = doorway_run(1.0, net=net, per_side=4, time_limit_s=40.0)
+    assert r.reached >= 0.75 * r.n_peds  # both sides pushing in at once jams the door
+    assert r.max_overlap_m < 0.01

@@ -26,14 +26,15 @@ of :mod:`simcrowd.simulation.crowd.state` with no robot:
   that of Seyfried et al.; widths beyond 1.2 m are measured but no published figure above is held
   to them.
 
-Walls. Where the crowd itself keeps clear of the scenario's obstacles (it takes an ``obstacles``
-field), the harness hands them over and routes nobody. Otherwise the harness keeps people out of
-the walls itself: each tick everyone heads for the next waypoint of a visibility roadmap
-(:class:`simcrowd.core.roadmap.Roadmap`) and anyone overlapping a wall after the step is put back
-on its surface; ``wall_push_m`` (the mean correction per pedestrian tick) says how much of that
-there was, and should be nil once the crowd sees walls. Neither setting changes any crowd
-parameter: the speeds, passing distances and avoidance are those the crowd has from the
-recordings.
+- **Counter-flow through a door.** Two groups in a hallway, one on each side of a wall with a
+  door, each heading for the far side at once: how many get through within the time limit. A
+  door narrower than two people abreast is passed in single file; without a rule for who goes
+  first both sides push in and jam it (:func:`simcrowd.simulation.crowd.walls.yield_at_passages`).
+
+The crowd keeps clear of the walls itself (it is handed the scenario's obstacles); each run
+reports the deepest any pedestrian was inside one (``max_overlap_m``, at most 1 cm by the crowd's
+guarantee). Neither setting changes any crowd parameter: the speeds, passing distances, headways
+and avoidance are those the crowd has from the recordings and the published measurements.
 """
 
 from __future__ import annotations
@@ -48,7 +49,6 @@ import numpy as np
 
 from simcrowd.core.errors import ConfigError
 from simcrowd.core.obstacles import Obstacle, ObstacleMap
-from simcrowd.core.roadmap import Roadmap
 from simcrowd.core.timebase import DT_S, OBS_LEN
 from simcrowd.simulation.crowd.people import draw_walking_speeds
 from simcrowd.simulation.crowd.state import NEVER, PRE, Crowd, CrowdModel
@@ -64,6 +64,7 @@ TOLERANCE = 0.25  # the issue's target: within 25 % of the published values
 
 DENSITIES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0)  # ped/m^2
 WIDTHS_M = (0.8, 1.0, 1.2, 1.6, 2.0)
+DOOR_WIDTHS_M = (1.0, 1.2, 1.6)  # single file up to four radii (1.2 m), two abreast beyond
 WALL_M = 0.2  # wall thickness
 GOAL_AHEAD_M = 10.0  # a corridor walker always heads this far ahead along its lane
 SKIP_PASSAGES = 10  # bottleneck passages left out at each end: the start and the last stragglers
@@ -127,11 +128,23 @@ def bottleneck_scenario(
     return _scenario(f"bottleneck-{width_m:g}", bounds, walls, (-depth / 2, 0.0), (wall_m + 2.0, 0.0))
 
 
+def doorway_scenario(width_m: float, *, length_m: float = 10.0, hall_m: float = 4.0) -> Scenario:
+    """A hallway ``length_m`` x ``hall_m`` (x from -length/2 to length/2 between walls along its
+    sides) split at x = 0 by a wall WALL_M thick with a door ``width_m`` wide centred on y = 0."""
+    if not 0 < width_m < hall_m:
+        raise ConfigError(f"door width: expected between 0 and the hallway's {hall_m:g} m, found {width_m:g}")
+    t, h, half, x = WALL_M / 2, hall_m / 2, width_m / 2, length_m / 2
+    walls = [
+        Obstacle("wall", points=((-x, h + t), (x, h + t)), thickness_m=WALL_M),
+        Obstacle("wall", points=((-x, -h - t), (x, -h - t)), thickness_m=WALL_M),
+        Obstacle("box", center=(0.0, (h + half) / 2), size=(WALL_M, h - half)),
+        Obstacle("box", center=(0.0, -(h + half) / 2), size=(WALL_M, h - half)),
+    ]
+    bounds = ((-x - 0.5, -h - 1.0), (x + 0.5, h + 1.0))
+    return _scenario(f"doorway-{width_m:g}", bounds, walls, (-x + 1.0, 0.0), (x - 1.0, 0.0))
+
+
 # ---------------------------------------------------------------- driving a crowd among walls
-
-
-def _sees_obstacles() -> bool:
-    return "obstacles" in {f.name for f in dataclasses.fields(Crowd)}
 
 
 def _crowd(
@@ -162,7 +175,6 @@ def _crowd(
     visible[:OBS_LEN, :n] = True
     model_from = np.full(p, NEVER, np.int64)
     model_from[:n] = -PRE
-    kwargs: dict[str, Any] = {"obstacles": obstacles} if _sees_obstacles() else {}
     crowd = Crowd(
         np.arange(p, dtype=np.int64),
         pos,
@@ -177,30 +189,16 @@ def _crowd(
         0.0,  # the mean: the deterministic crowd the shipped scenarios use
         model=model,
         pref_speed=np.concatenate([speed, np.zeros(hidden)]),
-        **kwargs,
+        obstacles=obstacles,
     )
     return crowd.reset(rng)
 
 
-def _push_out(obstacles: ObstacleMap, p: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """``p (n, 2)`` with every disc that overlaps an obstacle moved back onto its surface, and the
-    distance each moved."""
+def _overlap(obstacles: ObstacleMap, p: np.ndarray, radius_m: float) -> float:
+    """The deepest any disc of ``radius_m`` at ``p (n, 2)`` reaches into an obstacle (m, 0 if none)."""
     if not obstacles or not len(p):
-        return p, np.zeros(len(p))
-    out, moved = p.copy(), np.zeros(len(p))
-    for _ in range(3):  # a disc pushed off one wall into another (a corner) needs another round
-        d, q = obstacles.distance(out)
-        bad = d < radius_m - 1e-6
-        if not bad.any():
-            break
-        away = out[bad] - q[bad]
-        norm = np.linalg.norm(away, axis=1, keepdims=True)
-        inside = d[bad, None] < 0
-        unit = np.where(inside, -away, away) / np.maximum(norm, 1e-9)
-        new = q[bad] + unit * radius_m
-        moved[bad] += np.linalg.norm(new - out[bad], axis=1)
-        out[bad] = new
-    return out, moved
+        return 0.0
+    return float(max(0.0, radius_m - obstacles.distance(p)[0].min()))
 
 
 def _place(rng: np.random.Generator, n: int, lo: np.ndarray, hi: np.ndarray, gap_m: float) -> np.ndarray:
@@ -222,7 +220,7 @@ def _place(rng: np.random.Generator, n: int, lo: np.ndarray, hi: np.ndarray, gap
 class CorridorResult:
     """One corridor run: the ``density`` set (ped/m^2), the ``measured_density`` and mean speed along
     the corridor ``speed_m_s`` in the measurement area, Weidmann's speed at the measured density,
-    the pedestrians' mean preferred speed, and ``wall_push_m`` (see the module docstring)."""
+    the pedestrians' mean preferred speed, and ``max_overlap_m`` (see the module docstring)."""
 
     density: float
     n_peds: int
@@ -230,7 +228,7 @@ class CorridorResult:
     speed_m_s: float
     weidmann_m_s: float
     pref_speed_m_s: float
-    wall_push_m: float
+    max_overlap_m: float
 
     @property
     def rel_error(self) -> float:
@@ -274,7 +272,7 @@ def corridor_run(
     real, left, right = np.arange(n), np.arange(n, 2 * n), np.arange(2 * n, 3 * n)
     shift = np.array([length_m, 0.0])
     x0, x1 = (length_m - measure_m) / 2, (length_m + measure_m) / 2
-    speeds, counts, pushes = [], [], []
+    speeds, counts, overlap = [], [], 0.0
     for k in range(n_ticks - 1):
         i = PRE + k
         rows = slice(0, i + 1)
@@ -287,10 +285,7 @@ def corridor_run(
         p0 = crowd.pos[i, real].copy()
         crowd.step(None)
         p1 = crowd.pos[i + 1, real]
-        if not _sees_obstacles():
-            p1, moved = _push_out(walls, p1, radius_m)
-            crowd.pos[i + 1, real] = p1
-            pushes.append(moved)
+        overlap = max(overlap, _overlap(walls, p1, radius_m))
         if k >= warm:
             v = (p1 - p0) / DT_S
             mid = (p1[:, 0] + p0[:, 0]) / 2
@@ -303,7 +298,6 @@ def corridor_run(
             crowd.pos[: i + 2, j] += s
     v_all = np.concatenate(speeds) if speeds else np.zeros(0)
     rho = float(np.mean(counts)) / (measure_m * width_m) if counts else math.nan
-    push = np.concatenate(pushes) if pushes else np.zeros(1)
     return CorridorResult(
         density=float(density),
         n_peds=n,
@@ -311,7 +305,7 @@ def corridor_run(
         speed_m_s=float(v_all.mean()) if len(v_all) else math.nan,
         weidmann_m_s=float(weidmann_speed(rho)),
         pref_speed_m_s=float(speed.mean()),
-        wall_push_m=float(push.mean()),
+        max_overlap_m=overlap,
     )
 
 
@@ -319,14 +313,14 @@ def corridor_run(
 class BottleneckResult:
     """One bottleneck run: ``width_m``, the waiting crowd's size, those who passed, the flow (ped/s)
     and specific flow (ped/(m s)) between the SKIP_PASSAGES-th first and last passages, and
-    ``wall_push_m`` (see the module docstring)."""
+    ``max_overlap_m`` (see the module docstring)."""
 
     width_m: float
     n_peds: int
     passed: int
     flow_per_s: float
     specific_flow: float
-    wall_push_m: float
+    max_overlap_m: float
 
     @property
     def rel_error(self) -> float:
@@ -374,31 +368,15 @@ def bottleneck_run(
     bounds = np.array(sc.bounds, dtype=np.float64)
     crowd = _crowd(start, goal, speed, n_ticks=n_ticks, model=model, net=net, bounds=bounds,
                    radius_m=radius_m, obstacles=walls, rng=rng)  # fmt: skip
-    roadmap = None if _sees_obstacles() else Roadmap(walls, radius_m + 0.05, bounds)
     passed_at = np.full(n_peds, np.nan)
-    pushes = []
+    overlap = 0.0
     for k in range(n_ticks - 1):
         i = PRE + k
-        here = crowd.visible[i]
-        if not here.any():
+        if not crowd.visible[i].any():
             break
-        if roadmap is not None:
-            # Toward the next waypoint, but as a goal far off: the crowd lets anyone within
-            # GOAL_REACHED_M of its goal leave.
-            p = crowd.pos[i, here]
-            wp, _ = roadmap.next_waypoints(p, goal[here])
-            to = wp - p
-            crowd.goal[here] = (
-                p + to / np.maximum(np.linalg.norm(to, axis=1, keepdims=True), 1e-9) * GOAL_AHEAD_M
-            )
         x_before = crowd.pos[i, :, 0].copy()
         crowd.step(None)
-        moving = np.flatnonzero(crowd.visible[i + 1])
-        p1 = crowd.pos[i + 1, moving]
-        if roadmap is not None:
-            p1, moved = _push_out(walls, p1, radius_m)
-            crowd.pos[i + 1, moving] = p1
-            pushes.append(moved)
+        overlap = max(overlap, _overlap(walls, crowd.pos[i + 1, crowd.visible[i + 1]], radius_m))
         x_after = crowd.pos[i + 1, :, 0]
         crossed = np.isnan(passed_at) & (x_before < wall_m) & (x_after >= wall_m)
         # Linear within the tick: the time the disc's centre crossed the wall's far face.
@@ -411,14 +389,84 @@ def bottleneck_run(
         flow = (n_between - 1) / (b - a) if b > a else math.nan
     else:
         flow = math.nan
-    push = np.concatenate(pushes) if pushes else np.zeros(1)
     return BottleneckResult(
         width_m=float(width_m),
         n_peds=n_peds,
         passed=len(t),
         flow_per_s=float(flow),
         specific_flow=float(flow / width_m),
-        wall_push_m=float(push.mean()),
+        max_overlap_m=overlap,
+    )
+
+
+@dataclass(frozen=True)
+class DoorwayResult:
+    """One counter-flow run: the door's ``width_m``, the walkers on each side, how many reached the
+    far side within the time limit, the time the last of them took (NaN if any did not), and
+    ``max_overlap_m`` (see the module docstring)."""
+
+    width_m: float
+    n_peds: int
+    reached: int
+    last_s: float
+    max_overlap_m: float
+
+    @property
+    def reached_share(self) -> float:
+        return self.reached / self.n_peds
+
+
+def doorway_run(
+    width_m: float,
+    *,
+    net: Any,
+    model: CrowdModel | None = None,
+    per_side: int = 6,
+    length_m: float = 10.0,
+    hall_m: float = 4.0,
+    time_limit_s: float = 40.0,
+    seed: int = 0,
+    radius_m: float = 0.3,
+) -> DoorwayResult:
+    """``per_side`` walkers on each side of the door of :func:`doorway_scenario`, spread over the
+    half of the hallway from 1 m before the door to 0.5 m before its end, each heading for the
+    mirror image of its start on the other side, all at once."""
+    model = model or CrowdModel()
+    sc = doorway_scenario(width_m, length_m=length_m, hall_m=hall_m)
+    walls = sc.obstacle_map
+    rng = np.random.default_rng([seed, 35])
+    x, h, margin = length_m / 2, hall_m / 2, radius_m + 0.05
+    west = _place(
+        rng, per_side, np.array([-x + 0.5, -h + margin]), np.array([-1.0, h - margin]), 2 * radius_m
+    )
+    east = _place(rng, per_side, np.array([1.0, -h + margin]), np.array([x - 0.5, h - margin]), 2 * radius_m)
+    start = np.vstack([west, east])
+    goal = start * np.array([-1.0, 1.0])
+    n = len(start)
+    speed = draw_walking_speeds(n, rng)
+    n_ticks = round(time_limit_s / DT_S) + 2
+    bounds = np.array(sc.bounds, dtype=np.float64)
+    crowd = _crowd(start, goal, speed, n_ticks=n_ticks, model=model, net=net, bounds=bounds,
+                   radius_m=radius_m, obstacles=walls, rng=rng)  # fmt: skip
+    overlap, left_at = 0.0, np.full(n, np.nan)
+    for k in range(n_ticks - 1):
+        i = PRE + k
+        if not crowd.visible[i].any():
+            break
+        crowd.step(None)
+        here = crowd.visible[i + 1]
+        overlap = max(overlap, _overlap(walls, crowd.pos[i + 1, here], radius_m))
+        # Leaving the world on the far side: at the goal, or past the hallway's end.
+        gone = crowd.visible[i] & ~here & np.isnan(left_at)
+        far = np.sign(crowd.pos[i + 1, :, 0]) == np.sign(goal[:, 0])
+        left_at[gone & far] = (k + 1) * DT_S
+    reached = np.isfinite(left_at)
+    return DoorwayResult(
+        width_m=float(width_m),
+        n_peds=n,
+        reached=int(reached.sum()),
+        last_s=float(left_at.max()) if reached.all() else math.nan,
+        max_overlap_m=overlap,
     )
 
 
@@ -427,16 +475,19 @@ def pedestrian_dynamics(
     net: Any,
     densities: Sequence[float] = DENSITIES,
     widths_m: Sequence[float] = WIDTHS_M,
+    door_widths_m: Sequence[float] = DOOR_WIDTHS_M,
     model: str = "reactive",
     seeds: Sequence[int] = (0,),
     **options: Any,
 ) -> dict[str, list[dict[str, float]]]:
-    """``{"corridor": [...], "bottleneck": [...]}``: one row per density and per width, averaged
-    over ``seeds``. ``options``: ``corridor_*`` and ``bottleneck_*`` keywords of the two runs."""
+    """``{"corridor": [...], "bottleneck": [...], "doorway": [...]}``: one row per density and per
+    width, averaged over ``seeds``. ``options``: ``corridor_*``, ``bottleneck_*`` and ``doorway_*``
+    keywords of the three runs."""
     m = CrowdModel(model)
     corr = {k.removeprefix("corridor_"): v for k, v in options.items() if k.startswith("corridor_")}
     neck = {k.removeprefix("bottleneck_"): v for k, v in options.items() if k.startswith("bottleneck_")}
-    out: dict[str, list[dict[str, float]]] = {"corridor": [], "bottleneck": []}
+    door = {k.removeprefix("doorway_"): v for k, v in options.items() if k.startswith("doorway_")}
+    out: dict[str, list[dict[str, float]]] = {"corridor": [], "bottleneck": [], "doorway": []}
     for rho in densities:
         runs = [corridor_run(rho, net=net, model=m, seed=s, **corr) for s in seeds]
         row = _mean_rows([dataclasses.asdict(r) for r in runs])
@@ -449,6 +500,11 @@ def pedestrian_dynamics(
         row["rel_error"] = row["specific_flow"] / SEYFRIED_JS - 1
         row["covered"] = float(runs_b[0].covered)
         out["bottleneck"].append(row)
+    for b in door_widths_m:
+        runs_d = [doorway_run(b, net=net, model=m, seed=s, **door) for s in seeds]
+        row = _mean_rows([dataclasses.asdict(r) for r in runs_d])
+        row["reached_share"] = float(np.mean([r.reached_share for r in runs_d]))
+        out["doorway"].append(row)
     return out
 
 
@@ -464,24 +520,30 @@ def format_dynamics(result: dict[str, list[dict[str, float]]]) -> str:
     lines = [
         "fundamental diagram (uni-directional, periodic corridor) against Weidmann (1993):",
         f"{'rho set':>8s}{'rho measured':>14s}{'speed m/s':>11s}{'Weidmann':>10s}{'error':>8s}"
-        f"{'wall push m':>13s}",
+        f"{'overlap m':>11s}",
     ]
     for r in result["corridor"]:
         lines.append(
             f"{r['density']:>8.2f}{r['measured_density']:>14.2f}{r['speed_m_s']:>11.2f}"
-            f"{r['weidmann_m_s']:>10.2f}{r['rel_error']:>+8.0%}{r['wall_push_m']:>13.3f}"
+            f"{r['weidmann_m_s']:>10.2f}{r['rel_error']:>+8.0%}{r['max_overlap_m']:>11.3f}"
         )
     lines += [
         "",
         f"bottleneck flow against Seyfried et al. (2009), J_s about {SEYFRIED_JS} ped/(m s) over 0.8-1.2 m:",
-        f"{'width m':>8s}{'passed':>8s}{'J ped/s':>9s}{'J_s ped/(m s)':>15s}{'error':>8s}"
-        f"{'wall push m':>13s}",
+        f"{'width m':>8s}{'passed':>8s}{'J ped/s':>9s}{'J_s ped/(m s)':>15s}{'error':>8s}{'overlap m':>11s}",
     ]
     for r in result["bottleneck"]:
         err = f"{r['rel_error']:>+8.0%}" if r["covered"] else f"{'(n/a)':>8s}"
         lines.append(
             f"{r['width_m']:>8.2f}{r['passed']:>8.0f}{r['flow_per_s']:>9.2f}{r['specific_flow']:>15.2f}"
-            f"{err}{r['wall_push_m']:>13.3f}"
+            f"{err}{r['max_overlap_m']:>11.3f}"
+        )
+    lines += ["", "counter-flow through a door (walkers from both sides at once):",
+              f"{'width m':>8s}{'walkers':>9s}{'reached':>9s}{'last s':>8s}{'overlap m':>11s}"]  # fmt: skip
+    for r in result.get("doorway", []):
+        lines.append(
+            f"{r['width_m']:>8.2f}{r['n_peds']:>9.0f}{r['reached']:>9.1f}{r['last_s']:>8.1f}"
+            f"{r['max_overlap_m']:>11.3f}"
         )
     return "\n".join(lines)
 

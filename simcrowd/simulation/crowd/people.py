@@ -25,7 +25,7 @@ import numpy as np
 
 from simcrowd.simulation.scenario import INATTENTIVE_SHARE
 
-__all__ = ["INATTENTIVE_SHARE", "Traits", "draw_walking_speeds"]
+__all__ = ["HEADWAY_A_M", "HEADWAY_B_S", "INATTENTIVE_SHARE", "Traits", "draw_walking_speeds"]
 
 QUANTILES = np.linspace(0.0, 1.0, 21)
 WALKING_SPEED_M_S = np.array(
@@ -37,6 +37,13 @@ PASSING_DISTANCE_M = np.array(
      1.1, 1.18, 1.28, 1.38, 1.53, 1.69, 1.96, 2.33, 2.93, 9.25]
 )  # fmt: skip
 NOTICE_MAX_M = 1.5
+# The room a walker needs grows with its speed: in single file the centre distance to the one
+# ahead is d = a + b v (Seyfried, Steffen, Klingsch and Boltes, "The fundamental diagram of
+# pedestrian movement revisited", J. Stat. Mech. (2005) P10002: a = 0.36 m, b = 1.06 s). ORCA's
+# constraints depend only on relative velocity and let a walker follow at its own speed at any
+# spacing; capping the preferred speed at (d - a) / b gives the fundamental diagram its fall.
+HEADWAY_A_M = 0.36
+HEADWAY_B_S = 1.06
 # The tables' tails are people who turned away or ran: a simulated walker keeps to these.
 SPEED_RANGE_M_S = (0.3, 2.0)
 PASSING_MAX_M = 2.0

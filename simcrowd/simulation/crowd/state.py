@@ -8,6 +8,9 @@ simulated pedestrian moves by one of the crowd models:
   the robot included, is the pedestrian's intent; a pull toward its own goal sits on top, so it
   gets where it is going; ORCA (:mod:`simcrowd.simulation.crowd.avoidance`) then turns that preferred
   velocity into one that walks into nobody. Group members keep a smaller distance from each other.
+  In both this and ``orca`` the preferred velocity toward the one ahead is capped by the headway
+  it needs at that speed (:func:`headway_cap`), and at a passage one person wide whoever comes
+  later waits outside (:func:`simcrowd.simulation.crowd.walls.yield_at_passages`).
 - ``social-pec``: Social-PEC's next step as it is (the model alone; people pass through each other);
 - ``orca``: ORCA alone, walking straight to the goal at the pedestrian's preferred speed;
 - ``cv``: constant velocity, avoiding nobody.
@@ -37,8 +40,8 @@ from simcrowd.core.timebase import DT_S, OBS_LEN
 from simcrowd.core.types import History
 from simcrowd.prediction.predictors.social_pec import SocialPECNet, rollout
 from simcrowd.simulation.crowd.avoidance import CHORD_M, AvoidanceParams, Line, give_way, walk
-from simcrowd.simulation.crowd.people import INATTENTIVE_SHARE, Traits
-from simcrowd.simulation.crowd.walls import keep_out, route_map, toward_waypoints
+from simcrowd.simulation.crowd.people import HEADWAY_A_M, HEADWAY_B_S, INATTENTIVE_SHARE, Traits
+from simcrowd.simulation.crowd.walls import keep_out, route_map, toward_waypoints, yield_at_passages
 from simcrowd.simulation.scenario import CROWD_MODELS
 
 PRE = OBS_LEN - 1  # ticks of history before the episode's first tick
@@ -77,6 +80,9 @@ LOOKAHEAD_TICKS = 5
 WANDER_TAU_S = 2.0
 WANDER_HEADING_RAD = 0.22
 WANDER_SPEED = 0.12
+# "The one ahead" is in the walker's way (headway_cap) and within this angle of its direction, so
+# that a neighbour close beside it is not: a modelling choice, not a measurement.
+HEADWAY_CONE_RAD = np.radians(30.0)
 
 
 @dataclass(frozen=True)
@@ -147,6 +153,45 @@ def _no_herding(
     normal = np.broadcast_to(u, p.shape).copy()
     bound = np.maximum(np.minimum(v_pref @ u, vel @ u), 0.0)
     return Line(normal, bound, np.where(ahead, NO_HERDING_WEIGHT, 0.0))
+
+
+def headway_cap(
+    p: np.ndarray,
+    v_pref: np.ndarray,
+    others_p: np.ndarray,
+    others_v: np.ndarray,
+    ignore: np.ndarray,
+    lateral_m: float,
+) -> np.ndarray:
+    """``v_pref (n, 2)`` of walkers at ``p (n, 2)`` with each one's speed toward the one ahead capped
+    at ``(d - a) / b``
+    (HEADWAY_A_M, HEADWAY_B_S), ``d`` the centre distance to the nearest of ``others_p, others_v (M,
+    2)`` ahead, as in single file: in the walker's way (within ``lateral_m``, the combined radius,
+    of the line along its preferred direction, so that walking on straight it would walk into
+    them), within HEADWAY_CONE_RAD of that direction (not beside it) and not walking toward it
+    (someone standing counts; someone coming the other way is left to the avoidance, which sees
+    the closing speed). ``ignore (n, M)``: pairs that do not count (oneself, one's group)."""
+    speed = np.linalg.norm(v_pref, axis=1)
+    if not len(p) or not len(others_p):
+        return v_pref
+    u = v_pref / np.maximum(speed, 1e-9)[:, None]
+    rel = others_p[None] - p[:, None]  # (n, M, 2)
+    d = np.linalg.norm(rel, axis=-1)
+    along = np.einsum("nmd,nd->nm", rel, u)
+    across = np.abs(rel[..., 0] * u[:, None, 1] - rel[..., 1] * u[:, None, 0])
+    ahead = (along > np.cos(HEADWAY_CONE_RAD) * d) & (across < lateral_m)
+    ahead &= (u @ others_v.T > -WALKING_M_S) & (d > 1e-9) & ~ignore
+    gap = np.where(ahead, d, np.inf)
+    j = gap.argmin(axis=1)
+    rows = np.arange(len(p))
+    gap = gap[rows, j]
+    cap = np.maximum((gap - HEADWAY_A_M) / HEADWAY_B_S, 0.0)
+    # The velocity toward the one ahead is what closes the headway: capping only that component
+    # leaves the sideways one, so a walker behind someone slower drifts into a free lane and
+    # overtakes as people do, while straight behind it simply slows.
+    n = rel[rows, j] / np.maximum(d[rows, j], 1e-9)[:, None]
+    over = np.where(np.isfinite(gap), np.maximum((v_pref * n).sum(1) - cap, 0.0), 0.0)
+    return v_pref - over[:, None] * n
 
 
 @dataclass
@@ -338,6 +383,22 @@ class Crowd:
                 return np.where(stands[:, None], p, p + DT_S * v_pec)
             v_pref = (1 - m.goal_weight) * v_pec + m.goal_weight * v_goal
         v_pref[stands] = 0.0
+        rows = np.flatnonzero(self.visible[i])
+        me = np.searchsorted(rows, np.flatnonzero(driven))
+        hist = slice(i - PRE, i + 1)
+        grouped = walking_groups(self.pos[hist, rows], self.known[hist, rows])[me]  # (n, M)
+        # Group members walk close behind one another at their pace (most of the recordings' group
+        # members ahead within the cone are under 1 m away, where the cap would hold them to a
+        # crawl and split the group), and two who follow their recordings already keep the
+        # recorded headway.
+        follows = self._following(i)[rows]
+        ignore = grouped | (follows[me, None] & follows[None, :])
+        ignore[np.arange(len(me)), me] = True
+        if self.obstacles:
+            v_pref = yield_at_passages(
+                self.obstacles, p, v_pref, self.pos[i, rows], vel[rows], me, self.radius_m
+            )
+        v_pref = headway_cap(p, v_pref, self.pos[i, rows], vel[rows], ignore, 2 * self.radius_m)
         v_max = m.speed_margin * np.maximum.reduce(
             [np.linalg.norm(v_pref, axis=1), self.pref_speed[driven], np.full(len(p), STEP_ASIDE_M_S)]
         )
@@ -346,7 +407,7 @@ class Crowd:
             robot_p, robot_v = robot_track[-1], (robot_track[-1] - robot_track[-2]) / DT_S
             clearance = self.traits.passing_m[driven] + self.robot_radius_m - self.radius_m
             v_pref[aware] = give_way(p[aware], v_pref[aware], robot_p, robot_v, clearance[aware])
-        return self._avoid(i, driven, p, vel, v_pref, v_max, robot_track, aware)
+        return self._avoid(i, driven, p, vel, v_pref, v_max, robot_track, aware, rows, me, grouped)
 
     def _within_reach(self, p: np.ndarray, nxt: np.ndarray) -> np.ndarray:
         """The steps from ``p`` to ``nxt (n, 2)`` kept off the obstacles: the model knows nothing
@@ -410,16 +471,17 @@ class Crowd:
         v_max: np.ndarray,
         robot_track: np.ndarray | None,
         aware: np.ndarray,
+        rows: np.ndarray,
+        me: np.ndarray,
+        grouped: np.ndarray,
     ) -> np.ndarray:
         """Next positions by ORCA among everyone in the world: strangers keep two radii apart (walking
         the other way, their passing distance), group members less, and the robot is avoided with
         the model's ``robot_awareness`` share by those ``aware (n,)`` of it, who also never walk away
-        ahead of it faster than they would anyway (nobody is herded: they step aside or stop)."""
+        ahead of it faster than they would anyway (nobody is herded: they step aside or stop).
+        ``rows``: the slots in the world, ``me (n,)`` the driven ones' places among them, ``grouped
+        (n, M)`` who walks with whom (:func:`walking_groups`)."""
         m = self.model
-        rows = np.flatnonzero(self.visible[i])
-        me = np.searchsorted(rows, np.flatnonzero(driven))
-        hist = slice(i - PRE, i + 1)
-        grouped = walking_groups(self.pos[hist, rows], self.known[hist, rows])[me]  # (n, M)
         # Walkers squeeze past each other (gap_m may be negative); someone standing gets the full
         # two radii, as the recordings show (validation's standing_contact).
         speed = np.linalg.norm(vel[rows], axis=1)

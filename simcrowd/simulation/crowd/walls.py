@@ -10,6 +10,10 @@ Three layers keep simulated pedestrians out of a scenario's obstacles (:class:`O
   from elsewhere (Social-PEC's intent, constant velocity) is kept within reach by :func:`keep_out`;
 - a guarantee: after every tick whoever still overlaps a piece is pushed out (:func:`keep_out`,
   :func:`push_out`).
+
+Where a passage lets one person through at a time (a doorway, a gap between pillars), walkers
+coming from both sides would otherwise push in together and jam it: :func:`yield_at_passages`
+has whoever is farther from it wait outside while someone coming the other way is in it or nearer.
 """
 
 from __future__ import annotations
@@ -19,12 +23,22 @@ import numpy as np
 from simcrowd.core.obstacles import ObstacleMap
 from simcrowd.core.roadmap import Roadmap
 from simcrowd.simulation.crowd.avoidance import EPS, outward_normals, piece_centres
+from simcrowd.simulation.crowd.people import HEADWAY_B_S
 
 # The roadmap keeps walkers this much more than their radius from every obstacle: the world draws
 # a straight chord between ticks, which cuts up to ~10 cm inside a 90 degree turn at walking speed
 # round a corner waypoint 0.1 m out; the chord then still misses the corner.
 ROUTE_MARGIN_M = 0.1
 PUSH_ITERATIONS = 4  # a corner needs two pushes, a push into a neighbouring piece one more
+# Two discs pass each other abreast where the free width is at least four radii; narrower, only
+# one at a time (single file).
+ABREAST_RADII = 4.0
+PASSAGE_LOOK_AHEAD_M = 3.0  # how far ahead along its way a walker looks for a single-file passage
+PASSAGE_STEP_M = 0.1
+PASSAGE_FAN_DEG, PASSAGE_FAN_STEP_DEG = 60.0, 10.0  # the directions ahead it looks along
+PASSAGE_SAMPLES = 6  # points along the way between two walkers' entrances, to tell it is one passage
+STEP_BACK_M_S = 0.5
+ONCOMING_COS = -0.5  # walking directions more than 120 degrees apart
 
 
 def route_map(obstacles: ObstacleMap, radius_m: float, bounds: np.ndarray) -> Roadmap:
@@ -96,3 +110,105 @@ def keep_out(
     cut = (hit < length) & (length > 1e-9)
     e[cut] = start[cut] + np.maximum(hit[cut] - 1e-3, 0.0)[:, None] * u[cut]
     return push_out(obstacles, e, radius_m) if cut.any() else e
+
+
+def passage_width(obstacles: ObstacleMap, points: np.ndarray) -> np.ndarray:
+    """``(...)`` the free width across the passage at each of ``points (..., 2)``: the clearance to
+    the nearest piece plus the free distance straight away from it to the next (``inf`` with nothing
+    on the far side, 0 inside a piece)."""
+    pts = np.asarray(points, dtype=float)
+    flat = pts.reshape(-1, 2)
+    d, q = obstacles.distance(flat)
+    away = flat - q
+    u = away / np.maximum(np.linalg.norm(away, axis=1), EPS)[:, None]
+    width = np.where(d > 1e-9, d + obstacles.ray_hits(flat, u), 0.0)
+    return width.reshape(pts.shape[:-1])
+
+
+def _single_file(obstacles: ObstacleMap, points: np.ndarray, radius_m: float) -> np.ndarray:
+    w = passage_width(obstacles, points)
+    return (w > 0) & (w < ABREAST_RADII * radius_m)
+
+
+def yield_at_passages(
+    obstacles: ObstacleMap,
+    pos: np.ndarray,
+    v_pref: np.ndarray,
+    others_pos: np.ndarray,
+    others_vel: np.ndarray,
+    me: np.ndarray,
+    radius_m: float,
+) -> np.ndarray:
+    """``v_pref (n, 2)`` of walkers at ``pos (n, 2)`` with those who must wait for a single-file
+    passage slowed to a stop outside it.
+
+    Everyone in the world (``others_pos, others_vel (M, 2)``; the walkers are the columns ``me
+    (n,)``, heading along their preferred velocity) has a claim on the first single-file point
+    (free width under ABREAST_RADII radii, :func:`passage_width`) within PASSAGE_LOOK_AHEAD_M along
+    its way: the distance to it, 0 inside. A walker waits for someone coming the other way whose
+    entrance joins its own through the passage, whose claim is smaller (ties: the lower slot) and
+    who does not wait itself, so the nearest of those who meet in it goes first. It stops the
+    width of two abreast (ABREAST_RADII radii) before its entrance, leaving room for the one coming
+    out to step out beside it, and slows
+    toward that point as it would behind someone standing there (HEADWAY_B_S: the headway's time
+    per metre)."""
+    n, m = len(pos), len(others_pos)
+    if not n or m < 2:
+        return v_pref
+    heading = others_vel.copy()
+    heading[me] = v_pref
+    speed = np.linalg.norm(heading, axis=1)
+    u = heading / np.maximum(speed, EPS)[:, None]
+    moving = speed > 1e-6
+    # A fan ahead, not the straight line: the way to a door often bends at a waypoint by its jamb.
+    ang = np.radians(np.arange(-PASSAGE_FAN_DEG, PASSAGE_FAN_DEG + 1e-9, PASSAGE_FAN_STEP_DEG))
+    c, sn = np.cos(ang), np.sin(ang)
+    rays = np.stack([c * u[:, None, 0] - sn * u[:, None, 1], sn * u[:, None, 0] + c * u[:, None, 1]], -1)
+    t = np.arange(0.0, PASSAGE_LOOK_AHEAD_M + 1e-9, PASSAGE_STEP_M)
+    ahead = others_pos[:, None, None] + t[None, None, :, None] * rays[:, :, None]  # (M, A, S, 2)
+    reach = obstacles.ray_hits(np.repeat(others_pos, len(ang), axis=0), rays.reshape(-1, 2)).reshape(m, -1)
+    narrow = _single_file(obstacles, ahead, radius_m) & (t[None, None] <= reach[..., None])
+    narrow &= moving[:, None, None]
+    dist = np.where(narrow, t[None, None], np.inf).reshape(m, -1)
+    k = dist.argmin(axis=1)
+    claim = dist[np.arange(m), k]
+    u = np.where(np.isfinite(claim)[:, None], rays.reshape(m, -1, 2)[np.arange(m), k // len(t)], u)
+    entry = others_pos + np.where(np.isfinite(claim), claim, 0.0)[:, None] * u
+    # Who comes first: the smaller claim, ties to the lower slot; only walkers can wait.
+    rank = np.empty(m, np.int64)
+    rank[np.lexsort((np.arange(m), claim))] = np.arange(m)
+    can_wait = np.zeros(m, bool)
+    can_wait[me] = True
+    pairs = np.isfinite(claim)[:, None] & np.isfinite(claim)[None, :] & can_wait[:, None]
+    pairs &= (u @ u.T < ONCOMING_COS) & (rank[None, :] < rank[:, None])
+    if not pairs.any():
+        return v_pref
+    a, b = np.nonzero(pairs)
+    f = np.linspace(0.0, 1.0, PASSAGE_SAMPLES)
+    between = entry[a, None] + f[None, :, None] * (entry[b] - entry[a])[:, None]
+    joined = _single_file(obstacles, between, radius_m).all(axis=1)
+    a, b = a[joined], b[joined]
+    # Nobody waits for someone who waits: behind one in the passage, those from its side follow it
+    # through while the other side waits, and the way the flow goes turns only at a gap (the
+    # oscillation seen at narrow bottlenecks with counter-flow, Helbing et al., Transportation
+    # Science 39(1), 2005). A waiter depends only on those ranked before it, so this settles
+    # within as many rounds as the longest such chain.
+    waiting = np.zeros(m, bool)
+    for _ in range(m):
+        now = np.zeros(m, bool)
+        now[a[~waiting[b]]] = True
+        if (now == waiting).all():
+            break
+        waiting = now
+    waits = waiting[me]
+    if not waits.any():
+        return v_pref
+    mine = claim[me]
+    out = v_pref.copy()
+    room = (mine[waits] - ABREAST_RADII * radius_m) / HEADWAY_B_S
+    s = np.linalg.norm(out[waits], axis=1)
+    out[waits] *= (np.clip(room, 0.0, s) / np.maximum(s, EPS))[:, None]
+    # Someone already nearer steps back to it: standing at the mouth it would narrow the way out.
+    back = np.flatnonzero(waits)[room < 0]
+    out[back] = u[me[back]] * np.maximum(room[room < 0], -STEP_BACK_M_S)[:, None]
+    return out
