@@ -128,12 +128,15 @@ def main() -> None:
             "relation d = 0.36 m + 1.06 s v (Seyfried et al., J. Stat. Mech. 2005, P10002), so the "
             "speed now falls with density. Where it misses Weidmann: at low density the recorded "
             "walkers' preferred speeds average below Weidmann's 1.34 m/s, and a walker held behind a "
-            "slower one in its lane overtakes only where the lane beside is free; at the highest "
-            "density the single-file relation, measured in one lane, is stricter than the "
-            "two-dimensional diagram (at 0.6 m spacing it allows 0.23 m/s). The bottleneck is "
-            "uni-directional and so untouched by the door rule. Counter-flow through a door one "
-            "person wide alternates one by one or in short platoons, slower than a uni-directional "
-            "flow through the same door.",
+            "slower one in its lane overtakes only where the lane beside is free. The bottleneck "
+            "flows fell to about a quarter of the published ones when the harness stopped routing "
+            "people and pushing them out of the walls itself and left the walls to the crowd: the "
+            "same runs with the headway cap and the door rule switched off give the same low flow "
+            "(0.50 ped/s at 1.0 m), so it is the crowd's own wall handling in a pressing crowd "
+            "(ORCA's wall lines outweigh every other one and hold people off the jambs), not the "
+            "headway, that throttles the opening; the bottleneck is uni-directional, so the door "
+            "rule does not act there. Counter-flow through a door one person wide alternates one by "
+            "one or in short platoons, slower than a uni-directional flow through the same door.",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
         ]
     )

@@ -398,7 +398,7 @@ class Crowd:
             v_pref = yield_at_passages(
                 self.obstacles, p, v_pref, self.pos[i, rows], vel[rows], me, self.radius_m
             )
-        v_pref = headway_cap(p, v_pref, self.pos[i, rows], vel[rows], ignore, 2 * self.radius_m)
+        v_pref = headway_cap(p, v_pref, self.pos[i, rows], vel[rows], ignore, self.radius_m)
         v_max = m.speed_margin * np.maximum.reduce(
             [np.linalg.norm(v_pref, axis=1), self.pref_speed[driven], np.full(len(p), STEP_ASIDE_M_S)]
         )

@@ -187,7 +187,14 @@ def yield_at_passages(
     f = np.linspace(0.0, 1.0, PASSAGE_SAMPLES)
     between = entry[a, None] + f[None, :, None] * (entry[b] - entry[a])[:, None]
     joined = _single_file(obstacles, between, radius_m).all(axis=1)
-    a, b = a[joined], b[joined]
+    # Coming the other way through it, not toward the same entrance from either side along a wall:
+    # their headings along the passage's axis (across the width, between their entrances) differ.
+    mid = (entry[a] + entry[b]) / 2
+    _, q = obstacles.distance(mid)
+    across = mid - q
+    axis = np.stack([-across[:, 1], across[:, 0]], 1)
+    opposite = ((u[a] * axis).sum(1) * (u[b] * axis).sum(1)) < 0
+    a, b = a[joined & opposite], b[joined & opposite]
     # Nobody waits for someone who waits: behind one in the passage, those from its side follow it
     # through while the other side waits, and the way the flow goes turns only at a gap (the
     # oscillation seen at narrow bottlenecks with counter-flow, Helbing et al., Transportation
