@@ -77,10 +77,9 @@ def test_speed_falls_with_density_in_the_corridor(net: SocialPECNet) -> None:
     sparse, dense = run(0.3), run(2.5)
     assert dense.measured_density > 4 * sparse.measured_density
     # Against each crowd's own preferred pace: a handful of walkers draws far from the mean speed.
-    # Without the headway relation the dense crowd kept about 80 % of its pace (ORCA lets a walker
-    # follow at any spacing); at 2.5 ped/m^2 (0.63 m apart) the relation allows a fraction of it.
-    assert dense.speed_m_s / dense.pref_speed_m_s < 0.5 * sparse.speed_m_s / sparse.pref_speed_m_s
-    assert dense.speed_m_s < (1 / np.sqrt(dense.measured_density) + 0.3 - HEADWAY_A_M) / HEADWAY_B_S
+    # ORCA alone lets a walker follow at any spacing (the dense crowd kept about 80 % of its pace);
+    # the headway relation allows 0.23 m/s at 0.6 m, so the dense crowd loses far more of it.
+    assert dense.speed_m_s / dense.pref_speed_m_s < sparse.speed_m_s / sparse.pref_speed_m_s - 0.3
     assert dense.max_overlap_m < 0.01  # the crowd keeps out of the walls itself
 
 

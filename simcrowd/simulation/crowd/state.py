@@ -166,9 +166,9 @@ def headway_cap(
     """``v_pref (n, 2)`` of walkers at ``p (n, 2)`` with each one's speed toward the one ahead capped
     at ``(d - a) / b``
     (HEADWAY_A_M, HEADWAY_B_S), ``d`` the centre distance to the nearest of ``others_p, others_v (M,
-    2)`` ahead, as in single file: in the walker's way (within ``lateral_m``, the combined radius,
-    of the line along its preferred direction, so that walking on straight it would walk into
-    them), within HEADWAY_CONE_RAD of that direction (not beside it) and not walking toward it
+    2)`` ahead, as in single file: in the walker's way (within ``lateral_m``, a body radius in the
+    crowd, of the line along its preferred direction; a neighbour staggered farther aside can zip
+    past), within HEADWAY_CONE_RAD of that direction (not beside it) and not walking toward it
     (someone standing counts; someone coming the other way is left to the avoidance, which sees
     the closing speed). ``ignore (n, M)``: pairs that do not count (oneself, one's group)."""
     speed = np.linalg.norm(v_pref, axis=1)
