@@ -134,6 +134,12 @@ class ObstacleMap:
             np.concatenate([rect_closest, circ_closest], axis=1),
         )
 
+    def beside_corner(self, points: np.ndarray) -> np.ndarray:
+        """``(N, R)`` whether each rectangle's nearest surface point to each point is one of its
+        corners (the point lies outside both of its slabs), where the rectangle looks like a point."""
+        q = self._to_local(np.asarray(points, dtype=float).reshape(-1, 2))
+        return (np.abs(q) > self.rect_half[None]).all(-1)
+
     def distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance from each of ``points (..., 2)`` to the nearest obstacle (``inf`` without
         any) and the closest surface point ``(..., 2)`` (NaN without any)."""

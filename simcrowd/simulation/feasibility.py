@@ -92,8 +92,9 @@ class SearchConfig:
     would pass its limit). A state cell is ``cell_m`` x ``cell_m`` x ``2 pi / heading_bins`` x
     ``speed_bin_m_s`` x one tick. ``weight``: the heuristic's weight (1: plain A*, larger: greedier);
     ``batch``: nodes expanded together; ``max_nodes``: nodes the goal search expands before giving
-    up. The survival search (after a failed goal search) keeps ``survival_beam`` nodes per tick, at
-    most ``per_cell`` per position cell. ``margin_m``: kept clear beyond contact, and reached
+    up (a robot that must wait out a stream of people at a doorway or a passage spends tens of
+    thousands of nodes on the waits). The survival search (after a failed goal search) keeps
+    ``survival_beam`` nodes per tick, at most ``per_cell`` per position cell. ``margin_m``: kept clear beyond contact, and reached
     inside the goal tolerance (at most half of it), for the simulator's tracking (module docstring).
     """
 
@@ -104,7 +105,7 @@ class SearchConfig:
     speed_bin_m_s: float = 0.2
     weight: float = 2.0
     batch: int = 32
-    max_nodes: int = 20_000
+    max_nodes: int = 80_000
     per_cell: int = 2
     survival_beam: int = 200
     margin_m: float = 0.05

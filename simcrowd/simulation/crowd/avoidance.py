@@ -270,19 +270,32 @@ def obstacle_lines(
     normal = -out
     n_rect = len(obstacles.rect_yaw)
     circle = near >= n_rect
-    if circle.any():
+    # Past a rectangle's corner the nearest part is that point: a static disc of no radius there,
+    # whose cone legs let a walker round the corner into a doorway (the tangent line would hold
+    # back everyone heading past it).
+    corner = np.zeros_like(circle)
+    if n_rect:
+        beside = obstacles.beside_corner(pos)  # (N, R)
+        corner = ~circle & beside[rows, np.minimum(near, n_rect - 1)]
+    if circle.any() or corner.any():
         ci = np.where(circle, near - n_rect, 0)
+        # Circles' centres (a corner's point where there are none: any row of the same shape).
+        circles = obstacles.circle_center if len(obstacles.circle_radius) else np.zeros((1, 2))
+        radii = obstacles.circle_radius if len(obstacles.circle_radius) else np.zeros(1)
+        centre = np.where(circle[..., None], circles[ci], closest[rows, near])
+        reach = np.where(circle, radii[ci], 0.0) + radius_m
         cn, co = orca_lines(
-            obstacles.circle_center[ci] - pos[:, None],
+            centre - pos[:, None],
             np.repeat(vel[:, None], k, axis=1),
             np.repeat(vel[:, None], k, axis=1),
-            obstacles.circle_radius[ci] + radius_m,
+            reach,
             np.ones((n, k)),
             tau_s=tau_s,
             dt_s=dt_s,
         )
-        normal = np.where(circle[..., None], cn, normal)
-        offset = np.where(circle, co, offset)
+        disc = circle | corner
+        normal = np.where(disc[..., None], cn, normal)
+        offset = np.where(disc, co, offset)
     weight = np.where(d <= OBSTACLE_RANGE_M, OBSTACLE_JAM_WEIGHT, 0.0)
     if k < count:  # fewer pieces than lines: the rest off
         pad = ((0, 0), (0, count - k))

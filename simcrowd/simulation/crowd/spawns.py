@@ -47,6 +47,18 @@ def _straight_history(start: np.ndarray, goal: np.ndarray, speed: np.ndarray) ->
     return start[None] + back * speed[None, :, None] * u[None]
 
 
+def _kept_off(hist: np.ndarray, obstacles: ObstacleMap, radius_m: float) -> np.ndarray:
+    """``hist (T, n, 2)`` with each walked-in line stopped where, traced back from the present, it
+    would first reach into an obstacle: the pedestrian stood at the last clear point before that (a
+    start beside a wall has no way in through it)."""
+    clear = obstacles.distance(hist)[0] >= radius_m  # (T, n)
+    t = np.arange(len(hist))[:, None]
+    blocked_upto = np.where(~clear, t, -1).max(axis=0)  # the latest step inside, -1: none
+    first_clear = np.minimum(blocked_upto + 1, len(hist) - 1)
+    held = hist[first_clear, np.arange(hist.shape[1])]  # (n, 2)
+    return np.where((t <= blocked_upto[None])[..., None], held[None], hist)
+
+
 def spawn_pedestrians(
     spec: SpawnSpec,
     *,
@@ -140,6 +152,8 @@ def synthetic_crowd(
     known = np.zeros_like(visible)
     toward = goal if roadmap is None else roadmap.next_waypoints(start, goal)[0]
     hist = _straight_history(start, toward, speed)  # (OBS_LEN, n, 2)
+    if obstacles:
+        hist = _kept_off(hist, obstacles, scenario.crowd.radius_m)
     for j in range(n):
         e = int(min(enter[j], n_ticks - 1))
         pos[e : e + OBS_LEN, j] = hist[:, j]
