@@ -94,8 +94,9 @@ class SearchConfig:
     ``batch``: nodes expanded together; ``max_nodes``: nodes the goal search expands before giving
     up (a robot that must wait out a stream of people at a doorway or a passage spends tens of
     thousands of nodes on the waits). The survival search (after a failed goal search) keeps
-    ``survival_beam`` nodes per tick, at most ``per_cell`` per position cell. ``margin_m``: kept clear beyond contact, and reached
-    inside the goal tolerance (at most half of it), for the simulator's tracking (module docstring).
+    ``survival_beam`` nodes per tick, at most ``per_cell`` per position cell. ``margin_m``: kept
+    clear beyond contact, and reached inside the goal tolerance (at most half of it), for the
+    simulator's tracking (module docstring).
     """
 
     speed_steps: tuple[float, ...] = (-math.inf, -0.5, 0.0, 0.5, math.inf)
