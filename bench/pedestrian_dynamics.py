@@ -23,6 +23,7 @@ from docs_page import write
 from simcrowd.prediction.predictors.registry import SocialPEC
 from simcrowd.simulation.crowd.dynamics import (
     DENSITIES,
+    DOOR_WIDTHS_M,
     KRETZ_JS,
     SEYFRIED_JS,
     TOLERANCE,
@@ -42,6 +43,7 @@ def main() -> None:
     ap.add_argument(
         "--width", type=float, action="append", help="bottleneck width m, repeatable (default 0.8-2)"
     )
+    ap.add_argument("--door", type=float, action="append", help="door width m, repeatable (default 1-1.6)")
     ap.add_argument("--seeds", type=int, default=1, help="seeds per setting (default 1)")
     ap.add_argument("--warmup-s", type=float, default=20.0, help="corridor warm-up (default 20 s)")
     ap.add_argument("--measure-s", type=float, default=24.0, help="corridor measuring time (default 24 s)")
@@ -56,6 +58,7 @@ def main() -> None:
         net=net,
         densities=densities,
         widths_m=widths,
+        door_widths_m=args.door or list(DOOR_WIDTHS_M),
         seeds=range(args.seeds),
         corridor_measure_s=args.measure_s,
         corridor_warmup_s=args.warmup_s,

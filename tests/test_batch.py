@@ -263,6 +263,7 @@ def test_second_batch_on_the_same_folder_is_refused(tmp_path: Path) -> None:
         proc.wait(10)
 
 
+@pytest.mark.xdist_group("ray")
 def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Path) -> None:
     """A real Ray instance (started for the batch): the same rows as the local backend, failures
     stored with the episode's own traceback, and a rerun on Ray resumes."""

@@ -288,6 +288,7 @@ def test_a_ray_address_that_never_answers_times_out(tmp_path: Path) -> None:
     assert took < 25
 
 
+@pytest.mark.xdist_group("ray")
 def test_a_ray_worker_that_dies_mid_episode_is_a_failed_row(tmp_path: Path) -> None:
     """A real local Ray: the worker running a long episode is killed; that episode is stored as
     failed with the reason and the batch ends instead of waiting."""

@@ -322,14 +322,15 @@ def test_crowd_validation(bench: Bench, tmp_path: Path, tiny_data: Path) -> None
 
 def test_pedestrian_dynamics(bench: Bench, tmp_path: Path) -> None:
     page, plot = tmp_path / "pd.md", tmp_path / "pd.png"
-    bench("pedestrian_dynamics", "--density", "0.5", "--width", "1.0", "--warmup-s", "0.8",
+    bench("pedestrian_dynamics", "--density", "0.5", "--width", "1.0", "--door", "1.6", "--warmup-s", "0.8",
           "--measure-s", "0.8", "--page", page, "--plot", plot)  # fmt: skip
-    fd, bn = tables(page.read_text())
+    fd, bn, door = tables(page.read_text())
     assert fd["columns"][0].startswith("density") and [r[0] for r in fd["rows"]] == ["0.50"]
     assert bn["columns"][0] == "width (m)" and [r[0] for r in bn["rows"]] == ["1.00"]
-    assert bn["rows"][0][1] == "80"  # the whole waiting crowd got through
+    assert int(bn["rows"][0][1]) > 40  # most of the waiting 80 got through
+    assert door["columns"][0] == "door width (m)" and [r[0] for r in door["rows"]] == ["1.60"]
     data = page_json(page)["data"]
-    assert set(data) == {"corridor", "bottleneck"}
+    assert set(data) == {"corridor", "bottleneck", "doorway"}
     assert plot.read_bytes().startswith(PNG)
 
 

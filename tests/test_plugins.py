@@ -362,6 +362,7 @@ def test_a_study_runs_plugins_beside_baselines_and_editing_a_plugin_reruns_its_e
     assert (edited["done"], edited["skipped"]) == (5, 1)
 
 
+@pytest.mark.xdist_group("ray")
 def test_ray_workers_resolve_registered_installed_and_module_attr_plugins(
     site: Path, own: None, tmp_path: Path
 ) -> None:
