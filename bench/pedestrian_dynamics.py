@@ -132,13 +132,16 @@ def main() -> None:
             "speed now falls with density. Where it misses Weidmann: at low density the recorded "
             "walkers' preferred speeds average below Weidmann's 1.34 m/s, and a walker held behind a "
             "slower one in its lane overtakes only where the lane beside is free. The bottleneck "
-            "flows fell to about a quarter of the published ones when the harness stopped routing "
-            "people and pushing them out of the walls itself and left the walls to the crowd: the "
-            "same runs with the headway cap and the door rule switched off give the same low flow "
-            "(0.50 ped/s at 1.0 m), so it is the crowd's own wall handling in a pressing crowd "
-            "(ORCA's wall lines outweigh every other one and hold people off the jambs), not the "
-            "headway, that throttles the opening; the bottleneck is uni-directional, so the door "
-            "rule does not act there. Counter-flow through a door one person wide alternates one by "
+            "flows are a quarter to a half of the published ones. Two causes were found. The "
+            "crowd's wall lines held walkers off the opening's posts (a tangent at a corner); "
+            "avoiding a corner as a point, with ORCA's cone legs, lifted the flows (J_s at 0.8 m "
+            "from 0.40 to 0.53 ped/(m s), at 1.2 m from 0.64 to 0.92). And the single-file "
+            "headway holds back anyone within a body radius of the walker's line, while people "
+            "pass a bottleneck staggered, closer than single-file spacing, which the relation "
+            "does not know: in a smaller run (24 walkers in a 4 m room) without the headway cap "
+            "the 2.0 m opening gave 1.5 ped/(m s) and the 0.8 m one 0.35, a jam at the narrow "
+            "opening that remains. The bottleneck is uni-directional, so the door rule does not "
+            "act there. Counter-flow through a door one person wide alternates one by "
             "one or in short platoons, slower than a uni-directional flow through the same door.",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
         ]
