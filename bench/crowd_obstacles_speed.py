@@ -2,7 +2,7 @@
 without them.
 
 Each scene (a hallway with a pillar, a doorway, a block to walk round: the obstacle scenes of the
-tests) is walked with its obstacles for ``--seconds``, a robot standing at its start. Before each
+tests) is walked with its obstacles for ``--seconds`` (at most its time limit), a robot standing at its start. Before each
 tick the crowd is forked twice (the same state and the same random draws) and each fork's step is
 timed, one with the obstacles (routing, ORCA's lines for the walls, the last-resort push) and one
 with them taken away, in alternating order; the walk then goes on from the first. Prints the median
@@ -51,7 +51,7 @@ def measure(path: Path, model: str, seconds: float, seed: int) -> tuple[list[flo
     track = np.repeat(np.asarray(scenario.robot.start, dtype=float)[None], 8, axis=0)
     crowd.roadmap()  # once per scene, shared by the forks: not a step's cost
     with_s, without_s = [], []
-    for k in range(round(seconds / DT_S)):
+    for k in range(min(round(seconds / DT_S), crowd.n_ticks - 1)):  # within the scene's time limit
         walled, bare = crowd.fork(), crowd.fork()
         bare.obstacles = EMPTY
         if k % 2:
