@@ -2,11 +2,12 @@
 without them.
 
 Each scene (a hallway with a pillar, a doorway, a block to walk round: the obstacle scenes of the
-tests) is walked with its obstacles for ``--seconds`` (at most its time limit), a robot standing at its start. Before each
-tick the crowd is forked twice (the same state and the same random draws) and each fork's step is
-timed, one with the obstacles (routing, ORCA's lines for the walls, the last-resort push) and one
-with them taken away, in alternating order; the walk then goes on from the first. Prints the median
-step time of both and their ratio, per scene and crowd model, on one thread.
+tests) is walked with its obstacles for ``--seconds`` (at most its time limit), a robot standing at
+its start. Before each tick the crowd is forked twice (the same state and the same random draws)
+and each fork's step is timed, one with the obstacles (routing, ORCA's lines for the walls, the
+last-resort push) and one with them taken away, in alternating order; the walk then goes on from
+the first. Prints the median step time of both and their ratio, per scene and crowd model, on one
+thread.
 
     python bench/crowd_obstacles_speed.py --repeats 3
 """
