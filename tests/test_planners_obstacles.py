@@ -13,7 +13,7 @@ from conftest import REPO
 
 from simcrowd import run_episode
 from simcrowd.core.obstacles import Obstacle, ObstacleMap
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import Roadmap, roadmap_of
 from simcrowd.core.types import History, Observation
 from simcrowd.simulation.crowd.replay import Oracle
 from simcrowd.simulation.factories import episode_planner
@@ -21,7 +21,7 @@ from simcrowd.simulation.feasibility import SearchConfig, check_scenario
 from simcrowd.simulation.planners import PlannerConformanceError, check_planner, make_planner
 from simcrowd.simulation.planners.mpc.model import Limits, MPCConfig
 from simcrowd.simulation.planners.mpc.qp import Layout, build_problem, cost_matrix
-from simcrowd.simulation.planners.route import next_waypoint, roadmap
+from simcrowd.simulation.planners.route import next_waypoint
 from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE
 from simcrowd.simulation.scenario import read_scenario
 
@@ -68,7 +68,7 @@ def test_the_route_heads_for_a_corner_and_the_roadmap_is_built_once_per_map() ->
     wp, rest = next_waypoint(PILLAR, 0.3, np.array([0.0, 0.0]), np.array([4.0, 0.0]))
     assert abs(wp[1]) > 0.4 and 4.0 < rest < 4.5  # beside the pillar, a little longer than straight
     assert not PILLAR.blocked(np.zeros((1, 2)), wp[None], 0.3)[0]
-    assert roadmap(PILLAR, 0.5) is roadmap(PILLAR, 0.5)
+    assert roadmap_of(PILLAR, 0.5) is roadmap_of(PILLAR, 0.5)
     np.testing.assert_array_equal(
         next_waypoint(ObstacleMap(), 0.3, np.zeros(2), np.array([4.0, 0.0]))[0], [4, 0]
     )

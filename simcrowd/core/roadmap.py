@@ -11,11 +11,29 @@ reported by :meth:`Roadmap.route_length` as ``inf``.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from simcrowd.core.obstacles import ObstacleMap
 
 SIGHT_SHRINK = 0.98  # sight lines are checked against obstacles grown by this share of the clearance
+
+# Roadmaps by map, clearance and bounds: a scenario holds one map, which the spawn, the crowd, the
+# planners and the metrics of every episode of it ask routes of.
+_BUILT: weakref.WeakKeyDictionary[ObstacleMap, dict[tuple[float, bytes], Roadmap]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def roadmap_of(obstacles: ObstacleMap, clearance_m: float, bounds: np.ndarray | None = None) -> Roadmap:
+    """The :class:`Roadmap` of ``obstacles`` for ``clearance_m`` within ``bounds``, built on first
+    use and kept while the map lives."""
+    key = (float(clearance_m), b"" if bounds is None else np.asarray(bounds, dtype=float).tobytes())
+    per_map = _BUILT.setdefault(obstacles, {})
+    if key not in per_map:
+        per_map[key] = Roadmap(obstacles, clearance_m, bounds)
+    return per_map[key]
 
 
 class Roadmap:

@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import roadmap_of
 from simcrowd.core.types import EpisodeLog
 from simcrowd.prediction.data import DT_S, OBS_LEN
 from simcrowd.simulation.crowd import Crowd
@@ -407,7 +407,7 @@ class _Problem:
         shape = np.ceil((hi - lo) / ROUTE_CELL_M).astype(np.int64) + 1
         gx, gy = np.meshgrid(*(lo[i] + ROUTE_CELL_M * np.arange(shape[i]) for i in (0, 1)), indexing="ij")
         pts = np.stack([gx.ravel(), gy.ravel()], -1)
-        road = Roadmap(self.obstacles, self.wall_m, bounds)
+        road = roadmap_of(self.obstacles, self.wall_m, bounds)
         wp, rest = road.next_waypoints(pts, np.broadcast_to(self.goal, pts.shape))
         rest = np.where(np.isfinite(rest), rest, np.nan)
         return rest.reshape(*shape), wp.reshape(*shape, 2), lo

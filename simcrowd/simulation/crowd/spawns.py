@@ -6,7 +6,7 @@ import numpy as np
 
 from simcrowd.core.errors import ScenarioError
 from simcrowd.core.obstacles import EMPTY, ObstacleMap
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import Roadmap, roadmap_of
 from simcrowd.core.timebase import DT_S, OBS_LEN
 from simcrowd.simulation.crowd.people import SPEED_RANGE_M_S, draw_walking_speeds
 from simcrowd.simulation.crowd.state import ENTRY_CLEARANCE_M, PRE
@@ -137,7 +137,7 @@ def synthetic_crowd(
     rather than its goal, which may lie behind a wall."""
     obstacles: ObstacleMap = scenario.obstacle_map if scenario.obstacles else EMPTY
     bounds = None if scenario.bounds is None else np.array(scenario.bounds, dtype=float)
-    roadmap = Roadmap(obstacles, scenario.crowd.radius_m, bounds) if obstacles else None
+    roadmap = roadmap_of(obstacles, scenario.crowd.radius_m, bounds) if obstacles else None
     start, goal, speed, enter = spawn_pedestrians(
         spec,
         robot_start=np.asarray(scenario.robot.start),

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from simcrowd.core.obstacles import ObstacleMap
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import Roadmap, roadmap_of
 from simcrowd.simulation.crowd.avoidance import EPS, outward_normals, piece_centres
 from simcrowd.simulation.crowd.people import HEADWAY_B_S
 
@@ -43,7 +43,7 @@ ONCOMING_COS = -0.5  # walking directions more than 120 degrees apart
 
 def route_map(obstacles: ObstacleMap, radius_m: float, bounds: np.ndarray) -> Roadmap:
     """The roadmap pedestrians of ``radius_m`` walk by within ``bounds (2, 2)``."""
-    return Roadmap(obstacles, radius_m + ROUTE_MARGIN_M, bounds=bounds)
+    return roadmap_of(obstacles, radius_m + ROUTE_MARGIN_M, bounds)
 
 
 def toward_waypoints(

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import roadmap_of
 from simcrowd.core.types import EpisodeLog
 from simcrowd.simulation.metrics.check import check_log
 from simcrowd.simulation.metrics.contacts import appeared_mask, at_rest_events, find_onsets
@@ -99,7 +99,7 @@ def measure_efficiency(log: EpisodeLog, g: Geometry, success: float) -> Efficien
     length = _path_length(log, g.goal_idx)
     straight = float(np.hypot(*(log.goal[:2] - log.start[:2])))
     if log.obstacles:
-        route = Roadmap(log.obstacles, log.robot_radius_m, log.bounds).route_length(
+        route = roadmap_of(log.obstacles, log.robot_radius_m, log.bounds).route_length(
             log.start[:2], log.goal[:2]
         )
         straight = route if math.isfinite(route) else straight

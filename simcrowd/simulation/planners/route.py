@@ -4,17 +4,15 @@ A planner heads for the next waypoint of the shortest route to its goal (a visib
 :class:`~simcrowd.core.roadmap.Roadmap` for a disc of the robot's radius plus ``ROUTE_MARGIN_M``)
 rather than for the goal, whenever the observation carries obstacles; its speed still follows the
 distance left along the route, so it brakes on the goal and not on a corner. The roadmap is built
-once per obstacle map (the runner hands the same map to every step of an episode) and clearance.
+once per obstacle map and clearance (:func:`~simcrowd.core.roadmap.roadmap_of`).
 """
 
 from __future__ import annotations
 
-import weakref
-
 import numpy as np
 
 from simcrowd.core.obstacles import ObstacleMap
-from simcrowd.core.roadmap import Roadmap
+from simcrowd.core.roadmap import roadmap_of
 
 # Beyond the robot's radius: the route's corners keep this from every obstacle, more than the
 # planners' own obstacle margins, so a robot that cuts a corner a little still keeps clear.
@@ -24,17 +22,6 @@ ROUTE_MARGIN_M = 0.2
 # centimetres short of a corner node the next one is hidden, and a follower that slows on its
 # waypoint (DWA's progress term) would creep toward that node for ever.
 WAYPOINT_REACHED_M = 0.15
-
-_ROADMAPS: weakref.WeakKeyDictionary[ObstacleMap, dict[float, Roadmap]] = weakref.WeakKeyDictionary()
-
-
-def roadmap(obstacles: ObstacleMap, clearance_m: float) -> Roadmap:
-    """The roadmap of ``obstacles`` for ``clearance_m``, built on first use and kept while the map lives."""
-    per_map = _ROADMAPS.setdefault(obstacles, {})
-    key = round(float(clearance_m), 9)
-    if key not in per_map:
-        per_map[key] = Roadmap(obstacles, key)
-    return per_map[key]
 
 
 def route_clearance(robot_radius_m: float) -> float:
@@ -51,7 +38,7 @@ def next_waypoint(
     direct = float(np.hypot(*(g - p)))
     if not obstacles:
         return g.copy(), direct
-    corners = roadmap(obstacles, route_clearance(robot_radius_m)).route(p, g)
+    corners = roadmap_of(obstacles, route_clearance(robot_radius_m)).route(p, g)
     if len(corners) == 1:  # in sight, or no route found
         return corners[0], direct
     rest = float(np.linalg.norm(np.diff(corners, axis=0), axis=1).sum())
@@ -69,7 +56,7 @@ def route_corners(
     g = np.asarray(goal, dtype=np.float64)
     if not obstacles:
         return g[None].copy()
-    return roadmap(obstacles, route_clearance(robot_radius_m)).route(np.asarray(position)[:2], g)
+    return roadmap_of(obstacles, route_clearance(robot_radius_m)).route(np.asarray(position)[:2], g)
 
 
 def along(start: np.ndarray, corners: np.ndarray, s: np.ndarray) -> np.ndarray:
