@@ -59,16 +59,6 @@ def route_corners(
     return roadmap_of(obstacles, route_clearance(robot_radius_m)).route(np.asarray(position)[:2], g)
 
 
-def along(start: np.ndarray, corners: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points ``(len(s), 2)`` at arc lengths ``s`` along the polyline from ``start`` through
-    ``corners (K, 2)``, held at its end."""
-    pts = np.vstack([np.asarray(start, dtype=np.float64)[None, :2], corners])
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, cum[-1])
-    return np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], axis=-1)
-
-
 def nearest_pieces(
     obstacles: ObstacleMap, points: np.ndarray, count: int, range_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
