@@ -409,6 +409,17 @@ def test_a_robot_walking_through_herds_nobody() -> None:
     assert set(rows) == {"circle-10", "all"} and rows["all"] == r
 
 
+def test_people_ahead_of_a_robot_walk_no_faster_than_they_would_without_it() -> None:
+    """In circle-20 (seed 0) the people ahead of the robot meet the jam in the circle's centre: they
+    must slow for it as they would robot-free rather than keep their pace before the robot (three of
+    them were carried on ahead of it when only their own pace and intent bounded them)."""
+    from simcrowd.simulation.crowd.validation import validate_robot
+
+    r = validate_robot(scenarios=["circle-20"], seeds=[0])["circle-20"]
+    assert r["near"] >= 10
+    assert round(r["herded_share"] * r["near"]) <= 1
+
+
 @pytest.mark.slow
 def test_the_traits_tables_are_what_the_recordings_say(real_data) -> None:
     """people.py's quantile tables are measured, not chosen: recomputed from the data, they agree."""

@@ -50,3 +50,10 @@ def test_crossings_say_who_passed_behind_the_robot() -> None:
     assert (n, behind) == (2, 1)
     # Walking alongside is no crossing.
     assert crossings(_line((-5.0, 2.0), (1.0, 0.0))[:, None], robot, 0.6) == (0, 0)
+
+
+def test_a_robot_parked_at_its_goal_keeps_its_line_of_travel() -> None:
+    # The robot drives 4 m and parks; a walker on a collision course stops short of its line.
+    robot = np.concatenate([_line((-4.0, 0.0), (1.0, 0.0), 11), np.zeros((K - 11, 2))])
+    stops = np.concatenate([_line((0.0, -4.0), (0.0, 1.0), 7), _line((0.0, -1.6), (0.0, 0.0), K - 7)])
+    assert crossings(stops[:, None], robot, 0.6) == (0, 0)  # it never crossed: not counted

@@ -64,13 +64,21 @@ def head_on_closest(pos: np.ndarray) -> np.ndarray:
 
 def robot_headings(robot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``u (K, 2)`` the robot's direction of travel over the tick ending at each of ``robot (K, 2)``
-    (the first tick: the next one's) and ``moving (K,)`` whether it moved at least MOVING_M_S."""
+    (the first tick: the next one's) and ``moving (K,)`` whether it moved at least MOVING_M_S.
+    Where it stands, ``u`` is its last direction of travel (before it first moves, its first): a
+    robot waiting, or parked at its goal, still has a line of travel that people cross ahead of or
+    behind it; zero there would put everyone on the line at once."""
     travel = np.diff(robot, axis=0, prepend=robot[:1])
     if len(robot) > 1:
         travel[0] = travel[1]
     dist = np.hypot(travel[:, 0], travel[:, 1])
     moving = dist >= MOVING_M_S * DT_S
-    return travel / np.where(moving, dist, 1.0)[:, None], moving
+    u = np.zeros_like(travel)
+    if moving.any():
+        last = np.maximum.accumulate(np.where(moving, np.arange(len(robot)), -1))
+        last = np.where(last < 0, int(np.flatnonzero(moving)[0]), last)
+        u = travel[last] / dist[last][:, None]
+    return u, moving
 
 
 def herded(ped: np.ndarray, without: np.ndarray, robot: np.ndarray, radius_m: float) -> np.ndarray:

@@ -132,26 +132,28 @@ def walking_groups(pos: np.ndarray, known: np.ndarray) -> np.ndarray:
     return g
 
 
-def _no_herding(
-    p: np.ndarray,
-    vel: np.ndarray,
-    v_pref: np.ndarray,
-    robot_p: np.ndarray,
-    robot_v: np.ndarray,
-    aware: np.ndarray,
-) -> Line | None:
-    """For the ``aware`` pedestrians at ``p (n, 2)`` ahead of a moving robot and within
-    HERDING_RANGE_M: walk no faster along its heading than they do now (``vel``) or would like to
-    (``v_pref``), whichever is slower, and not away ahead of it at all unless both do. ORCA alone
-    lets a robot drive people before it; people step aside or stop instead, so in a jam this line
-    outweighs the robot's disc: someone hemmed in stands, and a robot that drives on touches them."""
+def _herding_ahead(p: np.ndarray, robot_p: np.ndarray, robot_v: np.ndarray, aware: np.ndarray) -> np.ndarray:
+    """``(n,)`` which of the walkers at ``p (n, 2)`` a moving robot could herd: ``aware`` of it, ahead
+    of it along its heading and within HERDING_RANGE_M."""
     s = float(np.hypot(*robot_v))
     if s < 0.1:
-        return None
-    u = robot_v / s
-    ahead = ((p - robot_p) @ u > 0) & (np.linalg.norm(p - robot_p, axis=1) < HERDING_RANGE_M) & aware
-    normal = np.broadcast_to(u, p.shape).copy()
-    bound = np.maximum(np.minimum(v_pref @ u, vel @ u), 0.0)
+        return np.zeros(len(p), bool)
+    rel = p - robot_p
+    return (rel @ (robot_v / s) > 0) & (np.linalg.norm(rel, axis=1) < HERDING_RANGE_M) & aware
+
+
+def _no_herding(
+    robot_v: np.ndarray, ahead: np.ndarray, vel: np.ndarray, v_pref: np.ndarray, v_free: np.ndarray
+) -> Line:
+    """For the walkers ``ahead (n,)`` of a moving robot (:func:`_herding_ahead`): walk no faster along
+    its heading than they do now (``vel``), would like to (``v_pref``) or would over this tick were
+    it not there (``v_free``, the avoidance among everyone else), whichever is slowest, and not
+    away ahead of it at all unless all three do. ORCA alone lets a robot drive people before it;
+    people step aside or stop instead, so in a jam this line outweighs the robot's disc: someone
+    hemmed in stands, and a robot that drives on touches them."""
+    u = robot_v / float(np.hypot(*robot_v))
+    normal = np.broadcast_to(u, vel.shape).copy()
+    bound = np.maximum(np.minimum.reduce([v_pref @ u, vel @ u, v_free @ u]), 0.0)
     return Line(normal, bound, np.where(ahead, NO_HERDING_WEIGHT, 0.0))
 
 
@@ -510,6 +512,7 @@ class Crowd:
         tau = np.full(radius.shape, m.avoidance.tau_s)
         weight = np.ones(radius.shape)
         no_herding = None
+        walls = self.obstacles if self.obstacles else None
         if robot_track is not None and aware.any():
             # The robot twice: anticipated with the awareness share over tau, and, since it does not
             # take its half, never walked into within ROBOT_TAU_S whoever has to give way.
@@ -523,7 +526,20 @@ class Crowd:
             share = np.hstack([share, np.full((n, 1), m.robot_awareness), np.ones((n, 1))])
             tau = np.hstack([tau, np.full((n, 1), m.avoidance.tau_s), np.full((n, 1), ROBOT_TAU_S)])
             weight = np.hstack([weight, np.ones((n, 1)), np.full((n, 1), ROBOT_JAM_WEIGHT)])
-            no_herding = _no_herding(p, vel[driven], v_pref, robot_p, robot_v, aware)
+            ahead = _herding_ahead(p, robot_p, robot_v, aware)
+            if ahead.any():
+                # Where each of them would walk over this tick without the robot: the robot may
+                # make them step aside or stop, never carry them forward beyond that.
+                sub = np.flatnonzero(ahead)
+                free_next, _ = walk(
+                    p[sub], vel[driven][sub], v_pref[sub], v_max[sub], others_p[:-2], others_v[:-2],
+                    radius[sub, :-2], share[sub, :-2], me=me[sub], tau_s=tau[sub, :-2],
+                    weight=weight[sub, :-2], obstacles=walls, obstacle_radius_m=self.radius_m,
+                    params=m.avoidance, dt_s=DT_S,
+                )  # fmt: skip
+                v_free = np.zeros_like(p)
+                v_free[sub] = (free_next - p[sub]) / DT_S
+                no_herding = _no_herding(robot_v, ahead, vel[driven], v_pref, v_free)
         p_next, _ = walk(
             p,
             vel[driven],
@@ -537,7 +553,7 @@ class Crowd:
             tau_s=tau,
             weight=weight,
             extra=no_herding,
-            obstacles=self.obstacles if self.obstacles else None,
+            obstacles=walls,
             obstacle_radius_m=self.radius_m,
             params=m.avoidance,
             dt_s=DT_S,
