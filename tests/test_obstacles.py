@@ -33,6 +33,17 @@ def test_signed_distances_and_closest_points_match_the_shapes() -> None:
     assert np.isinf(ObstacleMap().distance(pts)[0]).all()
 
 
+def test_outward_normals_point_off_the_surface_inside_outside_and_on_it() -> None:
+    m = ObstacleMap([BOX, PILLAR])
+    # Beside the box's +x face (x = 1.5) outside, inside and on it; on the pillar's top.
+    pts = np.array([[2.5, 2.0], [1.2, 2.0], [1.5, 2.0], [5.0, 0.5]])
+    pieces = np.array([[0], [0], [0], [1]])
+    d_all, c_all = m.piece_distances(pts)
+    rows = np.arange(len(pts))[:, None]
+    n = m.outward_normals(pts, pieces, d_all[rows, pieces], c_all[rows, pieces])[:, 0]
+    np.testing.assert_allclose(n, [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]], atol=1e-6)
+
+
 def test_rays_and_segments_stop_at_the_first_surface() -> None:
     m = ObstacleMap([BOX, PILLAR])
     hit = m.ray_hits(

@@ -134,6 +134,32 @@ class ObstacleMap:
             np.concatenate([rect_closest, circ_closest], axis=1),
         )
 
+    def outward_normals(
+        self, points: np.ndarray, pieces: np.ndarray, dist: np.ndarray, closest: np.ndarray
+    ) -> np.ndarray:
+        """``(N, K, 2)`` the unit normals out of ``pieces (N, K)`` (indices in
+        :meth:`piece_distances`' order) at their closest surface points ``closest (N, K, 2)`` to
+        ``points (N, 2)``, ``dist (N, K)`` the signed distances: from the surface toward a point
+        outside, from a point inside toward the surface. Each piece is convex, so the half-plane
+        ``normal . (x - closest) >= 0`` holds it whole on its far side."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        away = p[:, None] - closest
+        length = np.linalg.norm(away, axis=-1)
+        out = np.where((dist < 0)[..., None], -away, away) / np.maximum(length, 1e-300)[..., None]
+        flat = length < 1e-9
+        if flat.any():  # on the surface the direction is undefined: the distance's gradient there
+            rows, cols = np.nonzero(flat)
+            piece, h = pieces[rows, cols], 1e-6
+            grad = np.zeros((len(rows), 2))
+            for axis in (0, 1):
+                step = np.zeros(2)
+                step[axis] = h
+                hi = self.piece_distances(p[rows] + step)[0][np.arange(len(rows)), piece]
+                lo = self.piece_distances(p[rows] - step)[0][np.arange(len(rows)), piece]
+                grad[:, axis] = (hi - lo) / (2 * h)
+            out[rows, cols] = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-300)[:, None]
+        return out
+
     def beside_corner(self, points: np.ndarray) -> np.ndarray:
         """``(N, R)`` whether each rectangle's nearest surface point to each point is one of its
         corners (the point lies outside both of its slabs), where the rectangle looks like a point."""

@@ -220,22 +220,6 @@ def _least_violation(v_pref: np.ndarray, v_max: np.ndarray, nrm: np.ndarray, off
     return c[np.arange(n), score.argmin(1)]
 
 
-def outward_normals(pos: np.ndarray, dist: np.ndarray, closest: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """``(N, L, 2)`` the unit normals out of pieces at their closest surface points ``closest (N, L,
-    2)`` to ``pos (N, 2)`` (signed distances ``dist (N, L)``, the pieces' centres ``centre (N, L,
-    2)``): from the surface toward a point outside, from a point inside toward the surface."""
-    d = pos[:, None] - closest
-    d = np.where((dist < 0)[..., None], -d, d)
-    # On the surface itself the direction is undefined: away from the piece's centre instead.
-    d = np.where((np.linalg.norm(d, axis=-1) > 1e-9)[..., None], d, pos[:, None] - centre)
-    return d / np.maximum(np.linalg.norm(d, axis=-1), EPS)[..., None]
-
-
-def piece_centres(obstacles: ObstacleMap) -> np.ndarray:
-    """``(P, 2)`` the centre of each piece, in the map's order (rectangles, then circles)."""
-    return np.concatenate([obstacles.rect_center, obstacles.circle_center])
-
-
 def obstacle_lines(
     obstacles: ObstacleMap,
     pos: np.ndarray,
@@ -264,7 +248,7 @@ def obstacle_lines(
     near = np.sort(near, axis=1)  # by piece, as the neighbours' lines are by column
     rows = np.arange(n)[:, None]
     d = dist[rows, near]
-    out = outward_normals(pos, d, closest[rows, near], piece_centres(obstacles)[near])
+    out = obstacles.outward_normals(pos, near, d, closest[rows, near])
     touching = d <= radius_m
     offset = (d - radius_m) / np.where(touching, dt_s, tau_s)
     normal = -out

@@ -22,7 +22,7 @@ import numpy as np
 
 from simcrowd.core.obstacles import ObstacleMap
 from simcrowd.core.roadmap import Roadmap, roadmap_of
-from simcrowd.simulation.crowd.avoidance import EPS, outward_normals, piece_centres
+from simcrowd.simulation.crowd.avoidance import EPS
 from simcrowd.simulation.crowd.people import HEADWAY_B_S
 
 # The roadmap keeps walkers this much more than their radius from every obstacle: the world draws
@@ -77,11 +77,11 @@ def push_out(obstacles: ObstacleMap, pos: np.ndarray, radius_m: float) -> np.nda
             break
         # For a convex piece the closest point stays put along its normal, so one move suffices.
         jo = j[over][:, None]
-        n = outward_normals(
+        n = obstacles.outward_normals(
             p[over],
+            jo,
             np.take_along_axis(dist[over], jo, axis=1),
             np.take_along_axis(closest[over], jo[..., None], axis=1),
-            piece_centres(obstacles)[jo],
         )[:, 0]
         p[over] += (radius_m - d[over])[:, None] * n
     return p

@@ -79,23 +79,7 @@ def nearest_pieces(
     order = np.argsort(d_all, axis=1, kind="stable")[:, :take]
     d = np.take_along_axis(d_all, order, axis=1)
     c = np.take_along_axis(c_all, order[..., None], axis=1)
-    away = p[:, None] - c
-    length = np.linalg.norm(away, axis=-1)
-    sign = np.where(d < 0, -1.0, 1.0)[..., None]  # inside: the closest point is out through a face
-    nrm = sign * away / np.maximum(length, 1e-12)[..., None]
-    flat = length < 1e-6
-    if flat.any():  # on the surface: the signed distance's gradient, by central differences
-        h = 1e-4
-        rows, cols = np.nonzero(flat)
-        piece = order[rows, cols]
-        grad = np.zeros((len(rows), 2))
-        for axis in (0, 1):
-            e = np.zeros(2)
-            e[axis] = h
-            hi = obstacles.piece_distances(p[rows] + e)[0][np.arange(len(rows)), piece]
-            lo = obstacles.piece_distances(p[rows] - e)[0][np.arange(len(rows)), piece]
-            grad[:, axis] = (hi - lo) / (2 * h)
-        nrm[rows, cols] = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)[:, None]
+    nrm = obstacles.outward_normals(p, order, d, c)
     near = d <= range_m
     dist[:, :take] = np.where(near, d, np.inf)
     closest[:, :take] = c
