@@ -513,10 +513,24 @@ class Crowd:
         weight = np.ones(radius.shape)
         no_herding = None
         walls = self.obstacles if self.obstacles else None
+        vel_d = vel[driven]
         if robot_track is not None and aware.any():
+            robot_p, robot_v = robot_track[-1], (robot_track[-1] - robot_track[-2]) / DT_S
+            ahead = _herding_ahead(p, robot_p, robot_v, aware)
+            if ahead.any():
+                # Where each of them would walk over this tick without the robot: the robot may
+                # make them step aside or stop, never carry them forward beyond that.
+                sub = np.flatnonzero(ahead)
+                free_next, _ = walk(
+                    p[sub], vel_d[sub], v_pref[sub], v_max[sub], others_p, others_v, radius[sub], share[sub],
+                    me=me[sub], tau_s=tau[sub], weight=weight[sub], obstacles=walls,
+                    obstacle_radius_m=self.radius_m, params=m.avoidance, dt_s=DT_S,
+                )  # fmt: skip
+                v_free = np.zeros_like(p)
+                v_free[sub] = (free_next - p[sub]) / DT_S
+                no_herding = _no_herding(robot_v, ahead, vel_d, v_pref, v_free)
             # The robot twice: anticipated with the awareness share over tau, and, since it does not
             # take its half, never walked into within ROBOT_TAU_S whoever has to give way.
-            robot_p, robot_v = robot_track[-1], (robot_track[-1] - robot_track[-2]) / DT_S
             others_p = np.vstack([others_p, robot_p, robot_p])
             others_v = np.vstack([others_v, robot_v, robot_v])
             robot_gap = self.radius_m + self.robot_radius_m + CHORD_M + ROBOT_CLEARANCE_M
@@ -526,23 +540,9 @@ class Crowd:
             share = np.hstack([share, np.full((n, 1), m.robot_awareness), np.ones((n, 1))])
             tau = np.hstack([tau, np.full((n, 1), m.avoidance.tau_s), np.full((n, 1), ROBOT_TAU_S)])
             weight = np.hstack([weight, np.ones((n, 1)), np.full((n, 1), ROBOT_JAM_WEIGHT)])
-            ahead = _herding_ahead(p, robot_p, robot_v, aware)
-            if ahead.any():
-                # Where each of them would walk over this tick without the robot: the robot may
-                # make them step aside or stop, never carry them forward beyond that.
-                sub = np.flatnonzero(ahead)
-                free_next, _ = walk(
-                    p[sub], vel[driven][sub], v_pref[sub], v_max[sub], others_p[:-2], others_v[:-2],
-                    radius[sub, :-2], share[sub, :-2], me=me[sub], tau_s=tau[sub, :-2],
-                    weight=weight[sub, :-2], obstacles=walls, obstacle_radius_m=self.radius_m,
-                    params=m.avoidance, dt_s=DT_S,
-                )  # fmt: skip
-                v_free = np.zeros_like(p)
-                v_free[sub] = (free_next - p[sub]) / DT_S
-                no_herding = _no_herding(robot_v, ahead, vel[driven], v_pref, v_free)
         p_next, _ = walk(
             p,
-            vel[driven],
+            vel_d,
             v_pref,
             v_max,
             others_p,
