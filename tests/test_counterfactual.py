@@ -60,13 +60,20 @@ def _assert_same(fresh: EpisodeResult, reused: EpisodeResult) -> None:
 
 
 def _episode(
-    scenario: Scenario, planner: str, seed: int, steps: int, cache: CounterfactualCache | None
+    scenario: Scenario,
+    planner: str,
+    seed: int,
+    steps: int,
+    cache: CounterfactualCache | None,
+    data_dir: Path | None = None,
 ) -> EpisodeResult:
     """``planner`` driving ``steps`` control steps (then stopped, as the gym stops on a contact), or
     to the episode's end: episodes of one (scenario, seed) that last different times."""
     pl = episode_planner(planner, scenario)
     pred = episode_predictor("cv", scenario)
-    ep = Episode(scenario, pred, seed=seed, n_samples=int(pl.n_samples), planner_name=pl.name)
+    ep = Episode(
+        scenario, pred, seed=seed, n_samples=int(pl.n_samples), planner_name=pl.name, data_dir=data_dir
+    )
     pl.reset(goal=ep.goal, rng=ep.plan_rng)
     n = 0
     while (obs := ep.next_observation()) is not None:
@@ -99,15 +106,14 @@ def test_the_reused_counterfactual_gives_every_metric_to_the_last_digit(name: st
     """Several planners, one (scenario, seed): the first computes the counterfactual, the others
     take it from the cache, one lasting longer (the cached crowd walks on) and one shorter (a
     prefix); each against the same episode computed afresh."""
-    if name != "circle-10":
-        request.getfixturevalue("real_data")
+    data = None if name == "circle-10" else request.getfixturevalue("real_data")
     sc = _short(name, 6.0)
     cache = CounterfactualCache()
     runs = [("stop-and-wait", 25), ("go-to-goal", 10**6), ("orca", 10**6), ("social-force", 12)]
     moved = 0.0
     for planner, steps in runs:
-        reused = _episode(sc, planner, 3, steps, cache)
-        _assert_same(_episode(sc, planner, 3, steps, None), reused)
+        reused = _episode(sc, planner, 3, steps, cache, data)
+        _assert_same(_episode(sc, planner, 3, steps, None, data), reused)
         moved = max(moved, reused.metrics["max_displacement_m"])
     assert (cache.misses, cache.hits, len(cache)) == (1, 3, 1)
     # The crowd was stepped once, to the longest episode's end (6 s of 0.4 s ticks).
