@@ -55,7 +55,7 @@ def test_bad_input_is_one_line_and_exit_2(tiny_data: Path, tmp_path: Path) -> No
     assert r.returncode == 2
     assert r.stderr.strip() == (
         "simcrowd: error: unknown predictor 'cv-headng'; did you mean 'cv-heading'? "
-        "(valid: cv, cv-heading, cv-speed, social-pec)"
+        "(valid: cv, cv-heading, cv-speed, social-pec, social-pec-conformal, social-pec-t)"
     )
     r = run_cli("predict", "evaluate", "--data", str(tmp_path / "none"), "--quiet")
     assert (

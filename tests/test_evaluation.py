@@ -459,7 +459,9 @@ def test_calibrate_checkpoint_fits_the_scales_the_truth_was_drawn_with(
         val.scene * copies,
         np.concatenate([val.start_frame] * copies),
     )
-    scale, _, report = calibrate_checkpoint(path, drawn, scales=None, n_samples=3, progress=False)
+    # An untrained net's 3 samples give a degenerate sampled form, whose error laws do not fit (the
+    # test below); the scales are what is checked here.
+    scale, _, report = calibrate_checkpoint(path, drawn, scales=None, n_samples=3, progress=False, laws=False)
     back, info = read_checkpoint(path)
     fitted = np.asarray(back.config.cov_scale)
     np.testing.assert_allclose(fitted, true_scale, rtol=0.12)  # each step: ~3 % sampling error

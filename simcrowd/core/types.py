@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simcrowd.core.errors import ConfigError
+from simcrowd.core.laws import GAUSSIAN, ErrorLaw
 from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.timebase import DT_S
 
@@ -84,12 +85,15 @@ class Forecast:
 
     ``mean (M, H, 2)`` and ``cov (M, H, 2, 2)`` (metres, metres^2) per pedestrian and step;
     ``samples (M, K, H, 2)`` when the predictor drew K joint samples of the scene, else None.
+    ``law``: how the errors spread around each Gaussian (``simcrowd.core.laws``): the region that
+    holds the truth with probability p, and a chance constraint's back-off, at any p.
     """
 
     mean: np.ndarray
     cov: np.ndarray
     samples: np.ndarray | None = None
     dt_s: float = DT_S
+    law: ErrorLaw = GAUSSIAN
 
     @property
     def horizon(self) -> int:

@@ -23,9 +23,19 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.interfaces import Predictor
+from simcrowd.core.laws import FORMS as LAW_FORMS
+from simcrowd.core.laws import ErrorLaw
 from simcrowd.core.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.core.types import Forecast, History
 from simcrowd.prediction.data import FOLDS, Windows, check_fold, load_split, subset_windows
+from simcrowd.prediction.error_laws import (
+    fit_conformal,
+    fit_mixture_spread,
+    fit_student_t,
+    mixture_coverage,
+    mixture_log_pdf,
+    standardise,
+)
 from simcrowd.prediction.forecast_scores import (
     COL_INTERP,
     COL_RADIUS_M,
@@ -38,7 +48,12 @@ from simcrowd.prediction.forecast_scores import (
     gaussian_nll,
     mahalanobis_sq,
 )
-from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor, predictor_plugin
+from simcrowd.prediction.predictors.registry import (
+    SOCIAL_PEC_LAWS,
+    SocialPEC,
+    make_predictor,
+    predictor_plugin,
+)
 from simcrowd.prediction.predictors.social_pec import (
     SocialPECConfig,
     SocialPECNet,
@@ -51,7 +66,12 @@ METRICS = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll", "col_pct", "co
 # Gaussian returned with K samples: their moment-matched Gaussian (Social-PEC's calibrated).
 FORMS = ("deterministic", "sampled")
 RELIABILITY_LEVELS = np.round(np.arange(0.1, 1.0, 0.1), 1)  # (L,) nominal coverage of the plot's grid
-TABLE_STEPS = (1, 4, 8, 12)  # prediction steps the text table and the plot show (1-based)
+TABLE_STEPS = (1, 4, 8, 12)
+# Levels at which each error law's regions are checked (``regions``), and the pedestrians the
+# K-sample mixture's highest-density regions are estimated on (evenly spread; its threshold needs
+# draws from the mixture, 100 per pedestrian and step).
+REGION_LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
+MIXTURE_COVERAGE_PEDS = 2000  # prediction steps the text table and the plot show (1-based)
 # Social-NCE's COL (qiyan98/social-nce-stgcnn README, five-fold average, %), the reference for ours.
 COL_REFERENCE_PCT = {"Social-STGCNN (released weights)": 4.70, "Social-STGCNN + Social-NCE": 2.96}
 # Bound on (pair count x samples) per forecast call, so memory stays near a few hundred MB on the
@@ -91,6 +111,57 @@ def calibration(mean: np.ndarray, cov: np.ndarray, truth: np.ndarray) -> dict[st
     }
 
 
+def regions(
+    mean: np.ndarray, cov: np.ndarray, truth: np.ndarray, laws: dict[str, ErrorLaw]
+) -> dict[str, dict[str, Any]]:
+    """Per error law: ``cover_pct (H, L)``, the share of ``truth (M, H, 2)`` inside the law's region at
+    each of ``REGION_LEVELS``; ``nll (H,)`` (nats; None for the conformal law, which has no density);
+    ``worst_dev_pt``, the largest |coverage - nominal| over steps and levels (points)."""
+    u, log_det = standardise(mean, cov, truth)
+    r2 = (u**2).sum(-1)  # (M, H)
+    h = r2.shape[1]
+    out = {}
+    for name, law in laws.items():
+        radius = np.stack([law.radius_sq(p, h) for p in REGION_LEVELS], axis=-1)  # (H, L)
+        cover = 100 * (r2[..., None] <= radius[None]).mean(0)
+        nll = -law.log_pdf(r2, log_det).mean(0)
+        out[name] = {
+            "cover_pct": cover.round(2).tolist(),
+            "nll": None if np.isnan(nll).any() else nll.round(4).tolist(),
+            "worst_dev_pt": round(float(np.abs(cover - 100 * np.asarray(REGION_LEVELS)).max()), 2),
+        }
+    return out
+
+
+def mixture_regions(
+    samples: np.ndarray, spread_m: np.ndarray, truth: np.ndarray, rng: np.random.Generator
+) -> dict[str, Any]:
+    """``regions``' entry for the K-sample mixture with per-sample spread ``spread_m (H,)``: NLL over
+    every pedestrian, coverage of its highest-density regions on ``MIXTURE_COVERAGE_PEDS`` of them."""
+    nll = -mixture_log_pdf(samples, spread_m, truth).mean(0)
+    pick = np.unique(np.linspace(0, len(truth) - 1, min(MIXTURE_COVERAGE_PEDS, len(truth))).astype(int))
+    inside = mixture_coverage(
+        samples[pick], spread_m, truth[pick], np.asarray(REGION_LEVELS), draws=100, rng=rng
+    )
+    cover = 100 * inside.mean(0)
+    return {
+        "cover_pct": cover.round(2).tolist(),
+        "nll": nll.round(4).tolist(),
+        "worst_dev_pt": round(float(np.abs(cover - 100 * np.asarray(REGION_LEVELS)).max()), 2),
+        "coverage_peds": len(pick),
+    }
+
+
+def predictor_laws(predictor: Predictor, form: str) -> dict[str, ErrorLaw]:
+    """The error laws to check for ``predictor``'s ``form``: Social-PEC's fitted ones beside the
+    Gaussian (in ``core.laws.FORMS`` order); empty for any other predictor (its forecasts' own law
+    is checked)."""
+    if isinstance(predictor, SocialPEC):
+        found = {n: predictor.net.config.law(form, n) for n in LAW_FORMS}
+        return {n: law for n, law in found.items() if law is not None}
+    return {}
+
+
 def evaluate_windows(
     predictor: Predictor,
     w: Windows,
@@ -115,6 +186,8 @@ def evaluate_windows(
     means: dict[str, list[np.ndarray]] = {f: [] for f in FORMS}  # (M, H, 2) per batch
     covs: dict[str, list[np.ndarray]] = {f: [] for f in FORMS}  # (M, H, 2, 2) per batch
     spread_m = 0.0  # largest spread of any pedestrian's samples at any step
+    own_law: dict[str, ErrorLaw] = {}  # the law each form's forecasts carried
+    draws: list[np.ndarray] = []  # (M, K, H, 2) per batch
     for a, b in window_batches(w, n_samples):
         lo, hi = w.offsets[a], w.offsets[b]
         obs, truth = w.traj[lo:hi, :OBS_LEN], w.traj[lo:hi, OBS_LEN:].astype(np.float64)
@@ -136,7 +209,9 @@ def evaluate_windows(
             for form, f in (("deterministic", det), ("sampled", mm)):
                 means[form].append(f.mean)
                 covs[form].append(f.cov)
+                own_law[form] = f.law
             truths.append(truth)
+            draws.append(samples)
             spread_m = max(spread_m, float(np.ptp(samples, axis=1).max(initial=0.0)))
         if bar is not None:
             bar.update(b - a)
@@ -153,6 +228,21 @@ def evaluate_windows(
             else calibration(np.concatenate(means[f]), np.concatenate(covs[f]), truth_all)
             for f in FORMS
         }
+        out["regions"] = {}
+        for form in FORMS:
+            if out["calibration"][form] is None:
+                out["regions"][form] = None
+                continue
+            laws = predictor_laws(predictor, form) or {own_law[form].form: own_law[form]}
+            out["regions"][form] = regions(
+                np.concatenate(means[form]), np.concatenate(covs[form]), truth_all, laws
+            )
+        fit = predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
+        if fit and out["regions"]["sampled"] is not None:
+            spread = np.asarray(fit)[np.minimum(np.arange(PRED_LEN), len(fit) - 1)]
+            out["regions"]["sampled"]["mixture"] = mixture_regions(
+                np.concatenate(draws), spread, truth_all, np.random.default_rng(0)
+            )
     return out
 
 
@@ -170,6 +260,27 @@ def mean_calibration(cals: Sequence[dict[str, Any] | None]) -> dict[str, Any] | 
     if not cals or any(c is None for c in cals):
         return None
     return {k: np.mean([c[k] for c in cals if c is not None], axis=0).tolist() for k in cals[0] or {}}
+
+
+def mean_regions(per_fold: Sequence[dict[str, Any] | None]) -> dict[str, Any] | None:
+    """``regions`` entries of several folds (one form) combined: coverage and NLL averaged, the worst
+    deviation the largest over the folds; a law missing in any fold is left out."""
+    if any(r is None for r in per_fold):
+        return None
+    out = {}
+    for n in [n for n in per_fold[0] if all(n in r for r in per_fold)]:  # type: ignore[union-attr, operator]
+        rows = [r[n] for r in per_fold]  # type: ignore[index]
+        nll = (
+            None
+            if any(x["nll"] is None for x in rows)
+            else np.mean([x["nll"] for x in rows], axis=0).tolist()
+        )
+        out[n] = {
+            "cover_pct": np.mean([x["cover_pct"] for x in rows], axis=0).round(2).tolist(),
+            "nll": nll,
+            "worst_dev_pt": max(x["worst_dev_pt"] for x in rows),
+        }
+    return out
 
 
 def calibrate_sample_scale(
@@ -272,18 +383,22 @@ def fit_axis_scales(
 
 
 def _forecasts(
-    predictor: Predictor, w: Windows, *, n_samples: int, rng: np.random.Generator
+    predictor: Predictor, w: Windows, *, n_samples: int, rng: np.random.Generator, samples: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """Mean ``(S, H, 2)``, covariance ``(S, H, 2, 2)``, truth ``(S, H, 2)`` of every pedestrian of ``w``."""
+    """Mean ``(S, H, 2)``, covariance ``(S, H, 2, 2)``, truth ``(S, H, 2)`` of every pedestrian of ``w``
+    (and with ``samples`` the samples ``(S, K, H, 2)`` last)."""
     groups = w.window_index()
-    means, covs = [], []
+    means, covs, draws = [], [], []
     for a, b in window_batches(w, n_samples):
         lo, hi = w.offsets[a], w.offsets[b]
         hist = History.full(w.traj[lo:hi, :OBS_LEN], DT_S)
         fc = predictor.forecast(hist, horizon=PRED_LEN, n_samples=n_samples, rng=rng, groups=groups[lo:hi])
         means.append(fc.mean)
         covs.append(fc.cov)
-    return np.concatenate(means), np.concatenate(covs), w.traj[:, OBS_LEN:].astype(np.float64)
+        if samples and fc.samples is not None:
+            draws.append(fc.samples)
+    out = (np.concatenate(means), np.concatenate(covs), w.traj[:, OBS_LEN:].astype(np.float64))
+    return (*out, np.concatenate(draws)) if samples else out
 
 
 def _ego_rotations(net: SocialPECNet, w: Windows) -> np.ndarray:
@@ -312,8 +427,11 @@ def fit_cov_calibration(
     method: str = "nll",
     isotropic: bool = False,
     seed: int = 0,
+    where: str = "validation windows",
+    laws: bool = True,
 ) -> tuple[SocialPECConfig, dict[str, Any]]:
-    """Fit Social-PEC's covariance calibration on ``windows`` (validation windows only).
+    """Fit Social-PEC's covariance calibration on ``windows`` (validation windows only), then (with
+    ``laws``) the error laws around it (:func:`fit_error_laws`).
 
     The deterministic form (``n_samples = 0``, running-sum covariance) is fitted on every window,
     the moment-matched Gaussian of ``n_samples`` samples on ``sample_windows`` of them evenly spread;
@@ -361,6 +479,59 @@ def fit_cov_calibration(
         return tuple((float(f"{x:.6g}"), float(f"{y:.6g}")) for x, y in a)
 
     config = dataclasses.replace(base, cov_scale=rows(fitted["deterministic"]), sampled_cov_scale=rows(k_inf))
+    if not laws:
+        return config, report
+    config, report["laws"] = fit_error_laws(
+        net,
+        windows,
+        config=config,
+        n_samples=n_samples,
+        sample_windows=sample_windows,
+        seed=seed,
+        where=where,
+    )
+    return config, report
+
+
+def fit_error_laws(
+    net: SocialPECNet,
+    windows: Windows,
+    *,
+    config: SocialPECConfig | None = None,
+    n_samples: int = 20,
+    sample_windows: int = CAL_SAMPLE_WINDOWS,
+    seed: int = 0,
+    where: str = "validation windows",
+) -> tuple[SocialPECConfig, dict[str, Any]]:
+    """Fit the error laws around the calibrated Gaussians of ``config`` (default ``net.config``) on
+    ``windows`` (validation windows only): Student-t and conformal for the deterministic form on every
+    window and for the sampled form (K = ``n_samples``) on ``sample_windows`` of them, and the
+    K-sample mixture's per-step spread. Returns the configuration with ``error_laws`` and
+    ``mixture_spread_m`` set (``net`` is left as it was) and a report; a fit that does not converge
+    is a ConfigError naming ``where``."""
+    base = net.config
+    net.config = config or base
+    try:
+        cal = SocialPEC(net)
+        rng = np.random.default_rng(seed)
+        det = _forecasts(cal, windows, n_samples=0, rng=rng)
+        sub = subset_windows(windows, sample_windows)
+        smp = _forecasts(cal, sub, n_samples=n_samples, rng=rng, samples=True)
+        fitted = net.config
+    finally:
+        net.config = base
+    laws: list[tuple[str, ErrorLaw]] = []
+    report: dict[str, Any] = {}
+    for form, (mean, cov, truth) in (("deterministic", det), ("sampled", smp[:3])):
+        u, _ = standardise(mean, cov, truth)
+        t_law = fit_student_t(u, where=f"{where}: {form} forecast")
+        laws += [(form, t_law), (form, fit_conformal(u))]
+        report[form] = {"pedestrians": int(u.shape[0]), "dof": list(t_law.dof), "t_scale": list(t_law.scale)}
+    spread = fit_mixture_spread(smp[3], smp[2])
+    report["mixture_spread_m"] = [round(float(v), 5) for v in spread]
+    config = dataclasses.replace(
+        fitted, error_laws=tuple(laws), mixture_spread_m=tuple(float(f"{v:.6g}") for v in spread)
+    )
     return config, report
 
 
@@ -390,7 +561,9 @@ def evaluate(
     every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each.
     Returns ``{"protocol": ..., "results": {predictor: {fold: {metric: value}, "average": ...}},
     "ground_truth": {fold: {"col_pct": ..., "col_scene_pct": ...}, "average": ...}}``; each fold's
-    ``calibration`` maps a form of ``FORMS`` to per-step lists (see :func:`calibration`) or None.
+    ``calibration`` maps a form of ``FORMS`` to per-step lists (see :func:`calibration`) or None,
+    its ``regions`` each error law's coverage at ``REGION_LEVELS`` (see :func:`regions`);
+    ``"regions"`` holds their summary over the evaluated folds.
     The average is over the five folds and only given when all five were evaluated.
     """
     if folds and "all" in folds and list(folds) != ["all"]:
@@ -406,11 +579,14 @@ def evaluate(
     total = sum(t.n_windows for t in tests.values()) * len(names)
     bar = tqdm(total=total, disable=not progress, unit="window", dynamic_ncols=True)
     results: dict[str, Any] = {}
+    region_summary: dict[str, Any] = {}
     for name in names:
         per: dict[str, Any] = {}
         for fold in fold_list:
-            if name == "social-pec":
-                pred: Predictor = SocialPEC.load(fold_weights(weights, fold), fold=fold, precision=precision)
+            if name in SOCIAL_PEC_LAWS:
+                pred: Predictor = SocialPEC.load(
+                    fold_weights(weights, fold), fold=fold, precision=precision, law=SOCIAL_PEC_LAWS[name]
+                )
             else:
                 pred = make_predictor(name)
             bar.set_description(f"{name} {fold}")
@@ -432,6 +608,9 @@ def evaluate(
                 form: mean_calibration([per[f]["calibration"][form] for f in fold_list]) for form in FORMS
             }
             per["average"]["seconds"] = float(sum(per[f]["seconds"] for f in fold_list))
+        region_summary[name] = {
+            form: mean_regions([per[f]["regions"][form] for f in fold_list]) for form in FORMS
+        }
         results[name] = per
     bar.close()
     truth: dict[str, Any] = {f: truth_collisions(tests[f]) for f in fold_list}
@@ -471,7 +650,15 @@ def evaluate(
         "sampled_expected_2sigma_pct": None if n_samples < 3 else float(perfect_pct[1]),
         "reliability_levels": RELIABILITY_LEVELS.tolist(),
     }
-    return {"protocol": protocol, "results": results, "ground_truth": truth}
+    protocol["regions"] = (
+        f"per form and error law: truth inside the region at each of {list(REGION_LEVELS)} "
+        "per step (cover_pct, steps x levels), NLL per step (none for conformal), and the worst "
+        "|coverage - nominal| over steps and levels; the summary averages coverage over the folds and "
+        f"takes the worst deviation over them. The mixture's regions: on {MIXTURE_COVERAGE_PEDS} evenly "
+        "spread pedestrians of each fold"
+    )
+    protocol["region_levels"] = list(REGION_LEVELS)
+    return {"protocol": protocol, "results": results, "ground_truth": truth, "regions": region_summary}
 
 
 def fold_mean_calibration(per: dict[str, Any]) -> dict[str, dict[str, Any] | None]:
@@ -544,6 +731,24 @@ def format_evaluation(result: dict[str, Any]) -> str:
         "samples, their moment-matched Gaussian (Social-PEC's with its covariance calibration; n/a: the "
         "samples have no spread). Every step is in the JSON output (--json).",
     ]
+    levels = result["protocol"]["region_levels"]
+    lines += [
+        "",
+        f"Regions at any level, per error law, over {where}: coverage (%) at nominal "
+        + ", ".join(f"{100 * p:g}" for p in levels)
+        + " (mean over steps and folds), the worst |coverage - nominal| at any step, level and fold "
+        "(points), and the NLL (nats, mean over steps and folds):",
+        "",
+        "| predictor | form | law | " + " | ".join(f"{100 * p:g} %" for p in levels) + " | worst | NLL |",
+        "|---" * (len(levels) + 5) + "|",
+    ]
+    for name, by_form in result.get("regions", {}).items():
+        for form, laws in by_form.items():
+            for law, r in (laws or {}).items():
+                cover = np.asarray(r["cover_pct"]).mean(0)
+                nll = "n/a" if r["nll"] is None else f"{np.mean(r['nll']):.2f}"
+                cells = " | ".join(f"{v:.1f}" for v in cover)
+                lines.append(f"| {name} | {form} | {law} | {cells} | {r['worst_dev_pt']:.1f} | {nll} |")
     seconds = ", ".join(f"{n} {sum(per[c]['seconds'] for c in folds):.0f} s" for n, per in res.items())
     lines += ["", f"Evaluation time: {seconds}."]
     return "\n".join(lines)
@@ -586,6 +791,43 @@ def plot_reliability(
     path = Path(path)
     try:
         fig.tight_layout(rect=(0, 0.05 + 0.035 * -(-len(labels) // 5), 1, 1))
+        fig.savefig(path, dpi=120)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_regions(result: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Reliability of the regions at any level: nominal against empirical coverage of each error
+    law's regions at ``REGION_LEVELS``, one panel per predictor and form, the line the mean over steps
+    and folds, the band the range over steps; written as PNG to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(n, f, laws) for n, by in result["regions"].items() for f, laws in by.items() if laws]
+    levels = 100 * np.asarray(result["protocol"]["region_levels"])
+    fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(4.2 * max(len(panels), 1), 4.4), squeeze=False)
+    for ax, (name, form, laws) in zip(axes[0], panels, strict=False):
+        ax.plot([40, 100], [40, 100], color="0.6", lw=1, label="nominal")
+        for i, (law, r) in enumerate(laws.items()):
+            cover = np.asarray(r["cover_pct"])  # (H, L)
+            ax.plot(
+                levels,
+                cover.mean(0),
+                color=f"C{i}",
+                marker=".",
+                label=f"{law} (worst {r['worst_dev_pt']:.0f} pt)",
+            )
+            ax.fill_between(levels, cover.min(0), cover.max(0), color=f"C{i}", alpha=0.15)
+        ax.set(title=f"{name}, {form}", xlabel="nominal coverage (%)", ylabel="empirical coverage (%)",
+               xlim=(45, 100), ylim=(0, 100))  # fmt: skip
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    path = Path(path)
+    try:
+        fig.tight_layout()
         fig.savefig(path, dpi=120)
     finally:
         plt.close(fig)

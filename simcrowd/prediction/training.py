@@ -24,7 +24,12 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.prediction.data import FOLDS, Windows, load_split, subset_windows
-from simcrowd.prediction.evaluation import calibrate_sample_scale, evaluate_windows, fit_cov_calibration
+from simcrowd.prediction.evaluation import (
+    calibrate_sample_scale,
+    evaluate_windows,
+    fit_cov_calibration,
+    fit_error_laws,
+)
 from simcrowd.prediction.predictors.checkpoint import read_checkpoint, save_checkpoint
 from simcrowd.prediction.predictors.registry import SocialPEC
 from simcrowd.prediction.predictors.social_pec import (
@@ -232,6 +237,8 @@ def calibrate_checkpoint(
     method: str = "nll",
     isotropic: bool = False,
     joint_noise: tuple[float, float, float] | None = None,
+    laws_only: bool = False,
+    laws: bool = True,
 ) -> tuple[float, list[dict[str, float]], dict[str, Any]]:
     """Calibrate the checkpoint at ``path`` on validation windows and rewrite it; the weights stay as
     they are, bit for bit.
@@ -242,9 +249,22 @@ def calibrate_checkpoint(
     ``CAL_SAMPLE_WINDOWS`` of them). ``joint_noise`` ``(noise_corr, noise_corr_m, noise_corr_mps)``
     sets the sampling noise's correlation across pedestrians first (None keeps the checkpoint's).
     Returns the scale, the scale search table and the covariance calibration report (also stored in
-    the checkpoint's info).
+    the checkpoint's info). ``laws_only`` keeps the sampling scale and the covariance calibration
+    and fits only the error laws around it (:func:`fit_error_laws`); ``laws=False`` fits none.
     """
     net, info = read_checkpoint(path)
+    where = f"{path}: validation windows"
+    if laws_only:
+        net.config, law_report = fit_error_laws(
+            net,
+            cov_windows if cov_windows is not None else windows,
+            n_samples=n_samples,
+            seed=seed,
+            where=where,
+        )
+        report = dict(info.get("cov_calibration", {}), laws=law_report)
+        save_checkpoint(path, net, dict(info, cov_calibration=report))
+        return net.config.sample_scale, list(info.get("calibration", [])), report
     if joint_noise is not None:
         rho, length_m, speed_mps = joint_noise
         net.config = dataclasses.replace(
@@ -262,6 +282,8 @@ def calibrate_checkpoint(
         method=method,
         isotropic=isotropic,
         seed=seed,
+        where=where,
+        laws=laws,
     )
     net.config = config
     save_checkpoint(path, net, dict(info, calibration=table, cov_calibration=report))

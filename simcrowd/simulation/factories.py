@@ -9,7 +9,12 @@ from pathlib import Path
 from simcrowd.core.errors import ConfigError
 from simcrowd.core.interfaces import Planner, Predictor
 from simcrowd.prediction.data import held_out_fold
-from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor, predictor_plugin
+from simcrowd.prediction.predictors.registry import (
+    SOCIAL_PEC_LAWS,
+    SocialPEC,
+    make_predictor,
+    predictor_plugin,
+)
 from simcrowd.simulation.checks import check_scenario_arg, kind_of
 from simcrowd.simulation.crowd import Oracle
 from simcrowd.simulation.planners import make_planner
@@ -18,10 +23,12 @@ from simcrowd.simulation.scenario import Scenario
 
 
 @functools.lru_cache(maxsize=8)
-def shared_social_pec(fold: str) -> SocialPEC:
-    """Social-PEC with ``fold``'s weights, loaded once per process: episodes share it, as its
-    forecasts depend on nothing but their arguments."""
-    return SocialPEC.load(fold=fold)
+def shared_social_pec(fold: str, name: str = "social-pec") -> SocialPEC:
+    """Social-PEC ``name`` (``SOCIAL_PEC_LAWS``: which error law) with ``fold``'s weights, loaded once
+    per process: episodes share it, as its forecasts depend on nothing but their arguments."""
+    pred = SocialPEC.load(fold=fold, law=SOCIAL_PEC_LAWS[name])
+    pred.name = name
+    return pred
 
 
 def weights_fold(scene: str | None) -> str:
@@ -44,8 +51,8 @@ def episode_predictor(name: str, scenario: Scenario) -> Predictor:
     check_scenario_arg(scenario, "episode_predictor")
     if name == "oracle":
         return Oracle()
-    if name == "social-pec":
-        return shared_social_pec(weights_fold(scenario.crowd.scene))
+    if name in SOCIAL_PEC_LAWS:
+        return shared_social_pec(weights_fold(scenario.crowd.scene), name)
     predictor_plugin(name, also=("oracle",))  # an unknown name's hint lists the oracle too
     return make_predictor(name)
 

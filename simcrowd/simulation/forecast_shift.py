@@ -44,7 +44,7 @@ def shift_forecast(fc: Forecast, delay_s: float, rows: np.ndarray | None = None)
     if not -1e-9 <= u < 1 + 1e-9:
         raise ConfigError(f"shift_forecast: delay {delay_s:g} s outside [0, {fc.dt_s:g}) s")
     if u <= 1e-9 or mean.shape[1] == 0:
-        return Forecast(mean, cov, samples, fc.dt_s)
+        return Forecast(mean, cov, samples, fc.dt_s, fc.law)
     m = _extend(mean, 1)
     c = _extend(cov, 1)
     # 2 C_H - C_{H-1} may not be PSD where the covariance shrank: then hold the last one.
@@ -57,4 +57,4 @@ def shift_forecast(fc: Forecast, delay_s: float, rows: np.ndarray | None = None)
     if samples is not None:
         sm = _extend(samples, 2)
         samples = (1 - u) * sm[:, :, :-1] + u * sm[:, :, 1:]
-    return Forecast(mean_s, cov_s, samples, fc.dt_s)
+    return Forecast(mean_s, cov_s, samples, fc.dt_s, fc.law)

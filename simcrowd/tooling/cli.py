@@ -127,6 +127,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     cfg = TrainConfig(fold=args.fold)
     if args.keep_sample_scale and args.scales:
         raise ConfigError("--scales and --keep-sample-scale: give one or the other")
+    if args.laws_only and (args.scales or args.joint_noise is not None):
+        raise ConfigError("--laws-only keeps the calibration: it takes neither --scales nor --joint-noise")
     bad = [v for v in args.scales or () if not (math.isfinite(v) and v > 0)]
     if bad:  # before the fit, not after it
         raise ConfigError(f"--scales: expected positive finite scales, found {bad[0]}")
@@ -148,13 +150,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         method=args.method,
         isotropic=args.isotropic,
         joint_noise=None if args.joint_noise is None else tuple(args.joint_noise),
+        laws_only=args.laws_only,
     )
     print(json.dumps({"sample_scale": scale, "calibration": table, "cov_calibration": cov}, indent=2))
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from simcrowd.prediction.evaluation import evaluate, format_evaluation, plot_reliability
+    from simcrowd.prediction.evaluation import evaluate, format_evaluation, plot_regions, plot_reliability
 
     _threads(args.threads)
     # A bad path fails before the long evaluation.
@@ -173,9 +176,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     if plot_path is not None:
         plot_reliability(result, plot_path)
+        regions_path = plot_regions(
+            result, plot_path.with_name(f"{plot_path.stem}-regions{plot_path.suffix}")
+        )
     print(json.dumps(result, indent=2) if args.json else format_evaluation(result))
     if plot_path is not None and not args.json:
-        print(f"reliability plot: {plot_path}")
+        print(f"reliability plots: {plot_path}, {regions_path}")
     return 0
 
 
@@ -668,6 +674,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--isotropic", action="store_true", help="one scale per step, not one per ego axis")
     c.add_argument(
+        "--laws-only",
+        action="store_true",
+        help="keep the sampling scale and covariance calibration; fit only the error laws around them "
+        "(Student-t, conformal, the K-sample mixture's spread)",
+    )
+    c.add_argument(
         "--joint-noise",
         type=float,
         nargs=3,
@@ -688,7 +700,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--predictor",
         action="append",
-        help="social-pec, cv, cv-heading, cv-speed, an installed predictor or package.module:attr "
+        help="social-pec, social-pec-t, social-pec-conformal, cv, cv-heading, cv-speed, an installed "
+        "predictor or package.module:attr "
         "(repeatable; default social-pec)",
     )
     e.add_argument(
@@ -730,7 +743,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--predictor",
         default="social-pec",
-        help="social-pec (default), cv, cv-heading, cv-speed, oracle; or a plugin: an installed "
+        help="social-pec (default), social-pec-t, social-pec-conformal (its Student-t and conformal "
+        "error laws), cv, cv-heading, cv-speed, oracle; or a plugin: an installed "
         "predictor's name, or package.module:attr",
     )
     r.add_argument("--seed", type=_seed(), default=None, help="episode seed (default: the scenario's)")

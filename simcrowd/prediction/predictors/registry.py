@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from simcrowd.core.errors import ConfigError
+from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.interfaces import Predictor
+from simcrowd.core.laws import FORMS, ErrorLaw
 from simcrowd.core.options import Option, check_options
 from simcrowd.core.plugins import Plugin, Registry
 from simcrowd.core.types import Forecast, History
@@ -55,23 +56,49 @@ class SocialPEC:
     ``(newcomer_speed_std_m_s * t)^2`` per axis added, the spread of an unknown velocity: 1.0 m/s,
     about the per-axis RMS velocity of the ETH/UCY training splits' people over their first 0.4 s.
     A full observed window, as in the evaluation protocol, is untouched.
+
+    ``law`` names the error law each forecast carries (``core.laws.FORMS``): the Gaussian, or the
+    checkpoint's Student-t or conformal law of the form asked for (deterministic or sampled), fitted
+    on the validation split with the calibration.
     """
 
     net: SocialPECNet
     name: str = "social-pec"
     info: dict[str, Any] = field(default_factory=dict)
     newcomer_speed_std_m_s: float = 1.0
+    law: str = "gaussian"
+
+    def __post_init__(self) -> None:
+        if self.law not in FORMS:
+            raise UnknownNameError("error law", self.law, FORMS)
+        missing = [f for f in ("deterministic", "sampled") if self.net.config.law(f, self.law) is None]
+        if missing:
+            raise ConfigError(
+                f"{self.name}: law {self.law!r}: this checkpoint has no {self.law} law of the {missing[0]} "
+                "forecast; fit it with `simcrowd predict calibrate --laws-only`"
+            )
+
+    def error_law(self, sampled: bool) -> ErrorLaw:
+        """The law the forecasts carry, of the sampled or the deterministic form."""
+        law = self.net.config.law("sampled" if sampled else "deterministic", self.law)
+        assert law is not None  # __post_init__ refused a checkpoint without it
+        return law
 
     @classmethod
     def load(
-        cls, weights: str | os.PathLike[str] | None = None, *, fold: str = "all", precision: str = "fp32"
+        cls,
+        weights: str | os.PathLike[str] | None = None,
+        *,
+        fold: str = "all",
+        precision: str = "fp32",
+        law: str = "gaussian",
     ) -> SocialPEC:
         """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None.
 
         ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``).
         """
         net, info = read_checkpoint(weights if weights is not None else shipped_weights(fold))
-        return cls(net.set_precision(precision), info=info)
+        return cls(net.set_precision(precision), info=info, law=law)
 
     def forecast(
         self,
@@ -109,11 +136,13 @@ class SocialPEC:
             cov = fc.cov
             if len(scale):
                 cov = scale_cov(cov, rot, scale * math.sqrt(finite_k_factor(n_samples)))
-            return Forecast(fc.mean, self._newcomers(history, cov), fc.samples, history.dt_s)
+            return Forecast(
+                fc.mean, self._newcomers(history, cov), fc.samples, history.dt_s, self.error_law(True)
+            )
         cov = step_cov[0].cumsum(1).double().numpy()
         cov = 0.5 * (cov + cov.swapaxes(-1, -2))  # exactly symmetric despite float32 rotations
         cov = self._newcomers(history, scale_cov(cov, rot, scale))
-        return Forecast(paths[0].double().numpy(), cov, None, history.dt_s)
+        return Forecast(paths[0].double().numpy(), cov, None, history.dt_s, self.error_law(False))
 
     def _newcomers(self, history: History, cov: np.ndarray) -> np.ndarray:
         """``cov (M, H, 2, 2)`` with an unknown velocity's spread added for those observed once."""
@@ -126,24 +155,42 @@ class SocialPEC:
         return cov
 
 
+# Social-PEC by the error law its forecasts carry: one name per law, so every place a predictor name
+# goes (the command line, studies, Ray workers) can pick one.
+SOCIAL_PEC_LAWS = {"social-pec": "gaussian", "social-pec-t": "student_t", "social-pec-conformal": "conformal"}
+
+
+def _social_pec(law: str, name: str) -> Callable[..., SocialPEC]:
+    def load(**kw: Any) -> SocialPEC:
+        pred = SocialPEC.load(**kw, law=law)
+        pred.name = name
+        return pred
+
+    return load
+
+
 # The one registry of predictors: simcrowd's own below, then register_predictor's, the installed
 # packages' entry points (group "simcrowd.predictors") and package.module:attr (simcrowd/core/plugins.py).
 # A factory is called with its options only; "oracle" is the runner's (it reads the episode's future).
 REGISTRY = Registry("predictor", "simcrowd.predictors", reserved=("name",), extra=("oracle",))
-for _name, _factory, _options in (
-    (
-        "social-pec",
-        SocialPEC.load,
-        {
-            "weights": Option(str, what="a checkpoint path"),
-            "fold": Option(str, choices=WEIGHT_NAMES),
-            "precision": Option(str, choices=("fp32", "bf16")),
-        },
+_BUILTIN: tuple[tuple[str, Callable[..., Predictor], dict[str, Option]], ...] = (
+    *(
+        (
+            _name,
+            _social_pec(_law, _name),
+            {
+                "weights": Option(str, what="a checkpoint path"),
+                "fold": Option(str, choices=WEIGHT_NAMES),
+                "precision": Option(str, choices=("fp32", "bf16")),
+            },
+        )
+        for _name, _law in SOCIAL_PEC_LAWS.items()
     ),
     ("cv", lambda: ConstantVelocity(), {}),
     ("cv-heading", lambda: ConstantVelocity(name="cv-heading", heading_std_deg=25.0), {}),
     ("cv-speed", lambda: ConstantVelocity(name="cv-speed", heading_std_deg=25.0, speed_std=0.3), {}),
-):
+)
+for _name, _factory, _options in _BUILTIN:
     REGISTRY.register(_name, _factory, options=_options, origin="builtin", identity=f"simcrowd {_name}")
 
 # Read-only views of the registry (name -> factory, name -> options), as planners' PLANNERS / OPTIONS.

@@ -31,6 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
+from simcrowd.core.laws import GAUSSIAN, ErrorLaw
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,12 @@ class SocialPECConfig:
     # the last row; empty is the identity (checkpoints from before the calibration).
     cov_scale: tuple[tuple[float, float], ...] = ()
     sampled_cov_scale: tuple[tuple[float, float], ...] = ()
+    # Error laws around the calibrated Gaussians, fitted on the same validation windows
+    # (``evaluation.fit_error_laws``): ``(form, law)`` pairs, form ``"deterministic"`` or ``"sampled"``,
+    # the law Student-t or conformal (``simcrowd.core.laws``). ``mixture_spread_m``: per step, the
+    # spread of each sample in the K-sample mixture. Empty: fitted by no one yet.
+    error_laws: tuple[tuple[str, ErrorLaw], ...] = ()
+    mixture_spread_m: tuple[float, ...] = ()
     # Joint sampling noise (not in the paper; 0 is its independent noise per pedestrian): the standard
     # normals behind each pedestrian's sampled steps are correlated across the pedestrians of a scene,
     # ``corr(i, j) = noise_corr * exp(-|p_i - p_j|^2 / (2 noise_corr_m^2) - |v_i - v_j|^2 /
@@ -124,6 +131,24 @@ class SocialPECConfig:
                     f"(along, across the heading) per step, found {rows!r}"
                 )
 
+        for form, law in self.error_laws:
+            if form not in ("deterministic", "sampled") or not isinstance(law, ErrorLaw):
+                raise ConfigError(
+                    f"SocialPECConfig.error_laws: expected (form, ErrorLaw) pairs, form 'deterministic' or "
+                    f"'sampled', found {form!r}"
+                )
+        if not all(math.isfinite(v) and v > 0 for v in self.mixture_spread_m):
+            raise ConfigError(
+                f"SocialPECConfig.mixture_spread_m: expected positive values, found {self.mixture_spread_m!r}"
+            )
+
+    def law(self, form: str, name: str) -> ErrorLaw | None:
+        """The fitted law ``name`` (``core.laws.FORMS``) of forecast form ``form``: the Gaussian
+        always, the others once fitted (else None)."""
+        if name == "gaussian":
+            return GAUSSIAN
+        return next((law for f, law in self.error_laws if f == form and law.form == name), None)
+
     @property
     def encoded_len(self) -> int:
         """Time length after PEC, pooling and convolution (3 for the paper's sizes)."""
@@ -134,6 +159,7 @@ class SocialPECConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["hidden"] = list(self.hidden)
+        d["error_laws"] = [[form, law.to_dict()] for form, law in self.error_laws]
         return d
 
     @classmethod
@@ -153,11 +179,23 @@ class SocialPECConfig:
                     raise ConfigError(
                         f"{where}: {f}: expected rows of two numbers per step, found {d[f]!r}"
                     ) from None
+        if "error_laws" in d:
+            try:
+                d["error_laws"] = tuple(
+                    (str(form), ErrorLaw.from_dict(law, where=f"{where}: error_laws"))
+                    for form, law in d["error_laws"]
+                )
+            except (TypeError, ValueError):
+                raise ConfigError(f"{where}: error_laws: expected [form, law] pairs") from None
+        if "mixture_spread_m" in d:
+            d["mixture_spread_m"] = tuple(float(v) for v in d["mixture_spread_m"])
         return cls(**d)
 
     def uncalibrated(self) -> SocialPECConfig:
         """This configuration without the covariance calibration (the raw model's Gaussians)."""
-        return dataclasses.replace(self, cov_scale=(), sampled_cov_scale=())
+        return dataclasses.replace(
+            self, cov_scale=(), sampled_cov_scale=(), error_laws=(), mixture_spread_m=()
+        )
 
 
 # Named configurations: the paper's model, and this project's improvement of it (see the README).

@@ -29,15 +29,21 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
     ``forecast_cov_2sigma``: fraction of points with squared Mahalanobis distance <= 1 / <= 4 (as
     ``forecast_scores.mahalanobis_sq``, covariance floored at (1 cm)^2) — a
     calibrated 2-D Gaussian gives 1 - exp(-1/2) = 0.393 and 1 - exp(-2) = 0.865; ``forecast_points``:
-    the number of points compared. ``cc_violation_rate`` and ``cc_nominal_delta``: the empirical
+    the number of points compared. ``forecast_region_cover``: the share of points inside the region
+    of the forecast's error law (``Forecast.law``) at the planner's level: its ``cc_level_<h>`` per
+    step where it adapts them, else 1 - ``cc_delta``; ``forecast_region_level``: the mean of those
+    levels (the nominal coverage). Both over the control steps whose plan reports a ``cc_delta``
+    above 0. ``cc_violation_rate`` and ``cc_nominal_delta``: the empirical
     chance-constraint violation rate and the planner's delta (see :func:`_chance`), NaN where no
     plan reports a ``cc_delta``. NaN throughout without forecasts.
 
     Raises ConfigError for a forecast of a pedestrian id that is not in ``log.ped_ids`` or with
     malformed shapes.
     """
-    # Forecasts grouped by horizon H (one group in practice): (control step, ids, mean, cov, dt).
-    groups: dict[int, list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float]]] = {}
+    # Forecasts grouped by horizon H (one group in practice): (control step, ids, mean, cov, dt, the
+    # region's squared radius per step at the planner's level (H,), NaN where it reports none).
+    groups: dict[int, list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]]] = {}
+    level_sum = level_n = 0.0
     for c, entry in enumerate(log.forecasts):
         if entry is None:
             continue
@@ -49,12 +55,19 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
                 f"found {ids.shape}, {mean.shape}, {cov.shape}"
             )
         if len(ids) and mean.shape[1]:
-            groups.setdefault(mean.shape[1], []).append((c, ids, mean, cov, float(fc.dt_s)))
+            levels = _levels(log.plans[c].info if c < len(log.plans) else {}, mean.shape[1])
+            r2 = np.full(mean.shape[1], np.nan)
+            if levels is not None:
+                r2 = np.array([fc.law.radius_sq(float(p), mean.shape[1])[k] for k, p in enumerate(levels)])
+                level_sum += float(levels.sum()) * len(ids)
+                level_n += mean.shape[1] * len(ids)
+            groups.setdefault(mean.shape[1], []).append((c, ids, mean, cov, float(fc.dt_s), r2))
     index = _id_index(log)
 
     n_pts = n_full = 0
     sum_err = sum_fde = sum_nll = 0.0
     in_1sigma = in_2sigma = 0
+    in_region = n_region = 0
     n_samples, n_peds = log.ped_positions.shape[:2]
     flat_pos = log.ped_positions.reshape(-1, 2)
     # np.take with flat indices: several times faster than fancy or boolean indexing here.
@@ -98,6 +111,10 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
         sum_nll += float(nll.sum())
         in_1sigma += int((m2 <= 1.0).sum())
         in_2sigma += int((m2 <= 4.0).sum())
+        r2 = np.concatenate([np.broadcast_to(it[5], (len(it[1]), h)) for it in items]).ravel()[idx]
+        has = np.isfinite(r2)
+        n_region += int(has.sum())
+        in_region += int((m2[has] <= r2[has]).sum())
     violation_rate, nominal_delta = _chance(log, index)
     return ForecastInLoop(
         forecast_ade_m=sum_err / n_pts if n_pts else math.nan,
@@ -106,9 +123,22 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
         forecast_cov_1sigma=in_1sigma / n_pts if n_pts else math.nan,
         forecast_cov_2sigma=in_2sigma / n_pts if n_pts else math.nan,
         forecast_points=float(n_pts),
+        forecast_region_cover=in_region / n_region if n_region else math.nan,
+        forecast_region_level=level_sum / level_n if level_n else math.nan,
         cc_violation_rate=violation_rate,
         cc_nominal_delta=nominal_delta,
     )
+
+
+def _levels(info: dict[str, float], horizon: int) -> np.ndarray | None:
+    """The regions' level per forecast step ``(horizon,)`` a plan reports, None without a risk."""
+    delta = info.get("cc_delta", 0.0)
+    if not delta > 0:
+        return None
+    if "cc_level_1" in info:
+        got = [info[f"cc_level_{h}"] for h in range(1, horizon + 1) if f"cc_level_{h}" in info]
+        return np.array(got + [got[-1]] * (horizon - len(got)))
+    return np.full(horizon, 1.0 - delta)
 
 
 def _chance(log: EpisodeLog, index: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:

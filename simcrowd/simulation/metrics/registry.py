@@ -128,6 +128,8 @@ class ForecastInLoop(NamedTuple):
     forecast_cov_1sigma: float
     forecast_cov_2sigma: float
     forecast_points: float
+    forecast_region_cover: float
+    forecast_region_level: float
     cc_violation_rate: float
     cc_nominal_delta: float
 

@@ -25,7 +25,12 @@ from simcrowd.core.plugins import Plugin
 from simcrowd.core.tables import Table, read_toml
 from simcrowd.prediction.data import resolve_data_dir
 from simcrowd.prediction.predictors.registry import REGISTRY as PREDICTOR_PLUGINS
-from simcrowd.prediction.predictors.registry import make_predictor, predictor_plugin, shipped_weights
+from simcrowd.prediction.predictors.registry import (
+    SOCIAL_PEC_LAWS,
+    make_predictor,
+    predictor_plugin,
+    shipped_weights,
+)
 from simcrowd.simulation.factories import weights_fold
 from simcrowd.simulation.planners import REGISTRY as PLANNER_PLUGINS
 from simcrowd.simulation.planners import planner_options, planner_plugin, validate_planner
@@ -335,7 +340,7 @@ def check_study(
                 root = resolve_data_dir(data_dir)
                 if not (root / "all_data" / f"{scene}.txt").is_file():
                     raise DataError(f"{root}: no all_data/{scene}.txt in this data folder")
-            if "social-pec" in study.predictors:
+            if SOCIAL_PEC_LAWS.keys() & set(study.predictors):
                 shipped_weights(weights_fold(scene))
             if sc.crowd.source != "replay" and sc.crowd.model in ("reactive", "social-pec"):
                 shipped_weights(sc.crowd.weights)

@@ -29,7 +29,7 @@ import numpy as np
 
 from simcrowd.core.errors import ConfigError
 from simcrowd.core.obstacles import EMPTY, ObstacleMap
-from simcrowd.core.timebase import interp_uniform
+from simcrowd.core.timebase import PRED_LEN, interp_uniform
 from simcrowd.core.types import Forecast, Observation, PlanResult, PlanStatus
 from simcrowd.simulation.planners.mpc.model import (
     NU,
@@ -42,6 +42,7 @@ from simcrowd.simulation.planners.mpc.model import (
     rollout_model,
     row_kappa,
 )
+from simcrowd.simulation.planners.mpc.risk import AdaptiveLevels, scaled_rows
 from simcrowd.simulation.planners.route import route_corners
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
@@ -355,6 +356,12 @@ class ChanceMPC:
         self._u_prev = np.zeros(NU)
         self._failures = 0
         self.backend.reset()
+        cfg = self.config
+        self._levels = (
+            AdaptiveLevels(cfg.delta, cfg.adaptive_step, PRED_LEN)
+            if cfg.adaptive_step > 0 and cfg.delta > 0
+            else None
+        )
 
     # -- the step's data ---------------------------------------------------------------------
 
@@ -383,8 +390,13 @@ class ChanceMPC:
         radius = observation.robot_radius_m + observation.ped_radius_m + cfg.margin_m
         walls = observation.obstacles
         corners = route_corners(walls, observation.robot_radius_m, robot_xy, self.goal) if walls else None
+        if forecast is not None and observation.history.n_peds:
+            alpha = 1.0 - self._levels.levels if self._levels is not None else None
+            cov, kap = scaled_rows(cov, active, forecast.law, forecast.dt_s, forecast.horizon, cfg, alpha)
+        else:
+            kap = row_kappa(cfg, int(active.sum()))
         step = Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max, corners), mu,
-                    cov, active, radius, row_kappa(cfg, int(active.sum())), walls,
+                    cov, active, radius, kap, walls,
                     observation.robot_radius_m + cfg.obstacle_margin_m, corners)  # fmt: skip
         return step, first
 
@@ -461,7 +473,25 @@ class ChanceMPC:
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
         cfg = self.config
+        levels = self._levels
+        if levels is not None:  # score the forecasts due now, before this step's levels are used
+            hist = observation.history
+            seen = (
+                np.where(hist.mask[:, -1:], hist.positions[:, -1], np.nan)
+                if hist.n_peds
+                else np.zeros((0, 2))
+            )
+            levels.resolve(observation.time_s, observation.ped_ids, seen, 0.5 * self.control_dt_s)
         step, first = self._step(observation, forecast)
+        if levels is not None and forecast is not None and len(forecast.mean):
+            levels.issue(
+                observation.time_s,
+                observation.ped_ids,
+                forecast.mean,
+                forecast.cov,
+                forecast.dt_s,
+                forecast.law,
+            )
         info = {
             "cc_delta": cfg.delta,
             "cc_radius_m": step.radius_m,
@@ -478,6 +508,8 @@ class ChanceMPC:
             "solver_failed": 0.0,
             "evade": 0.0,
         }
+        if levels is not None:  # the regions' level per forecast step, for the in-loop coverage
+            info.update({f"cc_level_{h + 1}": float(p) for h, p in enumerate(levels.levels)})
         guesses = [first]  # the other classes' guesses join after the first solve, if it needs them
         found, least, switched = self._best(
             step,

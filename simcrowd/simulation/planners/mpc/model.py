@@ -24,6 +24,7 @@ from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 
 NZ, NU = 5, 2
 RISK_ALLOCATIONS = ("per-row", "union")
+CHANCE_ROWS = ("normal", "region")
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,14 @@ class MPCConfig:
     # kept, the plan gives way on the pedestrians' rows first (the evasive plan included, where the
     # walls' rows do not fade with time either).
     w_obstacle_slack: float = number(100.0, lo=1.0, what="a multiple of the slack penalty")
+    # How a row backs off from a forecast with a non-Gaussian error law (``Forecast.law``): "normal",
+    # the law's quantile at 1 - delta along the row's normal (the linearised chance constraint);
+    # "region", the half-width of the law's region at 1 - delta (the robot keeps out of the region).
+    chance_rows: str = choice("normal", CHANCE_ROWS)
+    # Adaptive conformal inference (``risk.AdaptiveLevels``): the step of each forecast step's level
+    # after each resolved forecast (0: off, the levels stay 1 - delta). It keeps regions calibrated,
+    # so the rows back off by the regions ("region") whatever ``chance_rows`` says.
+    adaptive_step: float = number(0.0, lo=0.0, hi=0.5, what="an adaptive conformal step size")
 
     @property
     def slots(self) -> int:

@@ -1,0 +1,312 @@
+"""Uncertainty in the loop: do the MPC's forecast regions hold what their level says, and does the
+risk level order clearance and efficiency as it should?
+
+Runs ``scenarios/studies/uncertainty-in-the-loop.toml`` (Social-PEC's Gaussian, Student-t and
+conformal error laws; delta 0.05 and 0.1; adaptive conformal levels off and on; 8 suite episodes per
+group) through ``run_batch`` and reports, per configuration and group:
+
+- the in-loop region coverage (``forecast_region_cover``), pooled over the group's episodes by
+  their forecast points, against its nominal level (``forecast_region_level``); target: within 2
+  points of 1 - delta;
+- the risk sweep, paired on the same episodes: delta 0.1 against 0.05 should give a smaller
+  clearance (``min_distance_m``) and a shorter path (``path_length_ratio``, over successes), with the
+  in-loop chance-constraint violation rate (``cc_violation_rate``) at or below delta.
+
+    python bench/uncertainty_in_the_loop.py --workers 2 --page docs/results/uncertainty-in-the-loop.md \\
+        --plot docs/results/uncertainty-in-the-loop.png
+"""
+
+from __future__ import annotations
+
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
+
+# isort: split
+import argparse
+import math
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+STUDY = (
+    Path(__file__).resolve().parents[1]
+    / "simcrowd"
+    / "scenarios"
+    / "studies"
+    / "uncertainty-in-the-loop.toml"
+)
+GROUPS = ("replay", "window", "handover", "synthetic")
+GROUP_LABEL = {
+    "replay": "blind replay",
+    "window": "Social-PEC windows",
+    "handover": "hand-over",
+    "synthetic": "synthetic",
+    "reactive": "reactive (windows, hand-over, synthetic)",
+    "all": "all",
+}
+LAWS = ("social-pec", "social-pec-t", "social-pec-conformal")
+TOLERANCE_PT = 2.0
+
+
+def group_of(scenario: str) -> str:
+    return Path(scenario).stem.split("-")[1]
+
+
+def rows_by_config(
+    rows: Sequence[Mapping[str, Any]],
+) -> dict[tuple[str, float, float], list[Mapping[str, Any]]]:
+    """The store's newest distinct episodes by (predictor, delta, adaptive_step)."""
+    from simcrowd.core.stats import distinct_episodes
+    from simcrowd.tooling.report import latest
+
+    newest, _ = latest(rows)
+    distinct, _ = distinct_episodes(newest)
+    out: dict[tuple[str, float, float], list[Mapping[str, Any]]] = defaultdict(list)
+    for r in distinct:
+        o = dict(r["options"])
+        out[(r["predictor"], float(o["delta"]), float(o.get("adaptive_step", 0.0)))].append(r)
+    return out
+
+
+def pooled_cover(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float, int, int]:
+    """(coverage, nominal level, episodes, points) pooled by forecast points."""
+    c = lev_sum = n = 0.0
+    eps = 0
+    for r in rows:
+        m = r["metrics"]
+        pts, cov, lev = (
+            m.get("forecast_points", 0.0),
+            m.get("forecast_region_cover"),
+            m.get("forecast_region_level"),
+        )
+        if not (pts and cov is not None and math.isfinite(cov) and math.isfinite(lev)):
+            continue
+        c += cov * pts
+        lev_sum += lev * pts
+        n += pts
+        eps += 1
+    return (c / n, lev_sum / n, eps, int(n)) if n else (math.nan, math.nan, 0, 0)
+
+
+def in_group(rows: Sequence[Mapping[str, Any]], group: str) -> list[Mapping[str, Any]]:
+    if group == "all":
+        return list(rows)
+    if group == "reactive":
+        return [r for r in rows if group_of(r["scenario"]) != "replay"]
+    return [r for r in rows if group_of(r["scenario"]) == group]
+
+
+def coverage_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) -> tuple[str, list[dict]]:
+    cols = ("replay", "reactive", "all")
+    lines = [
+        "| forecast law | delta | adaptive | "
+        + " | ".join(GROUP_LABEL[g] for g in cols)
+        + " | within 2 pt |",
+        "|---" * (len(cols) + 4) + "|",
+    ]
+    data = []
+    for (pred, delta, step), rows in sorted(by.items()):
+        cells, ok = [], True
+        for g in cols:
+            cov, lev, eps, pts = pooled_cover(in_group(rows, g))
+            target = 1 - delta
+            dev = 100 * (cov - target)
+            ok &= abs(dev) <= TOLERANCE_PT if g != "all" else True
+            cells.append(f"{100 * cov:.1f} (level {100 * lev:.1f}; {eps} ep.)")
+            data.append(
+                {
+                    "predictor": pred,
+                    "delta": delta,
+                    "adaptive_step": step,
+                    "group": g,
+                    "cover": cov,
+                    "level": lev,
+                    "episodes": eps,
+                    "points": pts,
+                    "dev_pt": dev,
+                }
+            )
+        lines.append(
+            f"| {pred} | {delta:g} | {step:g} | " + " | ".join(cells) + f" | {'yes' if ok else 'no'} |"
+        )
+    return "\n".join(lines), data
+
+
+def _key(r: Mapping[str, Any]) -> tuple[str, int]:
+    return (str(r["scenario"]), int(r["seed"]))
+
+
+def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) -> tuple[str, list[dict]]:
+    """delta 0.1 against 0.05, paired, per law and adaptive setting."""
+    from simcrowd.core.stats import holm, paired
+    from simcrowd.tooling.report import episode_values
+
+    tests = []
+    for pred in LAWS:
+        for step in sorted({k[2] for k in by}):
+            a, b = by.get((pred, 0.05, step), []), by.get((pred, 0.1, step), [])
+            if not a or not b:
+                continue
+            va = {_key(r): episode_values(r) for r in a}
+            vb = {_key(r): episode_values(r) for r in b}
+            for metric, expect in (("min_distance_m", -1), ("path_length_ratio", -1)):
+                res = paired({k: v[metric] for k, v in va.items()}, {k: v[metric] for k, v in vb.items()})
+                tests.append((pred, step, metric, expect, res))
+            viol = [float(np.nanmean([v["cc_violation_rate"] for v in vals.values()])) for vals in (va, vb)]
+            tests.append((pred, step, "cc_violation_rate", 0, (viol, len(va))))
+    p_raw = [t[4].p for t in tests if t[3] != 0]
+    adj = iter(holm(p_raw))
+    lines = [
+        "| forecast law | adaptive | metric | n | delta 0.05 | delta 0.1 | diff [95 % CI] | Holm p "
+        "| as expected |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    data = []
+    for pred, step, metric, expect, res in tests:
+        if expect == 0:
+            (v05, v10), n = res
+            ok = v05 <= 0.05 and v10 <= 0.1
+            lines.append(
+                f"| {pred} | {step:g} | {metric} | {n} | {v05:.4f} | {v10:.4f} | | | "
+                f"{'yes' if ok else 'no'} (at or below delta) |"
+            )
+            data.append(
+                {
+                    "predictor": pred,
+                    "adaptive_step": step,
+                    "metric": metric,
+                    "n": n,
+                    "mean_005": v05,
+                    "mean_010": v10,
+                    "as_expected": ok,
+                }
+            )
+            continue
+        p = next(adj)
+        ok = bool(res.n >= 2 and np.sign(res.diff) == expect and p < 0.05)
+        lines.append(
+            f"| {pred} | {step:g} | `{metric}` | {res.n} | {res.mean_a:.3f} | {res.mean_b:.3f} | "
+            f"{res.diff:+.3f} [{res.lo:+.3f}, {res.hi:+.3f}] | {p:.2g} | {'yes' if ok else 'no'} |"
+        )
+        data.append(
+            {
+                "predictor": pred,
+                "adaptive_step": step,
+                "metric": metric,
+                "n": res.n,
+                "mean_005": res.mean_a,
+                "mean_010": res.mean_b,
+                "diff": res.diff,
+                "lo": res.lo,
+                "hi": res.hi,
+                "holm_p": p,
+                "as_expected": ok,
+            }
+        )
+    return "\n".join(lines), data
+
+
+def plot(cover: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, delta in zip(axes, (0.05, 0.1), strict=True):
+        rows = [d for d in cover if d["delta"] == delta and d["group"] in ("replay", "reactive")]
+        labels = sorted({(d["predictor"], d["adaptive_step"]) for d in rows})
+        x = np.arange(len(labels))
+        for j, g in enumerate(("replay", "reactive")):
+            vals = [
+                next(
+                    (
+                        100 * d["cover"]
+                        for d in rows
+                        if (d["predictor"], d["adaptive_step"]) == lab and d["group"] == g
+                    ),
+                    np.nan,
+                )
+                for lab in labels
+            ]
+            ax.bar(x + (j - 0.5) * 0.38, vals, 0.38, label=GROUP_LABEL[g])
+        ax.axhspan(
+            100 * (1 - delta) - TOLERANCE_PT,
+            100 * (1 - delta) + TOLERANCE_PT,
+            color="0.5",
+            alpha=0.25,
+            label=f"1 - delta ± {TOLERANCE_PT:g} pt",
+        )
+        ax.set_xticks(
+            x,
+            [f"{p.replace('social-pec', 'spec')}\n{'ACI' if s else 'fixed'}" for p, s in labels],
+            fontsize=7,
+        )
+        ax.set(title=f"delta = {delta:g}", ylabel="in-loop region coverage (%)", ylim=(70, 100))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="runs/bench/uncertainty-in-the-loop", help="the batch's folder")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true", help="read the folder's results, run nothing")
+    ap.add_argument("--page", help="write the docs page (markdown, with its JSON beside)")
+    ap.add_argument("--plot", help="write the coverage plot (PNG)")
+    args = ap.parse_args()
+
+    from simcrowd.tooling.report import load_results
+
+    if not args.report_only:
+        from simcrowd.tooling.batch import run_batch
+
+        s = run_batch(STUDY, Path(args.out), workers=args.workers, progress=True)
+        print(
+            f"{s['study']}: {s['total']} episodes, {s['done']} run, {s['failed']} failed, {s['wall_s']:.0f} s"
+        )
+    by = rows_by_config(load_results(args.out))
+    cover_md, cover = coverage_table(by)
+    sweep_md, sweep = sweep_table(by)
+    print(cover_md, "\n", sweep_md, sep="\n")
+    if args.plot:
+        plot(cover, args.plot)
+        print(f"plot: {args.plot}")
+    if args.page:
+        from docs_page import write
+
+        n_eps = sorted({len(v) for v in by.values()})
+        body = (
+            f"The study `{STUDY.relative_to(STUDY.parents[2])}`: {len(by)} configurations, {n_eps} distinct "
+            "episodes each (8 suite episodes per group at seed 0; a blind replay plays out the same "
+            "under any seed, so it is one episode). The robot is the chance-constrained MPC with Social-PEC "
+            "forecasts carrying the Gaussian (`social-pec`), Student-t (`social-pec-t`) or conformal "
+            "(`social-pec-conformal`) error law fitted on each fold's validation split; `adaptive` is the "
+            "MPC's `adaptive_step` (0: the regions stay at 1 - delta; 0.1: adaptive conformal levels, "
+            "the rows then back off by the regions).\n\n"
+            "## In-loop region coverage\n\n"
+            "Share of the forecast points (every pedestrian the planner was given, every forecast step) "
+            "whose realised position lay inside the forecast's region at the planner's level, pooled over "
+            "the group's episodes by points; the nominal level in brackets (1 - delta, or the mean adapted "
+            f"level). Target: within {TOLERANCE_PT:g} points of 1 - delta on blind replay and on the "
+            "reactive crowds.\n\n" + cover_md + "\n\n![coverage](uncertainty-in-the-loop.png)\n\n"
+            "## Risk sweep\n\n"
+            "delta 0.1 against 0.05 on the same episodes (paired: Wilcoxon signed-rank, bootstrap interval "
+            "of the mean difference, Holm over the table's tests). Expected: a larger delta gives a "
+            "smaller clearance (`min_distance_m`) and a shorter path (`path_length_ratio`, successes "
+            "only), and the in-loop chance-constraint violation rate stays at or below delta.\n\n"
+            + sweep_md
+            + "\n"
+        )
+        print(
+            f"page: {write(args.page, 'Uncertainty in the loop', body, {'coverage': cover, 'sweep': sweep})}"
+        )
+
+
+if __name__ == "__main__":
+    main()
