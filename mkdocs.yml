@@ -43,6 +43,8 @@ nav:
       - Crowd validation: results/crowd-validation.md
       - Pedestrian dynamics: results/pedestrian-dynamics.md
       - Predictor evaluation: results/predictor-evaluation.md
+      - Error laws on the test folds: results/error-laws.md
+      - Uncertainty in the loop: results/uncertainty-in-the-loop.md
       - Predictors on the simulated crowd: results/predictor-on-simulated-crowd.md
       - Sanity orderings: results/sanity-orderings.md
       - Plugin start-up: results/plugin-startup.md

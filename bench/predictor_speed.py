@@ -202,6 +202,31 @@ def main() -> None:
     ):
         ok = float(got.rstrip("msx ")) <= float(target.strip("<= msx"))
         print(f"    {what:<34} {got:>9}  target {target:<8} {'met' if ok else 'MISSED'}")
+    error_laws(hist, args.samples, args.repeats)
+
+
+def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> None:
+    """A whole forecast (the predictor with its calibration) under each error law, the shipped
+    all-data weights, against the Gaussian in the same run; and a region at a new level."""
+    from simcrowd.core.types import History
+    from simcrowd.prediction.predictors.registry import make_predictor
+
+    h = History.full(hist.double().numpy())
+    med = statistics.median
+    print(f"  error laws: the forecast with its calibration, {samples} samples (shipped weights, fp32)")
+    base = None
+    for name in ("social-pec", "social-pec-t", "social-pec-conformal"):
+        pred = make_predictor(name, fold="all")
+        rng = np.random.default_rng(0)
+        t = med(timed(lambda p=pred, g=rng: p.forecast(h, horizon=12, n_samples=samples, rng=g), repeats))
+        base = base or t
+        print(
+            f"    {name:<22} median {t * 1e3:7.1f} ms  {t / base - 1:+6.1%} vs the Gaussian (target <= +10 %)"
+        )
+        fc = pred.forecast(h, horizon=12, n_samples=samples, rng=rng)
+        levels = iter(np.linspace(0.5, 0.99, 1000))
+        t_r = med(timed(lambda f=fc, it=levels: f.law.radius_sq(float(next(it)), 12), repeats))
+        print(f"    {'':<22} a region at a new level: {t_r * 1e6:.0f} us, no forward pass")
 
 
 if __name__ == "__main__":

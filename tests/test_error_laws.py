@@ -204,3 +204,26 @@ def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_leve
     assert m["forecast_region_cover"] == pytest.approx(0.9, abs=0.03)
     # the Gaussian's 2-sigma ellipse misjudges the same heavy-tailed errors
     assert abs(m["forecast_cov_2sigma"] - (1 - math.exp(-2))) > 0.05
+
+
+def test_online_coverage_adapts_to_a_scene_whose_errors_are_wider_and_never_looks_ahead() -> None:
+    """A test scene whose errors are 1.2 times what the Gaussian law says: fixed regions cover up to
+    12 points less than their level; adapted over the windows, each level within 1.5 points. (At
+    1.5 times, even the widest region, at 0.999, holds only 95.4 %.) Changing the last window's
+    truth changes only that window's own share, not its regions."""
+    from simcrowd.prediction.error_laws import online_coverage
+
+    rng = np.random.default_rng(8)
+    w, m, h = 3000, 3, 2
+    r2 = ((1.2 * rng.standard_normal((w * m, h, 2))) ** 2).sum(-1)
+    window = np.repeat(np.arange(w), m)
+    present = np.arange(w, dtype=float)
+    levels = np.array(LEVELS)
+    cover = online_coverage(r2, window, present, GAUSSIAN, levels, 0.05, (0.01, 0.999))
+    fixed = np.stack([(r2 <= GAUSSIAN.radius_sq(p, h)).mean(0) for p in levels], axis=-1)
+    assert (100 * levels - 100 * fixed > 10).any()
+    np.testing.assert_allclose(cover, 100 * levels[None].repeat(h, 0), atol=1.5)
+    later = r2.copy()
+    later[-m:] = 1e6  # the last window's truth far outside every region
+    moved = online_coverage(later, window, present, GAUSSIAN, levels, 0.05, (0.01, 0.999))
+    np.testing.assert_allclose(moved, cover, atol=100 * m / (w * m) + 1e-9)

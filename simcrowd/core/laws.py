@@ -27,6 +27,9 @@ from scipy import special, stats
 from simcrowd.core.errors import ConfigError
 
 FORMS = ("gaussian", "student_t", "conformal")
+# Where adaptive levels may take a region (a region at level 1 is unbounded, and a conformal table
+# ends at 0.999).
+ADAPTIVE_LEVELS = (0.5, 0.999)
 # Levels of a conformal law's quantile tables (interpolated linearly between, 0 at level 0).
 CONFORMAL_LEVELS: tuple[float, ...] = (*(round(0.01 * k, 2) for k in range(1, 99)), 0.99, 0.995, 0.999)
 
@@ -36,6 +39,18 @@ def check_level(p: float, what: str = "level") -> float:
     if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 < float(p) < 1.0:
         raise ConfigError(f"{what}: expected a probability in (0, 1), found {p!r}")
     return float(p)
+
+
+def check_levels(p: float | np.ndarray, horizon: int) -> np.ndarray:
+    """``p`` (one level, or one per step) as levels ``(horizon,)`` in (0, 1), else one ConfigError line."""
+    if np.ndim(p) == 0:
+        return np.full(horizon, check_level(p))  # type: ignore[arg-type]
+    q = np.asarray(p, dtype=np.float64)
+    if q.shape != (horizon,) or not ((q > 0) & (q < 1)).all():
+        raise ConfigError(
+            f"level: expected {horizon} probabilities in (0, 1), found {np.round(q, 4).tolist()}"
+        )
+    return q
 
 
 @dataclass(frozen=True)
@@ -78,42 +93,47 @@ class ErrorLaw:
         a = np.asarray(values, dtype=np.float64)
         return a[np.minimum(np.arange(horizon), len(a) - 1)]
 
-    def _table(self, table: tuple, p: float, horizon: int, at_zero: float | None) -> np.ndarray:
-        """Row per step of ``table`` interpolated at level ``p``; level 0 maps to ``at_zero`` (None:
-        the row's first value)."""
-        if p > CONFORMAL_LEVELS[-1]:
+    def _table(self, table: tuple, p: np.ndarray, horizon: int, at_zero: float | None) -> np.ndarray:
+        """Each step's row of ``table`` interpolated at its level ``p (H,)``; level 0 maps to
+        ``at_zero`` (None: the row's first value)."""
+        if p.max() > CONFORMAL_LEVELS[-1]:
             raise ConfigError(
-                f"conformal error law: level {p} is beyond its table's last level {CONFORMAL_LEVELS[-1]}"
+                f"conformal law: level {p.max():g} is beyond its table's last level {CONFORMAL_LEVELS[-1]}"
             )
         rows = self._rows(table, horizon)  # (H, L)
         levels = np.r_[0.0, CONFORMAL_LEVELS]
         return np.array(
-            [np.interp(p, levels, np.r_[0.0 if table is self.region_sq else r[0], r]) for r in rows]
+            [
+                np.interp(q, levels, np.r_[r[0] if at_zero is None else at_zero, r])
+                for q, r in zip(p, rows, strict=True)
+            ]
         )
 
-    def radius_sq(self, p: float, horizon: int) -> np.ndarray:
+    def radius_sq(self, p: float | np.ndarray, horizon: int) -> np.ndarray:
         """Per step ``(horizon,)``: the squared Mahalanobis radius (in ``Sigma``'s units) of the ellipse
-        that holds the truth with probability ``p``."""
-        p = check_level(p)
+        that holds the truth with probability ``p`` (one level, or one per step ``(horizon,)``)."""
+        q = check_levels(p, horizon)
         if self.form == "gaussian":
-            return np.full(horizon, -2.0 * math.log1p(-p))
+            return -2.0 * np.log1p(-q)
         if self.form == "student_t":
             nu, c = self._rows(self.dof, horizon), self._rows(self.scale, horizon)
-            return c**2 * nu * ((1.0 - p) ** (-2.0 / nu) - 1.0)
-        return self._table(self.region_sq, p, horizon, 0.0)
+            return c**2 * nu * ((1.0 - q) ** (-2.0 / nu) - 1.0)
+        return self._table(self.region_sq, q, horizon, 0.0)
 
-    def backoff(self, p: float, horizon: int) -> np.ndarray:
+    def backoff(self, p: float | np.ndarray, horizon: int) -> np.ndarray:
         """Per step ``(horizon,)``: the ``p``-quantile of the error along any unit direction, in that
-        direction's standard deviations (``Phi^-1(p)`` for the Gaussian)."""
-        p = check_level(p)
+        direction's standard deviations (``Phi^-1(p)`` for the Gaussian); ``p`` as for ``radius_sq``."""
+        q = check_levels(p, horizon)
         if self.form == "gaussian":
-            return np.full(horizon, math.sqrt(2.0) * float(special.erfinv(2.0 * p - 1.0)))
+            return math.sqrt(2.0) * special.erfinv(2.0 * q - 1.0)
         if self.form == "student_t":
             nu, c = self._rows(self.dof, horizon), self._rows(self.scale, horizon)
-            return c * stats.t.ppf(p, nu)
-        if p < 0.5:
-            raise ConfigError(f"conformal error law: back-off at level {p}: expected a level of 0.5 or more")
-        return self._table(self.along, p, horizon, None)
+            return c * stats.t.ppf(q, nu)
+        if q.min() < 0.5:
+            raise ConfigError(
+                f"conformal error law: back-off at level {q.min():g}: expected a level of 0.5 or more"
+            )
+        return self._table(self.along, q, horizon, None)
 
     def log_pdf(self, maha_sq: np.ndarray, log_det: np.ndarray) -> np.ndarray:
         """Log density of points at squared Mahalanobis distance ``maha_sq (..., H)`` from the mean, with

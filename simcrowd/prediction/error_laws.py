@@ -14,7 +14,7 @@ import numpy as np
 from scipy import special
 
 from simcrowd.core.errors import ConfigError
-from simcrowd.core.laws import CONFORMAL_LEVELS, ErrorLaw
+from simcrowd.core.laws import ADAPTIVE_LEVELS, CONFORMAL_LEVELS, ErrorLaw
 
 COV_FLOOR_M2 = 1e-4  # as forecast_scores.gaussian_nll: (1 cm)^2 on each variance
 DOF_RANGE = (0.2, 200.0)  # degrees of freedom searched; a best fit on either end has not converged
@@ -157,3 +157,52 @@ def mixture_coverage(
     tau = np.quantile(dens, 1.0 - np.asarray(levels), axis=1)  # (L, S, H)
     own = mixture_log_pdf(samples, spread_m, truth)  # (S, H)
     return np.moveaxis(own[None] >= tau, 0, -1)
+
+
+def online_coverage(
+    r2: np.ndarray,
+    window: np.ndarray,
+    present: np.ndarray,
+    law: ErrorLaw,
+    levels: np.ndarray,
+    step: float,
+    level_range: tuple[float, float] = ADAPTIVE_LEVELS,
+) -> np.ndarray:
+    """Coverage ``(H, L)`` of regions whose levels adapt online (adaptive conformal inference, as the
+    MPC's ``adaptive_step``), one target level of ``levels (L,)`` at a time.
+
+    ``r2 (S, H)``: each pedestrian's squared standardised error per step; ``window (S,)`` its
+    window; ``present (W,)`` each window's present, in forecast steps (windows of one scene share a
+    clock; scenes' clocks apart). Windows are taken in the order of their present; the forecast of
+    a window's step h is scored once its moment has come (``present + h + 1``), never earlier, so no
+    window's region is set by its own or a later truth. Each scoring moves that step's alpha by
+    ``step * ((1 - level) - share missed)``; the regions' levels stay within ``level_range``.
+    """
+    h, n_lev = r2.shape[1], len(levels)
+    alpha = np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1)  # (L, H)
+    target = alpha.copy()
+    lo, hi = 1.0 - level_range[1], 1.0 - level_range[0]
+    rows = np.split(np.arange(len(r2)), np.cumsum(np.bincount(window, minlength=len(present)))[:-1])
+    due: list[list[tuple[float, np.ndarray]]] = [[] for _ in range(h)]  # per step, FIFO by moment
+    heads = [0] * h
+    inside_sum = np.zeros((h, n_lev))
+    count = 0
+    for i in np.argsort(present, kind="stable"):
+        now = present[i]
+        for k in range(h):
+            q = due[k]
+            while heads[k] < len(q) and q[heads[k]][0] <= now:
+                alpha[:, k] += step * (target[:, k] - q[heads[k]][1])
+                heads[k] += 1
+        idx = rows[i]
+        if len(idx) == 0:
+            continue
+        lev = 1.0 - np.clip(alpha, lo, hi)  # (L, H)
+        radius = np.stack([law.radius_sq(lev[j], h) for j in range(n_lev)])  # (L, H)
+        inside = r2[idx][:, None, :] <= radius[None]  # (m, L, H)
+        inside_sum += inside.sum(0).T
+        count += len(idx)
+        miss = 1.0 - inside.mean(0)  # (L, H)
+        for k in range(h):
+            due[k].append((now + k + 1, miss[:, k]))
+    return 100 * inside_sum / max(count, 1)

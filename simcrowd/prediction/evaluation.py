@@ -23,8 +23,8 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.interfaces import Predictor
+from simcrowd.core.laws import CONFORMAL_LEVELS, ErrorLaw
 from simcrowd.core.laws import FORMS as LAW_FORMS
-from simcrowd.core.laws import ErrorLaw
 from simcrowd.core.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.core.types import Forecast, History
 from simcrowd.prediction.data import FOLDS, Windows, check_fold, load_split, subset_windows
@@ -34,6 +34,7 @@ from simcrowd.prediction.error_laws import (
     fit_student_t,
     mixture_coverage,
     mixture_log_pdf,
+    online_coverage,
     standardise,
 )
 from simcrowd.prediction.forecast_scores import (
@@ -71,6 +72,10 @@ TABLE_STEPS = (1, 4, 8, 12)
 # K-sample mixture's highest-density regions are estimated on (evenly spread; its threshold needs
 # draws from the mixture, 100 per pedestrian and step).
 REGION_LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
+# Adaptive conformal inference over the test windows (``online_coverage``): its step, and the levels
+# it may take (a conformal table's whole range: the lowest level checked is 50 %).
+ADAPTIVE_STEP = 0.05
+ADAPTIVE_RANGE = (CONFORMAL_LEVELS[0], CONFORMAL_LEVELS[-1])
 MIXTURE_COVERAGE_PEDS = 2000  # prediction steps the text table and the plot show (1-based)
 # Social-NCE's COL (qiyan98/social-nce-stgcnn README, five-fold average, %), the reference for ours.
 COL_REFERENCE_PCT = {"Social-STGCNN (released weights)": 4.70, "Social-STGCNN + Social-NCE": 2.96}
@@ -111,15 +116,37 @@ def calibration(mean: np.ndarray, cov: np.ndarray, truth: np.ndarray) -> dict[st
     }
 
 
+def window_clock(w: Windows) -> np.ndarray:
+    """Each window's present ``(W,)`` in forecast steps: its last observed frame over its scene's frame
+    step, scenes' clocks set far apart (for ``online_coverage``)."""
+    start = np.asarray(w.start_frame, dtype=np.float64)
+    scenes = np.array(w.scene)
+    out = np.zeros(len(start))
+    for j, name in enumerate(sorted(set(w.scene))):
+        on = scenes == name
+        frames = np.unique(start[on])
+        step = float(np.diff(frames).min()) if len(frames) > 1 else 1.0
+        out[on] = start[on] / step + (OBS_LEN - 1) + j * 1e9
+    return out
+
+
 def regions(
-    mean: np.ndarray, cov: np.ndarray, truth: np.ndarray, laws: dict[str, ErrorLaw]
+    mean: np.ndarray,
+    cov: np.ndarray,
+    truth: np.ndarray,
+    laws: dict[str, ErrorLaw],
+    clock: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Per error law: ``cover_pct (H, L)``, the share of ``truth (M, H, 2)`` inside the law's region at
     each of ``REGION_LEVELS``; ``nll (H,)`` (nats; None for the conformal law, which has no density);
-    ``worst_dev_pt``, the largest |coverage - nominal| over steps and levels (points)."""
+    ``worst_dev_pt``, the largest |coverage - nominal| over steps and levels (points). With ``clock``
+    (each pedestrian's window, each window's present: ``window_clock``) also ``"<law> adaptive"``:
+    the same regions with levels adapted online over the windows (``online_coverage``, step
+    ``ADAPTIVE_STEP``)."""
     u, log_det = standardise(mean, cov, truth)
     r2 = (u**2).sum(-1)  # (M, H)
     h = r2.shape[1]
+    nominal = 100 * np.asarray(REGION_LEVELS)
     out = {}
     for name, law in laws.items():
         radius = np.stack([law.radius_sq(p, h) for p in REGION_LEVELS], axis=-1)  # (H, L)
@@ -128,8 +155,18 @@ def regions(
         out[name] = {
             "cover_pct": cover.round(2).tolist(),
             "nll": None if np.isnan(nll).any() else nll.round(4).tolist(),
-            "worst_dev_pt": round(float(np.abs(cover - 100 * np.asarray(REGION_LEVELS)).max()), 2),
+            "worst_dev_pt": round(float(np.abs(cover - nominal).max()), 2),
         }
+    if clock is not None:
+        for name, law in laws.items():
+            cover = online_coverage(
+                r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), ADAPTIVE_STEP, ADAPTIVE_RANGE
+            )
+            out[f"{name} adaptive"] = {
+                "cover_pct": cover.round(2).tolist(),
+                "nll": None,
+                "worst_dev_pt": round(float(np.abs(cover - nominal).max()), 2),
+            }
     return out
 
 
@@ -235,8 +272,9 @@ def evaluate_windows(
                 continue
             laws = predictor_laws(predictor, form) or {own_law[form].form: own_law[form]}
             out["regions"][form] = regions(
-                np.concatenate(means[form]), np.concatenate(covs[form]), truth_all, laws
-            )
+                np.concatenate(means[form]), np.concatenate(covs[form]), truth_all, laws,
+                clock=(w.window_index(), window_clock(w)),
+            )  # fmt: skip
         fit = predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
         if fit and out["regions"]["sampled"] is not None:
             spread = np.asarray(fit)[np.minimum(np.arange(PRED_LEN), len(fit) - 1)]

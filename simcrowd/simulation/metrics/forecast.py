@@ -58,7 +58,7 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
             levels = _levels(log.plans[c].info if c < len(log.plans) else {}, mean.shape[1])
             r2 = np.full(mean.shape[1], np.nan)
             if levels is not None:
-                r2 = np.array([fc.law.radius_sq(float(p), mean.shape[1])[k] for k, p in enumerate(levels)])
+                r2 = fc.law.radius_sq(levels, mean.shape[1])
                 level_sum += float(levels.sum()) * len(ids)
                 level_n += mean.shape[1] * len(ids)
             groups.setdefault(mean.shape[1], []).append((c, ids, mean, cov, float(fc.dt_s), r2))

@@ -12,23 +12,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from simcrowd.core.laws import ErrorLaw
+from simcrowd.core.laws import ADAPTIVE_LEVELS, ErrorLaw
 from simcrowd.prediction.error_laws import standardise
 from simcrowd.simulation.planners.mpc.model import MPCConfig, row_kappa
 
-# The regions' levels stay in [1 - ALPHA_MAX, 1 - ALPHA_MIN] (a region at level 1 is unbounded, and
-# a conformal table ends at 0.999) while alpha itself moves freely, as the guarantee needs.
-ALPHA_MIN, ALPHA_MAX = 1e-3, 0.5
+# The regions' levels stay within core.laws.ADAPTIVE_LEVELS while alpha itself moves freely, as the
+# guarantee needs.
+ALPHA_MIN, ALPHA_MAX = 1.0 - ADAPTIVE_LEVELS[1], 1.0 - ADAPTIVE_LEVELS[0]
 
 
 def step_backoffs(law: ErrorLaw, levels: np.ndarray, rows: str) -> np.ndarray:
     """Per forecast step ``(H,)``: the back-off in standard deviations at ``levels (H,)``: the law's
     quantile along the row's normal (``rows = "normal"``), or the half-width of its region at that
     level along any direction (``"region"``: the robot keeps out of the whole region)."""
-    h = len(levels)
     if rows == "region":
-        return np.sqrt([law.radius_sq(float(p), h)[k] for k, p in enumerate(levels)])
-    return np.array([law.backoff(float(p), h)[k] for k, p in enumerate(levels)])
+        return np.sqrt(law.radius_sq(levels, len(levels)))
+    return law.backoff(levels, len(levels))
 
 
 def scaled_rows(
@@ -135,6 +134,8 @@ class AdaptiveLevels:
         """Remember a forecast ``mean (M, H, 2)``, ``cov (M, H, 2, 2)`` issued now, with each step's
         region at the level in force now."""
         h = min(mean.shape[1], self.horizon)
+        r2 = law.radius_sq(self.levels[:h], h)
         for k in range(h):
-            r2 = float(law.radius_sq(float(self.levels[k]), h)[k])
-            self.pending.append((time_s + (k + 1) * dt_s, k, np.asarray(ids), mean[:, k], cov[:, k], r2))
+            self.pending.append(
+                (time_s + (k + 1) * dt_s, k, np.asarray(ids), mean[:, k], cov[:, k], float(r2[k]))
+            )
