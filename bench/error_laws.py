@@ -25,6 +25,23 @@ import torch
 TOLERANCE_PT = 3.0
 
 
+def validation_picks(folds: tuple[str, ...]) -> str:
+    """A table of each fold's validation NLL per law and form, and the law of least NLL."""
+    from simcrowd.prediction.predictors.checkpoint import read_checkpoint
+    from simcrowd.prediction.predictors.weights import shipped_weights
+
+    lines = ["| fold | form | Gaussian | Student-t | mixture | picked |", "|---|---|---|---|---|---|"]
+    for fold in folds:
+        laws = read_checkpoint(shipped_weights(fold))[1]["cov_calibration"]["laws"]
+        for form in ("deterministic", "sampled"):
+            nll = laws[form]["validation_nll"]
+            cells = " | ".join(
+                f"{nll[k]:.2f}" if k in nll else "n/a" for k in ("gaussian", "student_t", "mixture")
+            )
+            lines.append(f"| {fold} | {form} | {cells} | {laws[form]['best_by_likelihood']} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=os.environ.get("SIMCROWD_DATA"), help="the ETH/UCY folder")
@@ -68,6 +85,7 @@ def main() -> None:
                 }
             )
     table = "\n".join(lines)
+    picks = validation_picks(FOLDS)
     avg = per["average"]
     verdict = [
         "| form | law | worst deviation (pt) | within 3 pt | NLL | NLL vs Gaussian |",
@@ -101,7 +119,12 @@ def main() -> None:
             "Best-of-20 ADE/FDE per pedestrian, five-fold average: "
             f"**{avg['ade_ped']:.2f}/{avg['fde_ped']:.2f}** "
             "(the means and samples are the model's own; the laws change no position).\n\n"
-            "## Verdict\n\nTarget: within 3 points of nominal at every level, step and fold, with an NLL "
+            "## Picked by validation likelihood\n\nEach fold's laws' NLL (nats per pedestrian-step) on "
+            "the validation windows they were fitted on, from the checkpoint's header "
+            "(`simcrowd predict calibrate --laws-only`); the conformal law has no density.\n\n"
+            + picks
+            + "\n\n## Verdict\n\nTarget: within 3 points of nominal at every level, step and fold, with "
+            "an NLL "
             "no worse than the calibrated Gaussian's.\n\n" + "\n".join(verdict) + "\n\n"
             "## Per fold\n\n" + table + "\n\n![regions](error-laws.png)\n"
         )

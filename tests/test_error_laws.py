@@ -159,11 +159,11 @@ def test_adaptive_levels_bring_the_long_run_miss_rate_to_delta() -> None:
     (Adapted levels stop at 0.999: errors twice the stated spread would miss 18 % even there.)"""
     rng = np.random.default_rng(6)
     delta, h, m = 0.1, 3, 4
-    aci = AdaptiveLevels(delta, 0.05, h)
+    aci = AdaptiveLevels(delta, 0.01, h)
     var = 1 / 1.5**2
     mean, cov = np.zeros((m, h, 2)), np.tile(var * np.eye(2), (m, h, 1, 1))
     ids = np.arange(m)
-    misses, fixed = [], []
+    misses, fixed, levels = [], [], []
     for t in range(3000):
         truth = rng.standard_normal((m, 2))  # where everyone is now, whatever was forecast
         r2_due = [item[5] for item in aci.pending if item[0] == t]  # the regions due now
@@ -172,10 +172,12 @@ def test_adaptive_levels_bring_the_long_run_miss_rate_to_delta() -> None:
         misses += [(far > r2).mean() for r2 in r2_due]
         fixed.append((far > GAUSSIAN.radius_sq(1 - delta, 1)[0]).mean())
         aci.issue(float(t), ids, mean, cov, 1.0, GAUSSIAN)
+        levels.append(aci.levels.copy())
     assert len(misses) == 3 * 3000 - 6  # every step resolved once, but the last ticks' forecasts
     assert np.mean(fixed) > 0.33  # the fixed 90 % regions miss a third of the time
     assert np.mean(misses) == pytest.approx(delta, abs=0.01)
-    assert (aci.levels > 0.95).all()  # widened from 0.9
+    # widened from 0.9 toward the 0.994 at which these regions miss 10 %
+    assert (np.mean(levels[1500:], axis=0) > 0.97).all()
 
 
 def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_level() -> None:

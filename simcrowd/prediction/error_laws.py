@@ -175,8 +175,8 @@ def online_coverage(
     window; ``present (W,)`` each window's present, in forecast steps (windows of one scene share a
     clock; scenes' clocks apart). Windows are taken in the order of their present; the forecast of
     a window's step h is scored once its moment has come (``present + h + 1``), never earlier, so no
-    window's region is set by its own or a later truth. Each scoring moves that step's alpha by
-    ``step * ((1 - level) - share missed)``; the regions' levels stay within ``level_range``.
+    window's region is set by its own or a later truth. Each pedestrian scored moves that step's
+    alpha by ``step * ((1 - level) - miss)``; the regions' levels stay within ``level_range``.
     """
     h, n_lev = r2.shape[1], len(levels)
     alpha = np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1)  # (L, H)
@@ -192,7 +192,7 @@ def online_coverage(
         for k in range(h):
             q = due[k]
             while heads[k] < len(q) and q[heads[k]][0] <= now:
-                alpha[:, k] += step * (target[:, k] - q[heads[k]][1])
+                alpha[:, k] += step * q[heads[k]][1]
                 heads[k] += 1
         idx = rows[i]
         if len(idx) == 0:
@@ -202,7 +202,8 @@ def online_coverage(
         inside = r2[idx][:, None, :] <= radius[None]  # (m, L, H)
         inside_sum += inside.sum(0).T
         count += len(idx)
-        miss = 1.0 - inside.mean(0)  # (L, H)
+        # Each pedestrian a step of the stream: the window's sum of (target - miss).
+        change = len(idx) * target - (len(idx) - inside.sum(0))  # (L, H)
         for k in range(h):
-            due[k].append((now + k + 1, miss[:, k]))
+            due[k].append((now + k + 1, change[:, k]))
     return 100 * inside_sum / max(count, 1)

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.interfaces import Predictor
-from simcrowd.core.laws import CONFORMAL_LEVELS, ErrorLaw
+from simcrowd.core.laws import CONFORMAL_LEVELS, GAUSSIAN, ErrorLaw
 from simcrowd.core.laws import FORMS as LAW_FORMS
 from simcrowd.core.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.core.types import Forecast, History
@@ -74,7 +74,7 @@ TABLE_STEPS = (1, 4, 8, 12)
 REGION_LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 # Adaptive conformal inference over the test windows (``online_coverage``): its step, and the levels
 # it may take (a conformal table's whole range: the lowest level checked is 50 %).
-ADAPTIVE_STEP = 0.05
+ADAPTIVE_STEP = 0.01  # per pedestrian
 ADAPTIVE_RANGE = (CONFORMAL_LEVELS[0], CONFORMAL_LEVELS[-1])
 MIXTURE_COVERAGE_PEDS = 2000  # prediction steps the text table and the plot show (1-based)
 # Social-NCE's COL (qiyan98/social-nce-stgcnn README, five-fold average, %), the reference for ours.
@@ -560,13 +560,28 @@ def fit_error_laws(
         net.config = base
     laws: list[tuple[str, ErrorLaw]] = []
     report: dict[str, Any] = {}
-    for form, (mean, cov, truth) in (("deterministic", det), ("sampled", smp[:3])):
-        u, _ = standardise(mean, cov, truth)
-        t_law = fit_student_t(u, where=f"{where}: {form} forecast")
-        laws += [(form, t_law), (form, fit_conformal(u))]
-        report[form] = {"pedestrians": int(u.shape[0]), "dof": list(t_law.dof), "t_scale": list(t_law.scale)}
     spread = fit_mixture_spread(smp[3], smp[2])
     report["mixture_spread_m"] = [round(float(v), 5) for v in spread]
+    for form, (mean, cov, truth) in (("deterministic", det), ("sampled", smp[:3])):
+        u, log_det = standardise(mean, cov, truth)
+        r2 = (u**2).sum(-1)
+        t_law = fit_student_t(u, where=f"{where}: {form} forecast")
+        laws += [(form, t_law), (form, fit_conformal(u))]
+        # The laws' likelihood on the windows they were fitted on (nats per pedestrian-step); the
+        # conformal law has no density.
+        nll = {
+            n: float(-law.log_pdf(r2, log_det).mean())
+            for n, law in (("gaussian", GAUSSIAN), ("student_t", t_law))
+        }
+        if form == "sampled":
+            nll["mixture"] = float(-mixture_log_pdf(smp[3], spread, smp[2]).mean())
+        report[form] = {
+            "pedestrians": int(u.shape[0]),
+            "dof": list(t_law.dof),
+            "t_scale": list(t_law.scale),
+            "validation_nll": {n: round(v, 4) for n, v in nll.items()},
+            "best_by_likelihood": min(nll, key=nll.__getitem__),
+        }
     config = dataclasses.replace(
         fitted, error_laws=tuple(laws), mixture_spread_m=tuple(float(f"{v:.6g}") for v in spread)
     )

@@ -91,8 +91,8 @@ class MPCConfig:
     # the law's quantile at 1 - delta along the row's normal (the linearised chance constraint);
     # "region", the half-width of the law's region at 1 - delta (the robot keeps out of the region).
     chance_rows: str = choice("normal", CHANCE_ROWS)
-    # Adaptive conformal inference (``risk.AdaptiveLevels``): the step of each forecast step's level
-    # after each resolved forecast (0: off, the levels stay 1 - delta). It keeps regions calibrated,
+    # Adaptive conformal inference (``risk.AdaptiveLevels``): how far each resolved pedestrian moves
+    # its forecast step's level (0: off, the levels stay 1 - delta). It keeps regions calibrated,
     # so the rows back off by the regions ("region") whatever ``chance_rows`` says.
     adaptive_step: float = number(0.0, lo=0.0, hi=0.5, what="an adaptive conformal step size")
 

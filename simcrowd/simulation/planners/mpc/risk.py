@@ -82,9 +82,11 @@ class AdaptiveLevels:
     """Adaptive conformal inference (Gibbs & Candès, NeurIPS 2021), one level per forecast step.
 
     A forecast issued at t for step h resolves at t + h dt: each pedestrian still seen then is a
-    miss when outside the region at the level in force for step h when it was issued. After each
-    resolution ``alpha_h <- alpha_h + step (delta - misses/seen)``: regions that miss more often
-    than delta widen, regions that never miss narrow. The regions' level is ``1 - alpha_h`` held
+    miss when outside the region at the level in force for step h when it was issued. Each of them
+    is one step of the stream: ``alpha_h <- alpha_h + step (delta - miss)`` per pedestrian (those
+    resolved together, summed), so the share that counts is that of the pedestrian-steps, as the
+    in-loop coverage counts it; regions that miss more often than delta widen, regions that never
+    miss narrow. The regions' level is ``1 - alpha_h`` held
     within [1 - ALPHA_MAX, 1 - ALPHA_MIN]. Long-run, the share of misses approaches delta whatever
     the forecast's law (their Prop. 4.1), as long as the widest region can hold that much.
     """
@@ -125,8 +127,8 @@ class AdaptiveLevels:
                 continue
             j, k = np.array(rows).T
             u, _ = standardise(mean[j], cov[j], positions[k])
-            miss = float(((u**2).sum(-1) > r2).mean())
-            self.alpha[h] += self.step * (self.delta - miss)
+            misses = float(((u**2).sum(-1) > r2).sum())
+            self.alpha[h] += self.step * (self.delta * len(j) - misses)
         self.pending = keep
 
     def issue(self, time_s: float, ids: np.ndarray, mean: np.ndarray, cov: np.ndarray, dt_s: float,
