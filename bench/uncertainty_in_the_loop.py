@@ -280,8 +280,14 @@ def main() -> None:
     if args.page:
         from docs_page import write
 
-        n_eps = sorted({len(v) for v in by.values()})
-        body = (
+        n_eps = ", ".join(str(n) for n in sorted({len(v) for v in by.values()}))
+        ran = (
+            "This page was written from the stored episodes (`--report-only`); they ran with the same "
+            "command without it.\n\n"
+            if args.report_only
+            else ""
+        )
+        body = ran + (
             f"The study `{STUDY.relative_to(STUDY.parents[2])}`: {len(by)} configurations, {n_eps} distinct "
             "episodes each (8 suite episodes per group at seed 0; a blind replay plays out the same "
             "under any seed, so it is one episode). The robot is the chance-constrained MPC with Social-PEC "
