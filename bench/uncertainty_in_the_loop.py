@@ -48,6 +48,7 @@ GROUP_LABEL = {
 }
 LAWS = ("social-pec", "social-pec-t", "social-pec-conformal")
 TOLERANCE_PT = 2.0
+LAW_LABEL = {"social-pec": "Gaussian", "social-pec-t": "Student-t", "social-pec-conformal": "conformal"}
 
 
 def group_of(scenario: str) -> str:
@@ -241,7 +242,7 @@ def plot(cover: list[dict], path: str) -> None:
         )
         ax.set_xticks(
             x,
-            [f"{p.replace('social-pec', 'spec')}\n{'ACI' if s else 'fixed'}" for p, s in labels],
+            [f"{LAW_LABEL[p]}\n{'ACI' if s else 'fixed'}" for p, s in labels],
             fontsize=7,
         )
         ax.set(title=f"delta = {delta:g}", ylabel="in-loop region coverage (%)", ylim=(70, 100))
