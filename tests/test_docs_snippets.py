@@ -69,6 +69,7 @@ SKIPPED = {
     ],
     "docs/predictors.md": [
         ".venv/bin/simcrowd predict calibrate --data ../shared/data/e",
+        ".venv/bin/simcrowd predict calibrate --data ../shared/data/e",
         "for f in eth hotel univ zara1 zara2 all; do",
         ".venv/bin/simcrowd predict evaluate --data ../shared/data/et",
     ],
