@@ -16,7 +16,7 @@ from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor
 from simcrowd.simulation.metrics import episode_metrics
 from simcrowd.simulation.planners.mpc.model import MPCConfig, kappa
 from simcrowd.simulation.planners.mpc.risk import AdaptiveLevels, scaled_rows
-from tests.test_metrics import make_log
+from test_metrics import make_log
 
 LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 
