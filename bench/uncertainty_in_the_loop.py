@@ -144,7 +144,9 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
     from simcrowd.core.stats import holm, paired
     from simcrowd.tooling.report import episode_values
 
-    tests = []
+    # Per (law, adaptive): two paired comparisons, then the violation rates at both deltas.
+    tests: list[tuple[str, float, str, int, Any]] = []
+    viols: dict[tuple[str, float], tuple[float, float, int]] = {}
     for pred in LAWS:
         for step in sorted({k[2] for k in by}):
             a, b = by.get((pred, 0.05, step), []), by.get((pred, 0.1, step), [])
@@ -155,36 +157,18 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
             for metric, expect in (("min_distance_m", -1), ("path_length_ratio", -1)):
                 res = paired({k: v[metric] for k, v in va.items()}, {k: v[metric] for k, v in vb.items()})
                 tests.append((pred, step, metric, expect, res))
-            viol = [float(np.nanmean([v["cc_violation_rate"] for v in vals.values()])) for vals in (va, vb)]
-            tests.append((pred, step, "cc_violation_rate", 0, (viol, len(va))))
-    p_raw = [t[4].p for t in tests if t[3] != 0]
-    adj = iter(holm(p_raw))
+            v05, v10 = (
+                float(np.nanmean([v["cc_violation_rate"] for v in vals.values()])) for vals in (va, vb)
+            )
+            viols[(pred, step)] = (v05, v10, len(va))
+    adj = iter(holm([t[4].p for t in tests]))
     lines = [
         "| forecast law | adaptive | metric | n | delta 0.05 | delta 0.1 | diff [95 % CI] | Holm p "
         "| as expected |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     data = []
-    for pred, step, metric, expect, res in tests:
-        if expect == 0:
-            (v05, v10), n = res
-            ok = v05 <= 0.05 and v10 <= 0.1
-            lines.append(
-                f"| {pred} | {step:g} | {metric} | {n} | {v05:.4f} | {v10:.4f} | | | "
-                f"{'yes' if ok else 'no'} (at or below delta) |"
-            )
-            data.append(
-                {
-                    "predictor": pred,
-                    "adaptive_step": step,
-                    "metric": metric,
-                    "n": n,
-                    "mean_005": v05,
-                    "mean_010": v10,
-                    "as_expected": ok,
-                }
-            )
-            continue
+    for i, (pred, step, metric, expect, res) in enumerate(tests):
         p = next(adj)
         ok = bool(res.n >= 2 and np.sign(res.diff) == expect and p < 0.05)
         lines.append(
@@ -206,6 +190,24 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
                 "as_expected": ok,
             }
         )
+        if i % 2 == 1:  # after the pair, the violation rates of this law and adaptive setting
+            v05, v10, n = viols[(pred, step)]
+            ok = v05 <= 0.05 and v10 <= 0.1
+            lines.append(
+                f"| {pred} | {step:g} | cc_violation_rate | {n} | {v05:.4f} | {v10:.4f} | | | "
+                f"{'yes' if ok else 'no'} (at or below delta) |"
+            )
+            data.append(
+                {
+                    "predictor": pred,
+                    "adaptive_step": step,
+                    "metric": "cc_violation_rate",
+                    "n": n,
+                    "mean_005": v05,
+                    "mean_010": v10,
+                    "as_expected": ok,
+                }
+            )
     return "\n".join(lines), data
 
 

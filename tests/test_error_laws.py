@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_metrics import make_log
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.laws import CONFORMAL_LEVELS, GAUSSIAN, ErrorLaw
@@ -16,7 +17,6 @@ from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor
 from simcrowd.simulation.metrics import episode_metrics
 from simcrowd.simulation.planners.mpc.model import MPCConfig, kappa
 from simcrowd.simulation.planners.mpc.risk import AdaptiveLevels, scaled_rows
-from test_metrics import make_log
 
 LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 
@@ -187,7 +187,8 @@ def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_leve
     home = rng.uniform(-5, 5, (p, 2))
     peds = np.broadcast_to(home, (len(t), p, 2)).copy()
     law = ErrorLaw("student_t", dof=(1.5,) * h, scale=(0.6,) * h)
-    forecasts, plans, m2s = [], [], []
+    forecasts: list[tuple[np.ndarray, Forecast] | None] = []
+    plans, m2s = [], []
     for c, tc in enumerate(t[::10]):
         err = student_t_draws(p, h, 1.5, 0.6, rng) * 0.3  # cov = 0.09 I: u = err / 0.3
         mean = home[:, None] - err
