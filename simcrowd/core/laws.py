@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special, stats
 
-from simcrowd.core.errors import ConfigError
+from simcrowd.core.errors import ConfigError, UnknownNameError
 
 FORMS = ("gaussian", "student_t", "conformal")
 # Where adaptive levels may take a region (a region at level 1 is unbounded, and a conformal table
@@ -67,8 +67,6 @@ class ErrorLaw:
 
     def __post_init__(self) -> None:
         if self.form not in FORMS:
-            from simcrowd.core.errors import UnknownNameError
-
             raise UnknownNameError("error law", self.form, FORMS)
         if self.form == "student_t":
             if not self.dof or len(self.dof) != len(self.scale):

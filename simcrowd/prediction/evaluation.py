@@ -224,6 +224,8 @@ def evaluate_windows(
     covs: dict[str, list[np.ndarray]] = {f: [] for f in FORMS}  # (M, H, 2, 2) per batch
     spread_m = 0.0  # largest spread of any pedestrian's samples at any step
     own_law: dict[str, ErrorLaw] = {}  # the law each form's forecasts carried
+    # The K-sample mixture's spread, when the predictor has one: only then are the samples kept.
+    spread_fit = predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
     draws: list[np.ndarray] = []  # (M, K, H, 2) per batch
     for a, b in window_batches(w, n_samples):
         lo, hi = w.offsets[a], w.offsets[b]
@@ -248,7 +250,8 @@ def evaluate_windows(
                 covs[form].append(f.cov)
                 own_law[form] = f.law
             truths.append(truth)
-            draws.append(samples)
+            if spread_fit:
+                draws.append(samples)
             spread_m = max(spread_m, float(np.ptp(samples, axis=1).max(initial=0.0)))
         if bar is not None:
             bar.update(b - a)
@@ -275,9 +278,8 @@ def evaluate_windows(
                 np.concatenate(means[form]), np.concatenate(covs[form]), truth_all, laws,
                 clock=(w.window_index(), window_clock(w)),
             )  # fmt: skip
-        fit = predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
-        if fit and out["regions"]["sampled"] is not None:
-            spread = np.asarray(fit)[np.minimum(np.arange(PRED_LEN), len(fit) - 1)]
+        if spread_fit and out["regions"]["sampled"] is not None:
+            spread = np.asarray(spread_fit)[np.minimum(np.arange(PRED_LEN), len(spread_fit) - 1)]
             out["regions"]["sampled"]["mixture"] = mixture_regions(
                 np.concatenate(draws), spread, truth_all, np.random.default_rng(0)
             )

@@ -113,6 +113,7 @@ class AdaptiveLevels:
         """Score the forecasts due at ``time_s`` (within ``tol_s``) against the pedestrians ``ids (M,)``
         seen now at ``positions (M, 2)`` (NaN: not seen), and drop those past due."""
         keep = []
+        where = {int(i): k for k, i in enumerate(ids)}  # pedestrian id -> row of positions
         for item in self.pending:
             due, h, f_ids, mean, cov, r2 = item
             if due > time_s + tol_s:
@@ -120,7 +121,6 @@ class AdaptiveLevels:
                 continue
             if due < time_s - tol_s:
                 continue  # its moment passed between control steps
-            where = {int(i): k for k, i in enumerate(ids)}
             rows = [(j, where[int(i)]) for j, i in enumerate(f_ids) if int(i) in where]
             rows = [(j, k) for j, k in rows if np.isfinite(positions[k]).all()]
             if not rows:
