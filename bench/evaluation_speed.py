@@ -1,14 +1,17 @@
-"""Speed of the leave-one-out evaluation (``simcrowd predict evaluate``) with the context pooling out
-of place and in place, on the same windows in one run, and where its time goes.
+"""Speed of the leave-one-out evaluation (``simcrowd predict evaluate``) with Social-PEC's eager and
+compiled kernels, in one run, and whether the compiled ones stay within issue 35's tolerance.
 
-*before* pools out of place (``scatter_reduce``, which copies the whole pooled tensor for every
-chunk of neighbour pairs), as training does; *after* is the shipped inference code (in place). Each run
-is ``evaluation.evaluate_windows`` with every column (``extras``), the CLI's seed for the fold; the
-two must agree exactly, the scores and every forecast array, or the script fails. The breakdown
-splits the after run's time into sampled forecasts, deterministic forecasts and the scores (ADE/FDE,
-NLL, COL, calibration forms).
+Each run is ``evaluation.evaluate`` as the CLI calls it (every column, 20 samples, the shipped
+weights of each fold), timed whole: loading, compiling, forecasting and scoring. *eager* runs once at
+seed 0 (the baseline); *compiled* at seeds 0 .. S-1. The tolerance:
 
-    python bench/evaluation_speed.py [--fold univ] [--windows 40] [--repeats 3] [--page PAGE.md]
+- deterministic forecasts: the largest difference from eager's at any step of any test window of
+  the folds, at most 1e-4 m (a pass over every window with both kernels, after the timed runs);
+- sampled forecasts, in distribution: every score that depends on the samples (best-of-K ADE/FDE,
+  the sampled form's NLL, COL, and the sampled form's coverage at every step, level and law)
+  differs from eager's at the same seed by no more than its spread over the compiled seeds.
+
+    python bench/evaluation_speed.py [--folds all] [--seeds 3] [--samples 20] [--threads 2] [--page PAGE.md]
 """
 
 from __future__ import annotations
@@ -18,128 +21,172 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 # isort: split
 import argparse
 import os
-import statistics
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import torch
 from docs_page import write
-from torch import Tensor
 
-from simcrowd.core.types import Forecast, History
-from simcrowd.prediction.data import FOLDS, load_split, subset_windows
-from simcrowd.prediction.evaluation import evaluate_windows
+from simcrowd.core.types import History
+from simcrowd.prediction.data import FOLDS, load_split
+from simcrowd.prediction.evaluation import DT_S, OBS_LEN, PRED_LEN, evaluate, window_batches
 from simcrowd.prediction.predictors.registry import SocialPEC
-from simcrowd.prediction.predictors.social_pec import SocialPECNet
+
+TOLERANCE_M = 1e-4
+# The scores of one fold that depend on the samples; the deterministic form's do not.
+SAMPLED_KEYS = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll", "col_pct", "col_scene_pct")
 
 
-class Before(SocialPECNet):
-    """Social-PEC's inference forward with out-of-place pooling: the baseline the shipped one beats."""
-
-    def _pool(self, pooled: Tensor, idx: Tensor, h_ctx: Tensor) -> Tensor:
-        return pooled.scatter_reduce(0, idx, h_ctx, "amax", include_self=True)
-
-
-class Timed:
-    """A predictor that keeps each forecast and the seconds spent in sampled and deterministic ones."""
-
-    def __init__(self, inner: SocialPEC) -> None:
-        self.inner = inner
-        self.seconds = {"sampled": 0.0, "deterministic": 0.0}
-        self.kept: list[Forecast] = []
-
-    @property
-    def name(self) -> str:
-        return self.inner.name
-
-    def forecast(
-        self,
-        history: History,
-        *,
-        horizon: int,
-        n_samples: int,
-        rng: np.random.Generator,
-        groups: np.ndarray | None = None,
-    ) -> Forecast:
-        t0 = time.perf_counter()
-        fc = self.inner.forecast(history, horizon=horizon, n_samples=n_samples, rng=rng, groups=groups)
-        self.seconds["sampled" if n_samples else "deterministic"] += time.perf_counter() - t0
-        self.kept.append(fc)
-        return fc
+def leaves(x: Any, path: str = "") -> Iterator[tuple[str, float]]:
+    """Every number in a nested result, keyed by its path."""
+    if isinstance(x, dict):
+        for k, v in x.items():
+            yield from leaves(v, f"{path}/{k}")
+    elif isinstance(x, list | tuple):
+        for i, v in enumerate(x):
+            yield from leaves(v, f"{path}[{i}]")
+    elif isinstance(x, int | float) and not isinstance(x, bool):
+        yield path, float(x)
 
 
-def same_forecasts(a: list[Forecast], b: list[Forecast]) -> bool:
-    def arrays(f: Forecast) -> list[np.ndarray | None]:
-        return [f.mean, f.cov, f.samples]
+def sampled_scores(result: dict[str, Any]) -> dict[str, float]:
+    """The sample-dependent scores of every fold of one ``evaluate`` result, by path."""
+    out: dict[str, float] = {}
+    for fold, r in result["results"]["social-pec"].items():
+        if fold == "average":
+            continue
+        for k in SAMPLED_KEYS:
+            out[f"{fold}/{k}"] = float(r[k])
+        for part in ("calibration", "regions"):
+            for path, v in leaves(r[part]["sampled"], f"{fold}/{part}/sampled"):
+                if "/nominal" not in path and "levels" not in path:
+                    out[path] = v
+    return out
 
-    return len(a) == len(b) and all(
-        (x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y))
-        for fa, fb in zip(a, b, strict=True)
-        for x, y in zip(arrays(fa), arrays(fb), strict=True)
-    )
+
+def family(path: str) -> str:
+    key = path.split("/")[1]
+    if key in ("calibration", "regions"):
+        return "coverage (%), NLL per step" if key == "regions" else "1/2-sigma coverage (%)"
+    return {"nll": "NLL (nats)", "col_pct": "COL (%)", "col_scene_pct": "COL (%)"}.get(key, "ADE/FDE (m)")
+
+
+def deterministic_gap(data: str | None, folds: list[str]) -> float:
+    """Largest |compiled - eager| of the deterministic forecast over every test window, metres."""
+    gap = 0.0
+    for fold in folds:
+        w = load_split(data, fold, "test")
+        nets = {i: SocialPEC.load(None, fold=fold, inference=i) for i in ("eager", "compiled")}
+        groups = w.window_index()
+        for a, b in window_batches(w, 1):
+            lo, hi = w.offsets[a], w.offsets[b]
+            hist = History.full(w.traj[lo:hi, :OBS_LEN], DT_S)
+            means = [
+                p.forecast(
+                    hist, horizon=PRED_LEN, n_samples=0, rng=np.random.default_rng(0), groups=groups[lo:hi]
+                ).mean
+                for p in nets.values()
+            ]
+            gap = max(gap, float(np.abs(means[0] - means[1]).max(initial=0.0)))
+    return gap
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=os.environ.get("SIMCROWD_DATA"), help="the ETH/UCY folder")
-    ap.add_argument("--fold", default="univ", choices=FOLDS)
-    ap.add_argument("--windows", type=int, default=40, help="test windows, evenly spread over the fold")
+    ap.add_argument("--folds", nargs="+", default=["all"], choices=["all", *FOLDS])
+    ap.add_argument("--seeds", type=int, default=3, help="compiled runs, seeds 0 .. S-1 (at least 2)")
     ap.add_argument("--samples", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=3, help="before/after pairs, alternating")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (this machine's 2 cores)")
     ap.add_argument("--page", help="write the figures to this results page (markdown)")
     args = ap.parse_args()
-    w = subset_windows(load_split(args.data, args.fold, "test"), args.windows)
-    after = SocialPEC.load(None, fold=args.fold)
-    before = SocialPEC.load(None, fold=args.fold)
-    before.net.__class__ = Before  # the same weights and configuration, the old forward
-    for warm in (before, after):  # warm-up: torch's first calls pay for allocation and dispatch
-        evaluate_windows(warm, subset_windows(w, 1), n_samples=2, rng=np.random.default_rng(0))
-    walls: dict[str, list[float]] = {"before": [], "after": []}
-    runs: dict[str, Timed] = {}
-    scores: dict[str, dict[str, Any]] = {}
-    for r in range(args.repeats):
-        for label in ("before", "after") if r % 2 == 0 else ("after", "before"):
-            timed = Timed(before if label == "before" else after)
-            rng = np.random.default_rng([0, FOLDS.index(args.fold)])  # the CLI's, seed 0
-            t0 = time.perf_counter()
-            scores[label] = evaluate_windows(timed, w, n_samples=args.samples, rng=rng, extras=True)
-            walls[label].append(time.perf_counter() - t0)
-            runs[label] = timed
-    same = scores["before"] == scores["after"] and same_forecasts(runs["before"].kept, runs["after"].kept)
-    med = {k: statistics.median(v) for k, v in walls.items()}
-    ratio = med["before"] / med["after"]
-    where = f"{args.fold}: {w.n_windows} windows, {w.n_peds} pedestrians, K = {args.samples}"
-    print(f"{where}, threads {torch.get_num_threads()}, {args.repeats} repeat(s)")
-    for k in ("before", "after"):
-        print(f"{k:7s} median {med[k]:8.2f} s  ({w.n_windows / med[k]:.2f} windows/s)")
-    print(f"ratio   {ratio:.2f}x")
-    last = runs["after"]
-    parts = {**last.seconds, "scores": walls["after"][-1] - sum(last.seconds.values())}
-    for k, v in parts.items():
-        print(f"after, {k:13s} {v:8.2f} s  {100 * v / walls['after'][-1]:5.1f} %")
-    print("scores and forecasts identical:", same)
-    if not same:
-        return 1
-    if args.page:
-        rows = "\n".join(f"| {k} | {v:.2f} | {100 * v / walls['after'][-1]:.1f} |" for k, v in parts.items())
-        body = (
-            f"`evaluation.evaluate_windows` with every column `simcrowd predict evaluate` reports, on "
-            f"{where} (evenly spread test windows), {torch.get_num_threads()} torch threads, median "
-            f"of {args.repeats} run(s) each, alternating. *before*: Social-PEC's context pooling out "
-            "of place (`scatter_reduce`, a copy of the whole pooled tensor, targets x 480 floats, per "
-            "chunk of 512 neighbour pairs); *after*: in place. Scores and every forecast array "
-            "(samples, means, covariances) are identical in both runs.\n\n"
-            "| | median (s) | windows/s |\n|---|---|---|\n"
-            + "\n".join(f"| {k} | {med[k]:.2f} | {w.n_windows / med[k]:.2f} |" for k in med)
-            + f"\n\nSpeed-up: {ratio:.2f}x.\n\n"
-            "Where the *after* run's time goes (its last repeat); *scores*: ADE/FDE, NLL, COL and "
-            "the calibration forms together:\n\n"
-            "| part | seconds | share (%) |\n|---|---|---|\n" + rows + "\n"
+    if args.seeds < 2:
+        ap.error("--seeds: a spread needs at least 2")
+    torch.set_num_threads(args.threads)
+    folds = list(FOLDS) if args.folds == ["all"] else args.folds
+
+    def run(inference: str, seed: int) -> tuple[float, dict[str, Any]]:
+        t0 = time.perf_counter()
+        r = evaluate(
+            args.data, folds=folds, n_samples=args.samples, seed=seed, inference=inference, progress=False
         )
-        data = {"walls_s": walls, "median_s": med, "ratio": ratio, "parts_s": parts, "identical": same}
+        wall = time.perf_counter() - t0
+        print(f"{inference:8s} seed {seed}: {wall:7.1f} s", flush=True)
+        return wall, r
+
+    eager_s, eager = run("eager", 0)
+    compiled = [run("compiled", s) for s in range(args.seeds)]
+    walls = [w for w, _ in compiled]
+    ref, seeds = sampled_scores(eager), [sampled_scores(r) for _, r in compiled]
+    rows: dict[str, dict[str, float]] = {}
+    for path, v in ref.items():
+        vals = np.array([s[path] for s in seeds])
+        row = rows.setdefault(family(path), {"n": 0, "within": 0, "gap": 0.0, "spread": 0.0})
+        gap, spread = abs(seeds[0][path] - v), float(np.ptp(vals))
+        row["n"] += 1
+        row["within"] += int(gap <= spread)
+        row["gap"] = max(row["gap"], gap)
+        row["spread"] = max(row["spread"], spread)
+    det_gap = deterministic_gap(args.data, folds)
+    within = all(r["within"] == r["n"] for r in rows.values())
+    ok = det_gap <= TOLERANCE_M and within
+    per_fold = {
+        f: (
+            eager["results"]["social-pec"][f]["seconds"],
+            compiled[0][1]["results"]["social-pec"][f]["seconds"],
+        )
+        for f in folds
+    }
+    ratio = eager_s / float(np.median(walls))
+    print(f"folds {' '.join(folds)}, K = {args.samples}, {torch.get_num_threads()} torch threads")
+    med = float(np.median(walls))
+    print(f"eager {eager_s:.1f} s, compiled median {med:.1f} s over {args.seeds} seeds: {ratio:.2f}x")
+    print(
+        f"deterministic forecasts: largest |compiled - eager| {det_gap:.2e} m (tolerance {TOLERANCE_M:g} m)"
+    )
+    for name, r in rows.items():
+        gaps = f"largest gap {r['gap']:.4g}, spread {r['spread']:.4g}"
+        print(f"{name:28s} {r['within']}/{r['n']} within the seed spread; {gaps}")
+    print("within tolerance:", ok)
+    if args.page:
+        fold_rows = "\n".join(f"| {f} | {e:.1f} | {c:.1f} | {e / c:.2f} |" for f, (e, c) in per_fold.items())
+        score_rows = "\n".join(
+            f"| {k} | {r['within']} / {r['n']} | {r['gap']:.4g} | {r['spread']:.4g} |"
+            for k, r in rows.items()
+        )
+        body = (
+            f"`simcrowd predict evaluate` as the CLI runs it (`evaluation.evaluate`, every column, "
+            f"K = {args.samples}, folds {', '.join(folds)}), timed whole, {torch.get_num_threads()} "
+            f"torch threads. *eager*: torch's kernels op by op (seed 0); *compiled*: the encoders as "
+            f"`torch.compile` kernels (`SocialPECNet.set_inference`), seeds 0 to {args.seeds - 1}; the "
+            "compiled runs include compiling (once per process).\n\n"
+            "| | wall time (s) |\n|---|---|\n"
+            f"| eager, seed 0 | {eager_s:.1f} |\n"
+            + "".join(f"| compiled, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
+            + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**.\n\n"
+            "Per fold, forecasting and scoring (seed 0):\n\n"
+            "| fold | eager (s) | compiled (s) | ratio |\n|---|---|---|---|\n" + fold_rows + "\n\n"
+            f"**Deterministic forecasts**: the largest |compiled - eager| over every step of every test "
+            f"window is **{det_gap:.2e} m** (tolerance {TOLERANCE_M:g} m).\n\n"
+            "**Sampled forecasts, in distribution**: each score that depends on the samples, at seed 0, "
+            "compiled against eager, beside that score's spread (max - min) over the compiled seeds:\n\n"
+            "| scores | within the spread | largest gap | largest spread |\n|---|---|---|---|\n"
+            + score_rows
+            + f"\n\nWithin tolerance: **{ok}**.\n"
+        )
+        data = {
+            "eager_s": eager_s,
+            "compiled_s": walls,
+            "ratio": ratio,
+            "per_fold_s": per_fold,
+            "deterministic_gap_m": det_gap,
+            "scores": rows,
+            "within_tolerance": ok,
+        }
         print(write(args.page, "Evaluation speed", body, data))
-    return 0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

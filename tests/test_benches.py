@@ -195,8 +195,8 @@ def test_predictor_speed(bench: Bench) -> None:
         "predictor_speed", "--peds", "3", "--repeats", "1", "--samples", "2", "--matmul-size", "64"
     )
     assert "threads 1, 3 pedestrians, 12 steps" in out  # and the plain transcription agreed (its assert)
-    for precision in ("fp32", "bf16"):
-        block = out.split(f"[{precision}]")[1]
+    for label in ("fp32", "bf16", "fp32, compiled"):
+        block = out.split(f"[{label}]")[1]
         assert re.search(r"deterministic\s+median\s+[\d.]+ ms", block)
         assert re.search(r"2 samples\s+median\s+[\d.]+ ms", block)
     assert "a 64^2 matmul on the same threads: fp32" in out
@@ -217,15 +217,18 @@ def test_gym_speed(bench: Bench, real_data: Path) -> None:
 
 
 @pytest.mark.slow  # the real ETH/UCY data
-def test_evaluation_speed_keeps_every_score(bench: Bench, tmp_path: Path, real_data: Path) -> None:
-    # Two dense Univ windows, 4 samples: thousands of neighbour pairs, so many pooling chunks. The
-    # bench fails unless the shipped forward and the out-of-place one it replaced agree exactly.
+def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
+    bench: Bench, tmp_path: Path, real_data: Path
+) -> None:
+    # The smallest fold, 4 samples: eager once, compiled at two seeds; the bench fails unless the
+    # deterministic forecasts agree within 1e-4 m and every sampled score within its seed spread.
     page = tmp_path / "evaluation-speed.md"
-    args = ("--data", real_data, "--windows", "2", "--samples", "4", "--repeats", "1", "--page", page)
+    args = ("--data", real_data, "--folds", "eth", "--seeds", "2", "--samples", "4", "--page", page)
     rc, out = bench("evaluation_speed", *args)
-    assert rc == 0 and "scores and forecasts identical: True" in out
-    assert re.search(r"^ratio\s+[\d.]+x$", out, re.M)
-    assert page_json(page)["data"]["identical"] is True
+    assert rc == 0 and "within tolerance: True" in out
+    assert re.search(r"^eager [\d.]+ s, compiled median [\d.]+ s over 2 seeds: [\d.]+x$", out, re.M)
+    data = page_json(page)["data"]
+    assert data["within_tolerance"] is True and 0 < data["deterministic_gap_m"] <= 1e-4
 
 
 def test_crowd_obstacles_speed(bench: Bench) -> None:

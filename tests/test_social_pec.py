@@ -1,12 +1,15 @@
 import dataclasses
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from simcrowd.core.errors import ConfigError
+from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.types import History
 from simcrowd.prediction.predictors.registry import SocialPEC
 from simcrowd.prediction.predictors.social_pec import (
@@ -232,6 +235,45 @@ def test_bf16_convolutions_move_forecasts_by_millimetres() -> None:
         net.set_precision("bf61")
     with pytest.raises(Exception, match="inference"):
         SocialPECNet().train().set_precision("bf16")
+
+
+def test_compiled_inference_stays_within_a_tenth_of_a_millimetre_of_eager() -> None:
+    """The shipped weights on a dense scene (chunks of context pairs, neighbours at every range):
+    the compiled kernels' deterministic forecast within 1e-4 m of eager at every step (the
+    tolerance of issue 35), and sampled paths with the same noise as close."""
+    pred = SocialPEC.load()
+    hist = random_scene(40, seed=5) * 1.5
+    noise = torch.randn(20, 12, 40, 2, generator=torch.Generator().manual_seed(0))
+    eager = rollout(pred.net, hist, horizon=12, n_samples=0)[0]
+    eager_s = rollout(pred.net, hist, horizon=12, n_samples=20, noise=noise)[0]
+    assert pred.net.set_inference("compiled") is pred.net
+    fused = rollout(pred.net, hist, horizon=12, n_samples=0)[0]
+    fused_s = rollout(pred.net, hist, horizon=12, n_samples=20, noise=noise)[0]
+    assert not torch.equal(eager, fused)  # the compiled kernels really ran
+    assert (eager - fused).abs().max() < 1e-4
+    assert (eager_s - fused_s).abs().max() < 1e-3
+    assert torch.equal(fused, rollout(pred.net, hist, horizon=12, n_samples=0)[0])  # reproducible
+    with pytest.raises(ConfigError, match="bf16 precision is eager only"):
+        pred.net.set_precision("bf16")
+    pred.net.set_inference("eager")
+    assert torch.equal(rollout(pred.net, hist, horizon=12, n_samples=0)[0], eager)
+    with pytest.raises(UnknownNameError, match="did you mean 'compiled'"):
+        pred.net.set_inference("compild")
+
+
+def test_compiled_inference_without_a_compiler_is_one_line_at_load(tmp_path: Path) -> None:
+    code = (
+        "import simcrowd\n"
+        "from simcrowd.prediction.predictors.registry import SocialPEC\n"
+        "SocialPEC.load(inference='compiled')\n"
+    )
+    env = {**os.environ, "CXX": str(tmp_path / "no-such-c++"), "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "c")}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0
+    last = r.stderr.strip().splitlines()[-1]
+    assert "inference 'compiled': torch.compile failed here" in last and "use 'eager'" in last, r.stderr[
+        -2000:
+    ]
 
 
 def rotation(theta: float) -> np.ndarray:

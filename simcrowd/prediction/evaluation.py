@@ -608,12 +608,15 @@ def evaluate(
     seed: int = 0,
     weights: str | os.PathLike[str] | None = None,
     precision: str = "fp32",
+    inference: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate each predictor on each fold's test split; ``folds`` None or ['all'] is all five.
 
     Social-PEC uses the shipped weights trained without the fold; ``weights`` a checkpoint for
-    every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each.
+    every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each. ``inference``: its
+    kernels (``SocialPECNet.set_inference``); None is "compiled" in fp32, the fastest within the
+    tolerance (``bench/evaluation_speed.py``), and "eager" for bf16, which only eager runs.
     Returns ``{"protocol": ..., "results": {predictor: {fold: {metric: value}, "average": ...}},
     "ground_truth": {fold: {"col_pct": ..., "col_scene_pct": ...}, "average": ...}}``; each fold's
     ``calibration`` maps a form of ``FORMS`` to per-step lists (see :func:`calibration`) or None,
@@ -624,6 +627,8 @@ def evaluate(
     if folds and "all" in folds and list(folds) != ["all"]:
         raise ConfigError(f"folds: 'all' is every fold; give it alone or name the folds, found {list(folds)}")
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
+    if inference is None:
+        inference = "compiled" if precision == "fp32" else "eager"
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work
         if not predictor_plugin(n).builtin:
@@ -640,7 +645,11 @@ def evaluate(
         for fold in fold_list:
             if name in SOCIAL_PEC_LAWS:
                 pred: Predictor = SocialPEC.load(
-                    fold_weights(weights, fold), fold=fold, precision=precision, law=SOCIAL_PEC_LAWS[name]
+                    fold_weights(weights, fold),
+                    fold=fold,
+                    precision=precision,
+                    law=SOCIAL_PEC_LAWS[name],
+                    inference=inference,
                 )
             else:
                 pred = make_predictor(name)
@@ -679,6 +688,7 @@ def evaluate(
         "samples": n_samples,
         "seed": seed,
         "precision": precision,
+        "inference": inference,
         "ade_ped/fde_ped": "best-of-K per pedestrian (Social-STGCNN)",
         "ade_scene/fde_scene": "best-of-K per scene (Social-GAN)",
         "nll": (

@@ -172,6 +172,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         seed=args.seed,
         weights=args.weights,
         precision=args.precision,
+        inference=args.inference,
         progress=not args.quiet,
     )
     if plot_path is not None:
@@ -717,6 +718,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--precision", default="fp32", help="Social-PEC convolutions in fp32 (default, as trained) or bf16"
+    )
+    e.add_argument(
+        "--inference",
+        help="Social-PEC's kernels: compiled (default for fp32; within 1e-4 m of eager, faster) or eager",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument(

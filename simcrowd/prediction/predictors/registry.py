@@ -21,6 +21,7 @@ from simcrowd.prediction.predictors.baselines import ConstantVelocity
 from simcrowd.prediction.predictors.checkpoint import read_checkpoint
 from simcrowd.prediction.predictors.conformance import ConformanceError, check_predictor
 from simcrowd.prediction.predictors.social_pec import (
+    INFERENCE,
     SocialPECNet,
     ego_frames,
     finite_k_factor,
@@ -92,13 +93,15 @@ class SocialPEC:
         fold: str = "all",
         precision: str = "fp32",
         law: str = "gaussian",
+        inference: str = "eager",
     ) -> SocialPEC:
         """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None.
 
-        ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``).
+        ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``);
+        ``inference='compiled'`` runs them as compiled kernels (see ``SocialPECNet.set_inference``).
         """
         net, info = read_checkpoint(weights if weights is not None else shipped_weights(fold))
-        return cls(net.set_precision(precision), info=info, law=law)
+        return cls(net.set_precision(precision).set_inference(inference), info=info, law=law)
 
     def forecast(
         self,
@@ -182,6 +185,7 @@ _BUILTIN: tuple[tuple[str, Callable[..., Predictor], dict[str, Option]], ...] = 
                 "weights": Option(str, what="a checkpoint path"),
                 "fold": Option(str, choices=WEIGHT_NAMES),
                 "precision": Option(str, choices=("fp32", "bf16")),
+                "inference": Option(str, choices=INFERENCE),
             },
         )
         for _name, _law in SOCIAL_PEC_LAWS.items()

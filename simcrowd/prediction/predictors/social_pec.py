@@ -21,8 +21,10 @@ Choices where the paper is open, each fixed here:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -294,6 +296,13 @@ class Encoder(nn.Module):
         self.kernel = kernel
         self.conv_dtype = torch.float32
 
+    def fused(self, phi: Tensor, *, activate: bool) -> Tensor:
+        """``forward`` in inference, as one compiled kernel (``SocialPECNet.set_inference``)."""
+        pec = self.pec
+        w, neg_scale = pec._distance_weights(), -pec.log_scale.exp()
+        args = (w, pec.bias, neg_scale, self.conv.weight, self.conv.bias, pec.eps_m**2, self.kernel)
+        return compiled_encode()(phi, *args, activate)
+
     def forward(self, phi: Tensor, *, activate: bool = True) -> Tensor:
         d = self.pec.summed_distances(phi)  # (B, T', N)
         t = d.shape[1]
@@ -309,6 +318,56 @@ class Encoder(nn.Module):
             y = torch.nn.functional.linear(x, self.conv.weight.to(self.conv_dtype)).float() + self.conv.bias
         return torch.tanh(y).flatten(1) if activate else y.flatten(1)
 
+
+def fast_tanh(x: Tensor) -> Tensor:
+    """``tanh(x)`` as ``2 sigmoid(2x) - 1``: within 2e-7 of it, and several times faster on CPU, where
+    torch's float32 tanh (Sleef's 1-ulp one) costs about 5 ns an element against sigmoid's 1.4."""
+    return torch.sigmoid(2 * x) * 2 - 1
+
+
+def encode_fused(
+    phi: Tensor,
+    w: Tensor,
+    bias: Tensor,
+    neg_scale: Tensor,
+    conv_w: Tensor,
+    conv_b: Tensor,
+    eps2: float,
+    length: int,
+    activate: bool,
+) -> Tensor:
+    """``Encoder.forward`` as one function of its parameters, for ``torch.compile``: every step from
+    the track to the convolution's input fuses into one loop (eager runs a product of inner size 4
+    and eight passes over a (B, T, L * N) tensor), and the tanh is ``fast_tanh``. The convolution
+    stays a BLAS call. ``w`` is ``PEC._distance_weights``: its rows (-2 p_x, -2 p_y, 1, |p|^2 + eps^2)
+    make the same squared distances as its product, element by element."""
+    t = phi.shape[1]
+    n = bias.shape[0]
+    xx = phi.square().sum(-1, keepdim=True)
+    d = (phi[..., 0:1] * w[0] + phi[..., 1:2] * w[1] + xx + w[3]).clamp_min(eps2).sqrt()
+    t_out = t - length + 1
+    total = d[:, :t_out, :n]
+    for k in range(1, length):
+        total = total + d[:, k : k + t_out, k * n : (k + 1) * n]
+    tp = total.shape[1]
+    pooled = torch.minimum(total[:, 0 : tp - 1 : 2], total[:, 1:tp:2])
+    if tp % 2:
+        pooled = torch.cat([pooled, total[:, tp - 1 :]], 1)
+    x = fast_tanh(torch.addcmul(bias, torch.log(pooled), neg_scale))
+    t_enc = x.shape[1] - length + 1
+    x = torch.cat([x[:, k : k + t_enc] for k in range(length)], -1)
+    y = torch.nn.functional.linear(x, conv_w, conv_b)
+    return (fast_tanh(y) if activate else y).flatten(1)
+
+
+@functools.cache
+def compiled_encode() -> Callable[..., Tensor]:
+    """``encode_fused`` compiled once per process, for any batch size (``dynamic=True``)."""
+    return torch.compile(encode_fused, dynamic=True)
+
+
+# Inference backends of ``SocialPECNet.set_inference``.
+INFERENCE = ("eager", "compiled")
 
 # Pairs per context-encoder call. Training's gradient sums depend on the chunks, so its size is
 # fixed with the shipped weights; inference's floats do not (each pair is encoded alone and the max
@@ -337,6 +396,34 @@ class SocialPECNet(nn.Module):
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
         self.head = nn.Sequential(*layers, last)
+        self.inference = "eager"
+
+    def set_inference(self, inference: str) -> SocialPECNet:
+        """'eager' (torch's kernels, op by op: the floats every other host gets) or 'compiled' (the
+        encoders as one ``torch.compile`` kernel each, ``encode_fused``: about 1.5-2x faster on CPU,
+        forecasts within 1e-4 m of eager; needs a C++ compiler, and compiles for about 20 s on first
+        use in a process, or a few with torch's cache warm). Compiling happens here, so a machine
+        that cannot is refused in one line before any work."""
+        if inference not in INFERENCE:
+            raise UnknownNameError("inference", inference, INFERENCE)
+        if inference == "compiled":
+            if self.target_enc.conv_dtype != torch.float32:
+                raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
+            self.inference = inference
+            probe = torch.zeros(2, self.config.obs_len, 2)
+            try:  # torch's compiler warns of its own deprecations, nothing a user can act on
+                with torch.inference_mode(), warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.")
+                    self.target_enc.fused(probe, activate=True)
+                    self.context_enc.fused(probe, activate=False)
+            except Exception as e:  # the compiler's own errors have no common base class
+                self.inference = "eager"
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise ConfigError(
+                    f"inference 'compiled': torch.compile failed here ({first}); use 'eager'"
+                ) from None
+        self.inference = inference
+        return self
 
     def set_precision(self, precision: str) -> SocialPECNet:
         """'fp32' (as trained) or 'bf16' (the encoders' convolutions in bfloat16, for inference)."""
@@ -345,12 +432,15 @@ class SocialPECNet(nn.Module):
             raise UnknownNameError("precision", precision, dtypes)
         if precision != "fp32" and self.training:
             raise ConfigError("bf16 precision is for inference; call .eval() first")
+        if precision != "fp32" and self.inference == "compiled":
+            raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
         self.target_enc.conv_dtype = self.context_enc.conv_dtype = dtypes[precision]
         return self
 
     def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
         """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
-        h_target = self.target_enc(target)
+        fused = self.inference == "compiled" and not self.training
+        h_target = self.target_enc.fused(target, activate=True) if fused else self.target_enc(target)
         # In inference the pairs are max-pooled before the context encoder's last tanh (monotonic:
         # the same function, one tanh per target instead of one per pair); tanh(-inf) = -1 is the
         # pooled value of a target without neighbours, as in training.
@@ -358,11 +448,16 @@ class SocialPECNet(nn.Module):
         pooled = target.new_full((target.shape[0], self.context_dim), -math.inf if fast else -1.0)
         chunk = INFERENCE_CHUNK if fast else CONTEXT_CHUNK
         for a in range(0, context.shape[0], chunk):
-            h_ctx = self.context_enc(context[a : a + chunk], activate=not fast)
+            part = context[a : a + chunk]
+            h_ctx = (
+                self.context_enc.fused(part, activate=False)
+                if fused
+                else self.context_enc(part, activate=not fast)
+            )
             idx = owner[a : a + chunk, None].expand(-1, self.context_dim)
             pooled = self._pool(pooled, idx, h_ctx)
         if fast:
-            pooled = torch.tanh(pooled)
+            pooled = fast_tanh(pooled) if fused else torch.tanh(pooled)
         out = self.head(torch.cat([h_target, pooled], dim=1))
         if self.config.residual_cv:
             cv_step = target[:, -1] - target[:, -2]
