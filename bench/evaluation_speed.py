@@ -6,7 +6,8 @@ weights of each fold), timed whole: loading, compiling, forecasting and scoring.
 seed 0 (the baseline); *compiled* at seeds 0 .. S-1. The tolerance:
 
 - deterministic forecasts: the largest difference from eager's at any step of any test window of
-  the folds, at most 1e-4 m (a pass over every window with both kernels, after the timed runs);
+  the folds, at most 1e-4 m (a pass over every window with both kernels, after the timed runs),
+  beside eager's own rounding floor (the same pass with each window translated by 10 um);
 - sampled forecasts, in distribution: every score that depends on the samples (best-of-K ADE/FDE,
   the sampled form's NLL, COL, and the sampled form's coverage at every step, level and law)
   differs from eager's at the same seed by no more than its spread over the compiled seeds.
@@ -35,6 +36,7 @@ from simcrowd.prediction.evaluation import DT_S, OBS_LEN, PRED_LEN, evaluate, wi
 from simcrowd.prediction.predictors.registry import SocialPEC
 
 TOLERANCE_M = 1e-4
+SHIFT_M = 1e-5  # a translation that changes only rounding: eager's own floor
 # The scores of one fold that depend on the samples; the deterministic form's do not.
 SAMPLED_KEYS = ("ade_ped", "fde_ped", "ade_scene", "fde_scene", "nll", "col_pct", "col_scene_pct")
 
@@ -73,24 +75,36 @@ def family(path: str) -> str:
     return {"nll": "NLL (nats)", "col_pct": "COL (%)", "col_scene_pct": "COL (%)"}.get(key, "ADE/FDE (m)")
 
 
-def deterministic_gap(data: str | None, folds: list[str]) -> float:
-    """Largest |compiled - eager| of the deterministic forecast over every test window, metres."""
-    gap = 0.0
+def deterministic_mean(p: SocialPEC, obs: np.ndarray, groups: np.ndarray, shift: float = 0.0) -> np.ndarray:
+    """The deterministic forecast of ``obs`` translated by ``shift`` metres, translated back."""
+    fc = p.forecast(
+        History.full(obs + shift, DT_S),
+        horizon=PRED_LEN,
+        n_samples=0,
+        rng=np.random.default_rng(0),
+        groups=groups,
+    )
+    return fc.mean - shift
+
+
+def deterministic_gaps(data: str | None, folds: list[str]) -> tuple[float, float]:
+    """Largest |compiled - eager| of the deterministic forecast over every test window, and eager's
+    own rounding floor: the largest move of eager's forecasts when each window is translated by
+    ``SHIFT_M`` (the model is translation-invariant, so only the floats' rounding changes). Metres."""
+    gap = floor = 0.0
     for fold in folds:
         w = load_split(data, fold, "test")
-        nets = {i: SocialPEC.load(None, fold=fold, inference=i) for i in ("eager", "compiled")}
+        eager, compiled = (SocialPEC.load(None, fold=fold, inference=i) for i in ("eager", "compiled"))
         groups = w.window_index()
         for a, b in window_batches(w, 1):
             lo, hi = w.offsets[a], w.offsets[b]
-            hist = History.full(w.traj[lo:hi, :OBS_LEN], DT_S)
-            means = [
-                p.forecast(
-                    hist, horizon=PRED_LEN, n_samples=0, rng=np.random.default_rng(0), groups=groups[lo:hi]
-                ).mean
-                for p in nets.values()
-            ]
-            gap = max(gap, float(np.abs(means[0] - means[1]).max(initial=0.0)))
-    return gap
+            obs, g = w.traj[lo:hi, :OBS_LEN], groups[lo:hi]
+            ref = deterministic_mean(eager, obs, g)
+            gap = max(gap, float(np.abs(deterministic_mean(compiled, obs, g) - ref).max(initial=0.0)))
+            floor = max(
+                floor, float(np.abs(deterministic_mean(eager, obs, g, SHIFT_M) - ref).max(initial=0.0))
+            )
+    return gap, floor
 
 
 def main() -> int:
@@ -129,7 +143,7 @@ def main() -> int:
         row["within"] += int(gap <= spread)
         row["gap"] = max(row["gap"], gap)
         row["spread"] = max(row["spread"], spread)
-    det_gap = deterministic_gap(args.data, folds)
+    det_gap, floor = deterministic_gaps(args.data, folds)
     within = all(r["within"] == r["n"] for r in rows.values())
     ok = det_gap <= TOLERANCE_M and within
     per_fold = {
@@ -169,7 +183,10 @@ def main() -> int:
             "Per fold, forecasting and scoring (seed 0):\n\n"
             "| fold | eager (s) | compiled (s) | ratio |\n|---|---|---|---|\n" + fold_rows + "\n\n"
             f"**Deterministic forecasts**: the largest |compiled - eager| over every step of every test "
-            f"window is **{det_gap:.2e} m** (tolerance {TOLERANCE_M:g} m).\n\n"
+            f"window is **{det_gap:.2e} m** (tolerance {TOLERANCE_M:g} m). Eager's own rounding floor: "
+            f"its forecasts of each window translated by {SHIFT_M:g} m (which changes only how the floats "
+            f"round) move by up to **{floor:.2e} m**; a pedestrian standing still, whose forecast steps "
+            "straddle the ego frame's 1 cm still threshold, doubles any such difference at each step.\n\n"
             "**Sampled forecasts, in distribution**: each score that depends on the samples, at seed 0, "
             "compiled against eager, beside that score's spread (max - min) over the compiled seeds:\n\n"
             "| scores | within the spread | largest gap | largest spread |\n|---|---|---|---|\n"
@@ -182,6 +199,7 @@ def main() -> int:
             "ratio": ratio,
             "per_fold_s": per_fold,
             "deterministic_gap_m": det_gap,
+            "eager_rounding_floor_m": floor,
             "scores": rows,
             "within_tolerance": ok,
         }

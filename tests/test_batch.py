@@ -15,6 +15,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -277,19 +278,70 @@ def test_the_ray_backend_runs_the_same_episodes_on_a_real_local_ray(tmp_path: Pa
     ]
     failed = [tb for _, st, tb in rows(tmp_path / "ray") if st == "failed" and tb is not None]
     assert len(failed) == 6 and all("ScenarioError" in tb and "could not place" in tb for tb in failed)
-    with sqlite3.connect(tmp_path / "ray" / DB_NAME) as a, sqlite3.connect(tmp_path / "local" / DB_NAME) as b:
-        q = "SELECT key, metrics FROM episodes WHERE status = 'done' ORDER BY key"
-        ma = [
-            (k, {n: v for n, v in json.loads(m).items() if not n.startswith("solve_time")})
-            for k, m in a.execute(q)
-        ]
-        mb = [
-            (k, {n: v for n, v in json.loads(m).items() if not n.startswith("solve_time")})
-            for k, m in b.execute(q)
-        ]
-    assert ma == mb  # the same numbers wherever an episode runs
+    assert stored_metrics(tmp_path / "ray") == stored_metrics(tmp_path / "local")  # wherever it runs
     again = run_batch(study, tmp_path / "ray", workers=2, progress=False, backend="ray")
     assert (again["skipped"], again["done"]) == (6, 0)  # failed ones are retried (and fail again)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.mark.xdist_group("ray")
+def test_a_study_on_a_two_node_ray_cluster_gives_the_local_rows(tmp_path: Path) -> None:
+    """The way to run on a real cluster (docs/studies.md): `ray start --head`, a second node with
+    `ray start --address`, then `simcrowd batch --backend ray --address`. Two single-CPU nodes on
+    loopback: the two episodes running at once are on different nodes."""
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    port, temp = _free_port(), tempfile.mkdtemp(prefix="simcrowd-ray-")  # short: Ray's socket paths
+    address = f"127.0.0.1:{port}"
+    common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
+    head = [str(ray_cli), "start", "--head", "--port", str(port), "--include-dashboard", "false"]
+    try:
+        subprocess.run([*head, "--temp-dir", temp, *common], check=True, capture_output=True, timeout=120)
+        subprocess.run(
+            [str(ray_cli), "start", "--address", address, *common],
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
+        probe = "import ray, sys; ray.init(address=sys.argv[1]); print(sum(n['Alive'] for n in ray.nodes()))"
+        nodes = subprocess.run(
+            [sys.executable, "-c", probe, address], capture_output=True, text=True, timeout=120
+        )
+        assert nodes.stdout.split()[-1] == "2", nodes.stderr[-2000:]
+        study = write(tmp_path, TINY)
+        local = run_batch(study, tmp_path / "local", progress=False, workers=2)
+        cli = [
+            sys.executable,
+            "-m",
+            "simcrowd.tooling.cli",
+            "batch",
+            str(study),
+            "--out",
+            str(tmp_path / "ray"),
+        ]
+        r = subprocess.run(
+            [*cli, "--backend", "ray", "--address", address], capture_output=True, text=True, timeout=600
+        )
+        assert r.returncode == 0, r.stderr[-2000:]
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, timeout=120)
+        shutil.rmtree(temp, ignore_errors=True)
+    assert local["done"] == 6 and rows(tmp_path / "ray") == rows(tmp_path / "local")
+    assert stored_metrics(tmp_path / "ray") == stored_metrics(tmp_path / "local")  # to the last digit
+
+
+def stored_metrics(outdir: Path) -> list[tuple[str, dict[str, Any]]]:
+    """Each stored episode's metrics but its solve times (wall-clock, so never equal)."""
+    with sqlite3.connect(outdir / DB_NAME) as db:
+        got = db.execute("SELECT key, metrics FROM episodes WHERE status = 'done' ORDER BY key").fetchall()
+    return [(k, {n: v for n, v in json.loads(m).items() if not n.startswith("solve_time")}) for k, m in got]
 
 
 def test_an_unknown_backend_is_refused(tmp_path: Path) -> None:
