@@ -51,5 +51,6 @@ nav:
       - Fault battery: results/fault-battery.md
       - Reusing the counterfactual crowd: results/counterfactual-reuse.md
       - Evaluation speed: results/evaluation-speed.md
+      - The oracle's cost: results/oracle-cost.md
       - Structured scenes in closed loop: results/structured-closed-loop.md
       - Installing beside your own torch: results/install-keeps-torch.md

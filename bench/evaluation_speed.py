@@ -160,6 +160,7 @@ def main() -> int:
     print(
         f"deterministic forecasts: largest |compiled - eager| {det_gap:.2e} m (tolerance {TOLERANCE_M:g} m)"
     )
+    print(f"eager's own rounding (each window translated by {SHIFT_M:g} m): largest move {floor:.2e} m")
     for name, r in rows.items():
         gaps = f"largest gap {r['gap']:.4g}, spread {r['spread']:.4g}"
         print(f"{name:28s} {r['within']}/{r['n']} within the seed spread; {gaps}")

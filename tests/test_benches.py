@@ -231,6 +231,18 @@ def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
     assert data["within_tolerance"] is True and 0 < data["deterministic_gap_m"] <= 1e-4
 
 
+def test_oracle_cost(bench: Bench, tmp_path: Path) -> None:
+    page = tmp_path / "oracle-cost.md"
+    _, out = bench("oracle_cost", "--seconds", "2", "--repeats", "1", "--page", page)
+    rows = re.findall(r"^(\S+)\s+(oracle|social-pec|cv)\s+(\d+)\s+([\d.]+)\s+([\d.]+)%", out, re.M)
+    assert [(r[0], r[1]) for r in rows] == [
+        (scene, p) for scene in ("circle-20", "bench-corridor") for p in ("oracle", "social-pec", "cv")
+    ]
+    assert all(int(r[2]) > 0 and float(r[3]) > 0 for r in rows)  # forecasts made, and timed
+    assert len(re.findall(r"^fork alone, \S+: [\d.]+ ms$", out, re.M)) == 2
+    assert len(page_json(page)["data"]["rows"]) == 6
+
+
 def test_crowd_obstacles_speed(bench: Bench) -> None:
     scene = TEST_DATA / "obstacles-doorway.toml"
     _, out = bench("crowd_obstacles_speed", "--seconds", "0.8", "--models", "orca", "cv", "--scenes", scene)
