@@ -94,7 +94,8 @@ def main() -> int:
             "| scene | predictor | forecasts | ms each | share (%) | crowd tick (ms) | in crowd ticks |\n"
             "|---|---|---|---|---|---|---|\n" + table + f"\n\nThe fork alone (the copy, no step): {forks}.\n"
         )
-        print(write(args.page, "The oracle's cost in a reactive crowd", body, {"rows": rows, "fork_ms": fork_ms}))
+        data = {"rows": rows, "fork_ms": fork_ms}
+        print(write(args.page, "The oracle's cost in a reactive crowd", body, data))
     return 0
 
 

@@ -400,10 +400,11 @@ class SocialPECNet(nn.Module):
 
     def set_inference(self, inference: str) -> SocialPECNet:
         """'eager' (torch's kernels, op by op: the floats every other host gets) or 'compiled' (the
-        encoders as one ``torch.compile`` kernel each, ``encode_fused``: about 1.5-2x faster on CPU,
-        forecasts within about 1e-4 m of eager, as close as eager's own rounding; needs a C++ compiler, and compiles for about 20 s on first
-        use in a process, or a few with torch's cache warm). Compiling happens here, so a machine
-        that cannot is refused in one line before any work."""
+        encoders as one ``torch.compile`` kernel each, ``encode_fused``: about 1.5x faster on CPU,
+        forecasts within about 1e-4 m of eager, as close as eager's own rounding; needs a C++
+        compiler, and compiles for about 20 s on first use in a process, or a few with torch's
+        cache warm). Compiling happens here, so a machine that cannot is refused in one line
+        before any work."""
         if inference not in INFERENCE:
             raise UnknownNameError("inference", inference, INFERENCE)
         if inference == "compiled":
