@@ -62,7 +62,7 @@ def main() -> int:
                 "predictor": name,
                 "forecasts": calls,
                 "ms_per_forecast": 1e3 * each,
-                "share": share,
+                "share_pct": 100 * share,
                 "crowd_tick_ms": 1e3 * tick,
                 "forecast_in_ticks": each / tick,
             }
@@ -82,7 +82,7 @@ def main() -> int:
     if args.page:
         table = "\n".join(
             f"| {r['scene']} | {r['predictor']} | {r['forecasts']} | {r['ms_per_forecast']:.2f} | "
-            f"{100 * float(r['share']):.1f} | {r['crowd_tick_ms']:.2f} | {r['forecast_in_ticks']:.1f} |"
+            f"{r['share_pct']:.1f} | {r['crowd_tick_ms']:.2f} | {r['forecast_in_ticks']:.1f} |"
             for r in rows
         )
         forks = ", ".join(f"{k} {v:.3f} ms" for k, v in fork_ms.items())
