@@ -407,6 +407,14 @@ def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Pat
         (["predict", "train", "--fold", "hotel", "--max-minutes", "nan"], "a positive number of minutes"),
         (["predict", "train", "--fold", "hotel", "--epochs", "0"], "--epochs: expected an integer from 1 to"),
         (["predict", "evaluate", "--fold", "all", "--fold", "eth"], "'all' is every fold; give it alone"),
+        (
+            ["predict", "evaluate", "--inference", "compild"],
+            "unknown inference 'compild'; did you mean 'compiled'?",
+        ),
+        (
+            ["predict", "evaluate", "--precision", "bf16", "--inference", "compiled"],
+            "inference 'compiled' runs in fp32; bf16 precision is eager only",
+        ),
         (["scenarios", "list", "--tag", "replayy"], "unknown scenario tag 'replayy'; did you mean 'replay'?"),
     ],
 )

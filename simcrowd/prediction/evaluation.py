@@ -56,6 +56,7 @@ from simcrowd.prediction.predictors.registry import (
     predictor_plugin,
 )
 from simcrowd.prediction.predictors.social_pec import (
+    INFERENCE,
     SocialPECConfig,
     SocialPECNet,
     ego_frames,
@@ -629,6 +630,10 @@ def evaluate(
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
     if inference is None:
         inference = "compiled" if precision == "fp32" else "eager"
+    if inference not in INFERENCE:  # before the data loads and the progress bar starts
+        raise UnknownNameError("inference", inference, INFERENCE)
+    if inference == "compiled" and precision != "fp32":
+        raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work
         if not predictor_plugin(n).builtin:
