@@ -75,7 +75,7 @@ SKIPPED = {
     ],
     "docs/studies.md": [
         ".venv/bin/simcrowd batch scenarios/studies/inattention-sweep",
-        "ray start --head --port 6379                   # on the hea",
+        "ray start --head --port 6379                   # on the head",
     ],
 }
 
