@@ -195,8 +195,10 @@ def main() -> None:
         f"  a {args.matmul_size}^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
         f"bf16 {matmul_rate(n=args.matmul_size, dtype=torch.bfloat16):.1f} GFLOP/s"
     )
-    d, k, r = results["fp32, compiled"]
-    print("  targets (fp32 compiled: within 1e-4 m of eager, whose forecasts equal the tables'):")
+    # The targets hold the faster of the fp32 kernels (compiled ones within eager's own rounding).
+    fastest = min(("fp32", "fp32, compiled"), key=lambda k: results[k][0])
+    d, k, r = results[fastest]
+    print(f"  targets ({fastest}, the faster fp32 kernels):")
     for what, got, target in (
         ("deterministic, every neighbour", f"{d * 1e3:.1f} ms", "<= 35 ms"),
         ("deterministic, 4 m radius", f"{r * 1e3:.1f} ms", "<= 10 ms"),

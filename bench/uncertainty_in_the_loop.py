@@ -48,6 +48,8 @@ GROUP_LABEL = {
 }
 LAWS = ("social-pec", "social-pec-t", "social-pec-conformal")
 TOLERANCE_PT = 2.0
+# The risk sweep's paired metrics and the sign of delta 0.1 minus delta 0.05 the ordering expects.
+SWEEP_METRICS = (("min_distance_m", -1), ("path_length_ratio", -1))
 LAW_LABEL = {"social-pec": "Gaussian", "social-pec-t": "Student-t", "social-pec-conformal": "conformal"}
 
 
@@ -144,7 +146,7 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
     from simcrowd.core.stats import holm, paired
     from simcrowd.tooling.report import episode_values
 
-    # Per (law, adaptive): two paired comparisons, then the violation rates at both deltas.
+    # Per (law, adaptive): the paired comparisons, then the violation rates at both deltas.
     tests: list[tuple[str, float, str, int, Any]] = []
     viols: dict[tuple[str, float], tuple[float, float, int]] = {}
     for pred in LAWS:
@@ -154,7 +156,7 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
                 continue
             va = {_key(r): episode_values(r) for r in a}
             vb = {_key(r): episode_values(r) for r in b}
-            for metric, expect in (("min_distance_m", -1), ("path_length_ratio", -1)):
+            for metric, expect in SWEEP_METRICS:
                 res = paired({k: v[metric] for k, v in va.items()}, {k: v[metric] for k, v in vb.items()})
                 tests.append((pred, step, metric, expect, res))
             v05, v10 = (
@@ -168,7 +170,7 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
         "|---|---|---|---|---|---|---|---|---|",
     ]
     data = []
-    for i, (pred, step, metric, expect, res) in enumerate(tests):
+    for pred, step, metric, expect, res in tests:
         p = next(adj)
         ok = bool(res.n >= 2 and np.sign(res.diff) == expect and p < 0.05)
         lines.append(
@@ -190,7 +192,7 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
                 "as_expected": ok,
             }
         )
-        if i % 2 == 1:  # after the pair, the violation rates of this law and adaptive setting
+        if metric == SWEEP_METRICS[-1][0]:  # after its comparisons, this setting's violation rates
             v05, v10, n = viols[(pred, step)]
             ok = v05 <= 0.05 and v10 <= 0.1
             lines.append(

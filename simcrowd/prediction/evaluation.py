@@ -56,9 +56,9 @@ from simcrowd.prediction.predictors.registry import (
     predictor_plugin,
 )
 from simcrowd.prediction.predictors.social_pec import (
-    INFERENCE,
     SocialPECConfig,
     SocialPECNet,
+    check_inference,
     ego_frames,
     finite_k_factor,
 )
@@ -630,10 +630,7 @@ def evaluate(
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
     if inference is None:
         inference = "compiled" if precision == "fp32" else "eager"
-    if inference not in INFERENCE:  # before the data loads and the progress bar starts
-        raise UnknownNameError("inference", inference, INFERENCE)
-    if inference == "compiled" and precision != "fp32":
-        raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
+    check_inference(inference, precision)  # before the data loads and the progress bar starts
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work
         if not predictor_plugin(n).builtin:

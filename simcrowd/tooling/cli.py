@@ -721,7 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--inference",
-        help="Social-PEC's kernels: compiled (default for fp32; within 1e-4 m of eager, faster) or eager",
+        help="Social-PEC's kernels: compiled (fp32's default; faster, within eager's own rounding) or eager",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument(

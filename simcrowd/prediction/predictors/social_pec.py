@@ -369,6 +369,15 @@ def compiled_encode() -> Callable[..., Tensor]:
 # Inference backends of ``SocialPECNet.set_inference``.
 INFERENCE = ("eager", "compiled")
 
+
+def check_inference(inference: str, precision: str) -> None:
+    """Refuse an unknown inference backend, or the compiled kernels with bf16 (only eager runs it)."""
+    if inference not in INFERENCE:
+        raise UnknownNameError("inference", inference, INFERENCE)
+    if inference == "compiled" and precision != "fp32":
+        raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
+
+
 # Pairs per context-encoder call. Training's gradient sums depend on the chunks, so its size is
 # fixed with the shipped weights; inference's floats do not (each pair is encoded alone and the max
 # over neighbours is exact), and smaller chunks keep its temporaries nearer the cache: 20 sampled
@@ -405,12 +414,8 @@ class SocialPECNet(nn.Module):
         compiler, and compiles for about 20 s on first use in a process, or a few with torch's
         cache warm). Compiling happens here, so a machine that cannot is refused in one line
         before any work."""
-        if inference not in INFERENCE:
-            raise UnknownNameError("inference", inference, INFERENCE)
+        check_inference(inference, "fp32" if self.target_enc.conv_dtype == torch.float32 else "bf16")
         if inference == "compiled":
-            if self.target_enc.conv_dtype != torch.float32:
-                raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
-            self.inference = inference
             probe = torch.zeros(2, self.config.obs_len, 2)
             try:  # torch's compiler warns of its own deprecations, nothing a user can act on
                 with torch.inference_mode(), warnings.catch_warnings():
@@ -418,7 +423,6 @@ class SocialPECNet(nn.Module):
                     self.target_enc.fused(probe, activate=True)
                     self.context_enc.fused(probe, activate=False)
             except Exception as e:  # the compiler's own errors have no common base class
-                self.inference = "eager"
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise ConfigError(
                     f"inference 'compiled': torch.compile failed here ({first}); use 'eager'"
@@ -433,8 +437,7 @@ class SocialPECNet(nn.Module):
             raise UnknownNameError("precision", precision, dtypes)
         if precision != "fp32" and self.training:
             raise ConfigError("bf16 precision is for inference; call .eval() first")
-        if precision != "fp32" and self.inference == "compiled":
-            raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
+        check_inference(self.inference, precision)
         self.target_enc.conv_dtype = self.context_enc.conv_dtype = dtypes[precision]
         return self
 
