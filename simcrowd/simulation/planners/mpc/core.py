@@ -47,7 +47,7 @@ from simcrowd.simulation.planners.route import route_corners
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
 # Which tier gave a plan (``info["tier"]``), in the order they are tried.
-TIER_QP, TIER_RELAXED, TIER_PREVIOUS, TIER_EVADE, TIER_LEAST_VIOLATION, TIER_BRAKE = range(6)
+TIER_QP, TIER_RELAXED, TIER_PREVIOUS, TIER_EVADE, TIER_LEAST_VIOLATION, TIER_BRAKE, TIER_YIELD = range(7)
 HOMOTOPY_RANGE_M = 1.0  # a pedestrian whose constraint margin along the guess is below this conflicts
 HOMOTOPY_CLEARANCE_M = 0.3  # the via point's distance beyond the constraint's edge
 HYSTERESIS = 0.1  # another class must be this much cheaper (fraction of the cost) to switch to
@@ -57,6 +57,10 @@ HOMOTOPY_CLEAR_M = 0.1  # a first plan this far inside every exact constraint ne
 # closes a heading error in about 1 / gain = 0.5 s, well inside the horizon.
 STEER_PASSED_M = 0.3
 STEER_GAIN_PER_S = 2.0
+# Yielding among walls: the spot beside the robot, to the right of its way, it may step aside to
+# (at most this far), and the gap it leaves to the wall beyond its obstacle clearance.
+YIELD_LATERAL_M = 1.5
+YIELD_WALL_GAP_M = 0.05
 
 
 @dataclass
@@ -507,6 +511,7 @@ class ChanceMPC:
             "risk_relaxed": 0.0,
             "solver_failed": 0.0,
             "evade": 0.0,
+            "yield": 0.0,
         }
         if levels is not None:  # the regions' level per forecast step, for the in-loop coverage
             info.update({f"cc_level_{h + 1}": float(p) for h, p in enumerate(levels.levels)})
@@ -524,6 +529,8 @@ class ChanceMPC:
             # Feasible, or rows only beyond evade_within_s need slack (say, a growing covariance's
             # back-off far ahead): the plan is used and re-planned before then.
             info["homotopy"] = float(switched)
+            if self._retreats(step, found):
+                return self._yield(step, t0, info)
             return self._take(found, step, t0, info, TIER_QP)
         if cfg.backoff_relaxed < 1 and step.kappa_row > 0 and (step.cov[step.active] > 0).any():
             # The risk cannot be met: keep the forecast means clear by a smaller back-off. The
@@ -532,6 +539,8 @@ class ChanceMPC:
             relaxed, least_relaxed, switched = self._best(step, guesses, info)
             if relaxed is not None:
                 info["risk_relaxed"], info["homotopy"] = 1.0, float(switched)
+                if self._retreats(step, relaxed):
+                    return self._yield(step, t0, info)
                 return self._take(relaxed, step, t0, info, TIER_RELAXED)
             least = least_relaxed or least  # evading keeps the bodies apart, not the full back-off
         # No safe plan: every candidate needs slack within evade_within_s, or every solve failed.
@@ -551,15 +560,78 @@ class ChanceMPC:
         if evade is not None:
             info["evade"] = 1.0
             info["iterations"] += evade.iterations
+            if self._retreats(step, evade):
+                return self._yield(step, t0, info)
             return self._take(evade, step, t0, info, TIER_EVADE, PlanStatus.FALLBACK_BRAKE)
         if least is not None:
             return self._take(least, step, t0, info, TIER_LEAST_VIOLATION, PlanStatus.FALLBACK_BRAKE)
         return self._brake(step, t0, info)
 
+    # -- yielding among walls ------------------------------------------------------------------
+
+    def _retreats(self, step: Step, sol: Solution) -> bool:
+        """Whether ``sol`` goes more than ``yield_retreat_m`` back along the route's first leg within
+        ``evade_within_s``, among walls: people coming the other way in a passage leave no plan
+        that keeps their back-off, and the cheapest feasible one drives back ahead of them, for as
+        long as they come."""
+        cfg = self.config
+        if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles:
+            return False
+        way = step.corners[0] - step.z_now[:2]
+        length = float(np.hypot(*way))
+        if length < 1e-6:
+            return False
+        soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2] - step.z_now[:2]
+        return float((soon @ way).min()) / length < -cfg.yield_retreat_m
+
+    def _yield(self, step: Step, t0: float, info: dict[str, float]) -> PlanResult:
+        """Instead of retreating: step aside to the right of the way, up to the wall, and stand, so
+        the people coming pass on the other side (``info["yield"] = 1``). The move keeps the walls'
+        rows and keeps the forecast means a body apart (no back-off) over ``evade_within_s``; if it
+        cannot, or the solve fails, the robot brakes where it is. A standing robot is the people's
+        to pass: people who come close to it do so by their own step."""
+        cfg, z_now = self.config, step.z_now
+        info["yield"] = 1.0
+        way = step.corners[0] - z_now[:2] if step.corners is not None else self.goal - z_now[:2]
+        way = way / max(float(np.hypot(*way)), 1e-9)
+        right = np.array([way[1], -way[0]])
+        hit = float(step.obstacles.ray_hits(z_now[None, :2], right[None])[0])
+        side = (
+            min(hit - step.obstacle_radius_m - YIELD_WALL_GAP_M, YIELD_LATERAL_M)
+            if math.isfinite(hit)
+            else 0.0
+        )
+        spot = z_now[:2] + max(side, 0.0) * right
+        guess = steer(z_now, [(math.inf, spot)], self.lim, cfg.dt_s, cfg.horizon)
+        aside = replace(
+            step, ref=np.repeat(spot[None], cfg.horizon, axis=0), active=np.zeros_like(step.active)
+        )
+        sol = self.backend.solve(aside, guess)
+        if sol is not None:
+            info["iterations"] += sol.iterations
+            soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2]
+            a = step.active
+            clear = (
+                not a.any()
+                or float(
+                    chance_margin(
+                        soon,
+                        step.mu[a, : len(soon)],
+                        step.cov[a, : len(soon)],
+                        0.0,
+                        step.radius_m - cfg.margin_m,
+                    ).min()
+                )
+                >= 0.0
+            )
+            if clear and step.obstacle_margin_min(sol.z[1:, :2]) >= -cfg.slack_tol_m:
+                return self._take(sol, step, t0, info, TIER_YIELD)
+        return self._brake(step, t0, info)
+
     def _take(
         self, sol: Solution, step: Step, t0: float, info: dict, tier: int, status: PlanStatus | None = None
     ) -> PlanResult:
-        if tier in (TIER_QP, TIER_RELAXED):
+        if tier in (TIER_QP, TIER_RELAXED, TIER_YIELD):
             self._failures = 0
         self.backend.taken(sol)
         if status is None:

@@ -83,6 +83,10 @@ class MPCConfig:
     obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
     obstacle_margin_m: float = non_negative(0.05)
     obstacle_range_m: float = positive(2.0)
+    # Among walls, a plan going this far back along the route within evade_within_s is a retreat
+    # before people coming the other way: the robot steps aside to the wall and stands instead
+    # (``core.ChanceMPC._yield``; 0: never).
+    yield_retreat_m: float = non_negative(0.2)
     # A wall is where it is, a pedestrian's row is a forecast with a back-off: when both cannot be
     # kept, the plan gives way on the pedestrians' rows first (the evasive plan included, where the
     # walls' rows do not fade with time either).
