@@ -151,3 +151,29 @@ def test_the_feasibility_search_goes_through_the_doorway_and_not_through_a_wall(
     closed.write_text(text + '\n[[obstacles]]\nkind = "box"\ncenter = [0.0, 1.7]\nsize = [0.2, 1.6]\n')
     shut = check_scenario(read_scenario(closed), config=SearchConfig(max_nodes=3000))
     assert not shut.feasible and math.isfinite(shut.closest_to_goal_m) and shut.closest_to_goal_m > 3.0
+
+
+def _hallway_pass(seed: int, time_limit_s: float, **mpc: float) -> tuple[dict[str, float], np.ndarray, list]:
+    """The shipped hallway-passing scene (six walkers coming head-on down a 2.4 m hallway) with the
+    MPC on Social-PEC forecasts, as the structured closed-loop bench runs it."""
+    import torch
+
+    from simcrowd.simulation.factories import episode_predictor
+    from simcrowd.simulation.scenario import load_scenario
+
+    torch.set_num_threads(1)
+    sc = dataclasses.replace(load_scenario("hallway-pass-medium"), time_limit_s=time_limit_s)
+    res = run_episode(sc, episode_planner("mpc", sc, **mpc), episode_predictor("social-pec", sc), seed=seed,
+                      counterfactual=False)  # fmt: skip
+    return res.metrics, res.log.robot_pose[:, 0], res.log.plans
+
+
+def test_the_mpc_steps_aside_to_the_wall_rather_than_retreating_down_a_hallway() -> None:
+    # Without the yield, people coming head-on leave no plan that keeps their back-off, and the
+    # cheapest feasible one drives back ahead of them: seed 1 was pushed back 2 m by 22 s.
+    _, x, _ = _hallway_pass(1, 22.0, yield_retreat_m=0.0)
+    assert float((np.maximum.accumulate(x) - x).max()) > 1.5
+    m, x, plans = _hallway_pass(1, 40.0)
+    assert m["success_no_robot_caused"] == 1.0 and m["obstacle_contact"] == 0.0
+    assert float((np.maximum.accumulate(x) - x).max()) < 0.6
+    assert any(p.info.get("yield") == 1.0 for p in plans)

@@ -61,6 +61,8 @@ STEER_GAIN_PER_S = 2.0
 # (at most this far), and the gap it leaves to the wall beyond its obstacle clearance.
 YIELD_LATERAL_M = 1.5
 YIELD_WALL_GAP_M = 0.05
+YIELD_RANGE_M = 4.0  # someone ahead within this (centre distance) is coming: a retreat is before them
+YIELD_PASS_WIDTH_M = 0.8  # free width the robot leaves beside it: a walker's 0.5 m and room to pass
 
 
 @dataclass
@@ -317,10 +319,12 @@ class ChanceMPC:
     for up to ``fallback_steps`` failed steps in a row (FALLBACK_PREVIOUS, solver failures only);
     else the evasive problem, which maximises clearance within the robot's limits (FALLBACK_BRAKE
     with ``info["evade"] = 1``); else the plan with the least slack (FALLBACK_BRAKE); else braking
-    in place (FALLBACK_BRAKE).
+    in place (FALLBACK_BRAKE). Among walls, a plan of the QP, the relaxed back-off or evade that
+    retreats along the route before people coming (:meth:`_retreats`) is replaced by stepping
+    aside and standing where there is room (:meth:`_yield`, TIER_YIELD, SOLVED).
     ``info``: ``tier`` (``TIER_*``), ``candidates`` (guesses solved), ``homotopy`` (1: the plan
     came from another class than the previous plan's), ``infeasible``, ``slack_from_s``,
-    ``risk_relaxed``, ``solver_failed`` (1: no solve gave a usable plan), ``evade``,
+    ``risk_relaxed``, ``solver_failed`` (1: no solve gave a usable plan), ``evade``, ``yield``,
     ``true_constraint_min_m`` (the exact constraint on the returned path, without slack),
     ``cc_*`` (the risk and rows the metrics check the path against) and ``iterations``.
     """
@@ -529,9 +533,7 @@ class ChanceMPC:
             # Feasible, or rows only beyond evade_within_s need slack (say, a growing covariance's
             # back-off far ahead): the plan is used and re-planned before then.
             info["homotopy"] = float(switched)
-            if self._retreats(step, found):
-                return self._yield(step, t0, info)
-            return self._take(found, step, t0, info, TIER_QP)
+            return self._take_or_yield(found, step, t0, info, TIER_QP)
         if cfg.backoff_relaxed < 1 and step.kappa_row > 0 and (step.cov[step.active] > 0).any():
             # The risk cannot be met: keep the forecast means clear by a smaller back-off. The
             # step's risk is then more than delta, and it says so.
@@ -539,9 +541,7 @@ class ChanceMPC:
             relaxed, least_relaxed, switched = self._best(step, guesses, info)
             if relaxed is not None:
                 info["risk_relaxed"], info["homotopy"] = 1.0, float(switched)
-                if self._retreats(step, relaxed):
-                    return self._yield(step, t0, info)
-                return self._take(relaxed, step, t0, info, TIER_RELAXED)
+                return self._take_or_yield(relaxed, step, t0, info, TIER_RELAXED)
             least = least_relaxed or least  # evading keeps the bodies apart, not the full back-off
         # No safe plan: every candidate needs slack within evade_within_s, or every solve failed.
         info["solver_failed"] = float(least is None)
@@ -560,9 +560,7 @@ class ChanceMPC:
         if evade is not None:
             info["evade"] = 1.0
             info["iterations"] += evade.iterations
-            if self._retreats(step, evade):
-                return self._yield(step, t0, info)
-            return self._take(evade, step, t0, info, TIER_EVADE, PlanStatus.FALLBACK_BRAKE)
+            return self._take_or_yield(evade, step, t0, info, TIER_EVADE, PlanStatus.FALLBACK_BRAKE)
         if least is not None:
             return self._take(least, step, t0, info, TIER_LEAST_VIOLATION, PlanStatus.FALLBACK_BRAKE)
         return self._brake(step, t0, info)
@@ -571,62 +569,73 @@ class ChanceMPC:
 
     def _retreats(self, step: Step, sol: Solution) -> bool:
         """Whether ``sol`` goes more than ``yield_retreat_m`` back along the route's first leg within
-        ``evade_within_s``, among walls: people coming the other way in a passage leave no plan
-        that keeps their back-off, and the cheapest feasible one drives back ahead of them, for as
-        long as they come."""
+        ``evade_within_s`` while someone is ahead within YIELD_RANGE_M, among walls: people coming
+        the other way in a passage leave no plan that keeps their back-off, and the cheapest
+        feasible one drives back ahead of them, for as long as they come."""
         cfg = self.config
-        if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles:
+        if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles or not step.active.any():
             return False
         way = step.corners[0] - step.z_now[:2]
         length = float(np.hypot(*way))
         if length < 1e-6:
             return False
+        way = way / length
+        rel = step.mu[step.active, 0] - step.z_now[:2]
+        along = rel @ way
+        if not ((along > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < YIELD_RANGE_M)).any():
+            return False
         soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2] - step.z_now[:2]
-        return float((soon @ way).min()) / length < -cfg.yield_retreat_m
+        return float((soon @ way).min()) < -cfg.yield_retreat_m
 
-    def _yield(self, step: Step, t0: float, info: dict[str, float]) -> PlanResult:
-        """Instead of retreating: step aside to the right of the way, up to the wall, and stand, so
-        the people coming pass on the other side (``info["yield"] = 1``). The move keeps the walls'
-        rows and keeps the forecast means a body apart (no back-off) over ``evade_within_s``; if it
-        cannot, or the solve fails, the robot brakes where it is. A standing robot is the people's
-        to pass: people who come close to it do so by their own step."""
+    def _yield(self, step: Step, info: dict[str, float]) -> Solution | None:
+        """A plan that steps aside to the right of the way, up to the wall, and stands, so the
+        people coming pass on its other side; None where that side leaves them less than
+        YIELD_PASS_WIDTH_M (a passage too narrow for both: backing out of it is right), where the
+        step aside would come within a body of a forecast mean (no back-off) within
+        ``evade_within_s``, or where the solve fails. It keeps the walls' rows. People who come
+        close to a standing robot do so by their own step."""
         cfg, z_now = self.config, step.z_now
-        info["yield"] = 1.0
-        way = step.corners[0] - z_now[:2] if step.corners is not None else self.goal - z_now[:2]
+        assert step.corners is not None  # _retreats said so
+        way = step.corners[0] - z_now[:2]
         way = way / max(float(np.hypot(*way)), 1e-9)
         right = np.array([way[1], -way[0]])
-        hit = float(step.obstacles.ray_hits(z_now[None, :2], right[None])[0])
-        side = (
-            min(hit - step.obstacle_radius_m - YIELD_WALL_GAP_M, YIELD_LATERAL_M)
-            if math.isfinite(hit)
-            else 0.0
-        )
+        walls, clearance = step.obstacles, step.obstacle_radius_m
+        hit = float(walls.ray_hits(z_now[None, :2], right[None])[0])
+        side = min(hit - clearance - YIELD_WALL_GAP_M, YIELD_LATERAL_M) if math.isfinite(hit) else 0.0
         spot = z_now[:2] + max(side, 0.0) * right
+        if float(walls.ray_hits(spot[None], -right[None])[0]) - clearance < YIELD_PASS_WIDTH_M:
+            return None
         guess = steer(z_now, [(math.inf, spot)], self.lim, cfg.dt_s, cfg.horizon)
         aside = replace(
             step, ref=np.repeat(spot[None], cfg.horizon, axis=0), active=np.zeros_like(step.active)
         )
         sol = self.backend.solve(aside, guess)
-        if sol is not None:
-            info["iterations"] += sol.iterations
-            soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2]
-            a = step.active
-            clear = (
-                not a.any()
-                or float(
-                    chance_margin(
-                        soon,
-                        step.mu[a, : len(soon)],
-                        step.cov[a, : len(soon)],
-                        0.0,
-                        step.radius_m - cfg.margin_m,
-                    ).min()
-                )
-                >= 0.0
-            )
-            if clear and step.obstacle_margin_min(sol.z[1:, :2]) >= -cfg.slack_tol_m:
-                return self._take(sol, step, t0, info, TIER_YIELD)
-        return self._brake(step, t0, info)
+        if sol is None:
+            return None
+        info["iterations"] += sol.iterations
+        soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2]
+        a = step.active
+        bodies = step.radius_m - cfg.margin_m
+        if (
+            float(chance_margin(soon, step.mu[a, : len(soon)], step.cov[a, : len(soon)], 0.0, bodies).min())
+            < 0
+        ):
+            return None
+        if step.obstacle_margin_min(sol.z[1:, :2]) < -cfg.slack_tol_m:
+            return None
+        info["yield"] = 1.0
+        return sol
+
+    def _take_or_yield(
+        self, sol: Solution, step: Step, t0: float, info: dict, tier: int, status: PlanStatus | None = None
+    ) -> PlanResult:
+        """Take ``sol``, or, when it retreats before people coming (:meth:`_retreats`), the plan that
+        steps aside (:meth:`_yield`) where there is one."""
+        if self._retreats(step, sol):
+            aside = self._yield(step, info)
+            if aside is not None:
+                return self._take(aside, step, t0, info, TIER_YIELD)
+        return self._take(sol, step, t0, info, tier, status)
 
     def _take(
         self, sol: Solution, step: Step, t0: float, info: dict, tier: int, status: PlanStatus | None = None
