@@ -461,3 +461,37 @@ def test_structured_closed_loop(bench: Bench, tmp_path: Path) -> None:
     assert len(scl.scenes("unshipped", None, None)) == len(scl.VARIANTS)  # every layout validates
     goal = scl.blind_corner(60.0)["robot"]["goal"]  # 60 degrees between the legs: a 120-degree turn
     assert math.isclose(math.degrees(math.atan2(goal[1], goal[0])), 120.0)
+
+
+def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
+    """Its study is 384 episodes: here its report (``--report-only``) of a store holding the MPC at
+    delta 0.05 and 0.1 with two error laws on one synthetic suite scene for 2 s, its page and plot."""
+    from simcrowd.tooling.batch import run_batch
+
+    out = tmp_path / "store"
+    study = tmp_path / "tiny.toml"
+    study.write_text(
+        'scenarios = ["suite-synthetic-circle-r4-12"]\npredictors = ["social-pec", "social-pec-t"]\n'
+        'seeds = [0]\ntime_limit_s = 2.0\n\n[[planners]]\nname = "mpc"\ngrid = { delta = [0.05, 0.1] }\n'
+    )
+    assert run_batch(study, out, progress=False)["done"] == 4
+    page, png = tmp_path / "u.md", tmp_path / "u.png"
+    args = ("--out", out, "--report-only", "--page", page, "--plot", png)
+    _, printed = bench("uncertainty_in_the_loop", *args)
+    cover, sweep = tables(printed)
+    assert [r[:3] for r in cover["rows"]] == [
+        ["social-pec", "0.05", "0"], ["social-pec", "0.1", "0"],
+        ["social-pec-t", "0.05", "0"], ["social-pec-t", "0.1", "0"],
+    ]  # fmt: skip
+    # Per law: the two paired metrics, then the violation rates at both deltas; one pair is no test.
+    assert [(r[0], r[2]) for r in sweep["rows"]] == [
+        (law, m) for law in ("social-pec", "social-pec-t")
+        for m in ("`min_distance_m`", "`path_length_ratio`", "cc_violation_rate")
+    ]  # fmt: skip
+    assert all(r[-1] == "no" for r in sweep["rows"] if r[2] != "cc_violation_rate")
+    assert png.read_bytes().startswith(PNG)
+    data = page_json(page)["data"]
+    assert len(data["coverage"]) == 4 * 3  # replay, reactive, all: for each config
+    metrics = ["min_distance_m", "path_length_ratio", "cc_violation_rate"]
+    assert [d["metric"] for d in data["sweep"]] == metrics * 2
+    assert all(0.0 <= d["cover"] <= 1.0 for d in data["coverage"] if d["episodes"])
