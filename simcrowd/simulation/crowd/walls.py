@@ -112,22 +112,26 @@ def keep_out(
     return push_out(obstacles, e, radius_m) if cut.any() else e
 
 
-def passage_width(obstacles: ObstacleMap, points: np.ndarray) -> np.ndarray:
+def passage_width(obstacles: ObstacleMap, points: np.ndarray, *, below: float = np.inf) -> np.ndarray:
     """``(...)`` the free width across the passage at each of ``points (..., 2)``: the clearance to
     the nearest piece plus the free distance straight away from it to the next (``inf`` with nothing
-    on the far side, 0 inside a piece)."""
+    on the far side, 0 inside a piece). Where the clearance alone is ``below`` or more the width is
+    at least that and only the clearance is given (the ray to the far side is the cost)."""
     pts = np.asarray(points, dtype=float)
     flat = pts.reshape(-1, 2)
     d, q = obstacles.distance(flat)
-    away = flat - q
+    width = np.where(d > 1e-9, d, 0.0)
+    far = (d > 1e-9) & (d < below)
+    away = flat[far] - q[far]
     u = away / np.maximum(np.linalg.norm(away, axis=1), EPS)[:, None]
-    width = np.where(d > 1e-9, d + obstacles.ray_hits(flat, u), 0.0)
+    width[far] += obstacles.ray_hits(flat[far], u)
     return width.reshape(pts.shape[:-1])
 
 
 def _single_file(obstacles: ObstacleMap, points: np.ndarray, radius_m: float) -> np.ndarray:
-    w = passage_width(obstacles, points)
-    return (w > 0) & (w < ABREAST_RADII * radius_m)
+    limit = ABREAST_RADII * radius_m
+    w = passage_width(obstacles, points, below=limit)
+    return (w > 0) & (w < limit)
 
 
 def yield_at_passages(
@@ -167,8 +171,9 @@ def yield_at_passages(
     t = np.arange(0.0, PASSAGE_LOOK_AHEAD_M + 1e-9, PASSAGE_STEP_M)
     ahead = others_pos[:, None, None] + t[None, None, :, None] * rays[:, :, None]  # (M, A, S, 2)
     reach = obstacles.ray_hits(np.repeat(others_pos, len(ang), axis=0), rays.reshape(-1, 2)).reshape(m, -1)
-    narrow = _single_file(obstacles, ahead, radius_m) & (t[None, None] <= reach[..., None])
-    narrow &= moving[:, None, None]
+    # Only the points in sight along a moving walker's rays are looked at (the widths are the cost).
+    narrow = (t[None, None] <= reach[..., None]) & moving[:, None, None]
+    narrow[narrow] = _single_file(obstacles, ahead[narrow], radius_m)
     dist = np.where(narrow, t[None, None], np.inf).reshape(m, -1)
     k = dist.argmin(axis=1)
     claim = dist[np.arange(m), k]
