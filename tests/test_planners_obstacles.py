@@ -155,25 +155,22 @@ def test_the_feasibility_search_goes_through_the_doorway_and_not_through_a_wall(
 
 def _hallway_pass(seed: int, time_limit_s: float, **mpc: float) -> tuple[dict[str, float], np.ndarray, list]:
     """The shipped hallway-passing scene (six walkers coming head-on down a 2.4 m hallway) with the
-    MPC on Social-PEC forecasts, as the structured closed-loop bench runs it."""
-    import torch
-
+    MPC on constant-velocity forecasts."""
     from simcrowd.simulation.factories import episode_predictor
     from simcrowd.simulation.scenario import load_scenario
 
-    torch.set_num_threads(1)
     sc = dataclasses.replace(load_scenario("hallway-pass-medium"), time_limit_s=time_limit_s)
-    res = run_episode(sc, episode_planner("mpc", sc, **mpc), episode_predictor("social-pec", sc), seed=seed,
+    res = run_episode(sc, episode_planner("mpc", sc, **mpc), episode_predictor("cv", sc), seed=seed,
                       counterfactual=False)  # fmt: skip
     return res.metrics, res.log.robot_pose[:, 0], res.log.plans
 
 
 def test_the_mpc_steps_aside_to_the_wall_rather_than_retreating_down_a_hallway() -> None:
     # Without the yield, people coming head-on leave no plan that keeps their back-off, and the
-    # cheapest feasible one drives back ahead of them: seed 1 was pushed back 2 m by 22 s.
-    _, x, _ = _hallway_pass(1, 22.0, yield_retreat_m=0.0)
-    assert float((np.maximum.accumulate(x) - x).max()) > 1.5
-    m, x, plans = _hallway_pass(1, 40.0)
+    # cheapest feasible one drives back ahead of them: seed 0 was pushed back over 5 m by 16 s.
+    _, x, _ = _hallway_pass(0, 16.0, yield_retreat_m=0.0)
+    assert float((np.maximum.accumulate(x) - x).max()) > 3.0
+    m, x, plans = _hallway_pass(0, 40.0)
     assert m["success_no_robot_caused"] == 1.0 and m["obstacle_contact"] == 0.0
     assert float((np.maximum.accumulate(x) - x).max()) < 0.6
     assert any(p.info.get("yield") == 1.0 for p in plans)
