@@ -99,40 +99,31 @@ class ObstacleMap:
             -1,
         )
 
-    def _to_world(self, local: np.ndarray) -> np.ndarray:
-        x, y = local[..., 0], local[..., 1]
-        return np.stack([self._cos * x - self._sin * y, self._sin * x + self._cos * y], -1) + self.rect_center
-
     # ------------------------------------------------------------ distances
 
     def piece_distances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance ``(N, R + C)`` from each point to each piece's surface (negative inside)
         and the closest surface point ``(N, R + C, 2)``."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        q = self._to_local(p)  # (N, R, 2)
+        q, rect_dist, v, norm, circ_dist = self._pieces(p)
         h = self.rect_half[None]
-        d = np.abs(q) - h
-        outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-        inside = np.minimum(d.max(-1), 0.0)
-        rect_dist = outside + inside
-        # Outside: clamp into the box; inside: push out through the nearest face.
-        clamped = np.clip(q, -h, h)
-        face = d.argmax(-1)  # the axis whose face is nearest
-        pushed = q.copy()
-        for axis in (0, 1):
-            sel = face == axis
-            pushed[..., axis] = np.where(sel, np.sign(q[..., axis] + 1e-300) * h[..., axis], q[..., axis])
-        local = np.where((rect_dist < 0)[..., None], pushed, clamped)
-        rect_closest = self._to_world(local)
-        v = p[:, None, :] - self.circle_center[None]
-        norm = np.linalg.norm(v, axis=-1)
-        circ_dist = norm - self.circle_radius
-        unit = np.where(norm[..., None] > 1e-12, v / np.maximum(norm, 1e-12)[..., None], np.array([1.0, 0.0]))
-        circ_closest = self.circle_center + unit * self.circle_radius[:, None]
+        rect_closest = _rect_surface(q, h, rect_dist, self._cos, self._sin, self.rect_center)
+        circ_closest = _circle_surface(v, norm, self.circle_center, self.circle_radius[:, None])
         return (
             np.concatenate([rect_dist, circ_dist], axis=1),
             np.concatenate([rect_closest, circ_closest], axis=1),
         )
+
+    def _pieces(self, p: np.ndarray) -> tuple[np.ndarray, ...]:
+        """For ``p (N, 2)``: the points in each rectangle's frame ``(N, R, 2)`` and their signed
+        distances ``(N, R)``; their offsets from each circle's centre ``(N, C, 2)``, its length and
+        the signed distances ``(N, C)``."""
+        q = self._to_local(p)  # (N, R, 2)
+        d = np.abs(q) - self.rect_half[None]
+        rect_dist = np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(-1), 0.0)
+        v = p[:, None, :] - self.circle_center[None]
+        norm = np.linalg.norm(v, axis=-1)
+        return q, rect_dist, v, norm, norm - self.circle_radius
 
     def outward_normals(
         self, points: np.ndarray, pieces: np.ndarray, dist: np.ndarray, closest: np.ndarray
@@ -173,10 +164,19 @@ class ObstacleMap:
         shape = p.shape[:-1]
         if not self.n_pieces:
             return np.full(shape, np.inf), np.full((*shape, 2), np.nan)
-        dist, closest = self.piece_distances(p.reshape(-1, 2))
+        # The closest point of the nearest piece only: the others' are most of the cost.
+        q, rect_dist, v, norm, circ_dist = self._pieces(p.reshape(-1, 2))
+        dist = np.concatenate([rect_dist, circ_dist], axis=1)
         k = dist.argmin(axis=1)
         rows = np.arange(len(k))
-        return dist[rows, k].reshape(shape), closest[rows, k].reshape((*shape, 2))
+        closest = np.empty((len(k), 2))
+        r = k < len(self.rect_yaw)
+        kr, kc = k[r], k[~r] - len(self.rect_yaw)
+        closest[r] = _rect_surface(q[rows[r], kr], self.rect_half[kr], rect_dist[rows[r], kr], self._cos[kr],
+                                   self._sin[kr], self.rect_center[kr])  # fmt: skip
+        closest[~r] = _circle_surface(v[rows[~r], kc], norm[rows[~r], kc], self.circle_center[kc],
+                                      self.circle_radius[kc][:, None])  # fmt: skip
+        return dist[rows, k].reshape(shape), closest.reshape((*shape, 2))
 
     def clear(self, points: np.ndarray, margin_m: float) -> np.ndarray:
         """Whether each point keeps at least ``margin_m`` from every obstacle."""
@@ -264,3 +264,29 @@ class ObstacleMap:
 
 
 EMPTY = ObstacleMap()
+
+
+def _rect_surface(
+    q: np.ndarray, h: np.ndarray, dist: np.ndarray, cos: np.ndarray, sin: np.ndarray, center: np.ndarray
+) -> np.ndarray:
+    """The closest surface points (world frame) of rectangles to points ``q (..., 2)`` in their
+    frames, ``h`` their half sizes, ``dist`` the signed distances, ``cos``, ``sin`` and ``center``
+    their poses (all broadcast alike): outside, clamped into the box; inside, pushed out through
+    the nearest face."""
+    d = np.abs(q) - h
+    clamped = np.clip(q, -h, h)
+    face = d.argmax(-1)  # the axis whose face is nearest
+    pushed = q.copy()
+    for axis in (0, 1):
+        sel = face == axis
+        pushed[..., axis] = np.where(sel, np.sign(q[..., axis] + 1e-300) * h[..., axis], q[..., axis])
+    local = np.where((dist < 0)[..., None], pushed, clamped)
+    x, y = local[..., 0], local[..., 1]
+    return np.stack([cos * x - sin * y, sin * x + cos * y], -1) + center
+
+
+def _circle_surface(v: np.ndarray, norm: np.ndarray, center: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The closest surface points of circles to points at offsets ``v (..., 2)`` from their
+    centres (``norm`` their lengths): along the offset, or +x from the centre itself."""
+    unit = np.where(norm[..., None] > 1e-12, v / np.maximum(norm, 1e-12)[..., None], np.array([1.0, 0.0]))
+    return center + unit * radius
