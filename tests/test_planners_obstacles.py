@@ -167,7 +167,7 @@ def _hallway_pass(seed: int, time_limit_s: float, **mpc: float) -> tuple[dict[st
 
 def test_the_mpc_steps_aside_to_the_wall_rather_than_retreating_down_a_hallway() -> None:
     # Without the yield, people coming head-on leave no plan that keeps their back-off, and the
-    # cheapest feasible one drives back ahead of them: seed 0 was pushed back over 5 m by 16 s.
+    # cheapest feasible one drives back ahead of them: seed 0 is pushed back over 5 m by 16 s.
     _, x, _ = _hallway_pass(0, 16.0, yield_retreat_m=0.0)
     assert float((np.maximum.accumulate(x) - x).max()) > 3.0
     m, x, plans = _hallway_pass(0, 40.0)

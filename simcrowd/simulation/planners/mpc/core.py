@@ -320,7 +320,7 @@ class ChanceMPC:
     else the evasive problem, which maximises clearance within the robot's limits (FALLBACK_BRAKE
     with ``info["evade"] = 1``); else the plan with the least slack (FALLBACK_BRAKE); else braking
     in place (FALLBACK_BRAKE). Among walls, a plan of the QP, the relaxed back-off or evade that
-    retreats along the route before people coming (:meth:`_retreats`) is replaced by stepping
+    retreats along the route before people coming (:meth:`_retreat_way`) is replaced by stepping
     aside and standing where there is room (:meth:`_yield`, TIER_YIELD, SOLVED).
     ``info``: ``tier`` (``TIER_*``), ``candidates`` (guesses solved), ``homotopy`` (1: the plan
     came from another class than the previous plan's), ``infeasible``, ``slack_from_s``,
@@ -567,37 +567,38 @@ class ChanceMPC:
 
     # -- yielding among walls ------------------------------------------------------------------
 
-    def _retreats(self, step: Step, sol: Solution) -> bool:
-        """Whether ``sol`` goes more than ``yield_retreat_m`` back along the route's first leg within
-        ``evade_within_s`` while someone is ahead within YIELD_RANGE_M, among walls: people coming
-        the other way in a passage leave no plan that keeps their back-off, and the cheapest
-        feasible one drives back ahead of them, for as long as they come."""
+    def _soon(self, sol: Solution) -> np.ndarray:
+        """``sol``'s planned positions within ``evade_within_s``, ``(K, 2)``."""
+        cfg = self.config
+        return sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2]
+
+    def _retreat_way(self, step: Step, sol: Solution) -> np.ndarray | None:
+        """The route's first leg as a unit vector when ``sol`` goes more than ``yield_retreat_m``
+        back along it within ``evade_within_s`` while someone is ahead within YIELD_RANGE_M, among
+        walls; else None. People coming the other way in a passage leave no plan that keeps their
+        back-off, and the cheapest feasible one drives back ahead of them, for as long as they come."""
         cfg = self.config
         if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles or not step.active.any():
-            return False
+            return None
         way = step.corners[0] - step.z_now[:2]
         length = float(np.hypot(*way))
         if length < 1e-6:
-            return False
+            return None
         way = way / length
         rel = step.mu[step.active, 0] - step.z_now[:2]
-        along = rel @ way
-        if not ((along > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < YIELD_RANGE_M)).any():
-            return False
-        soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2] - step.z_now[:2]
-        return float((soon @ way).min()) < -cfg.yield_retreat_m
+        if not ((rel @ way > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < YIELD_RANGE_M)).any():
+            return None
+        back = float(((self._soon(sol) - step.z_now[:2]) @ way).min())
+        return way if back < -cfg.yield_retreat_m else None
 
-    def _yield(self, step: Step, info: dict[str, float]) -> Solution | None:
-        """A plan that steps aside to the right of the way, up to the wall, and stands, so the
-        people coming pass on its other side; None where that side leaves them less than
-        YIELD_PASS_WIDTH_M (a passage too narrow for both: backing out of it is right), where the
-        step aside would come within a body of a forecast mean (no back-off) within
+    def _yield(self, step: Step, way: np.ndarray, info: dict[str, float]) -> Solution | None:
+        """A plan that steps aside to the right of ``way`` (a unit vector), up to the wall, and
+        stands, so the people coming pass on its other side; None where that side leaves them less
+        than YIELD_PASS_WIDTH_M (a passage too narrow for both: backing out of it is right), where
+        the step aside would come within a body of a forecast mean (no back-off) within
         ``evade_within_s``, or where the solve fails. It keeps the walls' rows. People who come
         close to a standing robot do so by their own step."""
         cfg, z_now = self.config, step.z_now
-        assert step.corners is not None  # _retreats said so
-        way = step.corners[0] - z_now[:2]
-        way = way / max(float(np.hypot(*way)), 1e-9)
         right = np.array([way[1], -way[0]])
         walls, clearance = step.obstacles, step.obstacle_radius_m
         hit = float(walls.ray_hits(z_now[None, :2], right[None])[0])
@@ -613,15 +614,10 @@ class ChanceMPC:
         if sol is None:
             return None
         info["iterations"] += sol.iterations
-        soon = sol.z[1 : 1 + max(1, round(cfg.evade_within_s / cfg.dt_s)), :2]
-        a = step.active
+        soon, a = self._soon(sol), step.active
         bodies = step.radius_m - cfg.margin_m
-        if (
-            float(chance_margin(soon, step.mu[a, : len(soon)], step.cov[a, : len(soon)], 0.0, bodies).min())
-            < 0
-        ):
-            return None
-        if step.obstacle_margin_min(sol.z[1:, :2]) < -cfg.slack_tol_m:
+        clear = chance_margin(soon, step.mu[a, : len(soon)], step.cov[a, : len(soon)], 0.0, bodies)
+        if float(clear.min()) < 0 or step.obstacle_margin_min(sol.z[1:, :2]) < -cfg.slack_tol_m:
             return None
         info["yield"] = 1.0
         return sol
@@ -629,10 +625,11 @@ class ChanceMPC:
     def _take_or_yield(
         self, sol: Solution, step: Step, t0: float, info: dict, tier: int, status: PlanStatus | None = None
     ) -> PlanResult:
-        """Take ``sol``, or, when it retreats before people coming (:meth:`_retreats`), the plan that
-        steps aside (:meth:`_yield`) where there is one."""
-        if self._retreats(step, sol):
-            aside = self._yield(step, info)
+        """Take ``sol``, or, when it retreats before people coming (:meth:`_retreat_way`), the plan
+        that steps aside (:meth:`_yield`) where there is one."""
+        way = self._retreat_way(step, sol)
+        if way is not None:
+            aside = self._yield(step, way, info)
             if aside is not None:
                 return self._take(aside, step, t0, info, TIER_YIELD)
         return self._take(sol, step, t0, info, tier, status)
