@@ -35,6 +35,13 @@ def test_herded_counts_forward_travel_beyond_the_robot_free_path_in_front() -> N
     toward = _line((6.0, 0.0), (-1.2, 0.0))
     slowed = _line((6.0, 0.0), (-0.3, 0.0))
     assert not herded(slowed[:, None], toward[:, None], robot, 0.6).any()
+    # Walking away ahead of the robot faster than it goes is one's own pace, even where the
+    # robot-free copy was slowed in a jam (1.4 m/s against 1.8, still faster than the robot's 1):
+    # the robot carries no one farther than it goes itself. (Crediting the whole 0.16 m a tick
+    # over the five ticks in front counted 0.8 m.)
+    away = _line((1.0, 0.0), (1.8, 0.0))
+    jammed = _line((1.0, 0.0), (1.4, 0.0))
+    assert not herded(away[:, None], jammed[:, None], robot, 0.6).any()
     # A robot standing still herds no one, whatever happens ahead of it.
     still = np.zeros((K, 2))
     assert not herded(pushed[:, None], free[:, None], still, 0.6).any()

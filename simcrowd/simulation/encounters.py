@@ -86,11 +86,12 @@ def herded(ped: np.ndarray, without: np.ndarray, robot: np.ndarray, radius_m: fl
     the robot moved (direction ``u``) with the pedestrian ahead of it (``(p - r) . u > 0``) and near
     (surface distance below NEAR_M, ``radius_m`` the two radii, at the tick's start), it went
     forward along ``u`` more than DISPLACED_M beyond its robot-free path's own forward travel
-    (each tick: ``max(step . u, 0) - max(step_without . u, 0)``): it was carried over 0.5 m along
-    the robot's way. ``ped, without (K, P, 2)`` (NaN absent), ``robot (K, 2)``, all at the ticks.
-    Only what it gained while in front counts, so a crowd that merely went another way (a jam
-    resolved otherwise) is not herding; someone moved sideways is displaced, not herded, and someone
-    walking toward the robot who slows down is giving way, not herded."""
+    (each tick: ``max(min(step . u, robot_step . u), 0) - max(step_without . u, 0)``): it was
+    carried over 0.5 m along the robot's way. ``ped, without (K, P, 2)`` (NaN absent), ``robot
+    (K, 2)``, all at the ticks. Only what it gained while in front and within the robot's own step
+    counts, so a crowd that merely went another way (a jam resolved otherwise) is not herding, nor
+    is someone walking away ahead of the robot faster than it goes; someone moved sideways is
+    displaced, not herded, and someone walking toward the robot who slows down is giving way."""
     if len(robot) < 2:
         return np.zeros(ped.shape[1], dtype=bool)
     u, moving = robot_headings(robot)
@@ -99,7 +100,11 @@ def herded(ped: np.ndarray, without: np.ndarray, robot: np.ndarray, radius_m: fl
     ahead = (rel * u[:, None]).sum(-1)
     forward = (np.diff(ped, axis=0) * u[1:, None]).sum(-1)  # (K - 1, P)
     forward_without = (np.diff(without, axis=0) * u[1:, None]).sum(-1)
-    gain = np.maximum(forward, 0.0) - np.maximum(forward_without, 0.0)
+    # The robot carries someone at most as far as it goes itself: a walker pulling away ahead of it
+    # walks at their own pace, however far their robot-free copy fell behind in another jam.
+    robot_forward = (np.diff(robot, axis=0) * u[1:]).sum(-1)
+    carried = np.minimum(forward, robot_forward[:, None])
+    gain = np.maximum(carried, 0.0) - np.maximum(forward_without, 0.0)
     with np.errstate(invalid="ignore"):  # NaN compares False
         front = moving[1:, None] & (ahead[:-1] > 0) & (d[:-1] < NEAR_M) & np.isfinite(gain)
     return np.where(front, gain, 0.0).sum(axis=0) > DISPLACED_M
