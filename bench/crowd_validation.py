@@ -5,8 +5,9 @@ Every held-out ETH/UCY test scene is simulated whole by each crowd model (leave-
 from each pedestrian's first 8 recorded steps on (the reactive crowd heading for its recorded
 position 2 s on); then a scripted robot walks straight through the synthetic and Social-PEC-window
 scenes (``--robot-seeds`` seeds each) for herding, passing behind, and the synthetic crowds' own
-statistics. See
-``simcrowd/simulation/crowd/validation.py`` and ``simcrowd/simulation/encounters.py`` for the measures.
+statistics; the herding and passing-behind targets are checked again at ``--other-seeds`` further
+seeds. See ``simcrowd/simulation/crowd/validation.py`` and ``simcrowd/simulation/encounters.py``
+for the measures.
 
     python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/results/crowd-validation.png \\
         --page docs/results/crowd-validation.md
@@ -78,13 +79,19 @@ def targets(
         ok = abs(_rel(share, rec["head_on_below_0.6m"])) <= 0.3 and abs(med - rec["head_on_median_m"]) <= 0.15
         out.append((f"{name}: head-on share within 30 %, median within 0.15 m", ok,
                     f"{share:.3f} / {med:.2f} m over {s['head_on_encounters']:.0f} encounters"))  # fmt: skip
+    return out + robot_targets(robot, "")
+
+
+def robot_targets(robot: dict[str, dict[str, float]], where: str) -> list[tuple[str, bool, str]]:
+    """Herding and passing behind over the robot walks ``robot`` (pooled), ``where`` naming them."""
     a = robot["all"]
     herd = a["herded_share"]
-    out.append((f"herded at most {HERDING_MAX:.0%} of the people near the robot", herd <= HERDING_MAX,
-                f"{herd:.3f} of {a['near']:.0f}"))  # fmt: skip
-    out.append(("most walkers crossing the robot's path pass behind it", a["pass_behind_share"] > 0.5,
-                f"{a['pass_behind_share']:.3f} of {a['crossings']:.0f} crossings"))  # fmt: skip
-    return out
+    return [
+        (f"herded at most {HERDING_MAX:.0%} of the people near the robot{where}", herd <= HERDING_MAX,
+         f"{herd:.3f} of {a['near']:.0f}"),
+        (f"most walkers crossing the robot's path pass behind it{where}", a["pass_behind_share"] > 0.5,
+         f"{a['pass_behind_share']:.3f} of {a['crossings']:.0f} crossings"),
+    ]  # fmt: skip
 
 
 def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...], first: str) -> str:
@@ -102,6 +109,12 @@ def main() -> None:
     ap.add_argument("--json", help="write the whole result here (.json)")
     ap.add_argument("--page", help="write the tables here (.md)")
     ap.add_argument("--robot-seeds", type=int, default=5, help="seeds per robot-walk scene (default 5)")
+    ap.add_argument(
+        "--other-seeds",
+        type=int,
+        default=10,
+        help="the robot walks again at this many further seeds, beyond the page's (default 10)",
+    )
     ap.add_argument("--scene", action="append", help="held-out scenes (repeatable; default every test scene)")
     ap.add_argument(
         "--robot-scenario",
@@ -120,8 +133,18 @@ def main() -> None:
     t0 = time.perf_counter()
     res = validate(data_dir=args.data, scenes=scenes, models=CROWD_MODELS, progress=True)
     robot = validate_robot(scenarios=walks, seeds=range(args.robot_seeds), data_dir=args.data, progress=True)
+    other_seeds = range(args.robot_seeds, args.robot_seeds + args.other_seeds)
+    other = (
+        validate_robot(scenarios=walks, seeds=other_seeds, data_dir=args.data, progress=True)
+        if args.other_seeds
+        else {}
+    )
     wall = time.perf_counter() - t0
+    a, b = other_seeds.start, other_seeds.stop - 1
+    seeds_other = f"seeds {a} to {b}" if b > a else f"seed {a}"
     checks = targets(res["models"], robot)
+    if args.other_seeds:
+        checks += robot_targets(other, f" ({seeds_other})")
     per_scene = {f"{s} {m}": rows[m] for s, rows in res["scenes"].items() for m in ("recorded", "reactive")}
     body = "\n\n".join(
         [
@@ -137,6 +160,11 @@ def main() -> None:
             "way beyond their robot-free path; pass_behind_share: of the walkers who met it on a crossing "
             "course, those who crossed its line behind it; the rest: the same crowd without the robot.",
             _table(robot, ROBOT_METRICS, "scenario"),
+            *(
+                [f"## The same walks at {seeds_other}", _table(other, ROBOT_METRICS, "scenario")]
+                if args.other_seeds
+                else []
+            ),
             "## Targets",
             "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks),
         ]
@@ -147,6 +175,7 @@ def main() -> None:
             "models": res["models"],
             "scenes": res["scenes"],
             "robot": robot,
+            "robot_other_seeds": other,
             "targets": [{"target": what, "met": ok, "figure": fig} for what, ok, fig in checks],
         }
         print(f"page: {write(args.page, 'The simulated crowd against the recordings', body, data)}")

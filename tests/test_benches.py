@@ -320,17 +320,20 @@ def test_crowd_validation(bench: Bench, tmp_path: Path, tiny_data: Path) -> None
     page, plot, js = tmp_path / "cv.md", tmp_path / "cv.png", tmp_path / "result.json"  # cv.json: the page's
     _, out = bench(
         "crowd_validation", "--data", tiny_data, "--scene", "crowds_zara01", "--robot-scenario", "circle-10",
-        "--robot-seeds", "1", "--page", page, "--plot", plot, "--json", js,
+        "--robot-seeds", "1", "--other-seeds", "1", "--page", page, "--plot", plot, "--json", js,
     )  # fmt: skip
-    models, scenes, robot = tables(page.read_text())
+    models, scenes, robot, other = tables(page.read_text())
     assert models["columns"] == ["model", *METRICS]
     assert [r[0] for r in models["rows"]] == ["recorded", *CROWD_MODELS]
     assert [r[0] for r in scenes["rows"]] == ["crowds_zara01 recorded", "crowds_zara01 reactive"]
     assert robot["columns"] == ["scenario", *ROBOT_METRICS]
     assert [r[0] for r in robot["rows"]] == ["circle-10", "all"]
+    assert "## The same walks at seed 1" in page.read_text()
+    assert other["columns"] == robot["columns"] and [r[0] for r in other["rows"]] == ["circle-10", "all"]
     targets = page_json(page)["data"]["targets"]
-    assert len(targets) == 10 and all(isinstance(t["met"], bool) for t in targets)
-    assert len(re.findall(r"^- (met|\*\*missed\*\*): ", out, re.M)) == 10
+    assert len(targets) == 12 and all(isinstance(t["met"], bool) for t in targets)
+    assert [t["target"].endswith("(seed 1)") for t in targets[-2:]] == [True, True]
+    assert len(re.findall(r"^- (met|\*\*missed\*\*): ", out, re.M)) == 12
     assert set(json.loads(js.read_text())) == {"models", "scenes", "robot"}
     assert plot.read_bytes().startswith(PNG)
 
