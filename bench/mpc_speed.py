@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from docs_page import write
 
 SCENARIOS = (
     "zara1-along-medium",
@@ -101,6 +102,7 @@ def main() -> None:
     ap.add_argument("--planner", action="append", help="planners (default mpc, mpc-ipopt)")
     ap.add_argument("--baseline", help="another checkout of the package to time alongside, interleaved")
     ap.add_argument("--repeat", type=int, default=1, help="runs of each episode")
+    ap.add_argument("--page", help="write the figures to this results page (markdown)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     names = args.scenario or list(SCENARIOS)
@@ -124,25 +126,69 @@ def main() -> None:
     print(f"N = 20 x 0.2 s, 10 pedestrian slots, 1 thread; episodes: {', '.join(names)} x {args.repeat}\n")
     head = f"{'planner':<44} {'steps':>6} {'p50 ms':>7} {'p90':>7} {'p99':>7} {'max':>7} {'fallbacks':>9}"
     print(head + "  closed loop: success, collisions, min distance m, path ratio, slack steps; solves/step")
-    medians = {}
+    medians, p99s, rows = {}, {}, []
     for (planner, label), results in runs.items():
         t = np.concatenate([r["times"] for r in results])
         p50, p90, p99 = np.percentile(t, [50, 90, 99])
         medians[(planner.removesuffix("!new"), label)] = p50
+        p99s[(planner.removesuffix("!new"), label)] = p99
         m = {k: np.nanmean([r["metrics"][k] for r in results]) for k in METRICS}
         worst = min(r["metrics"]["min_distance_m"] for r in results)
         solves = np.mean(np.concatenate([r["candidates"] for r in results]))
         fallbacks = sum(r["fallbacks"] for r in results)
         shown = f"{planner} ({label})" if label else planner
+        rows.append(
+            {"planner": shown, "steps": len(t), "p50_ms": p50, "p90_ms": p90, "p99_ms": p99,
+             "max_ms": float(t.max()), "fallbacks": fallbacks, "solves_per_step": solves,
+             "min_distance_m": worst, **{k: float(v) for k, v in m.items()}}
+        )  # fmt: skip
         print(
             f"{shown:<44} {len(t):>6} {p50:7.2f} {p90:7.2f} {p99:7.2f} {t.max():7.1f} {fallbacks:>9}  "
             f"{m['success']:.2f}, {m['collision_count']:.1f}, {worst:.2f}, {m['path_length_ratio']:.2f}, "
             f"{m['slack_frac']:.2f}; {solves:.2f}"
         )
+    checks: list[tuple[str, bool, str]] = []
     for label in trees:
+        tag = f" ({label})" if label else ""
         if ("mpc", label) in medians and ("mpc-ipopt", label) in medians:
             ratio = medians[("mpc-ipopt", label)] / medians[("mpc", label)]
-            print(f"\nmedian solve time{f' ({label})' if label else ''}: IPOPT / OSQP = {ratio:.1f}x")
+            print(f"\nmedian solve time{tag}: IPOPT / OSQP = {ratio:.1f}x")
+            checks.append((f"IPOPT at least 10x slower{tag}", ratio >= 10, f"{ratio:.1f}x"))
+        if ("mpc", label) in medians:
+            p50, p99 = medians[("mpc", label)], p99s[("mpc", label)]
+            checks.append((f"2 candidates, median at most 2.5 ms{tag}", p50 <= 2.5, f"{p50:.2f} ms"))
+            checks.append((f"2 candidates, p99 at most 12 ms{tag}", p99 <= 12, f"{p99:.1f} ms"))
+    if args.page:
+        page(args.page, names, args.repeat, rows, checks)
+
+
+def page(
+    path: str, names: list[str], repeat: int, rows: list[dict[str, Any]], checks: list[tuple[str, bool, str]]
+) -> None:
+    """The solve-time table and the targets (issue 35's) as a results page."""
+    table = "\n".join(
+        f"| {r['planner']} | {r['steps']} | {r['p50_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | "
+        f"{r['max_ms']:.1f} | {r['fallbacks']} | {r['success']:.2f} | {r['collision_count']:.1f} | "
+        f"{r['min_distance_m']:.2f} | {r['path_length_ratio']:.2f} | {r['slack_frac']:.2f} | "
+        f"{r['solves_per_step']:.2f} |"
+        for r in rows
+    )
+    body = (
+        f"Solve time per control step (wall clock, data building included, every step but the first, "
+        f"which builds the solver), one thread; N = 20 steps of 0.2 s, 10 pedestrian slots; episodes "
+        f"{', '.join(names)} x {repeat}, with constant-velocity forecasts. `mpc` is the default "
+        "(OSQP, 2 homotopy candidates); `mpc-ipopt` the IPOPT reference on the same problem. The "
+        "closed-loop columns are means over the episodes (min distance: the smallest), so each speed "
+        "is read at its behaviour.\n\n"
+        "| planner | steps | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) | fallbacks | success | "
+        "collisions | min distance (m) | path ratio | slack steps | solves / step |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        + table
+        + "\n\n## Targets\n\n"
+        + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+    )
+    data = {"rows": rows, "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks]}
+    print(write(path, "MPC solve time", body, data))
 
 
 if __name__ == "__main__":

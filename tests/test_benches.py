@@ -182,12 +182,21 @@ def test_lidar_cost(bench: Bench) -> None:
 @pytest.mark.slow  # the real ETH/UCY data, or several seconds
 def test_mpc_speed(bench: Bench, tmp_path: Path, real_data: Path) -> None:
     sc = cut(tmp_path, "eth-across-high", 0.5)  # 5 control steps: the IPOPT reference is slow
+    page = tmp_path / "mpc-speed.md"
     _, out = bench(
-        "mpc_speed", "--data", real_data, "--scenario", sc, "--planner", "mpc", "--planner", "mpc-ipopt"
-    )
+        "mpc_speed", "--data", real_data, "--scenario", sc, "--planner", "mpc", "--planner", "mpc-ipopt",
+        "--page", page,
+    )  # fmt: skip
     rows = re.findall(r"^(mpc\S*)\s+(\d+)\s+([\d.]+)\s+[\d.]+\s+[\d.]+\s+[\d.]+\s+(\d+)  ", out, re.M)
     assert [(r[0], r[1]) for r in rows] == [("mpc", "4"), ("mpc-ipopt", "4")]  # every step but the first
     assert re.search(r"^median solve time: IPOPT / OSQP = [\d.]+x$", out, re.M)
+    (table,) = tables(page.read_text())
+    assert [(r[0], r[1]) for r in table["rows"]] == [("mpc", "4"), ("mpc-ipopt", "4")]
+    assert [float(r[2]) for r in table["rows"]] == [float(r[2]) for r in rows]
+    targets = page_json(page)["data"]["targets"]
+    assert [t["target"] for t in targets] == [
+        "IPOPT at least 10x slower", "2 candidates, median at most 2.5 ms", "2 candidates, p99 at most 12 ms"
+    ]  # fmt: skip
 
 
 def test_predictor_speed(bench: Bench) -> None:
