@@ -17,9 +17,11 @@ import argparse
 import dataclasses
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 import torch
+from docs_page import write
 
 from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
@@ -55,10 +57,12 @@ def main() -> None:
     ap.add_argument("--predictor", default="social-pec")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--scenarios", nargs="+", default=["circle-20", "corridor-20"])
+    ap.add_argument("--page", help="write the figures to this results page (markdown)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     clocks = ("control", "ticks")
     print(f"planner {args.planner}, predictor {args.predictor}, 1 thread, seeds {args.seeds}")
+    rows: list[dict[str, Any]] = []
     for name in args.scenarios:
         sc = scenario(name)
         episode_predictor(args.predictor, sc)  # weights loaded before any clock starts
@@ -90,12 +94,51 @@ def main() -> None:
             f"prediction {preds['control'] / max(preds['ticks'], 1e-9):.2f}x"
         )
         print(f"  {'metric':<20} {'control':>10} {'ticks':>10} {'mean |diff|':>12}")
+        means: dict[str, dict[str, float]] = {c: {} for c in clocks}
         for k in METRICS:
             a = np.array([m[k] for _, _, m in res["control"]], dtype=float)
             b = np.array([m[k] for _, _, m in res["ticks"]], dtype=float)
             ok = np.isfinite(a) & np.isfinite(b)
             diff = statistics.fmean(np.abs(a - b)[ok]) if ok.any() else float("nan")
+            means["control"][k], means["ticks"][k] = float(np.nanmean(a)), float(np.nanmean(b))
             print(f"  {k:<20} {np.nanmean(a):10.4g} {np.nanmean(b):10.4g} {diff:12.4g}")
+        for c in clocks:
+            rows.append({"scenario": name, "clock": c, "wall_s": walls[c], "prediction_s": preds[c],
+                         "x_real": sims[c] / walls[c], **means[c]})  # fmt: skip
+    if args.page:
+        page(args, rows)
+
+
+# Issue 35's full-stack targets, times real time, by clock.
+TARGETS_X_REAL = {"control": 15.0, "ticks": 25.0}
+
+
+def page(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """The clocks' speed and closed loop, and the real-time targets, as a results page."""
+    shown = ("success", "collision_count", "path_length_ratio", "min_distance_m", "forecast_ade_m")
+    table = "\n".join(
+        f"| {r['scenario']} | {r['clock']} | {r['wall_s']:.1f} | {r['prediction_s']:.1f} | "
+        f"{r['x_real']:.1f} | " + " | ".join(f"{r[k]:.3g}" for k in shown) + " |"
+        for r in rows
+    )
+    checks = [
+        (f"{r['scenario']}, {r['clock']} clock: at least {TARGETS_X_REAL[r['clock']]:g}x real time",
+         r["x_real"] >= TARGETS_X_REAL[r["clock"]], f"{r['x_real']:.1f}x")
+        for r in rows
+    ]  # fmt: skip
+    body = (
+        f"The whole stack in one process on one thread: the {args.planner} planner on {args.predictor} "
+        "forecasts, in the reactive Social-PEC crowd, with MuJoCo physics; seeds "
+        f"{', '.join(map(str, args.seeds))}, both clocks interleaved episode by episode. *control*: a "
+        "forecast at every control step from the latest observations (the default); *ticks*: one per "
+        "0.4 s crowd tick, shifted to the present in between. *x real*: simulated over wall seconds, "
+        "summed over the seeds; the closed-loop columns are means over them.\n\n"
+        "| scenario | clock | wall (s) | prediction (s) | x real | " + " | ".join(f"`{k}`" for k in shown)
+        + " |\n|---|---|---:|---:|---:|" + "---:|" * len(shown) + "\n" + table + "\n\n## Targets\n\n"
+        + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+    )  # fmt: skip
+    data = {"rows": rows, "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks]}
+    print(write(args.page, "The full stack against real time", body, data))
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ import time
 import numpy as np
 import torch
 import torch.nn.functional as F
+from docs_page import write
 from torch import nn
 
 from simcrowd.prediction.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
@@ -130,6 +131,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--matmul-size", type=int, default=2048, help="side of the reference matrix product")
+    ap.add_argument("--page", help="write the figures to this results page (markdown)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -191,25 +193,72 @@ def main() -> None:
             f"    4 m context radius (shipped): median {med(t_rad) * 1e3:7.1f} ms "
             f"({near:.0f} of {args.peds * (args.peds - 1)} pairs at the first step)"
         )
+    rate_bf16 = matmul_rate(n=args.matmul_size, dtype=torch.bfloat16)
     print(
         f"  a {args.matmul_size}^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
-        f"bf16 {matmul_rate(n=args.matmul_size, dtype=torch.bfloat16):.1f} GFLOP/s"
+        f"bf16 {rate_bf16:.1f} GFLOP/s"
     )
     # The targets hold the faster of the fp32 kernels (compiled ones within eager's own rounding).
     fastest = min(("fp32", "fp32, compiled"), key=lambda k: results[k][0])
     d, k, r = results[fastest]
     print(f"  targets ({fastest}, the faster fp32 kernels):")
+    checks = []
     for what, got, target in (
         ("deterministic, every neighbour", f"{d * 1e3:.1f} ms", "<= 35 ms"),
         ("deterministic, 4 m radius", f"{r * 1e3:.1f} ms", "<= 10 ms"),
         (f"{args.samples} samples / deterministic", f"{k / d:.1f}x", "<= 10x"),
     ):
         ok = float(got.rstrip("msx ")) <= float(target.strip("<= msx"))
+        checks.append((f"{what} {target} ({fastest})", ok, got))
         print(f"    {what:<34} {got:>9}  target {target:<8} {'met' if ok else 'MISSED'}")
-    error_laws(hist, args.samples, args.repeats)
+    laws = error_laws(hist, args.samples, args.repeats)
+    if args.page:
+        rows = [
+            {
+                "kernels": label,
+                "deterministic_ms": 1e3 * t[0],
+                "sampled_ms": 1e3 * t[1],
+                "radius_4m_ms": 1e3 * t[2],
+            }
+            for label, t in results.items()
+        ]
+        table = "\n".join(
+            f"| {r['kernels']} | {r['deterministic_ms']:.1f} | {r['sampled_ms']:.1f} | "
+            f"{t[1] / t[0]:.1f} | {r['radius_4m_ms']:.1f} |"
+            for r, t in zip(rows, results.values(), strict=True)
+        )
+        law_table = "\n".join(
+            f"| {name} | {1e3 * t:.1f} | {t / laws['social-pec'] - 1:+.1%} |" for name, t in laws.items()
+        )
+        body = (
+            f"One Social-PEC forecast, 12 steps, of {args.peds} walkers crossing a 12 m circle (the "
+            f"paper's sizes, untrained weights), on {args.threads} thread(s), median of {args.repeats} "
+            f"(sampled: of {max(3, args.repeats // 3)}). *every neighbour*: all "
+            f"{args.peds * (args.peds - 1)} pairs in context; *4 m radius*: the shipped models' "
+            f"context ({near:.0f} pairs at the first step). The plain torch transcription of the "
+            f"paper's layers (the baseline): {med(t_plain) * 1e3:.1f} ms. One forecast is "
+            f"{f1['matmul'] / 1e9:.2f} GFLOP of matrix products and {f1['elementwise'] / 1e9:.2f} G "
+            f"element-wise operations; a {args.matmul_size}^2 matrix product on the same threads "
+            f"runs at {rate:.1f} GFLOP/s in fp32 and {rate_bf16:.1f} in bf16.\n\n"
+            f"| kernels | deterministic, every neighbour (ms) | {args.samples} samples (ms) | "
+            "samples / deterministic | deterministic, 4 m radius (ms) |\n"
+            "|---|---:|---:|---:|---:|\n" + table + "\n\n"
+            f"## Error laws\n\nA whole forecast with its calibration, {args.samples} samples, the shipped "
+            "all-data weights, fp32 eager, against the Gaussian in the same run (target: at most +10 %).\n\n"
+            "| predictor | median (ms) | against the Gaussian |\n|---|---:|---:|\n" + law_table + "\n\n"
+            "## Targets\n\n"
+            + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+        )
+        data = {
+            "rows": rows,
+            "plain_ms": 1e3 * med(t_plain),
+            "laws_ms": {k: 1e3 * v for k, v in laws.items()},
+            "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks],
+        }
+        print(write(args.page, "Social-PEC forecast speed", body, data))
 
 
-def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> None:
+def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> dict[str, float]:
     """A whole forecast (the predictor with its calibration) under each error law, the shipped
     all-data weights, against the Gaussian in the same run; and a region at a new level."""
     from simcrowd.core.types import History
@@ -219,11 +268,13 @@ def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> None:
     med = statistics.median
     print(f"  error laws: the forecast with its calibration, {samples} samples (shipped weights, fp32)")
     base = None
+    out = {}
     for name in ("social-pec", "social-pec-t", "social-pec-conformal"):
         pred = make_predictor(name, fold="all")
         rng = np.random.default_rng(0)
         t = med(timed(lambda p=pred, g=rng: p.forecast(h, horizon=12, n_samples=samples, rng=g), repeats))
         base = base or t
+        out[name] = t
         print(
             f"    {name:<22} median {t * 1e3:7.1f} ms  {t / base - 1:+6.1%} vs the Gaussian (target <= +10 %)"
         )
@@ -231,6 +282,7 @@ def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> None:
         levels = iter(np.linspace(0.5, 0.99, 1000))
         t_r = med(timed(lambda f=fc, it=levels: f.law.radius_sq(float(next(it)), 12), repeats))
         print(f"    {'':<22} a region at a new level: {t_r * 1e6:.0f} us, no forward pass")
+    return out
 
 
 if __name__ == "__main__":

@@ -131,13 +131,21 @@ def test_avoidability_speed(bench: Bench, tmp_path: Path, real_data: Path) -> No
 
 def test_forecast_clock(bench: Bench, tmp_path: Path) -> None:
     sc = cut(tmp_path, "circle-5", 1.0)  # the default planner and predictor: the MPC on Social-PEC
-    _, out = bench("forecast_clock", "--seeds", "0", "--scenarios", sc)
+    page = tmp_path / "fc.md"
+    _, out = bench("forecast_clock", "--seeds", "0", "--scenarios", sc, "--page", page)
     seeds = re.findall(rf"^  {re.escape(str(sc))}\s+seed 0\s+(control|ticks)\s+wall ", out, re.M)
     assert seeds == ["control", "ticks"]
     assert re.search(r"^  speed-up ticks/control: wall [\d.]+x, prediction [\d.]+x$", out, re.M)
     forecast_clock = module("forecast_clock")
     rows = re.findall(r"^  (\w+)\s+\S+\s+\S+\s+\S+$", out.split("mean |diff|")[1], re.M)
     assert rows == list(forecast_clock.METRICS)
+    (table,) = tables(page.read_text())
+    assert [r[1] for r in table["rows"]] == ["control", "ticks"]
+    targets = page_json(page)["data"]["targets"]
+    assert [t["target"].split(": ")[1] for t in targets] == [
+        "at least 15x real time",
+        "at least 25x real time",
+    ]
 
 
 def test_standing_robot(bench: Bench, tmp_path: Path) -> None:
@@ -199,10 +207,12 @@ def test_mpc_speed(bench: Bench, tmp_path: Path, real_data: Path) -> None:
     ]  # fmt: skip
 
 
-def test_predictor_speed(bench: Bench) -> None:
+def test_predictor_speed(bench: Bench, tmp_path: Path) -> None:
+    page = tmp_path / "ps.md"
     _, out = bench(
-        "predictor_speed", "--peds", "3", "--repeats", "1", "--samples", "2", "--matmul-size", "64"
-    )
+        "predictor_speed", "--peds", "3", "--repeats", "1", "--samples", "2", "--matmul-size", "64",
+        "--page", page,
+    )  # fmt: skip
     assert "threads 1, 3 pedestrians, 12 steps" in out  # and the plain transcription agreed (its assert)
     for label in ("fp32", "bf16", "fp32, compiled"):
         block = out.split(f"[{label}]")[1]
@@ -210,6 +220,10 @@ def test_predictor_speed(bench: Bench) -> None:
         assert re.search(r"2 samples\s+median\s+[\d.]+ ms", block)
     assert "a 64^2 matmul on the same threads: fp32" in out
     assert len(re.findall(r"target <= .* (met|MISSED)$", out, re.M)) == 3
+    kernels, laws = tables(page.read_text())
+    assert [r[0] for r in kernels["rows"]] == ["fp32", "bf16", "fp32, compiled"]
+    assert [r[0] for r in laws["rows"]] == ["social-pec", "social-pec-t", "social-pec-conformal"]
+    assert len(page_json(page)["data"]["targets"]) == 3
 
 
 @pytest.mark.slow  # the real ETH/UCY data, or several seconds
