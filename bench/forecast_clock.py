@@ -128,7 +128,8 @@ def page(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
     ]  # fmt: skip
     body = (
         f"The whole stack in one process on one thread: the {args.planner} planner on {args.predictor} "
-        "forecasts, in the reactive Social-PEC crowd, with MuJoCo physics; seeds "
+        "forecasts, in each scenario's own crowd (circle-20's and the corridor's: the reactive one), "
+        "with MuJoCo physics; seeds "
         f"{', '.join(map(str, args.seeds))}, both clocks interleaved episode by episode. *control*: a "
         "forecast at every control step from the latest observations (the default); *ticks*: one per "
         "0.4 s crowd tick, shifted to the present in between. *x real*: simulated over wall seconds, "
