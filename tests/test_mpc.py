@@ -435,3 +435,20 @@ def test_the_slots_go_to_those_who_come_closest_to_the_plan() -> None:
     assert active.sum() == cfg.max_peds and has_walker(mu, active)
     mu, _, active = obstacles(now, mean, cov, 0.4, np.zeros(2), cfg)  # by distance now: left out
     assert active.sum() == cfg.max_peds and not has_walker(mu, active)
+
+
+def test_without_the_duality_gap_test_osqp_stops_sooner_at_a_solved_plan() -> None:
+    """``qp_dualgap=False`` reaches OSQP (its residual tests only): the same passing manoeuvre
+    takes fewer ADMM iterations in all, every plan still solved, and passes as wide as with it."""
+    obs, fc = one_ped((3.0, 0.15), 0.3)
+    iters, gaps = [], []
+    for dualgap in (True, False):
+        p = make_mpc(DIFF_DRIVE, 0.1, qp_dualgap=dualgap)
+        assert p.backend.settings["check_dualgap"] is dualgap
+        p.reset(goal=obs.goal, rng=np.random.default_rng(0))
+        plans, _ = closed_loop(p, obs, fc, 40)
+        assert {r.status for r in plans} <= {PlanStatus.SOLVED, PlanStatus.INACCURATE}
+        iters.append(sum(r.info["iterations"] for r in plans))
+        gaps.append(min(np.linalg.norm(r.path - [3.0, 0.15], axis=1).min() for r in plans))
+    assert iters[1] < 0.8 * iters[0]
+    assert gaps[1] == pytest.approx(gaps[0], abs=0.05)

@@ -431,7 +431,9 @@ class MPC(ChanceMPC):
     backend: OsqpBackend = field(init=False, repr=False)
 
     def make_backend(self) -> OsqpBackend:
-        return OsqpBackend(self.config, self.lim, self.osqp_settings)
+        return OsqpBackend(
+            self.config, self.lim, {**self.osqp_settings, "check_dualgap": self.config.qp_dualgap}
+        )
 
 
 # make_mpc's options: MPCConfig's fields (declared there, one line each) and the planner's own.
