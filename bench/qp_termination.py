@@ -1,0 +1,167 @@
+"""OSQP's duality-gap termination test, on and off, in closed loop: does stopping at the residual
+tests alone (``mpc:qp_dualgap=false``) keep the MPC's plans as good while solving faster?
+
+Runs ``scenarios/studies/qp-termination.toml`` (the benchmark suite, 275 distinct episodes: blind
+replay, hand-over, Social-PEC windows, synthetic and structured scenes; CV forecasts, seed 0; the MPC
+with the test on, today's default, and off) through ``run_batch`` and reports, per group and over
+all, paired on the same episodes:
+
+- the headline success (reached the goal with no contact the robot caused, or for a blind replay
+  none it could have avoided) and the robot-caused contact rate: the difference off minus on, its
+  bootstrap interval and Wilcoxon's p (Holm over the table's tests). Issue 35's bar: closed-loop
+  quality within the paired intervals of today's MPC, so each interval should hold 0;
+- the solve time per control step: the median over episodes of each episode's median and 99th
+  percentile (one thread per worker).
+
+    python bench/qp_termination.py --workers 2 --page docs/results/qp-termination.md
+"""
+
+from __future__ import annotations
+
+import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kernels (simcrowd/core/kernels.py)
+
+# isort: split
+import argparse
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+STUDY = Path(__file__).resolve().parents[1] / "simcrowd" / "scenarios" / "studies" / "qp-termination.toml"
+GROUPS = ("replay", "handover", "window", "synthetic", "structured", "all")
+GROUP_LABEL = {
+    "replay": "blind replay",
+    "handover": "hand-over",
+    "window": "Social-PEC windows",
+    "synthetic": "synthetic",
+    "structured": "structured",
+    "all": "all",
+}
+QUALITY = ("headline_success", "collision_robot_caused")
+TIMES = ("solve_time_p50_ms", "solve_time_p99_ms")
+
+
+def group_of(scenario: str) -> str:
+    """A suite file's group (``suite-GROUP-...``); the structured scenes have no prefix."""
+    parts = Path(scenario).stem.split("-")
+    return parts[1] if parts[0] == "suite" else "structured"
+
+
+def by_setting(rows: Sequence[Mapping[str, Any]]) -> dict[bool, dict[tuple[str, int], dict[str, float]]]:
+    """The newest distinct episodes' values, by the MPC's ``qp_dualgap`` and (scenario, seed)."""
+    from simcrowd.core.stats import distinct_episodes
+    from simcrowd.tooling.report import episode_values, latest
+
+    newest, _ = latest(rows)
+    distinct, _ = distinct_episodes(newest)
+    out: dict[bool, dict[tuple[str, int], dict[str, float]]] = defaultdict(dict)
+    for r in distinct:
+        on = bool(dict(r["options"]).get("qp_dualgap", True))
+        out[on][(str(r["scenario"]), int(r["seed"]))] = episode_values(r)
+    return out
+
+
+def tables(
+    values: Mapping[bool, Mapping[tuple[str, int], Mapping[str, float]]],
+) -> tuple[str, str, list[dict]]:
+    """The paired quality table, the solve-time table and their rows."""
+    from simcrowd.core.stats import holm, paired
+
+    on, off = values.get(True, {}), values.get(False, {})
+    tests = []
+    for group in GROUPS:
+        keys = [k for k in on if k in off and (group == "all" or group_of(k[0]) == group)]
+        if not keys:
+            continue
+        for metric in QUALITY:
+            res = paired({k: on[k][metric] for k in keys}, {k: off[k][metric] for k in keys})
+            tests.append((group, metric, res))
+    adjusted = holm([t[2].p for t in tests])
+    quality = [
+        "| group | metric | n | on (today) | off | off - on [95 % CI] | Holm p | interval holds 0 |",
+        "|---|---|---:|---:|---:|---|---:|---|",
+    ]
+    rows = []
+    for (group, metric, res), p in zip(tests, adjusted, strict=True):
+        holds = bool(res.n >= 2 and res.lo <= 0.0 <= res.hi)
+        quality.append(
+            f"| {GROUP_LABEL[group]} | `{metric}` | {res.n} | {res.mean_a:.3f} | {res.mean_b:.3f} | "
+            f"{res.diff:+.3f} [{res.lo:+.3f}, {res.hi:+.3f}] | {p:.2g} | {'yes' if holds else 'no'} |"
+        )
+        rows.append(dict(group=group, metric=metric, n=res.n, on=res.mean_a, off=res.mean_b, diff=res.diff,
+                         lo=res.lo, hi=res.hi, holm_p=p, holds_0=holds))  # fmt: skip
+    times = [
+        "| group | episodes | p50 on (ms) | p50 off (ms) | ratio | p99 on (ms) | p99 off (ms) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for group in GROUPS:
+        keys = [k for k in on if k in off and (group == "all" or group_of(k[0]) == group)]
+        if not keys:
+            continue
+        med = {
+            (t, s): float(np.nanmedian([v[k][t] for k in keys]))
+            for t in TIMES
+            for s, v in (("on", on), ("off", off))
+        }
+        p50, p99 = ((med[(t, "on")], med[(t, "off")]) for t in TIMES)
+        times.append(
+            f"| {GROUP_LABEL[group]} | {len(keys)} | {p50[0]:.2f} | {p50[1]:.2f} | {p50[0] / p50[1]:.2f}x | "
+            f"{p99[0]:.1f} | {p99[1]:.1f} |"
+        )
+        rows.append({"group": group, "episodes": len(keys), **{f"{t}_{s}": v for (t, s), v in med.items()}})
+    return "\n".join(quality), "\n".join(times), rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="runs/bench/qp-termination", help="the batch's folder")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--study", default=str(STUDY), help="the study file (default the shipped one)")
+    ap.add_argument("--report-only", action="store_true", help="read the folder's results, run nothing")
+    ap.add_argument("--page", help="write the docs page (markdown, with its JSON beside)")
+    args = ap.parse_args()
+
+    from simcrowd.tooling.report import load_results
+
+    if not args.report_only:
+        from simcrowd.tooling.batch import run_batch
+
+        s = run_batch(Path(args.study), Path(args.out), workers=args.workers, progress=True)
+        print(
+            f"{s['study']}: {s['total']} episodes, {s['done']} run, {s['failed']} failed, {s['wall_s']:.0f} s"
+        )
+    values = by_setting(load_results(args.out))
+    quality, times, rows = tables(values)
+    print(quality, "\n", times, sep="\n")
+    if args.page:
+        from docs_page import write
+
+        ran = (
+            "This page was written from the stored episodes (`--report-only`); they ran with the same "
+            "command without it.\n\n"
+            if args.report_only
+            else ""
+        )
+        body = ran + (
+            f"The study `{Path(args.study).name}`: the MPC (OSQP, 2 homotopy candidates, CV forecasts) "
+            "with OSQP's duality-gap termination test on (`qp_dualgap = true`, today's default and "
+            "OSQP 1.x's) and off (the residual tests alone, as OSQP 0.6 stopped), on the same distinct "
+            "episodes (a blind replay plays out the same under any seed, so it is one episode).\n\n"
+            "## Closed-loop quality, paired\n\n"
+            "Headline success (reached the goal without a contact the robot caused; for a blind replay "
+            "without one it could have avoided) and the robot-caused contact rate; the difference off "
+            "minus on over the same episodes, its bootstrap 95 % interval and Wilcoxon's p, Holm over "
+            "the table. The bar (issue 35): within the paired intervals of today's MPC, so every "
+            "interval holds 0.\n\n" + quality + "\n\n## Solve time per control step\n\n"
+            "The median over episodes of each episode's median and 99th percentile solve time (wall "
+            "clock, data building included; one thread per worker, both settings in the same batch).\n\n"
+            + times
+            + "\n"
+        )
+        print(f"page: {write(args.page, 'OSQP termination in closed loop', body, {'rows': rows})}")
+
+
+if __name__ == "__main__":
+    main()
