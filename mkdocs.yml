@@ -51,6 +51,10 @@ nav:
       - Fault battery: results/fault-battery.md
       - Reusing the counterfactual crowd: results/counterfactual-reuse.md
       - Evaluation speed: results/evaluation-speed.md
+      - Social-PEC forecast speed: results/predictor-speed.md
+      - MPC solve time: results/mpc-speed.md
+      - OSQP termination in closed loop: results/qp-termination.md
+      - The full stack against real time: results/full-stack-speed.md
       - The oracle's cost: results/oracle-cost.md
       - Structured scenes in closed loop: results/structured-closed-loop.md
       - Installing beside your own torch: results/install-keeps-torch.md

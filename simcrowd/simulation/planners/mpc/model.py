@@ -81,7 +81,8 @@ class MPCConfig:
     # Off: it saved 4 % of the median step but raised blind-replay robot-caused contacts 3 -> 7 %.
     skip_clear_candidates: bool = flag(False)
     # OSQP's duality-gap termination test (OSQP 1.x's default, on top of its residual tests):
-    # off, a warm-started step stops at the residual tests, in about half the iterations.
+    # off, a warm-started step stops at the residual tests, in about half the iterations, but the
+    # looser plans lose successes (bench/qp_termination.py).
     qp_dualgap: bool = flag(True)
     obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
     obstacle_margin_m: float = non_negative(0.05)
