@@ -7,7 +7,7 @@ each is printed beside its solve times, so the speed ratio is read at comparable
 
     python bench/mpc_speed.py --data ../shared/data/eth_ucy
     python bench/mpc_speed.py --planner mpc:candidates=1 --planner mpc --planner mpc:candidates=4
-    python bench/mpc_speed.py --baseline /tmp/old --planner mpc --repeat 2   # before / after
+    python bench/mpc_speed.py --baseline OLD_CHECKOUT --planner mpc --repeat 2   # before / after
 
 A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag); the
 default runs the MPC with 1, 2 (its default) and 4 homotopy candidates and the IPOPT reference (2
