@@ -444,9 +444,9 @@ def test_without_the_duality_gap_test_osqp_stops_sooner_at_a_solved_plan() -> No
     iters, gaps = [], []
     for dualgap in (True, False):
         p = make_mpc(DIFF_DRIVE, 0.1, qp_dualgap=dualgap)
-        assert p.backend.settings["check_dualgap"] is dualgap
         p.reset(goal=obs.goal, rng=np.random.default_rng(0))
         plans, _ = closed_loop(p, obs, fc, 40)
+        assert {bool(s.osqp.settings.check_dualgap) for s in p.backend._solver.values()} == {dualgap}
         assert {r.status for r in plans} <= {PlanStatus.SOLVED, PlanStatus.INACCURATE}
         iters.append(sum(r.info["iterations"] for r in plans))
         gaps.append(min(np.linalg.norm(r.path - [3.0, 0.15], axis=1).min() for r in plans))

@@ -377,8 +377,9 @@ class OsqpBackend:
         key = (evade, lay.mo > 0)
         solver = self._solver.get(key)
         if solver is None:
+            settings = {**self.settings, "check_dualgap": self.cfg.qp_dualgap}
             solver = self._solver[key] = self._solver_class(
-                prob.P, prob.q, lay.to_csc(prob.A_data), prob.lower, prob.upper, self.settings
+                prob.P, prob.q, lay.to_csc(prob.A_data), prob.lower, prob.upper, settings
             )
         else:
             dyn = lay.dyn_csc
@@ -431,9 +432,7 @@ class MPC(ChanceMPC):
     backend: OsqpBackend = field(init=False, repr=False)
 
     def make_backend(self) -> OsqpBackend:
-        return OsqpBackend(
-            self.config, self.lim, {**self.osqp_settings, "check_dualgap": self.config.qp_dualgap}
-        )
+        return OsqpBackend(self.config, self.lim, self.osqp_settings)
 
 
 # make_mpc's options: MPCConfig's fields (declared there, one line each) and the planner's own.
