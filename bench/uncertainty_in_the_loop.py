@@ -22,7 +22,9 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 
 # isort: split
 import argparse
+import functools
 import math
+import tomllib
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -53,8 +55,25 @@ SWEEP_METRICS = (("min_distance_m", -1), ("path_length_ratio", -1))
 LAW_LABEL = {"social-pec": "Gaussian", "social-pec-t": "Student-t", "social-pec-conformal": "conformal"}
 
 
+# The report's groups (``scenario_info``) by this page's short names.
+GROUP_OF_INFO = {
+    "blind replay": "replay",
+    "hand-over": "handover",
+    "Social-PEC window": "window",
+    "synthetic": "synthetic",
+    "structured": "structured",
+}
+
+
+@functools.cache
 def group_of(scenario: str) -> str:
-    return Path(scenario).stem.split("-")[1]
+    """The scenario's group, from its file (a suite file or a shipped scene alike)."""
+    from simcrowd.tooling.report import scenario_info
+
+    info = scenario_info(scenario)
+    if info is None:
+        raise SystemExit(f"{scenario}: the scenario no longer loads; its group is unknown")
+    return GROUP_OF_INFO[info.group]
 
 
 def rows_by_config(
@@ -261,6 +280,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="runs/bench/uncertainty-in-the-loop", help="the batch's folder")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--study", default=str(STUDY), help="the study file (default the shipped suite one)")
     ap.add_argument("--report-only", action="store_true", help="read the folder's results, run nothing")
     ap.add_argument("--page", help="write the docs page (markdown, with its JSON beside)")
     ap.add_argument("--plot", help="write the coverage plot (PNG)")
@@ -271,7 +291,7 @@ def main() -> None:
     if not args.report_only:
         from simcrowd.tooling.batch import run_batch
 
-        s = run_batch(STUDY, Path(args.out), workers=args.workers, progress=True)
+        s = run_batch(Path(args.study), Path(args.out), workers=args.workers, progress=True)
         print(
             f"{s['study']}: {s['total']} episodes, {s['done']} run, {s['failed']} failed, {s['wall_s']:.0f} s"
         )
@@ -292,10 +312,18 @@ def main() -> None:
             if args.report_only
             else ""
         )
+        study = Path(args.study)
+        name = (
+            study.relative_to(STUDY.parents[2])
+            if study.resolve().is_relative_to(STUDY.parents[2])
+            else study.name
+        )
+        what = " ".join(tomllib.loads(study.read_text()).get("description", "").split())
+        title = "Uncertainty in the loop" + ("" if study.resolve() == STUDY else f" ({study.stem})")
         body = ran + (
-            f"The study `{STUDY.relative_to(STUDY.parents[2])}`: {len(by)} configurations, {n_eps} distinct "
-            "episodes each (8 suite episodes per group at seed 0; a blind replay plays out the same "
-            "under any seed, so it is one episode). The robot is the chance-constrained MPC with Social-PEC "
+            f"The study `{name}`: {len(by)} configurations, {n_eps} distinct episodes each (a blind "
+            f"replay plays out the same under any seed, so it is one episode). {what}\n\n"
+            "The robot is the chance-constrained MPC with Social-PEC "
             "forecasts carrying the Gaussian (`social-pec`), Student-t (`social-pec-t`) or conformal "
             "(`social-pec-conformal`) error law fitted on each fold's validation split; `adaptive` is the "
             "MPC's `adaptive_step` per pedestrian (0: the regions stay at 1 - delta; above: adaptive "
@@ -305,8 +333,11 @@ def main() -> None:
             "whose realised position lay inside the forecast's region at the planner's level, pooled over "
             "the group's episodes by points; the nominal level in brackets (1 - delta, or the mean adapted "
             f"level). Target: within {TOLERANCE_PT:g} points of 1 - delta on blind replay and on the "
-            "reactive crowds.\n\n" + cover_md + "\n\n![coverage](uncertainty-in-the-loop.png)\n\n"
-            "## Risk sweep\n\n"
+            "reactive crowds.\n\n"
+            + cover_md
+            + "\n\n"
+            + (f"![coverage]({Path(args.plot).name})\n\n" if args.plot else "")
+            + "## Risk sweep\n\n"
             "delta 0.1 against 0.05 on the same episodes (paired: Wilcoxon signed-rank, bootstrap interval "
             "of the mean difference, Holm over the table's tests). Expected: a larger delta gives a "
             "smaller clearance (`min_distance_m`) and a shorter path (`path_length_ratio`, successes "
@@ -314,9 +345,7 @@ def main() -> None:
             + sweep_md
             + "\n"
         )
-        print(
-            f"page: {write(args.page, 'Uncertainty in the loop', body, {'coverage': cover, 'sweep': sweep})}"
-        )
+        print(f"page: {write(args.page, title, body, {'coverage': cover, 'sweep': sweep})}")
 
 
 if __name__ == "__main__":
