@@ -313,11 +313,8 @@ def main() -> None:
             else ""
         )
         study = Path(args.study)
-        name = (
-            study.relative_to(STUDY.parents[2])
-            if study.resolve().is_relative_to(STUDY.parents[2])
-            else study.name
-        )
+        where = study.resolve()
+        name = where.relative_to(STUDY.parents[2]) if where.is_relative_to(STUDY.parents[2]) else study.name
         what = " ".join(tomllib.loads(study.read_text()).get("description", "").split())
         title = "Uncertainty in the loop" + ("" if study.resolve() == STUDY else f" ({study.stem})")
         body = ran + (
