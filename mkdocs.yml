@@ -45,6 +45,7 @@ nav:
       - Predictor evaluation: results/predictor-evaluation.md
       - Error laws on the test folds: results/error-laws.md
       - Uncertainty in the loop: results/uncertainty-in-the-loop.md
+      - Uncertainty in the loop, shipped scenes: results/uncertainty-in-the-loop-shipped.md
       - Predictors on the simulated crowd: results/predictor-on-simulated-crowd.md
       - Sanity orderings: results/sanity-orderings.md
       - Plugin start-up: results/plugin-startup.md
