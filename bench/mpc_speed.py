@@ -140,7 +140,7 @@ def main() -> None:
         rows.append(
             {"planner": shown, "steps": len(t), "p50_ms": p50, "p90_ms": p90, "p99_ms": p99,
              "max_ms": float(t.max()), "fallbacks": fallbacks, "solves_per_step": solves,
-             "min_distance_m": worst, **{k: float(v) for k, v in m.items()}}
+             **{k: float(v) for k, v in m.items()}, "worst_min_distance_m": worst}
         )  # fmt: skip
         print(
             f"{shown:<44} {len(t):>6} {p50:7.2f} {p90:7.2f} {p99:7.2f} {t.max():7.1f} {fallbacks:>9}  "
@@ -169,7 +169,7 @@ def page(
     table = "\n".join(
         f"| {r['planner']} | {r['steps']} | {r['p50_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | "
         f"{r['max_ms']:.1f} | {r['fallbacks']} | {r['success']:.2f} | {r['collision_count']:.1f} | "
-        f"{r['min_distance_m']:.2f} | {r['path_length_ratio']:.2f} | {r['slack_frac']:.2f} | "
+        f"{r['worst_min_distance_m']:.2f} | {r['path_length_ratio']:.2f} | {r['slack_frac']:.2f} | "
         f"{r['solves_per_step']:.2f} |"
         for r in rows
     )

@@ -189,18 +189,22 @@ def test_lidar_cost(bench: Bench) -> None:
 
 @pytest.mark.slow  # the real ETH/UCY data, or several seconds
 def test_mpc_speed(bench: Bench, tmp_path: Path, real_data: Path) -> None:
-    sc = cut(tmp_path, "eth-across-high", 0.5)  # 5 control steps: the IPOPT reference is slow
+    # 5 control steps each: the IPOPT reference is slow. Two scenes: their closest approaches differ.
+    scs = [cut(tmp_path, name, 0.5) for name in ("eth-across-high", "zara2-along-high")]
     page = tmp_path / "mpc-speed.md"
     _, out = bench(
-        "mpc_speed", "--data", real_data, "--scenario", sc, "--planner", "mpc", "--planner", "mpc-ipopt",
-        "--page", page,
+        "mpc_speed", "--data", real_data, "--scenario", scs[0], "--scenario", scs[1], "--planner", "mpc",
+        "--planner", "mpc-ipopt", "--page", page,
     )  # fmt: skip
     rows = re.findall(r"^(mpc\S*)\s+(\d+)\s+([\d.]+)\s+[\d.]+\s+[\d.]+\s+[\d.]+\s+(\d+)  ", out, re.M)
-    assert [(r[0], r[1]) for r in rows] == [("mpc", "4"), ("mpc-ipopt", "4")]  # every step but the first
+    assert [(r[0], r[1]) for r in rows] == [("mpc", "8"), ("mpc-ipopt", "8")]  # every step but the first
     assert re.search(r"^median solve time: IPOPT / OSQP = [\d.]+x$", out, re.M)
     (table,) = tables(page.read_text())
-    assert [(r[0], r[1]) for r in table["rows"]] == [("mpc", "4"), ("mpc-ipopt", "4")]
+    assert [(r[0], r[1]) for r in table["rows"]] == [("mpc", "8"), ("mpc-ipopt", "8")]
     assert [float(r[2]) for r in table["rows"]] == [float(r[2]) for r in rows]
+    # The page's min distance is the smallest over the episodes, as printed (not their mean).
+    worst = re.findall(r"^mpc\S*\s.*  [\d.]+, [\d.]+, (-?[\d.]+), ", out, re.M)
+    assert [r[9] for r in table["rows"]] == worst
     targets = page_json(page)["data"]["targets"]
     assert [t["target"] for t in targets] == [
         "IPOPT at least 10x slower", "2 candidates, median at most 2.5 ms", "2 candidates, p99 at most 12 ms"
