@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from study_bench import add_study_args, group_of, stored_note, study_rows
 
 STUDY = Path(__file__).resolve().parents[1] / "simcrowd" / "scenarios" / "studies" / "qp-termination.toml"
 GROUPS = ("replay", "handover", "window", "synthetic", "structured", "all")
@@ -41,12 +42,6 @@ GROUP_LABEL = {
 }
 QUALITY = ("headline_success", "collision_robot_caused")
 TIMES = ("solve_time_p50_ms", "solve_time_p99_ms")
-
-
-def group_of(scenario: str) -> str:
-    """A suite file's group (``suite-GROUP-...``); the structured scenes have no prefix."""
-    parts = Path(scenario).stem.split("-")
-    return parts[1] if parts[0] == "suite" else "structured"
 
 
 def by_setting(rows: Sequence[Mapping[str, Any]]) -> dict[bool, dict[tuple[str, int], dict[str, float]]]:
@@ -116,35 +111,15 @@ def tables(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="runs/bench/qp-termination", help="the batch's folder")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--study", default=str(STUDY), help="the study file (default the shipped one)")
-    ap.add_argument("--report-only", action="store_true", help="read the folder's results, run nothing")
-    ap.add_argument("--page", help="write the docs page (markdown, with its JSON beside)")
+    add_study_args(ap, study=STUDY, out="runs/bench/qp-termination")
     args = ap.parse_args()
-
-    from simcrowd.tooling.report import load_results
-
-    if not args.report_only:
-        from simcrowd.tooling.batch import run_batch
-
-        s = run_batch(Path(args.study), Path(args.out), workers=args.workers, progress=True)
-        print(
-            f"{s['study']}: {s['total']} episodes, {s['done']} run, {s['failed']} failed, {s['wall_s']:.0f} s"
-        )
-    values = by_setting(load_results(args.out))
+    values = by_setting(study_rows(args))
     quality, times, rows = tables(values)
     print(quality, "\n", times, sep="\n")
     if args.page:
         from docs_page import write
 
-        ran = (
-            "This page was written from the stored episodes (`--report-only`); they ran with the same "
-            "command without it.\n\n"
-            if args.report_only
-            else ""
-        )
-        body = ran + (
+        body = stored_note(args) + (
             f"The study `{Path(args.study).name}`: the MPC (OSQP, 2 homotopy candidates, CV forecasts) "
             "with OSQP's duality-gap termination test on (`qp_dualgap = true`, today's default and "
             "OSQP 1.x's) and off (the residual tests alone, as OSQP 0.6 stopped), on the same distinct "

@@ -22,7 +22,6 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 
 # isort: split
 import argparse
-import functools
 import math
 import tomllib
 from collections import defaultdict
@@ -31,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from study_bench import add_study_args, group_of, stored_note, study_rows
 
 STUDY = (
     Path(__file__).resolve().parents[1]
@@ -53,27 +53,6 @@ TOLERANCE_PT = 2.0
 # The risk sweep's paired metrics and the sign of delta 0.1 minus delta 0.05 the ordering expects.
 SWEEP_METRICS = (("min_distance_m", -1), ("path_length_ratio", -1))
 LAW_LABEL = {"social-pec": "Gaussian", "social-pec-t": "Student-t", "social-pec-conformal": "conformal"}
-
-
-# The report's groups (``scenario_info``) by this page's short names.
-GROUP_OF_INFO = {
-    "blind replay": "replay",
-    "hand-over": "handover",
-    "Social-PEC window": "window",
-    "synthetic": "synthetic",
-    "structured": "structured",
-}
-
-
-@functools.cache
-def group_of(scenario: str) -> str:
-    """The scenario's group, from its file (a suite file or a shipped scene alike)."""
-    from simcrowd.tooling.report import scenario_info
-
-    info = scenario_info(scenario)
-    if info is None:
-        raise SystemExit(f"{scenario}: the scenario no longer loads; its group is unknown")
-    return GROUP_OF_INFO[info.group]
 
 
 def rows_by_config(
@@ -278,24 +257,10 @@ def plot(cover: list[dict], path: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="runs/bench/uncertainty-in-the-loop", help="the batch's folder")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--study", default=str(STUDY), help="the study file (default the shipped suite one)")
-    ap.add_argument("--report-only", action="store_true", help="read the folder's results, run nothing")
-    ap.add_argument("--page", help="write the docs page (markdown, with its JSON beside)")
+    add_study_args(ap, study=STUDY, out="runs/bench/uncertainty-in-the-loop")
     ap.add_argument("--plot", help="write the coverage plot (PNG)")
     args = ap.parse_args()
-
-    from simcrowd.tooling.report import load_results
-
-    if not args.report_only:
-        from simcrowd.tooling.batch import run_batch
-
-        s = run_batch(Path(args.study), Path(args.out), workers=args.workers, progress=True)
-        print(
-            f"{s['study']}: {s['total']} episodes, {s['done']} run, {s['failed']} failed, {s['wall_s']:.0f} s"
-        )
-    by = rows_by_config(load_results(args.out))
+    by = rows_by_config(study_rows(args))
     cover_md, cover = coverage_table(by)
     sweep_md, sweep = sweep_table(by)
     print(cover_md, "\n", sweep_md, sep="\n")
@@ -306,18 +271,12 @@ def main() -> None:
         from docs_page import write
 
         n_eps = ", ".join(str(n) for n in sorted({len(v) for v in by.values()}))
-        ran = (
-            "This page was written from the stored episodes (`--report-only`); they ran with the same "
-            "command without it.\n\n"
-            if args.report_only
-            else ""
-        )
         study = Path(args.study)
         where = study.resolve()
         name = where.relative_to(STUDY.parents[2]) if where.is_relative_to(STUDY.parents[2]) else study.name
         what = " ".join(tomllib.loads(study.read_text()).get("description", "").split())
-        title = "Uncertainty in the loop" + ("" if study.resolve() == STUDY else f" ({study.stem})")
-        body = ran + (
+        title = "Uncertainty in the loop" + ("" if where == STUDY else f" ({study.stem})")
+        body = stored_note(args) + (
             f"The study `{name}`: {len(by)} configurations, {n_eps} distinct episodes each (a blind "
             f"replay plays out the same under any seed, so it is one episode). {what}\n\n"
             "The robot is the chance-constrained MPC with Social-PEC "
