@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 import torch
-from docs_page import write
+from docs_page import targets_data, targets_md, write
 
 from simcrowd.simulation.crowd.validation import (
     METRICS,
@@ -166,7 +166,7 @@ def main() -> None:
                 else []
             ),
             "## Targets",
-            "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks),
+            targets_md(checks),
         ]
     )
     print(body)
@@ -176,7 +176,7 @@ def main() -> None:
             "scenes": res["scenes"],
             "robot": robot,
             "robot_other_seeds": other,
-            "targets": [{"target": what, "met": ok, "figure": fig} for what, ok, fig in checks],
+            "targets": targets_data(checks),
         }
         print(f"page: {write(args.page, 'The simulated crowd against the recordings', body, data)}")
     if args.plot:

@@ -139,6 +139,19 @@ def _plain(obj: Any) -> Any:
     return str(obj)
 
 
+Target = tuple[str, bool, str]  # what is asked, whether it was met, the figure measured
+
+
+def targets_md(checks: list[Target]) -> str:
+    """A page's list of targets, one line each: met or **missed**, what, the figure."""
+    return "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+
+
+def targets_data(checks: list[Target]) -> list[dict[str, Any]]:
+    """The same targets for the page's JSON."""
+    return [{"target": what, "met": ok, "figure": fig} for what, ok, fig in checks]
+
+
 def write(path: str | os.PathLike[str], title: str, body: str, data: Any = None) -> Path:
     """Write ``path``: the header, then ``body`` (markdown); and its JSON beside it."""
     out = Path(path)

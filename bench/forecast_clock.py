@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from docs_page import write
+from docs_page import targets_data, targets_md, write
 
 from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
@@ -136,9 +136,9 @@ def page(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
         "summed over the seeds; the closed-loop columns are means over them.\n\n"
         "| scenario | clock | wall (s) | prediction (s) | x real | " + " | ".join(f"`{k}`" for k in shown)
         + " |\n|---|---|---:|---:|---:|" + "---:|" * len(shown) + "\n" + table + "\n\n## Targets\n\n"
-        + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+        + targets_md(checks)
     )  # fmt: skip
-    data = {"rows": rows, "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks]}
+    data = {"rows": rows, "targets": targets_data(checks)}
     print(write(args.page, "The full stack against real time", body, data))
 
 

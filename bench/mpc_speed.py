@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from docs_page import write
+from docs_page import targets_data, targets_md, write
 
 SCENARIOS = (
     "zara1-along-medium",
@@ -185,9 +185,9 @@ def page(
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
         + table
         + "\n\n## Targets\n\n"
-        + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+        + targets_md(checks)
     )
-    data = {"rows": rows, "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks]}
+    data = {"rows": rows, "targets": targets_data(checks)}
     print(write(path, "MPC solve time", body, data))
 
 

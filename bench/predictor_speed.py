@@ -24,7 +24,7 @@ import time
 import numpy as np
 import torch
 import torch.nn.functional as F
-from docs_page import write
+from docs_page import targets_data, targets_md, write
 from torch import nn
 
 from simcrowd.prediction.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
@@ -246,14 +246,13 @@ def main() -> None:
             f"## Error laws\n\nA whole forecast with its calibration, {args.samples} samples, the shipped "
             "all-data weights, fp32 eager, against the Gaussian in the same run (target: at most +10 %).\n\n"
             "| predictor | median (ms) | against the Gaussian |\n|---|---:|---:|\n" + law_table + "\n\n"
-            "## Targets\n\n"
-            + "\n".join(f"- {'met' if ok else '**missed**'}: {what}: {fig}" for what, ok, fig in checks)
+            "## Targets\n\n" + targets_md(checks)
         )
         data = {
             "rows": rows,
             "plain_ms": 1e3 * med(t_plain),
             "laws_ms": {k: 1e3 * v for k, v in laws.items()},
-            "targets": [{"target": w, "met": ok, "figure": f} for w, ok, f in checks],
+            "targets": targets_data(checks),
         }
         print(write(args.page, "Social-PEC forecast speed", body, data))
 
