@@ -235,7 +235,9 @@ def main() -> int:
     ap.add_argument(
         "--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="seeds of the shipped scenes"
     )
-    ap.add_argument("--variant-seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of the variants")
+    ap.add_argument(
+        "--variant-seeds", type=int, nargs="+", default=list(range(6)), help="seeds of the variants"
+    )
     ap.add_argument("--quick", action="store_true", help="seed 0 only, everywhere")
     ap.add_argument("--only", help="only the scenes whose name contains this")
     ap.add_argument("--time-limit-s", type=float, help="cut every episode to this (a smoke run)")

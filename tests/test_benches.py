@@ -493,6 +493,24 @@ def test_structured_closed_loop(bench: Bench, tmp_path: Path) -> None:
     assert math.isclose(math.degrees(math.atan2(goal[1], goal[0])), 120.0)
 
 
+def test_the_mpc_gets_through_a_narrower_hallway_than_shipped_without_touching_its_walls() -> None:
+    # The bench's 2.0 m hallway (the shipped one is 2.4 m), six walkers coming head-on, constant-
+    # velocity forecasts. With a 0.05 m wall margin and a yield only to the right, dropped whenever
+    # a plan merely held its ground, seed 0 failed: it touched a wall, or retreated out of time.
+    from simcrowd import run_episode
+    from simcrowd.simulation.factories import episode_planner, episode_predictor
+    from simcrowd.simulation.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(
+        module("structured_closed_loop").hallway(2.0), name="hallway-pass-2.0m", where="test"
+    )
+    for seed in (0, 1):
+        res = run_episode(sc, episode_planner("mpc", sc), episode_predictor("cv", sc), seed=seed,
+                          counterfactual=False)  # fmt: skip
+        m = res.metrics
+        assert m["obstacle_contact"] == 0.0 and m["success_no_robot_caused"] == 1.0, (seed, m["timeout"])
+
+
 def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
     """Its study is 384 episodes: here its report (``--report-only``) of a store holding the MPC at
     delta 0.05 and 0.1 with two error laws on one synthetic suite scene for 2 s, its page and plot."""

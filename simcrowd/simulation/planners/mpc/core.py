@@ -363,6 +363,7 @@ class ChanceMPC:
         self._plan: Solution | None = None  # the plan the robot follows
         self._u_prev = np.zeros(NU)
         self._failures = 0
+        self._yielding = False  # the last step stood aside for people coming (_retreat_way)
         self.backend.reset()
         cfg = self.config
         self._levels = (
@@ -576,7 +577,10 @@ class ChanceMPC:
         """The route's first leg as a unit vector when ``sol`` goes more than ``yield_retreat_m``
         back along it within ``evade_within_s`` while someone is ahead within YIELD_RANGE_M, among
         walls; else None. People coming the other way in a passage leave no plan that keeps their
-        back-off, and the cheapest feasible one drives back ahead of them, for as long as they come."""
+        back-off, and the cheapest feasible one drives back ahead of them, for as long as they come.
+        Once the robot yields, it goes on yielding until ``sol`` goes ``yield_retreat_m`` forward:
+        a plan that only holds its ground between two retreats would walk it back out from the
+        wall into the way of the next one coming."""
         cfg = self.config
         if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles or not step.active.any():
             return None
@@ -588,23 +592,31 @@ class ChanceMPC:
         rel = step.mu[step.active, 0] - step.z_now[:2]
         if not ((rel @ way > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < YIELD_RANGE_M)).any():
             return None
-        back = float(((self._soon(sol) - step.z_now[:2]) @ way).min())
-        return way if back < -cfg.yield_retreat_m else None
+        progress = (self._soon(sol) - step.z_now[:2]) @ way
+        if self._yielding:
+            return way if float(progress.max()) < cfg.yield_retreat_m else None
+        return way if float(progress.min()) < -cfg.yield_retreat_m else None
 
     def _yield(self, step: Step, way: np.ndarray, info: dict[str, float]) -> Solution | None:
-        """A plan that steps aside to the right of ``way`` (a unit vector), up to the wall, and
-        stands, so the people coming pass on its other side; None where that side leaves them less
-        than YIELD_PASS_WIDTH_M (a passage too narrow for both: backing out of it is right), where
-        the step aside would come within a body of a forecast mean (no back-off) within
-        ``evade_within_s``, or where the solve fails. It keeps the walls' rows. People who come
-        close to a standing robot do so by their own step."""
-        cfg, z_now = self.config, step.z_now
+        """A plan that steps aside to the right of ``way`` (a unit vector), or else to its left, up
+        to the wall, and stands, so the people coming pass on its other side (:meth:`_aside`)."""
         right = np.array([way[1], -way[0]])
+        return self._aside(step, right, info) or self._aside(step, -right, info)
+
+    def _aside(self, step: Step, side_u: np.ndarray, info: dict[str, float]) -> Solution | None:
+        """A plan that steps along ``side_u`` (a unit vector) up to the wall and stands; None where
+        the other side leaves people less than YIELD_PASS_WIDTH_M (a passage too narrow for both:
+        backing out of it is right), where the step aside would come within a body of a forecast
+        mean (no back-off) within ``evade_within_s`` where standing still would not, or where the
+        solve fails. It keeps the walls' rows. People who come close to a standing robot do so by
+        their own step."""
+        cfg, z_now = self.config, step.z_now
         walls, clearance = step.obstacles, step.obstacle_radius_m
-        hit = float(walls.ray_hits(z_now[None, :2], right[None])[0])
-        side = min(hit - clearance - YIELD_WALL_GAP_M, YIELD_LATERAL_M) if math.isfinite(hit) else 0.0
-        spot = z_now[:2] + max(side, 0.0) * right
-        if float(walls.ray_hits(spot[None], -right[None])[0]) - clearance < YIELD_PASS_WIDTH_M:
+        side = float(walls.ray_hits(z_now[None, :2], side_u[None])[0]) - clearance - YIELD_WALL_GAP_M
+        if side > YIELD_LATERAL_M:  # no wall beside: open floor, where standing blocks no passage
+            return None
+        spot = z_now[:2] + max(side, 0.0) * side_u
+        if float(walls.ray_hits(spot[None], -side_u[None])[0]) - clearance < YIELD_PASS_WIDTH_M:
             return None
         guess = steer(z_now, [(math.inf, spot)], self.lim, cfg.dt_s, cfg.horizon)
         aside = replace(
@@ -616,8 +628,14 @@ class ChanceMPC:
         info["iterations"] += sol.iterations
         soon, a = self._soon(sol), step.active
         bodies = step.radius_m - cfg.margin_m
-        clear = chance_margin(soon, step.mu[a, : len(soon)], step.cov[a, : len(soon)], 0.0, bodies)
-        if float(clear.min()) < 0 or step.obstacle_margin_min(sol.z[1:, :2]) < -cfg.slack_tol_m:
+        mu, cov = step.mu[a, : len(soon)], step.cov[a, : len(soon)]
+        clear = chance_margin(soon, mu, cov, 0.0, bodies)
+        # Within a body of a forecast mean only where standing still would be as close: stepping
+        # aside must not walk into anyone, but a walker heading for where the robot is now (the
+        # forecast knows nothing of the walls or the robot) passes a robot at the wall either way.
+        stand = chance_margin(np.repeat(z_now[None, :2], len(soon), axis=0), mu, cov, 0.0, bodies)
+        walled = step.obstacle_margin_min(sol.z[1:, :2]) < -cfg.slack_tol_m
+        if walled or (clear < np.minimum(stand, 0.0)).any():
             return None
         info["yield"] = 1.0
         return sol
@@ -628,10 +646,9 @@ class ChanceMPC:
         """Take ``sol``, or, when it retreats before people coming (:meth:`_retreat_way`), the plan
         that steps aside (:meth:`_yield`) where there is one."""
         way = self._retreat_way(step, sol)
-        if way is not None:
-            aside = self._yield(step, way, info)
-            if aside is not None:
-                return self._take(aside, step, t0, info, TIER_YIELD)
+        aside = self._yield(step, way, info) if way is not None else None
+        if aside is not None:
+            return self._take(aside, step, t0, info, TIER_YIELD)
         return self._take(sol, step, t0, info, tier, status)
 
     def _take(
@@ -649,6 +666,7 @@ class ChanceMPC:
     ) -> PlanResult:
         self._plan = sol
         self._u_prev = sol.u[0].copy()
+        self._yielding = tier == TIER_YIELD
         info["tier"] = float(tier)
         path = sol.z[1:, :2].copy()
         info["true_constraint_min_m"] = step.margin_min(path)
@@ -668,6 +686,7 @@ class ChanceMPC:
     def _brake(self, step: Step, t0: float, info: dict[str, float]) -> PlanResult:
         """The last resort when nothing solved: brake at full deceleration."""
         self._plan = None
+        self._yielding = False
         self.backend.taken(None)
         info["tier"] = float(TIER_BRAKE)
         z_now = step.z_now
