@@ -363,7 +363,6 @@ class ChanceMPC:
         self._plan: Solution | None = None  # the plan the robot follows
         self._u_prev = np.zeros(NU)
         self._failures = 0
-        self._yielding = False  # the last step stood aside for people coming (_retreat_way)
         self.backend.reset()
         cfg = self.config
         self._levels = (
@@ -577,10 +576,7 @@ class ChanceMPC:
         """The route's first leg as a unit vector when ``sol`` goes more than ``yield_retreat_m``
         back along it within ``evade_within_s`` while someone is ahead within YIELD_RANGE_M, among
         walls; else None. People coming the other way in a passage leave no plan that keeps their
-        back-off, and the cheapest feasible one drives back ahead of them, for as long as they come.
-        Once the robot yields, it goes on yielding until ``sol`` goes ``yield_retreat_m`` forward:
-        a plan that only holds its ground between two retreats would walk it back out from the
-        wall into the way of the next one coming."""
+        back-off, and the cheapest feasible one drives back ahead of them, for as long as they come."""
         cfg = self.config
         if cfg.yield_retreat_m <= 0 or step.corners is None or not step.obstacles or not step.active.any():
             return None
@@ -592,10 +588,8 @@ class ChanceMPC:
         rel = step.mu[step.active, 0] - step.z_now[:2]
         if not ((rel @ way > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < YIELD_RANGE_M)).any():
             return None
-        progress = (self._soon(sol) - step.z_now[:2]) @ way
-        if self._yielding:
-            return way if float(progress.max()) < cfg.yield_retreat_m else None
-        return way if float(progress.min()) < -cfg.yield_retreat_m else None
+        back = float(((self._soon(sol) - step.z_now[:2]) @ way).min())
+        return way if back < -cfg.yield_retreat_m else None
 
     def _yield(self, step: Step, way: np.ndarray, info: dict[str, float]) -> Solution | None:
         """A plan that steps aside to the right of ``way`` (a unit vector), or else to its left, up
@@ -646,9 +640,10 @@ class ChanceMPC:
         """Take ``sol``, or, when it retreats before people coming (:meth:`_retreat_way`), the plan
         that steps aside (:meth:`_yield`) where there is one."""
         way = self._retreat_way(step, sol)
-        aside = self._yield(step, way, info) if way is not None else None
-        if aside is not None:
-            return self._take(aside, step, t0, info, TIER_YIELD)
+        if way is not None:
+            aside = self._yield(step, way, info)
+            if aside is not None:
+                return self._take(aside, step, t0, info, TIER_YIELD)
         return self._take(sol, step, t0, info, tier, status)
 
     def _take(
@@ -666,7 +661,6 @@ class ChanceMPC:
     ) -> PlanResult:
         self._plan = sol
         self._u_prev = sol.u[0].copy()
-        self._yielding = tier == TIER_YIELD
         info["tier"] = float(tier)
         path = sol.z[1:, :2].copy()
         info["true_constraint_min_m"] = step.margin_min(path)
@@ -686,7 +680,6 @@ class ChanceMPC:
     def _brake(self, step: Step, t0: float, info: dict[str, float]) -> PlanResult:
         """The last resort when nothing solved: brake at full deceleration."""
         self._plan = None
-        self._yielding = False
         self.backend.taken(None)
         info["tier"] = float(TIER_BRAKE)
         z_now = step.z_now
