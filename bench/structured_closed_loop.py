@@ -130,8 +130,7 @@ def pillars_staggered() -> dict[str, Any]:
     d["obstacles"] = [{"kind": "circle", "center": [x, y], "radius_m": 0.5} for x, y in circles] + [
         {"kind": "box", "center": [0.0, 4.0], "size": [1.0, 1.0], "yaw_deg": 45.0}
     ]
-    # Some seeds' walkers rounding the box near the top edge step past 6 m (seeds 6, 8 and 10
-    # were refused at 6 m).
+    # Walkers rounding the box near the top edge step past the plaza's 6 m at some seeds.
     d["bounds"] = {"min": [-9.0, -6.5], "max": [9.0, 6.5]}
     return d
 

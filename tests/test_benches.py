@@ -495,8 +495,8 @@ def test_structured_closed_loop(bench: Bench, tmp_path: Path) -> None:
 
 def test_the_mpc_gets_through_a_narrower_hallway_than_shipped_without_touching_its_walls() -> None:
     # The bench's 2.0 m hallway (the shipped one is 2.4 m), six walkers coming head-on, constant-
-    # velocity forecasts. With a 0.05 m wall margin and a yield only to the right, seed 0 failed:
-    # it touched a wall, or retreated out of time.
+    # velocity forecasts: the wall margin has to cover the base's tracking error, and a robot left
+    # of the walkers has to be able to yield to its left rather than retreat out of time.
     from simcrowd import run_episode
     from simcrowd.simulation.factories import episode_planner, episode_predictor
     from simcrowd.simulation.scenario import scenario_from_dict

@@ -85,8 +85,8 @@ class MPCConfig:
     # looser plans lose successes (bench/qp_termination.py).
     qp_dualgap: bool = flag(True)
     obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
-    # The base tracks a sideways step with up to ~5 cm of error: at 0.05 m it touched the walls of
-    # a 2 m hallway (bench/structured_closed_loop.py).
+    # The base tracks a sideways step with up to ~5 cm of error, which the margin keeps off the
+    # walls (bench/structured_closed_loop.py's narrow hallways).
     obstacle_margin_m: float = non_negative(0.1)
     obstacle_range_m: float = positive(2.0)
     # Among walls, a plan going this far back along the route within evade_within_s is a retreat
