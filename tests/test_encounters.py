@@ -24,6 +24,22 @@ def test_head_on_walkers_are_measured_at_their_closest() -> None:
     assert len(head_on_closest(np.stack([a, _line((6.0, 1.0), (-1.2, 0.0))], axis=1))) == 0
 
 
+def test_a_head_on_encounter_whose_end_is_not_seen_is_left_out() -> None:
+    a = _line((-6.0, 0.0), (1.2, 0.0))
+    b = _line((6.0, 0.2), (-1.2, 0.0))
+    # The data ends (b's track, or the whole simulation) 2.4 m before they meet: their last seen
+    # distance is no closest distance.
+    cut = np.stack([a, b], axis=1)
+    cut[10:, 1] = np.nan
+    assert len(head_on_closest(cut)) == 0
+    assert len(head_on_closest(np.stack([a, b], axis=1)[:10])) == 0
+    # Leaving right after passing each other still shows how close they came.
+    passed = np.stack([a, b], axis=1)
+    passed[14:, 1] = np.nan  # they pass between ticks 12 and 13
+    closest = head_on_closest(passed)
+    assert len(closest) == 1 and closest[0] < 0.6
+
+
 def test_herded_counts_forward_travel_beyond_the_robot_free_path_in_front() -> None:
     robot = _line((0.0, 0.0), (1.0, 0.0))
     free = _line((2.0, 0.0), (0.0, 0.0))  # someone standing 2 m ahead, robot-free

@@ -32,7 +32,12 @@ def head_on_closest(pos: np.ndarray) -> np.ndarray:
     course in ``pos (T, P, 2)`` (NaN absent), each pair counted at its first such tick: both walk,
     their headings are within 30 degrees of opposite, they are over ENCOUNTER_M apart, and at their
     velocities they would pass within CONTACT_M within HEAD_ON_HORIZON_S. The closest distance is
-    taken over the ticks until HEAD_ON_AFTER_S past that straight-line closest approach."""
+    taken over the ticks until HEAD_ON_AFTER_S past that straight-line closest approach.
+
+    An encounter whose end is not seen is left out: one of the two leaves the data (a track ends,
+    a simulation stops) before they pass each other (their separation along the line between them
+    at the first tick changes sign) and before that window ends. Its last seen distance is no
+    closest distance, only an upper bound on it."""
     vel = np.full(pos.shape, np.nan)
     vel[1:] = np.diff(pos, axis=0) / DT_S
     seen: set[tuple[int, int]] = set()
@@ -57,8 +62,11 @@ def head_on_closest(pos: np.ndarray) -> np.ndarray:
                 continue
             seen.add(pair)
             n = int(np.ceil((t_cpa[e] + HEAD_ON_AFTER_S) / DT_S))
-            d = np.linalg.norm(pos[t : t + n, pair[1]] - pos[t : t + n, pair[0]], axis=1)
-            out.append(float(np.nanmin(d)))
+            sep = pos[t : t + n, pair[1]] - pos[t : t + n, pair[0]]
+            seen_through = len(sep) == n and bool(np.isfinite(sep).all())
+            if not (seen_through or bool((sep @ dp[e] < 0).any())):  # NaN compares False
+                continue
+            out.append(float(np.nanmin(np.linalg.norm(sep, axis=1))))
     return np.asarray(out, dtype=np.float64)
 
 

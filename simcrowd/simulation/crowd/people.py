@@ -33,8 +33,8 @@ WALKING_SPEED_M_S = np.array(
      1.29, 1.33, 1.38, 1.43, 1.49, 1.55, 1.62, 1.71, 1.82, 3.63]
 )  # fmt: skip
 PASSING_DISTANCE_M = np.array(
-    [0.25, 0.45, 0.51, 0.59, 0.66, 0.72, 0.77, 0.82, 0.88, 0.94, 1.01,
-     1.1, 1.18, 1.28, 1.38, 1.53, 1.69, 1.96, 2.33, 2.93, 9.25]
+    [0.25, 0.44, 0.51, 0.58, 0.65, 0.7, 0.76, 0.81, 0.87, 0.92, 0.99,
+     1.07, 1.15, 1.24, 1.34, 1.46, 1.62, 1.83, 2.15, 2.66, 5.55]
 )  # fmt: skip
 NOTICE_MAX_M = 1.5
 # The room a walker needs grows with its speed: in single file the centre distance to the one
