@@ -5,9 +5,11 @@ Every held-out ETH/UCY test scene is simulated whole by each crowd model (leave-
 from each pedestrian's first 8 recorded steps on (the reactive crowd heading for its recorded
 position 2 s on); then a scripted robot walks straight through the synthetic and Social-PEC-window
 scenes (``--robot-seeds`` seeds each) for herding, passing behind, and the synthetic crowds' own
-statistics; the herding and passing-behind targets are checked again at ``--other-seeds`` further
-seeds. See ``simcrowd/simulation/crowd/validation.py`` and ``simcrowd/simulation/encounters.py``
-for the measures.
+statistics; the herding, passing-behind and synthetic head-on targets are checked again at
+``--other-seeds`` further seeds. The synthetic scenes held to the recordings' head-on passes are the
+corridor and meeting-groups: crossing-groups' two groups cross the robot's path 5.3 m apart, so
+nobody meets anyone head-on there. See ``simcrowd/simulation/crowd/validation.py`` and
+``simcrowd/simulation/encounters.py`` for the measures.
 
     python bench/crowd_validation.py --data ../shared/data/eth_ucy --plot docs/results/crowd-validation.png \\
         --page docs/results/crowd-validation.md
@@ -39,7 +41,7 @@ from simcrowd.simulation.crowd.validation import (
 from simcrowd.simulation.scenario import CROWD_MODELS
 
 HERDING_MAX = 0.01
-SYNTHETIC_HELD = ("corridor", "crossing-groups")  # the issue holds these synthetic scenes to the recordings
+SYNTHETIC_HELD = ("corridor", "meeting-groups")  # the issue holds these synthetic scenes to the recordings
 
 
 def _rel(a: float, b: float) -> float:
@@ -66,20 +68,27 @@ def targets(
     out.append(("speed_w1_m_s at most 0.1", r["speed_w1_m_s"] <= 0.1, f"{r['speed_w1_m_s']:.3f}"))
     for k in ("ade_m", "fde_m"):
         out.append((f"{k} at most 10 % above social-pec", r[k] <= 1.1 * sp[k], f"{r[k]:.3f} vs {sp[k]:.3f}"))
+    return out + synthetic_targets(robot, rec, "") + robot_targets(robot, "")
+
+
+def synthetic_targets(
+    robot: dict[str, dict[str, float]], rec: dict[str, float], where: str
+) -> list[tuple[str, bool, str]]:
+    """The head-on passes of the SYNTHETIC_HELD robot walks against the recordings' ``rec``."""
+    out = []
     for name in SYNTHETIC_HELD:
         s = robot.get(name)
         if s is None:
             continue
         if s["head_on_encounters"] == 0:
-            out.append(
-                (f"{name}: head-on passes like the recordings", False, "no head-on encounter to measure")
-            )
+            what = f"{name}: head-on passes like the recordings{where}"
+            out.append((what, False, "no head-on encounter to measure"))
             continue
         share, med = s["head_on_below_0.6m"], s["head_on_median_m"]
         ok = abs(_rel(share, rec["head_on_below_0.6m"])) <= 0.3 and abs(med - rec["head_on_median_m"]) <= 0.15
-        out.append((f"{name}: head-on share within 30 %, median within 0.15 m", ok,
+        out.append((f"{name}: head-on share within 30 %, median within 0.15 m{where}", ok,
                     f"{share:.3f} / {med:.2f} m over {s['head_on_encounters']:.0f} encounters"))  # fmt: skip
-    return out + robot_targets(robot, "")
+    return out
 
 
 def robot_targets(robot: dict[str, dict[str, float]], where: str) -> list[tuple[str, bool, str]]:
@@ -144,7 +153,8 @@ def main() -> None:
     seeds_other = f"seeds {a} to {b}" if b > a else f"seed {a}"
     checks = targets(res["models"], robot)
     if args.other_seeds:
-        checks += robot_targets(other, f" ({seeds_other})")
+        where = f" ({seeds_other})"
+        checks += synthetic_targets(other, res["models"]["recorded"], where) + robot_targets(other, where)
     per_scene = {f"{s} {m}": rows[m] for s, rows in res["scenes"].items() for m in ("recorded", "reactive")}
     body = "\n\n".join(
         [

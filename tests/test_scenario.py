@@ -256,6 +256,38 @@ def test_a_routes_spawn_splits_its_count_and_enters_at_each_start(tmp_path: Path
     assert counted is not None and counted.count == 4 and route_counts(counted) == (3, 1)
 
 
+def test_meeting_groups_walk_one_line_from_opposite_sides_and_meet_head_on(tmp_path: Path) -> None:
+    from simcrowd.prediction.predictors.registry import SocialPEC
+    from simcrowd.simulation.crowd.spawns import spawn_pedestrians
+    from simcrowd.simulation.crowd.validation import robot_walk
+    from simcrowd.simulation.encounters import head_on_closest
+    from simcrowd.simulation.scenario import shipped_scenarios
+
+    sc = load_scenario("meeting-groups")
+    spawn = sc.crowd.spawn
+    assert spawn is not None and spawn.meet and spawn.n_groups == 2
+    robot_start, robot_goal = np.array(sc.robot.start), np.array(sc.robot.goal)
+    start, goal, _, _ = spawn_pedestrians(
+        spawn, robot_start=robot_start, robot_goal=robot_goal, clearance_m=0.9, rng=np.random.default_rng(0)
+    )
+    group = np.arange(spawn.count) % 2
+    # Both groups on the line across the path's middle, from either side: they meet on it.
+    x0, x1 = start[group == 0, 0].mean(), start[group == 1, 0].mean()
+    assert abs(x0 - x1) < 0.2 and abs(x0) < 1.0
+    assert (np.sign(start[group == 0, 1]) == -np.sign(start[group == 1, 1])).all()
+    np.testing.assert_allclose(goal[:, 1], -start[:, 1], atol=0.3)
+    # Walked out (the robot-free crowd of the validation's robot walk), they do meet head-on; on
+    # lines of their own (crossing-groups) nobody does.
+    net = SocialPEC.load(fold="all").net
+    met = [len(head_on_closest(robot_walk(sc, seed=s, scene=None, net=net)[2])) for s in range(2)]
+    assert min(met) >= 4
+    crossing = load_scenario("crossing-groups")
+    assert len(head_on_closest(robot_walk(crossing, seed=0, scene=None, net=net)[2])) == 0
+    bad = shipped_scenarios()["meeting-groups"].read_text().replace("meet = true", 'meet = "yes"')
+    with pytest.raises(ConfigError, match=r"'pedestrians\.spawn\.meet': expected true or false, found 'yes'"):
+        read_scenario(write(tmp_path, bad))
+
+
 R = r"'pedestrians\.spawn\.routes"  # the start of each route key in the messages
 
 

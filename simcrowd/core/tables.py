@@ -80,6 +80,10 @@ class Table:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise self.fail(key, "an integer", v)
             return v
+        if kind == "boolean":
+            if not isinstance(v, bool):
+                raise self.fail(key, "true or false", v)
+            return v
         if kind == "number":
             if not is_finite_number(v):
                 raise self.fail(key, "a finite number", v)

@@ -97,7 +97,8 @@ class SpawnSpec:
     circle: ``count`` on a circle of ``radius_m`` around ``center``, each heading to the opposite
     point; corridor: ``count`` along a corridor of ``length_m`` x ``width_m`` on the x axis around
     ``center``, half each way, entering over ``enter_over_s``; groups: ``count`` pedestrians in
-    ``n_groups`` tight groups crossing the robot's path at right angles; routes: ``count``
+    ``n_groups`` tight groups crossing the robot's path at right angles, each on a line of its own
+    or, with ``meet``, in pairs from opposite sides on one line, meeting head-on on it; routes: ``count``
     pedestrians split over ``routes`` (:class:`Route`), each entering at its route's start, over
     ``enter_over_s``. Speeds are drawn from the recordings, or from N(``speed_m_s``,
     ``speed_std_m_s``) clipped to 0.4-2.0 m/s.
@@ -109,6 +110,7 @@ class SpawnSpec:
     length_m: float = 16.0
     width_m: float = 4.0
     n_groups: int = 2
+    meet: bool = False
     center: tuple[float, float] = (0.0, 0.0)
     speed_m_s: float | None = None  # None: drawn from the recordings (simcrowd.simulation.crowd.people)
     speed_std_m_s: float = 0.15
@@ -194,7 +196,7 @@ _SPAWN_COMMON = frozenset({"kind", "count", "speed_m_s", "speed_std_m_s", "jitte
 _SPAWN_KEYS = {
     "circle": frozenset({"radius_m", "center"}),
     "corridor": frozenset({"length_m", "width_m", "center"}),
-    "groups": frozenset({"n_groups", "radius_m"}),  # placed along the robot's path, not at a centre
+    "groups": frozenset({"n_groups", "radius_m", "meet"}),  # placed along the robot's path, not at a centre
     "routes": frozenset({"routes"}),
 }
 # Common keys a kind does not read: a route's spread_m bounds where its people start and end, and
@@ -279,6 +281,7 @@ def _spawn(t: Table) -> SpawnSpec:
         length_m=t.positive("length_m", d["length_m"]),
         width_m=t.positive("width_m", d["width_m"]),
         n_groups=t.get("n_groups", "integer", d["n_groups"]),
+        meet=t.get("meet", "boolean", d["meet"]),
         center=t.get("center", "point", d["center"]),
         speed_m_s=t.between("speed_m_s", 0.3, 2.0, d["speed_m_s"]),
         speed_std_m_s=t.get("speed_std_m_s", "number", d["speed_std_m_s"]),

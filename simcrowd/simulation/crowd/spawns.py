@@ -108,7 +108,9 @@ def spawn_pedestrians(
             along, normal = path / length, np.array([-path[1], path[0]]) / length
             g = np.arange(n) % spec.n_groups
             speed = speed[g]  # a group walks at one pace
-            frac = (g + 1) / (spec.n_groups + 1)
+            # Meeting groups share a line two by two, one from each side.
+            line, lines = (g // 2, (spec.n_groups + 1) // 2) if spec.meet else (g, spec.n_groups)
+            frac = (line + 1) / (lines + 1)
             side = np.where(g % 2 == 0, 1.0, -1.0)
             member = np.arange(n) // spec.n_groups
             # Members alternate ahead of and behind the group's centre line, a shoulder apart.

@@ -443,6 +443,7 @@ ROBOT_SCENARIOS = (
     "circle-20",
     "corridor",
     "crossing-groups",
+    "meeting-groups",
     "eth-socialpec-along",
     "hotel-socialpec-along",
     "univ-socialpec-along",
