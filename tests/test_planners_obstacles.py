@@ -107,7 +107,21 @@ def test_the_qp_carries_the_obstacle_rows_and_the_plan_keeps_the_clearance() -> 
     normal = prob.obstacle_normal[k, 0]
     np.testing.assert_allclose(a[rows[k], lay.iz[k + 1, :2]].toarray()[0], normal, atol=1e-12)
     c = np.array([2.0, 0.0]) + 0.4 * normal  # the normal points from the surface toward p
-    assert lower[k] == pytest.approx(normal @ c + 0.35)
+    plain = normal @ c + 0.35
+    # Raised by the room the robot has beyond the row now, decayed to the step's time: the plan may
+    # close on the pillar at most at obstacle_approach_rate.
+    room = normal @ z_bar[0, :2] - plain
+    assert room > 0
+    t = cfg.dt_s * (k + 1)
+    assert lower[k] == pytest.approx(plain + room * np.exp(-cfg.obstacle_approach_rate * t))
+    flat = dataclasses.replace(cfg, obstacle_approach_rate=0.0)
+    prob0 = build_problem(
+        lay, flat, lim, z_now=z_bar[0], u_prev=np.zeros(2), z_bar=z_bar, u_bar=np.zeros((n, 2)),
+        ref=z_bar[1:, :2], mu=np.full((cfg.slots, n, 2), 1e3), cov=np.zeros((cfg.slots, n, 2, 2)),
+        active=np.zeros(cfg.slots, bool), radius_m=0.7, kappa_row=0.0, P=cost_matrix(lay, flat),
+        obstacles=PILLAR, obstacle_radius_m=0.35,
+    )  # fmt: skip
+    assert prob0.lower[rows[k]] == pytest.approx(plain)
     # The solved plan, from the robot facing the pillar, keeps the clearance (the exact distance).
     mpc = make_planner("mpc", robot=DIFF_DRIVE, control_dt_s=0.1)
     mpc.reset(goal=np.array([4.0, 0.0]), rng=np.random.default_rng(0))
@@ -117,6 +131,10 @@ def test_the_qp_carries_the_obstacle_rows_and_the_plan_keeps_the_clearance() -> 
         assert not res.status.is_fallback
         clearance = PILLAR.distance(res.path)[0] - DIFF_DRIVE.radius_m - cfg.obstacle_margin_m
         assert clearance.min() > -cfg.slack_tol_m
+        # Nor does it close on the pillar faster than the approach rate lets it.
+        now = PILLAR.distance(obs.pose[None, :2])[0][0] - DIFF_DRIVE.radius_m - cfg.obstacle_margin_m
+        t = cfg.dt_s * np.arange(1, n + 1)
+        assert (clearance >= now * np.exp(-cfg.obstacle_approach_rate * t) - cfg.slack_tol_m).all()
         assert res.info["obstacle_clearance_min_m"] == pytest.approx(clearance.min())
         # As driven: one control step on, at the planned speed (the MPC's own first state).
         obs = dataclasses.replace(obs, pose=np.array([*res.path[0], 0.0]), twist=res.command)

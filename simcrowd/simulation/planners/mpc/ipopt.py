@@ -225,7 +225,7 @@ class IpoptBackend:
         nlp, mo = self._nlp(walls), (cfg.obstacle_slots if walls else 0)
         if walls:  # linearised at the guess, as the RTI planner's rows
             o_normal, o_offset, o_active = obstacle_rows(step.obstacles, guess.z[1:, :2], cfg,
-                                                         step.obstacle_radius_m)  # fmt: skip
+                                                         step.obstacle_radius_m, step.z_now[:2])  # fmt: skip
         else:
             o_normal, o_offset, o_active = np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), bool)
         cov3 = np.stack([step.cov[..., 0, 0], step.cov[..., 0, 1], step.cov[..., 1, 1]], axis=-1)

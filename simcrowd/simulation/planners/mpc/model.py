@@ -89,6 +89,11 @@ class MPCConfig:
     # walls (bench/structured_closed_loop.py's narrow hallways).
     obstacle_margin_m: float = non_negative(0.1)
     obstacle_range_m: float = positive(2.0)
+    # A plan may close the room it has beyond a wall's margin at most at this rate, ``h(t) >= h(0)
+    # exp(-rate t)`` (a discrete-time control barrier function on each wall row, Zeng, Zhang and
+    # Sreenath, ACC 2021): coming at a wall fast, the plan keeps the room to brake that a re-plan
+    # at the margin no longer has (0: the plain half-planes).
+    obstacle_approach_rate: float = number(1.5, lo=0.0, what="a rate", unit="1/s")
     # Among walls, a plan going this far back along the route within evade_within_s is a retreat
     # before people coming the other way: the robot steps aside to the wall and stands instead
     # (``core.ChanceMPC._yield``; 0: never).
@@ -336,7 +341,7 @@ def reference(
 
 
 def obstacle_rows(
-    obstacles: ObstacleMap, p_bar: np.ndarray, cfg: MPCConfig, radius_m: float
+    obstacles: ObstacleMap, p_bar: np.ndarray, cfg: MPCConfig, radius_m: float, p_now: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The static obstacles as half-planes ``normal . p >= offset`` per step, linearised at the
     positions ``p_bar (N, 2)``: ``normal (N, O, 2)``, ``offset (N, O)``, ``active (N, O)`` with O =
@@ -344,10 +349,15 @@ def obstacle_rows(
     ``obstacle_range_m``, its tangent at the closest surface point ``c`` moved out by ``radius_m``:
     ``n . p >= n . c + radius_m``, ``n`` the outward normal at ``c``. Each piece is convex, so every
     point of the half-plane keeps ``radius_m`` from the whole piece (a conservative row, exact along
-    a straight wall)."""
+    a straight wall). Each row is raised by the room the robot has beyond it now, at ``p_now (2,)``,
+    decayed at ``cfg.obstacle_approach_rate`` to the step's time."""
     dist, closest, normal = nearest_pieces(obstacles, p_bar, cfg.obstacle_slots, cfg.obstacle_range_m)
     active = np.isfinite(dist)
     offset = np.einsum("noi,noi->no", normal, closest) + radius_m
+    if cfg.obstacle_approach_rate > 0:
+        room = np.maximum(np.where(active, normal @ p_now - offset, 0.0), 0.0)
+        t = cfg.dt_s * np.arange(1, len(p_bar) + 1)
+        offset = offset + room * np.exp(-cfg.obstacle_approach_rate * t)[:, None]
     return np.where(active[..., None], normal, 0.0), np.where(active, offset, -np.inf), active
 
 

@@ -264,7 +264,7 @@ def build_problem(
     lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
     mo = lay.mo
     if mo and obstacles:
-        o_normal, o_offset, _ = obstacle_rows(obstacles, p_bar, cfg, obstacle_radius_m)
+        o_normal, o_offset, _ = obstacle_rows(obstacles, p_bar, cfg, obstacle_radius_m, z_now[:2])
     else:
         o_normal, o_offset = np.zeros((n, mo, 2)), np.full((n, mo), -INF)
     vals[lay.ox_idx : lay.ox_idx + n * mo] = o_normal[..., 0].ravel()
