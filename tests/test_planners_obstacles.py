@@ -188,23 +188,16 @@ def _retreat_m(x: np.ndarray) -> float:
     return float((np.maximum.accumulate(x) - x).max())
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+def test_without_the_yield_people_coming_head_on_push_the_mpc_back_down_the_hallway() -> None:
+    # People coming head-on leave no plan that keeps their back-off, and the cheapest feasible one
+    # drives back ahead of them, for as long as they come: 8 m at seed 1, out of time.
+    m, x, _ = _hallway_pass(1, 40.0, yield_retreat_m=0.0)
+    assert _retreat_m(x) > 3.0 and m["success_no_robot_caused"] == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_the_mpc_steps_aside_to_the_wall_rather_than_retreating_down_a_hallway(seed: int) -> None:
-    # Without the yield, people coming head-on leave no plan that keeps their back-off, and the
-    # cheapest feasible one drives back ahead of them: over 3 m at seed 0, 8 m at seed 1.
-    _, x_free, _ = _hallway_pass(seed, 40.0, yield_retreat_m=0.0)
     m, x, plans = _hallway_pass(seed, 40.0)
-    assert _retreat_m(x_free) > 3.0
     assert m["success_no_robot_caused"] == 1.0 and m["obstacle_contact"] == 0.0
-    assert _retreat_m(x) < _retreat_m(x_free) / 2.5
-    assert any(p.info.get("yield") == 1.0 for p in plans)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 33: 1.11 m at seed 0 (0.17-1.17 m at seeds 0-3): standing at the wall, the MPC "
-    "alternates yielding with evading, and each evade backs it off a few centimetres",
-)
-def test_the_mpc_yielding_at_the_wall_gives_up_under_a_body_length_of_hallway() -> None:
-    _, x, _ = _hallway_pass(0, 40.0)
     assert _retreat_m(x) < 0.6
+    assert any(p.info.get("yield") == 1.0 for p in plans)
