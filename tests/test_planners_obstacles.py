@@ -133,8 +133,8 @@ def test_the_qp_carries_the_obstacle_rows_and_the_plan_keeps_the_clearance() -> 
         assert clearance.min() > -cfg.slack_tol_m
         # Nor does it close on the pillar faster than the approach rate lets it.
         now = PILLAR.distance(obs.pose[None, :2])[0][0] - DIFF_DRIVE.radius_m - cfg.obstacle_margin_m
-        t = cfg.dt_s * np.arange(1, n + 1)
-        assert (clearance >= now * np.exp(-cfg.obstacle_approach_rate * t) - cfg.slack_tol_m).all()
+        times = cfg.dt_s * np.arange(1, n + 1)
+        assert (clearance >= now * np.exp(-cfg.obstacle_approach_rate * times) - cfg.slack_tol_m).all()
         assert res.info["obstacle_clearance_min_m"] == pytest.approx(clearance.min())
         # As driven: one control step on, at the planned speed (the MPC's own first state).
         obs = dataclasses.replace(obs, pose=np.array([*res.path[0], 0.0]), twist=res.command)
