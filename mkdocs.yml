@@ -58,4 +58,5 @@ nav:
       - The full stack against real time: results/full-stack-speed.md
       - The oracle's cost: results/oracle-cost.md
       - Structured scenes in closed loop: results/structured-closed-loop.md
+      - What a lidar costs an episode: results/lidar-cost.md
       - Installing beside your own torch: results/install-keeps-torch.md
