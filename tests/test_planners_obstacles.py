@@ -20,7 +20,7 @@ from simcrowd.simulation.factories import episode_planner
 from simcrowd.simulation.feasibility import SearchConfig, check_scenario
 from simcrowd.simulation.planners import PlannerConformanceError, check_planner, make_planner
 from simcrowd.simulation.planners.mpc.model import Limits, MPCConfig
-from simcrowd.simulation.planners.mpc.qp import Layout, build_problem, cost_matrix
+from simcrowd.simulation.planners.mpc.qp import Layout, Problem, build_problem, cost_matrix
 from simcrowd.simulation.planners.route import next_waypoint
 from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE
 from simcrowd.simulation.scenario import read_scenario
@@ -90,12 +90,17 @@ def test_the_qp_carries_the_obstacle_rows_and_the_plan_keeps_the_clearance() -> 
     z_bar = np.zeros((n + 1, 5))
     z_bar[:, 0] = np.linspace(0.0, 8.0, n + 1)  # straight through the pillar at x = 2, and on
     z_bar[:, 3] = 1.0
-    prob = build_problem(
-        lay, cfg, lim, z_now=z_bar[0], u_prev=np.zeros(2), z_bar=z_bar, u_bar=np.zeros((n, 2)),
-        ref=z_bar[1:, :2], mu=np.full((cfg.slots, n, 2), 1e3), cov=np.zeros((cfg.slots, n, 2, 2)),
-        active=np.zeros(cfg.slots, bool), radius_m=0.7, kappa_row=0.0, P=cost_matrix(lay, cfg),
-        obstacles=PILLAR, obstacle_radius_m=0.35,
-    )  # fmt: skip
+
+    def past_the_pillar(c: MPCConfig) -> Problem:
+        """The problem along z_bar with no pedestrian in view."""
+        return build_problem(
+            lay, c, lim, z_now=z_bar[0], u_prev=np.zeros(2), z_bar=z_bar, u_bar=np.zeros((n, 2)),
+            ref=z_bar[1:, :2], mu=np.full((c.slots, n, 2), 1e3), cov=np.zeros((c.slots, n, 2, 2)),
+            active=np.zeros(c.slots, bool), radius_m=0.7, kappa_row=0.0, P=cost_matrix(lay, c),
+            obstacles=PILLAR, obstacle_radius_m=0.35,
+        )  # fmt: skip
+
+    prob = past_the_pillar(cfg)
     rows = lay.r_ob + cfg.obstacle_slots * np.arange(n)  # each step's first obstacle row
     lower = prob.lower[rows]
     near = np.linalg.norm(z_bar[1:, :2] - [2.0, 0.0], axis=1) - 0.4 <= cfg.obstacle_range_m
@@ -114,14 +119,8 @@ def test_the_qp_carries_the_obstacle_rows_and_the_plan_keeps_the_clearance() -> 
     assert room > 0
     t = cfg.dt_s * (k + 1)
     assert lower[k] == pytest.approx(plain + room * np.exp(-cfg.obstacle_approach_rate * t))
-    flat = dataclasses.replace(cfg, obstacle_approach_rate=0.0)
-    prob0 = build_problem(
-        lay, flat, lim, z_now=z_bar[0], u_prev=np.zeros(2), z_bar=z_bar, u_bar=np.zeros((n, 2)),
-        ref=z_bar[1:, :2], mu=np.full((cfg.slots, n, 2), 1e3), cov=np.zeros((cfg.slots, n, 2, 2)),
-        active=np.zeros(cfg.slots, bool), radius_m=0.7, kappa_row=0.0, P=cost_matrix(lay, flat),
-        obstacles=PILLAR, obstacle_radius_m=0.35,
-    )  # fmt: skip
-    assert prob0.lower[rows[k]] == pytest.approx(plain)
+    flat = past_the_pillar(dataclasses.replace(cfg, obstacle_approach_rate=0.0))
+    assert flat.lower[rows[k]] == pytest.approx(plain)
     # The solved plan, from the robot facing the pillar, keeps the clearance (the exact distance).
     mpc = make_planner("mpc", robot=DIFF_DRIVE, control_dt_s=0.1)
     mpc.reset(goal=np.array([4.0, 0.0]), rng=np.random.default_rng(0))
