@@ -9,7 +9,8 @@ each is printed beside its solve times, so the speed ratio is read at comparable
     python bench/mpc_speed.py --planner mpc:candidates=1 --planner mpc --planner mpc:candidates=4
     python bench/mpc_speed.py --baseline OLD_CHECKOUT --planner mpc --repeat 2   # before / after
 
-A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag); the
+A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag; a name,
+``mpc:qp_solver=hpipm``); the
 default runs the MPC with 1, 2 (its default) and 4 homotopy candidates and the IPOPT reference (2
 candidates), and prints the IPOPT / OSQP ratio of median solve times at 2 candidates.
 
@@ -47,12 +48,14 @@ SCENARIOS = (
 METRICS = ("success", "collision_count", "path_length_ratio", "slack_frac", "min_distance_m")
 
 
-def spec(text: str) -> tuple[str, dict[str, int | bool]]:
-    """``NAME[:KEY=VALUE,...]`` with integer values, or ``true`` / ``false``."""
+def spec(text: str) -> tuple[str, dict[str, int | bool | str]]:
+    """``NAME[:KEY=VALUE,...]`` with integer values, ``true`` / ``false``, or a name."""
     name, _, rest = text.partition(":")
 
-    def value(v: str) -> int | bool:
-        return v.lower() == "true" if v.lower() in ("true", "false") else int(v)
+    def value(v: str) -> int | bool | str:
+        if v.lower() in ("true", "false"):
+            return v.lower() == "true"
+        return int(v) if v.lstrip("-").isdigit() else v
 
     return name, {k: value(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
 

@@ -545,14 +545,15 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     assert all(0.0 <= d["cover"] <= 1.0 for d in data["coverage"] if d["episodes"])
 
 
-def test_qp_termination_on_a_tiny_study(bench: Bench, tmp_path: Path) -> None:
-    """Its study is the whole suite twice: here two scenes (synthetic, structured) for 2 s, with both
-    settings of ``qp_dualgap`` paired, the quality and solve-time tables and the page."""
+@pytest.mark.parametrize("grid", ["qp_dualgap = [true, false]", 'qp_solver = ["osqp", "hpipm"]'])
+def test_qp_termination_on_a_tiny_study(bench: Bench, tmp_path: Path, grid: str) -> None:
+    """Its studies are the whole suite twice: here two scenes (synthetic, structured) for 2 s, with
+    both settings of the option paired, the quality and solve-time tables and the page."""
     study = tmp_path / "tiny.toml"
     study.write_text(
         'scenarios = ["suite-synthetic-circle-r4-6", "hallway-pass-low"]\npredictors = ["cv"]\n'
         'seeds = [0]\ntime_limit_s = 2.0\n\n[[planners]]\nname = "mpc"\n'
-        "grid = { qp_dualgap = [true, false] }\n"
+        f"grid = {{ {grid} }}\n"
     )
     page = tmp_path / "qpt.md"
     _, printed = bench("qp_termination", "--study", study, "--out", tmp_path / "store", "--workers", "1",
@@ -566,3 +567,5 @@ def test_qp_termination_on_a_tiny_study(bench: Bench, tmp_path: Path) -> None:
     assert [(r[0], r[1]) for r in times["rows"]] == [("synthetic", "1"), ("structured", "1"), ("all", "2")]
     assert all(float(x) > 0 for r in times["rows"] for x in (r[2], r[3], r[5], r[6]))
     assert "4 run, 0 failed" in printed
+    key = grid.split()[0]
+    assert f"{key} = " in quality["columns"][3] and "(today)" in quality["columns"][3]

@@ -15,7 +15,7 @@ from simcrowd.simulation.planners.mpc.model import (
     obstacles,
     step_numpy,
 )
-from simcrowd.simulation.planners.mpc.qp import Layout, build_problem, cost_matrix, make_mpc
+from simcrowd.simulation.planners.mpc.qp import Layout, OsqpBackend, build_problem, cost_matrix, make_mpc
 from simcrowd.simulation.robots import DIFF_DRIVE
 from simcrowd.simulation.robots.diff_drive import unicycle_step
 
@@ -406,6 +406,7 @@ def test_the_direct_osqp_calls_match_the_wrapper() -> None:
                 _init(self, *args, **kwargs)
                 self.ext = None
 
+            assert isinstance(p.backend, mpc.OsqpBackend)
             p.backend._solver_class = type("WrapperSolver", (mpc._Solver,), {"__init__": wrapper_only})
         plans, _ = closed_loop(p, obs, fc, 20)
         assert {r.status for r in plans} <= {PlanStatus.SOLVED, PlanStatus.INACCURATE}
@@ -446,6 +447,7 @@ def test_without_the_duality_gap_test_osqp_stops_sooner_at_a_solved_plan() -> No
         p = make_mpc(DIFF_DRIVE, 0.1, qp_dualgap=dualgap)
         p.reset(goal=obs.goal, rng=np.random.default_rng(0))
         plans, _ = closed_loop(p, obs, fc, 40)
+        assert isinstance(p.backend, OsqpBackend)
         assert {bool(s.osqp.settings.check_dualgap) for s in p.backend._solver.values()} == {dualgap}
         assert {r.status for r in plans} <= {PlanStatus.SOLVED, PlanStatus.INACCURATE}
         iters.append(sum(r.info["iterations"] for r in plans))

@@ -146,9 +146,13 @@ class Backend(Protocol):
     def reset(self) -> None: ...
 
 
-def plan_cost(cfg: MPCConfig, step: Step, z: np.ndarray, u: np.ndarray, slack: np.ndarray) -> float:
-    """The tracking objective of a plan, as both backends minimise it (constants included, so
-    plans from different guesses compare)."""
+def plan_cost(
+    cfg: MPCConfig, step: Step, z: np.ndarray, u: np.ndarray, slack: np.ndarray, *, evade: bool = False
+) -> float:
+    """The objective of a plan, as every backend minimises it (constants included, so plans from
+    different guesses compare): tracking, or with ``evade`` the evasive problem's (the pull toward
+    ``step.ref`` at ``w_evade`` with no terminal weight, the pedestrians' slacks weighted by how
+    soon each step comes, ``evade_slack_scale``)."""
     e = z[1:, :2] - step.ref
     du = np.diff(np.vstack([step.u_prev[None], u]), axis=0)
     walls = slack[:, cfg.slots :]
@@ -157,6 +161,14 @@ def plan_cost(cfg: MPCConfig, step: Step, z: np.ndarray, u: np.ndarray, slack: n
         extra = cfg.w_obstacle_slack * (cfg.w_slack1 * walls.sum() + cfg.w_slack2 * (walls**2).sum())
     else:
         extra = 0.0
+    if evade:
+        scale = evade_slack_scale(cfg)[:, None]
+        return extra + float(
+            cfg.w_evade * (e**2).sum()
+            + cfg.w_u * (u**2).sum()
+            + cfg.w_du * (du**2).sum()
+            + (scale * (cfg.w_slack1 * slack + cfg.w_slack2 * slack**2)).sum()
+        )
     return extra + float(
         cfg.w_ref * (e**2).sum()
         + cfg.w_terminal * (e[-1] ** 2).sum()

@@ -25,6 +25,7 @@ from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 NZ, NU = 5, 2
 RISK_ALLOCATIONS = ("per-row", "union")
 CHANCE_ROWS = ("normal", "region")
+QP_SOLVERS = ("osqp", "hpipm")
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,9 @@ class MPCConfig:
     # off, a warm-started step stops at the residual tests, in about half the iterations, but the
     # looser plans lose successes (bench/qp_termination.py).
     qp_dualgap: bool = flag(True)
+    # The QP's solver: OSQP, warm started from the last plan's duals, or HPIPM on the same QP laid
+    # out stage by stage (``planners/mpc/hpipm.py``; bench/qp_solvers.py compares them).
+    qp_solver: str = choice("osqp", QP_SOLVERS)
     obstacle_slots: int = integer(4, lo=0, hi=32, unit="obstacle half-planes per step")
     # The base tracks a sideways step with up to ~5 cm of error, which the margin keeps off the
     # walls (bench/structured_closed_loop.py's narrow hallways).
@@ -359,6 +363,72 @@ def obstacle_rows(
         t = cfg.dt_s * np.arange(1, len(p_bar) + 1)
         offset = offset + room * np.exp(-cfg.obstacle_approach_rate * t)[:, None]
     return np.where(active[..., None], normal, 0.0), np.where(active, offset, -np.inf), active
+
+
+@dataclass
+class Linearised:
+    """One step's problem at its linearisation point, stage by stage, before a solver lays it out:
+    the dynamics ``z_{k+1} = A_k z_k + B_k u_k + c_k`` (``a_k (N, 5, 5)``, ``b_k (N, 5, 2)``,
+    ``c_k (N, 5)``, k = 0..N-1) and, on the positions ``p_k`` of k = 1..N, the chance rows ``normal
+    . p_k >= offset`` (``normal (S, N, 2)``, 0 for inactive slots; ``offset (S, N)``, -inf there),
+    the obstacle rows (``obstacle_normal (N, O, 2)``, ``obstacle_offset (N, O)``, -inf for unused
+    rows) and the trust region's centres ``p_bar (N, 2)``; ``margin (S, N)`` is each chance row's
+    value at ``p_bar`` (+inf for inactive slots)."""
+
+    a_k: np.ndarray
+    b_k: np.ndarray
+    c_k: np.ndarray
+    p_bar: np.ndarray
+    normal: np.ndarray
+    offset: np.ndarray
+    margin: np.ndarray
+    obstacle_normal: np.ndarray
+    obstacle_offset: np.ndarray
+
+
+def linearise(
+    dynamics: Evaluator,
+    cfg: MPCConfig,
+    *,
+    z_now: np.ndarray,
+    z_bar: np.ndarray,
+    u_bar: np.ndarray,
+    mu: np.ndarray,
+    cov: np.ndarray,
+    active: np.ndarray,
+    radius_m: float,
+    kappa_row: float,
+    obstacle_slots: int,
+    obstacles: ObstacleMap | None = None,
+    obstacle_radius_m: float = 0.0,
+) -> Linearised:
+    """The problem linearised at ``z_bar (N+1, 5)``, ``u_bar (N, 2)``: ``dynamics`` is an
+    :class:`Evaluator` of :func:`linearised_model`; ``mu (S, N, 2)``, ``cov (S, N, 2, 2)``, ``active
+    (S,)`` the pedestrian slots; ``radius_m`` the combined radius, ``kappa_row`` the back-off in
+    standard deviations; ``obstacles`` kept ``obstacle_radius_m`` clear through ``obstacle_slots``
+    half-planes per step at their pieces nearest ``z_bar``'s positions."""
+    n = cfg.horizon
+    fz, a_jac, b_jac = dynamics(z_bar[:-1].T, u_bar.T)
+    fz = fz.T  # (n, 5)
+    a_k = a_jac.reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
+    b_k = b_jac.reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
+    c_k = fz - np.einsum("kij,kj->ki", a_k, z_bar[:-1]) - np.einsum("kij,kj->ki", b_k, u_bar)
+    p_bar = z_bar[1:, :2]
+    # Chance rows [j, k]: the normal from each slot's mean toward the plan's position.
+    d = p_bar[None] - mu  # (m, n, 2)
+    dist = np.sqrt(np.add.reduce(d * d, axis=-1, keepdims=True))  # np.linalg.norm's floats, less overhead
+    a = np.where(dist > 1e-6, d / np.maximum(dist, 1e-6), np.array([1.0, 0.0]))
+    a = np.where(active[:, None, None], a, 0.0)
+    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov, a), 0.0))
+    b = np.einsum("mki,mki->mk", a, mu) + radius_m + kappa_row * sig
+    margin = np.where(active[:, None], np.einsum("mki,ki->mk", a, p_bar) - b, np.inf)
+    mo = obstacle_slots
+    if mo and obstacles:
+        o_normal, o_offset, _ = obstacle_rows(obstacles, p_bar, cfg, obstacle_radius_m, z_now[:2])
+    else:
+        o_normal, o_offset = np.zeros((n, mo, 2)), np.full((n, mo), -np.inf)
+    offset = np.where(active[:, None], b, -np.inf)
+    return Linearised(a_k, b_k, c_k, p_bar, a, offset, margin, o_normal, o_offset)
 
 
 def row_kappa(cfg: MPCConfig, n_active: int) -> float:

@@ -32,14 +32,15 @@ from simcrowd.core.errors import ConfigError
 from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.options import Option, check_options, declared
 from simcrowd.simulation.planners.mpc.core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
+from simcrowd.simulation.planners.mpc.hpipm import HpipmBackend
 from simcrowd.simulation.planners.mpc.model import (
     NU,
     NZ,
     Evaluator,
     Limits,
     MPCConfig,
+    linearise,
     linearised_model,
-    obstacle_rows,
 )
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 
@@ -237,39 +238,26 @@ def build_problem(
     in standard deviations; ``obstacles`` kept ``obstacle_radius_m`` clear through half-planes at
     their pieces nearest ``z_bar``'s positions. Numpy and scipy only: testable without OSQP.
     """
-    n, m = cfg.horizon, cfg.slots
-    fz, a_jac, b_jac = lay.linearise(z_bar[:-1].T, u_bar.T)
-    fz = fz.T  # (n, 5)
-    a_k = a_jac.reshape(NZ, n, NZ).transpose(1, 0, 2)  # (n, 5, 5)
-    b_k = b_jac.reshape(NZ, n, NU).transpose(1, 0, 2)  # (n, 5, 2)
-    c_k = fz - np.einsum("kij,kj->ki", a_k, z_bar[:-1]) - np.einsum("kij,kj->ki", b_k, u_bar)
+    n, m, mo = cfg.horizon, cfg.slots, lay.mo
+    lin = linearise(
+        lay.linearise, cfg, z_now=z_now, z_bar=z_bar, u_bar=u_bar, mu=mu, cov=cov, active=active,
+        radius_m=radius_m, kappa_row=kappa_row, obstacle_slots=mo, obstacles=obstacles,
+        obstacle_radius_m=obstacle_radius_m,
+    )  # fmt: skip
     vals = lay.coo_vals.copy()
-    vals[lay.a_idx : lay.a_idx + a_k.size] = -a_k.ravel()
-    vals[lay.b_idx : lay.b_idx + b_k.size] = -b_k.ravel()
+    vals[lay.a_idx : lay.a_idx + lin.a_k.size] = -lin.a_k.ravel()
+    vals[lay.b_idx : lay.b_idx + lin.b_k.size] = -lin.b_k.ravel()
     lo, hi = lay.static_bounds(lim)
     lo[lay.r_init : lay.r_init + NZ] = hi[lay.r_init : lay.r_init + NZ] = z_now
-    lo[lay.r_dyn : lay.r_dyn + NZ * n] = hi[lay.r_dyn : lay.r_dyn + NZ * n] = c_k.ravel()
-    p_bar = z_bar[1:, :2]
-    lo[lay.r_trust : lay.r_trust + 2 * n] = (p_bar - cfg.trust_m).ravel()
-    hi[lay.r_trust : lay.r_trust + 2 * n] = (p_bar + cfg.trust_m).ravel()
-    # Chance constraints, rows [k, j]: the normal from each slot's mean toward the plan's position.
-    d = p_bar[None] - mu  # (m, n, 2)
-    dist = np.sqrt(np.add.reduce(d * d, axis=-1, keepdims=True))  # np.linalg.norm's floats, less overhead
-    a = np.where(dist > 1e-6, d / np.maximum(dist, 1e-6), np.array([1.0, 0.0]))
-    a = np.where(active[:, None, None], a, 0.0)
-    sig = np.sqrt(np.maximum(np.einsum("mki,mkij,mkj->mk", a, cov, a), 0.0))
-    b = np.einsum("mki,mki->mk", a, mu) + radius_m + kappa_row * sig
-    vals[lay.cx_idx : lay.cx_idx + n * m] = a[..., 0].T.ravel()
-    vals[lay.cy_idx : lay.cy_idx + n * m] = a[..., 1].T.ravel()
-    lo[lay.r_cc : lay.r_cc + n * m] = np.where(active[None, :], b.T, -INF).ravel()
-    mo = lay.mo
-    if mo and obstacles:
-        o_normal, o_offset, _ = obstacle_rows(obstacles, p_bar, cfg, obstacle_radius_m, z_now[:2])
-    else:
-        o_normal, o_offset = np.zeros((n, mo, 2)), np.full((n, mo), -INF)
-    vals[lay.ox_idx : lay.ox_idx + n * mo] = o_normal[..., 0].ravel()
-    vals[lay.oy_idx : lay.oy_idx + n * mo] = o_normal[..., 1].ravel()
-    lo[lay.r_ob : lay.r_ob + n * mo] = o_offset.ravel()
+    lo[lay.r_dyn : lay.r_dyn + NZ * n] = hi[lay.r_dyn : lay.r_dyn + NZ * n] = lin.c_k.ravel()
+    lo[lay.r_trust : lay.r_trust + 2 * n] = (lin.p_bar - cfg.trust_m).ravel()
+    hi[lay.r_trust : lay.r_trust + 2 * n] = (lin.p_bar + cfg.trust_m).ravel()
+    vals[lay.cx_idx : lay.cx_idx + n * m] = lin.normal[..., 0].T.ravel()
+    vals[lay.cy_idx : lay.cy_idx + n * m] = lin.normal[..., 1].T.ravel()
+    lo[lay.r_cc : lay.r_cc + n * m] = lin.offset.T.ravel()
+    vals[lay.ox_idx : lay.ox_idx + n * mo] = lin.obstacle_normal[..., 0].ravel()
+    vals[lay.oy_idx : lay.oy_idx + n * mo] = lin.obstacle_normal[..., 1].ravel()
+    lo[lay.r_ob : lay.r_ob + n * mo] = lin.obstacle_offset.ravel()
     q = np.zeros(lay.nvar)
     pos_w = _position_weights(n, cfg.w_ref, cfg.w_terminal)
     q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
@@ -277,9 +265,9 @@ def build_problem(
     q[lay.iu[0]] = -2 * cfg.w_du * u_prev
     q[lay.islack] = cfg.w_slack1
     q[lay.islack[:, m:]] = cfg.w_slack1 * cfg.w_obstacle_slack
-    margin = np.einsum("mki,ki->mk", a, p_bar) - b
-    margin = np.where(active[:, None], margin, INF)
-    return Problem(P, q, vals[lay.order], lo, hi, a, margin, o_normal, o_offset)
+    return Problem(
+        P, q, vals[lay.order], lo, hi, lin.normal, lin.margin, lin.obstacle_normal, lin.obstacle_offset
+    )
 
 
 class _Solver:
@@ -429,9 +417,11 @@ class MPC(ChanceMPC):
     osqp_settings: dict[str, float] = field(
         default_factory=lambda: {"eps_abs": 1e-2, "eps_rel": 1e-2, "max_iter": 400, "polishing": False}
     )
-    backend: OsqpBackend = field(init=False, repr=False)
+    backend: OsqpBackend | HpipmBackend = field(init=False, repr=False)
 
-    def make_backend(self) -> OsqpBackend:
+    def make_backend(self) -> OsqpBackend | HpipmBackend:
+        if self.config.qp_solver == "hpipm":
+            return HpipmBackend(self.config, self.lim)
         return OsqpBackend(self.config, self.lim, self.osqp_settings)
 
 
