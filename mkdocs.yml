@@ -55,6 +55,8 @@ nav:
       - Social-PEC forecast speed: results/predictor-speed.md
       - MPC solve time: results/mpc-speed.md
       - OSQP termination in closed loop: results/qp-termination.md
+      - QP solvers on the same QPs: results/qp-solvers.md
+      - OSQP and HPIPM in closed loop: results/qp-solvers-closed-loop.md
       - The full stack against real time: results/full-stack-speed.md
       - The oracle's cost: results/oracle-cost.md
       - Structured scenes in closed loop: results/structured-closed-loop.md

@@ -11,8 +11,9 @@ each is printed beside its solve times, so the speed ratio is read at comparable
 
 A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag; a name,
 ``mpc:qp_solver=hpipm``); the
-default runs the MPC with 1, 2 (its default) and 4 homotopy candidates and the IPOPT reference (2
-candidates), and prints the IPOPT / OSQP ratio of median solve times at 2 candidates.
+default runs the MPC with 1, 2 (its default) and 4 homotopy candidates, with HPIPM instead of OSQP
+(2 candidates) and the IPOPT reference (2 candidates), and prints the IPOPT / OSQP ratio of median
+solve times at 2 candidates.
 
 ``--baseline DIR`` times another checkout of the package (say the last commit, ``git archive
 HEAD | tar -x -C DIR``) in the same run: every episode runs in its own process, this tree's and
@@ -109,7 +110,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     names = args.scenario or list(SCENARIOS)
-    planners = args.planner or ["mpc:candidates=1", "mpc", "mpc:candidates=4", "mpc-ipopt"]
+    planners = args.planner or [
+        "mpc:candidates=1",
+        "mpc",
+        "mpc:candidates=4",
+        "mpc:qp_solver=hpipm",
+        "mpc-ipopt",
+    ]
     here = str(Path(__file__).resolve().parents[1])
     trees = {"new": here, "old": str(Path(args.baseline).resolve())} if args.baseline else {"": ""}
     runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -180,7 +187,8 @@ def page(
         f"Solve time per control step (wall clock, data building included, every step but the first, "
         f"which builds the solver), one thread; N = 20 steps of 0.2 s, 10 pedestrian slots; episodes "
         f"{', '.join(names)} x {repeat}, with constant-velocity forecasts. `mpc` is the default "
-        "(OSQP, 2 homotopy candidates); `mpc-ipopt` the IPOPT reference on the same problem. The "
+        "(OSQP, 2 homotopy candidates), `mpc:qp_solver=hpipm` the same with HPIPM solving its QPs; "
+        "`mpc-ipopt` the IPOPT reference on the same problem. The "
         "closed-loop columns are means over the episodes (min distance: the smallest), so each speed "
         "is read at its behaviour.\n\n"
         "| planner | steps | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) | fallbacks | success | "
