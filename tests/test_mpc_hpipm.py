@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import REPO
@@ -72,10 +74,24 @@ def test_hpipm_gives_the_plan_a_tight_osqp_gives_on_the_same_qp(walls: ObstacleM
     assert len(set(np.round(costs, 6))) == len(costs)  # five different problems, each solved afresh
 
 
+@pytest.mark.parametrize("walls", [EMPTY, PILLAR], ids=["open", "pillar"])
+def test_with_nobody_in_view_the_qp_has_no_pedestrian_rows_and_the_same_plan(walls: ObstacleMap) -> None:
+    cfg = MPCConfig()
+    lim = Limits.of(DIFF_DRIVE, cfg)
+    step, guess = _problem(cfg, 0, walls)
+    step = dataclasses.replace(step, active=np.zeros_like(step.active))
+    hpipm = HpipmBackend(cfg, lim)
+    got = hpipm.solve(step, guess)
+    ref = OsqpBackend(cfg, lim, TIGHT).solve(step, guess)
+    assert got is not None and ref is not None and got.slack.shape == ref.slack.shape
+    assert hpipm.layout(0, bool(walls)).m == 0
+    assert np.abs(got.z[:, :2] - ref.z[:, :2]).max() < 0.02
+
+
 def test_the_stage_layout_keeps_each_row_within_its_stage() -> None:
     cfg = MPCConfig()
-    lay = StageLayout(cfg, Limits.of(DIFF_DRIVE, cfg), walls=True)
-    nr = cfg.slots + cfg.obstacle_slots
+    lay = StageLayout(cfg, Limits.of(DIFF_DRIVE, cfg), peds=3, walls=True)
+    nr = 3 + cfg.obstacle_slots
     assert lay.nvar == sum(lay.nx) + sum(lay.nu)
     assert lay.nrow == sum(lay.nx[1:]) + sum(lay.ng)
     assert lay.islack.shape == (cfg.horizon, nr) and lay.nu[0] == 2 + nr and lay.nu[-1] == 0

@@ -60,10 +60,11 @@ BIG = 1e4
 
 class StageLayout:
     """Where each variable and row lives in HPIPM's stage order, and the fixed sparsity of the
-    constraint matrix (entries in a fixed COO order, mapped to CSC as ``qp.Layout`` does)."""
+    constraint matrix (entries in a fixed COO order, mapped to CSC as ``qp.Layout`` does), for
+    ``peds`` pedestrian rows per stage and, with ``walls``, ``cfg.obstacle_slots`` obstacle rows."""
 
-    def __init__(self, cfg: MPCConfig, lim: Limits, walls: bool = False) -> None:
-        n, m, mo = cfg.horizon, cfg.slots, (cfg.obstacle_slots if walls else 0)
+    def __init__(self, cfg: MPCConfig, lim: Limits, peds: int, walls: bool = False) -> None:
+        n, m, mo = cfg.horizon, peds, (cfg.obstacle_slots if walls else 0)
         self.n, self.m, self.mo = n, m, mo
         nr = m + mo  # rows with a slack, per stage
         self.nx = [NZ] + [NZ + NU] * (n - 1) + [NZ]
@@ -202,24 +203,27 @@ class _Conic:
 
 class HpipmBackend:
     """The solve as one QP per SQP iteration (real-time iteration, as ``qp.OsqpBackend``), by
-    HPIPM; tracking and evading keep a solver each per layout (their Hessians differ)."""
+    HPIPM. A QP carries the active pedestrian slots only: a slack is an input of its stage, and
+    each interior-point iteration costs about the cube of a stage's size, so the inactive slots
+    that OSQP keeps for its fixed pattern would cost HPIPM most of its time. Each number of active
+    slots, with or without walls, tracking or evading, keeps a solver of its own."""
 
     def __init__(self, cfg: MPCConfig, lim: Limits, options: dict[str, Any] | None = None) -> None:
         self.cfg, self.lim = cfg, lim
         self.options = dict(HPIPM_OPTIONS if options is None else options)
         self.evade_slack = evade_slack_scale(cfg)
-        self._layouts: dict[bool, StageLayout] = {}
-        self._solvers: dict[tuple[bool, bool], _Conic] = {}
+        self._layouts: dict[tuple[int, bool], StageLayout] = {}
+        self._solvers: dict[tuple[int, bool, bool], _Conic] = {}
 
-    def layout(self, walls: bool) -> StageLayout:
-        if walls not in self._layouts:
-            self._layouts[walls] = StageLayout(self.cfg, self.lim, walls)
-        return self._layouts[walls]
+    def layout(self, peds: int, walls: bool) -> StageLayout:
+        if (peds, walls) not in self._layouts:
+            self._layouts[peds, walls] = StageLayout(self.cfg, self.lim, peds, walls)
+        return self._layouts[peds, walls]
 
-    def solver(self, walls: bool, evade: bool) -> _Conic:
-        key = (walls, evade)
+    def solver(self, peds: int, walls: bool, evade: bool) -> _Conic:
+        key = (peds, walls, evade)
         if key not in self._solvers:
-            lay, cfg = self.layout(walls), self.cfg
+            lay, cfg = self.layout(peds, walls), self.cfg
             if evade:
                 H = stage_cost(lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0), self.evade_slack)
             else:
@@ -236,7 +240,8 @@ class HpipmBackend:
     def solve(self, step: Step, guess: Guess, *, evade: bool = False) -> Solution | None:
         cfg = self.cfg
         walls = bool(step.obstacles) and cfg.obstacle_slots > 0
-        lay, conic = self.layout(walls), self.solver(walls, evade)
+        used = np.flatnonzero(step.active)
+        lay, conic = self.layout(len(used), walls), self.solver(len(used), walls, evade)
         n, m = cfg.horizon, lay.m
         z_bar, u_bar = guess.z, guess.u
         out, iters = None, 0
@@ -247,8 +252,8 @@ class HpipmBackend:
                 obstacle_slots=lay.mo, obstacles=step.obstacles, obstacle_radius_m=step.obstacle_radius_m,
             )  # fmt: skip
             # The rows on step k+1, pedestrians' then obstacles': (n, nr, 2) and (n, nr).
-            normal = np.concatenate([lin.normal.transpose(1, 0, 2), lin.obstacle_normal], axis=1)
-            offset = np.concatenate([lin.offset.T, lin.obstacle_offset], axis=1)
+            normal = np.concatenate([lin.normal[used].transpose(1, 0, 2), lin.obstacle_normal], axis=1)
+            offset = np.concatenate([lin.offset[used].T, lin.obstacle_offset], axis=1)
             vals = lay.coo_vals.copy()
             vals[lay.a_sl] = lin.a_k.ravel()
             vals[lay.b_sl] = lin.b_k.ravel()
@@ -288,5 +293,8 @@ class HpipmBackend:
                 if worst > ACCEPT_PRIMAL_RESIDUAL:
                     return None
             z_bar, u_bar = x[lay.iz], x[lay.ia]
-            out = Solution(z_bar, u_bar, x[lay.islack], ok, iters, None, evade)
+            slack = np.zeros((n, cfg.slots + lay.mo))  # every slot's, as the OSQP backend gives them
+            slack[:, used] = x[lay.islack[:, :m]]
+            slack[:, cfg.slots :] = x[lay.islack[:, m:]]
+            out = Solution(z_bar, u_bar, slack, ok, iters, None, evade)
         return out
