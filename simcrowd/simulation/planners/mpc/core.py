@@ -108,6 +108,11 @@ class Step:
         return float(self.obstacles.distance(path)[0].min()) - self.obstacle_radius_m
 
 
+# A backend's plan that ran out of iterations this close to feasible (m, or m/s) is used, marked
+# inaccurate: it bounds the worst-case solve time, and the core checks the exact constraints anyway.
+ACCEPT_PRIMAL_RESIDUAL = 0.05
+
+
 @dataclass
 class Guess:
     """Where a solve starts: states ``z (N+1, 5)`` and inputs ``u (N, 2)``; ``warm``: the

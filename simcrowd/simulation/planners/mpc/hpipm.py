@@ -26,7 +26,13 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from simcrowd.simulation.planners.mpc.core import Guess, Solution, Step, evade_slack_scale
+from simcrowd.simulation.planners.mpc.core import (
+    ACCEPT_PRIMAL_RESIDUAL,
+    Guess,
+    Solution,
+    Step,
+    evade_slack_scale,
+)
 from simcrowd.simulation.planners.mpc.model import (
     NU,
     NZ,
@@ -38,7 +44,6 @@ from simcrowd.simulation.planners.mpc.model import (
 )
 
 INF = np.inf
-ACCEPT_PRIMAL_RESIDUAL = 0.05  # m (or m/s): as qp.py, a plan this close to feasible is used, inaccurate
 # HPIPM's own settings (bench/qp_solvers.py): its fastest preset, started from the guess's primal
 # point, residuals to 1e-4.
 HPIPM_OPTIONS: dict[str, Any] = {
@@ -108,7 +113,7 @@ class StageLayout:
             vals.append(np.broadcast_to(np.asarray(vv, dtype=np.float64), rr.shape).ravel())
             return slice(start, start + rr.size)
 
-        gz = self.r_gap[:, None] + np.arange(NZ)  # (n, 5) the dynamics rows of z_{k+1}
+        self.r_dyn = gz = self.r_gap[:, None] + np.arange(NZ)  # (n, 5) the dynamics rows of z_{k+1}
         self.a_sl = add(gz[:, :, None], self.iz[:-1, None, :], 0.0)  # [k, i, j] = A_k[i, j]
         self.b_sl = add(gz[:, :, None], self.ia[:, None, :], 0.0)
         add(gz, self.iz[1:], -1.0)
@@ -193,7 +198,8 @@ class _Conic:
         for name, a in arrays.items():
             self.args[name][:] = a
         # The outputs are handed over again each time: after a solve the interface writes its
-        # results elsewhere (casadi 3.8.2, tests/test_private_apis.py keeps this honest).
+        # results elsewhere (casadi 3.8.2; the reused backend in tests/test_mpc_hpipm.py fails
+        # without this).
         for name, a in self.res.items():
             self.buffer.set_res(self.fun.index_out(name), a.data)  # type: ignore[call-arg]
         self.evaluate()
@@ -260,8 +266,7 @@ class HpipmBackend:
             vals[lay.c_sl] = np.einsum("kri,kij->krj", normal, lin.a_k[:, :2]).ravel()
             vals[lay.d_sl] = np.einsum("kri,kij->krj", normal, lin.b_k[:, :2]).ravel()
             lba, uba = lay.row_bounds[0].copy(), lay.row_bounds[1].copy()
-            gz = lay.r_gap[:, None] + np.arange(NZ)
-            lba[gz] = uba[gz] = -lin.c_k
+            lba[lay.r_dyn] = uba[lay.r_dyn] = -lin.c_k
             lba[lay.r_rows] = offset - np.einsum("kri,ki->kr", normal, lin.c_k[:, :2])
             lbx, ubx = lay.var_bounds[0].copy(), lay.var_bounds[1].copy()
             lbx[lay.iz[0]] = ubx[lay.iz[0]] = step.z_now

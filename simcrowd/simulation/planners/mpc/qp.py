@@ -31,7 +31,14 @@ import scipy.sparse as sp
 from simcrowd.core.errors import ConfigError
 from simcrowd.core.obstacles import EMPTY, ObstacleMap
 from simcrowd.core.options import Option, check_options, declared
-from simcrowd.simulation.planners.mpc.core import ChanceMPC, Guess, Solution, Step, evade_slack_scale
+from simcrowd.simulation.planners.mpc.core import (
+    ACCEPT_PRIMAL_RESIDUAL,
+    ChanceMPC,
+    Guess,
+    Solution,
+    Step,
+    evade_slack_scale,
+)
 from simcrowd.simulation.planners.mpc.hpipm import HpipmBackend
 from simcrowd.simulation.planners.mpc.model import (
     NU,
@@ -47,7 +54,6 @@ from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 INF = np.inf
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED.value, osqp.SolverStatus.OSQP_SOLVED_INACCURATE.value)
 _MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED.value
-ACCEPT_PRIMAL_RESIDUAL = 0.05  # m (or m/s): a plan this close to feasible is used, marked inaccurate
 
 
 class Layout:
