@@ -19,6 +19,7 @@ way OSQP is; ``bench/qp_solvers.py`` measures both on the same QPs.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 from typing import Any
 
@@ -207,35 +208,43 @@ class _Conic:
         return bool(stats["success"]), self.res["x"].copy(), int(stats["iter_count"])
 
 
+@functools.lru_cache(maxsize=256)
+def stage_layout(cfg: MPCConfig, lim: Limits, peds: int, walls: bool) -> StageLayout:
+    """The layout for ``peds`` pedestrian rows, built once per process."""
+    return StageLayout(cfg, lim, peds, walls)
+
+
+@functools.lru_cache(maxsize=256)
+def stage_solver(
+    cfg: MPCConfig, lim: Limits, peds: int, walls: bool, evade: bool, options: tuple[tuple[str, Any], ...]
+) -> _Conic:
+    """The solver of one layout, tracking or evading, built once per process and shared by every
+    MPC in it (a few milliseconds each; a solve sets every input but the constant Hessian)."""
+    lay = stage_layout(cfg, lim, peds, walls)
+    if evade:
+        H = stage_cost(lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0), evade_slack_scale(cfg))
+    else:
+        H = stage_cost(lay, cfg)
+    return _Conic(lay, H, dict(options))
+
+
 class HpipmBackend:
     """The solve as one QP per SQP iteration (real-time iteration, as ``qp.OsqpBackend``), by
     HPIPM. A QP carries the active pedestrian slots only: a slack is an input of its stage, and
     each interior-point iteration costs about the cube of a stage's size, so the inactive slots
     that OSQP keeps for its fixed pattern would cost HPIPM most of its time. Each number of active
-    slots, with or without walls, tracking or evading, keeps a solver of its own."""
+    slots, with or without walls, tracking or evading, has a solver of its own (``stage_solver``)."""
 
     def __init__(self, cfg: MPCConfig, lim: Limits, options: dict[str, Any] | None = None) -> None:
         self.cfg, self.lim = cfg, lim
-        self.options = dict(HPIPM_OPTIONS if options is None else options)
+        self.options = tuple(sorted((HPIPM_OPTIONS if options is None else options).items()))
         self.evade_slack = evade_slack_scale(cfg)
-        self._layouts: dict[tuple[int, bool], StageLayout] = {}
-        self._solvers: dict[tuple[int, bool, bool], _Conic] = {}
 
     def layout(self, peds: int, walls: bool) -> StageLayout:
-        if (peds, walls) not in self._layouts:
-            self._layouts[peds, walls] = StageLayout(self.cfg, self.lim, peds, walls)
-        return self._layouts[peds, walls]
+        return stage_layout(self.cfg, self.lim, peds, walls)
 
     def solver(self, peds: int, walls: bool, evade: bool) -> _Conic:
-        key = (peds, walls, evade)
-        if key not in self._solvers:
-            lay, cfg = self.layout(peds, walls), self.cfg
-            if evade:
-                H = stage_cost(lay, replace(cfg, w_ref=cfg.w_evade, w_terminal=0.0), self.evade_slack)
-            else:
-                H = stage_cost(lay, cfg)
-            self._solvers[key] = _Conic(lay, H, self.options)
-        return self._solvers[key]
+        return stage_solver(self.cfg, self.lim, peds, walls, evade, self.options)
 
     def reset(self) -> None:
         """Nothing carries between solves: HPIPM starts from the guess alone."""
