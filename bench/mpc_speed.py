@@ -164,10 +164,13 @@ def main() -> None:
             ratio = medians[("mpc-ipopt", label)] / medians[("mpc", label)]
             print(f"\nmedian solve time{tag}: IPOPT / OSQP = {ratio:.1f}x")
             checks.append((f"IPOPT at least 10x slower{tag}", ratio >= 10, f"{ratio:.1f}x"))
-        if ("mpc", label) in medians:
-            p50, p99 = medians[("mpc", label)], p99s[("mpc", label)]
-            checks.append((f"2 candidates, median at most 2.5 ms{tag}", p50 <= 2.5, f"{p50:.2f} ms"))
-            checks.append((f"2 candidates, p99 at most 12 ms{tag}", p99 <= 12, f"{p99:.1f} ms"))
+        for planner, solver in (("mpc", ""), ("mpc:qp_solver=hpipm", ", HPIPM")):
+            if (planner, label) in medians:
+                p50, p99 = medians[(planner, label)], p99s[(planner, label)]
+                checks.append(
+                    (f"2 candidates{solver}, median at most 2.5 ms{tag}", p50 <= 2.5, f"{p50:.2f} ms")
+                )
+                checks.append((f"2 candidates{solver}, p99 at most 12 ms{tag}", p99 <= 12, f"{p99:.1f} ms"))
     if args.page:
         page(args.page, names, args.repeat, rows, checks)
 
