@@ -166,12 +166,12 @@ def scenes(set_: str, only: str | None, limit_s: float | None) -> list[Scenario]
     return out
 
 
-def episode(task: tuple[str, Scenario, int, str | None]) -> dict[str, Any]:
+def episode(task: tuple[str, Scenario, int, str | None, dict[str, Any]]) -> dict[str, Any]:
     """One episode's outcome and the planner's solve times (ms, every step but the first)."""
     torch.set_num_threads(1)
-    set_, sc, seed, data = task
-    res = run_episode(sc, episode_planner("mpc", sc), episode_predictor("social-pec", sc), seed=seed,
-                      data_dir=data, counterfactual=False)  # fmt: skip
+    set_, sc, seed, data, options = task
+    res = run_episode(sc, episode_planner("mpc", sc, **options), episode_predictor("social-pec", sc),
+                      seed=seed, data_dir=data, counterfactual=False)  # fmt: skip
     m = res.metrics
     ok = m["success_no_robot_caused"] == 1.0 and m["obstacle_contact"] == 0.0
     return {
@@ -231,6 +231,21 @@ def table(eps: list[dict[str, Any]], pooled: str) -> tuple[str, dict[str, Any]]:
     return "\n".join(lines), data
 
 
+def option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE``: an integer, a number, ``true`` / ``false``, or a name."""
+    key, eq, value = text.partition("=")
+    if not eq or not key:
+        raise SystemExit(f"--option {text!r}: expected KEY=VALUE")
+    if value.lower() in ("true", "false"):
+        return key, value.lower() == "true"
+    for kind in (int, float):
+        try:
+            return key, kind(value)
+        except ValueError:
+            pass
+    return key, value
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", help="ETH/UCY folder (default $SIMCROWD_DATA)")
@@ -244,13 +259,16 @@ def main() -> int:
     ap.add_argument("--only", help="only the scenes whose name contains this")
     ap.add_argument("--time-limit-s", type=float, help="cut every episode to this (a smoke run)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                    help="an MPC option, e.g. qp_solver=hpipm (repeatable)")  # fmt: skip
     ap.add_argument("--page", type=Path, help="write the results page here (and its JSON beside it)")
     args = ap.parse_args()
+    options = dict(option(text) for text in args.option)
     seeds = {
         "shipped": [0] if args.quick else args.seeds,
         "unshipped": [0] if args.quick else args.variant_seeds,
     }
-    tasks = [(s, sc, seed, args.data) for s in ("shipped", "unshipped")
+    tasks = [(s, sc, seed, args.data, options) for s in ("shipped", "unshipped")
              for sc in scenes(s, args.only, args.time_limit_s) for seed in seeds[s]]  # fmt: skip
     t0 = time.perf_counter()
     if args.workers > 1:
@@ -291,7 +309,9 @@ def main() -> int:
         from docs_page import write
 
         intro = (
-            "The MPC (`mpc`, default options) with Social-PEC forecasts (`social-pec`) in the structured "
+            "The MPC (`mpc`, "
+            + (", ".join(f"`{k} = {v}`" for k, v in options.items()) or "default options")
+            + ") with Social-PEC forecasts (`social-pec`) in the structured "
             "scenes: success is the goal reached in time with no obstacle contact and no contact the robot "
             "caused (`success_no_robot_caused` and `obstacle_contact` = 0); episodes are distinct (seeds "
             "that played out the same episode count once); intervals are Wilson 95 %; solve time is the "

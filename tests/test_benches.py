@@ -477,7 +477,8 @@ def test_design_suite_reproduces_the_shipped_moments(bench: Bench, real_data: Pa
 def test_structured_closed_loop(bench: Bench, tmp_path: Path) -> None:
     page = tmp_path / "scl.md"
     bench("structured_closed_loop", "--only", "doorway-1.4m", "--quick", "--time-limit-s", "1.5",
-          "--workers", "1", "--page", page)  # fmt: skip
+          "--workers", "1", "--option", "qp_solver=hpipm", "--page", page)  # fmt: skip
+    assert "The MPC (`mpc`, `qp_solver = hpipm`)" in page.read_text()
     (t,) = tables(page.read_text())
     assert t["section"] == "Layouts the project does not ship"
     assert [r[:3] for r in t["rows"]] == [["doorway-1.4m", "1", "0"], ["**all unshipped**", "1", "0"]]
