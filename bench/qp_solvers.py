@@ -153,7 +153,9 @@ def main() -> None:
             "1e-8, polished), the reference. Times per solve on one thread, the linearisation and the "
             "problem's data included. The objective excess is (objective - reference's) / max(1, "
             "|reference's|); an excess below zero is a plan that breaks the rows by up to the "
-            "solver's tolerance (OSQP's is 1e-2); 'below the reference' counts those under -1e-3.\n\n"
+            "solver's tolerance (OSQP's is 1e-2); 'below the reference' counts those under -1e-3. "
+            "'failed': no usable plan (out of iterations and not within 5 cm of feasible), where the "
+            "MPC falls back.\n\n"
             "## Every scene\n\n" + text + "\n"
             + (f"\n## The walled scenes ({', '.join(WALLED)})\n\n" + md(walled) + "\n" if walled else "")
         )  # fmt: skip
