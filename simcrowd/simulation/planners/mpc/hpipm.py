@@ -42,6 +42,7 @@ from simcrowd.simulation.planners.mpc.model import (
     MPCConfig,
     linearise,
     linearised_model,
+    position_weights,
 )
 
 INF = np.inf
@@ -160,8 +161,7 @@ def stage_cost(lay: StageLayout, cfg: MPCConfig, slack_scale: np.ndarray | None 
     change as a stage cost between ``a_k`` and its copy in ``x_k``)."""
     n = cfg.horizon
     diag = np.zeros(lay.nvar)
-    pos_w = np.full(n, 2 * cfg.w_ref)
-    pos_w[-1] += 2 * cfg.w_terminal
+    pos_w = position_weights(n, cfg.w_ref, cfg.w_terminal)
     diag[lay.iz[1:, 0]] = pos_w
     diag[lay.iz[1:, 1]] = pos_w
     diag[lay.ia] = 2 * cfg.w_u + 2 * cfg.w_du
@@ -282,9 +282,11 @@ class HpipmBackend:
             lbx[lay.iz[1:, :2]] = lin.p_bar - cfg.trust_m
             ubx[lay.iz[1:, :2]] = lin.p_bar + cfg.trust_m
             g = np.zeros(lay.nvar)
-            w_pos = 2 * (cfg.w_evade if evade else cfg.w_ref) * np.ones(n)
-            if not evade:
-                w_pos[-1] += 2 * cfg.w_terminal
+            w_pos = (
+                position_weights(n, cfg.w_evade, 0.0)
+                if evade
+                else position_weights(n, cfg.w_ref, cfg.w_terminal)
+            )
             g[lay.iz[1:, 0]] = -w_pos * step.ref[:, 0]
             g[lay.iz[1:, 1]] = -w_pos * step.ref[:, 1]
             g[lay.ia[0]] = -2 * cfg.w_du * step.u_prev

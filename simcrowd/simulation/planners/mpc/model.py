@@ -365,6 +365,16 @@ def obstacle_rows(
     return np.where(active[..., None], normal, 0.0), np.where(active, offset, -np.inf), active
 
 
+@lru_cache(maxsize=16)
+def position_weights(n: int, w_ref: float, w_terminal: float) -> np.ndarray:
+    """The positions' weights in the QP's Hessian, ``2 w_ref`` and ``2 (w_ref + w_terminal)`` at the
+    last step (read only: shared between calls)."""
+    pos_w = np.full(n, 2 * w_ref)
+    pos_w[-1] += 2 * w_terminal
+    pos_w.flags.writeable = False
+    return pos_w
+
+
 @dataclass
 class Linearised:
     """One step's problem at its linearisation point, stage by stage, before a solver lays it out:

@@ -22,7 +22,6 @@ data as numpy and scipy arrays (testable without OSQP); ``MPC.plan`` solves it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from functools import lru_cache
 
 import numpy as np
 import osqp
@@ -48,6 +47,7 @@ from simcrowd.simulation.planners.mpc.model import (
     MPCConfig,
     linearise,
     linearised_model,
+    position_weights,
 )
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams
 
@@ -193,8 +193,7 @@ def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = No
     (N,)`` scales each step's slack weight (the evasive problem's, ``evade_slack_scale``)."""
     n = cfg.horizon
     diag = np.zeros(lay.nvar)
-    pos_w = np.full(n, 2 * cfg.w_ref)
-    pos_w[-1] += 2 * cfg.w_terminal
+    pos_w = position_weights(n, cfg.w_ref, cfg.w_terminal)
     diag[lay.iz[1:, 0]] = pos_w
     diag[lay.iz[1:, 1]] = pos_w
     du = np.full(n, 4 * cfg.w_du)
@@ -207,15 +206,6 @@ def cost_matrix(lay: Layout, cfg: MPCConfig, slack_scale: np.ndarray | None = No
     off_c = lay.iu[1:].ravel()
     upper = sp.coo_matrix((np.full(len(off_r), -2 * cfg.w_du), (off_r, off_c)), shape=(lay.nvar, lay.nvar))
     return (sp.diags(diag) + upper).tocsc()
-
-
-@lru_cache(maxsize=16)
-def _position_weights(n: int, w_ref: float, w_terminal: float) -> np.ndarray:
-    """The positions' weights in q, ``2 w_ref`` and ``2 (w_ref + w_terminal)`` at the last step."""
-    pos_w = np.full(n, 2 * w_ref)
-    pos_w[-1] += 2 * w_terminal
-    pos_w.flags.writeable = False
-    return pos_w
 
 
 def build_problem(
@@ -265,7 +255,7 @@ def build_problem(
     vals[lay.oy_idx : lay.oy_idx + n * mo] = lin.obstacle_normal[..., 1].ravel()
     lo[lay.r_ob : lay.r_ob + n * mo] = lin.obstacle_offset.ravel()
     q = np.zeros(lay.nvar)
-    pos_w = _position_weights(n, cfg.w_ref, cfg.w_terminal)
+    pos_w = position_weights(n, cfg.w_ref, cfg.w_terminal)
     q[lay.iz[1:, 0]] = -pos_w * ref[:, 0]
     q[lay.iz[1:, 1]] = -pos_w * ref[:, 1]
     q[lay.iu[0]] = -2 * cfg.w_du * u_prev
