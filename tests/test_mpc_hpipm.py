@@ -88,6 +88,18 @@ def test_with_nobody_in_view_the_qp_has_no_pedestrian_rows_and_the_same_plan(wal
     assert np.abs(got.z[:, :2] - ref.z[:, :2]).max() < 0.02
 
 
+def test_re_linearised_twice_hpipm_follows_the_same_iterates_as_osqp() -> None:
+    cfg = MPCConfig(sqp_iterations=2)
+    lim = Limits.of(DIFF_DRIVE, cfg)
+    step, guess = _problem(cfg, 2, EMPTY)
+    got = HpipmBackend(cfg, lim).solve(step, guess)
+    ref = OsqpBackend(cfg, lim, TIGHT).solve(step, guess)
+    once = HpipmBackend(MPCConfig(), lim).solve(step, guess)
+    assert got is not None and ref is not None and once is not None
+    assert np.abs(got.z[:, :2] - ref.z[:, :2]).max() < 0.02
+    assert np.abs(got.z[:, :2] - once.z[:, :2]).max() > 1e-4  # the second linearisation moved it
+
+
 def test_the_stage_layout_keeps_each_row_within_its_stage() -> None:
     cfg = MPCConfig()
     lay = StageLayout(cfg, Limits.of(DIFF_DRIVE, cfg), peds=3, walls=True)
