@@ -546,6 +546,20 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     assert all(0.0 <= d["cover"] <= 1.0 for d in data["coverage"] if d["episodes"])
 
 
+def test_qp_solvers_on_a_short_walled_episode(bench: Bench, tmp_path: Path) -> None:
+    """Every QP of 3 s of a walled hallway, solved by OSQP, HPIPM and the tight reference: the two
+    solvers' rows over the same QPs, and HPIPM's plans within centimetres of the reference's."""
+    page = tmp_path / "qs.md"
+    _, printed = bench("qp_solvers", "--scenario", cut(tmp_path, "hallway-pass-medium", 3.0), "--page", page)
+    (t,) = tables(page.read_text())
+    assert [r[0] for r in t["rows"]] == ["osqp", "hpipm"]
+    assert int(t["rows"][0][1]) == int(t["rows"][1][1]) > 10  # the same QPs, each solved by both
+    assert "HPIPM / OSQP: p50" in printed
+    osqp, hpipm = page_json(page)["data"]["rows"]
+    assert osqp["p50_ms"] > 0 and hpipm["p50_ms"] > 0
+    assert hpipm["dpos_p90_m"] < 0.01 and abs(hpipm["gap_p50"]) < 1e-3
+
+
 @pytest.mark.parametrize("grid", ["qp_dualgap = [true, false]", 'qp_solver = ["osqp", "hpipm"]'])
 def test_qp_termination_on_a_tiny_study(bench: Bench, tmp_path: Path, grid: str) -> None:
     """Its studies are the whole suite twice: here two scenes (synthetic, structured) for 2 s, with

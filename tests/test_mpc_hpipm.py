@@ -57,20 +57,25 @@ def test_hpipm_gives_the_plan_a_tight_osqp_gives_on_the_same_qp(walls: ObstacleM
     cfg = MPCConfig()
     lim = Limits.of(DIFF_DRIVE, cfg)
     hpipm = HpipmBackend(cfg, lim)  # one backend for every problem: its solver's buffers are reused
-    gaps, costs = [], []
+    gaps, costs, exact = [], [], 0
     for seed in range(5):
         step, guess = _problem(cfg, seed, walls)
         ref = OsqpBackend(cfg, lim, TIGHT).solve(step, guess, evade=evade)
         got = hpipm.solve(step, guess, evade=evade)
         assert ref is not None and got is not None and got.accurate
-        gaps.append(np.abs(got.z[:, :2] - ref.z[:, :2]).max())
         c_ref, c_got = (plan_cost(cfg, step, s.z, s.u, s.slack, evade=evade) for s in (ref, got))
         costs.append(c_ref)
-        # Optimal to HPIPM's tolerance (residuals 1e-4): the objective, the slacks to 1 cm; where the
-        # slacks dominate, the objective is flat along the rows and the plans may part by centimetres.
-        assert c_got == pytest.approx(c_ref, rel=1e-3, abs=0.15)
-        np.testing.assert_allclose(got.slack, ref.slack, atol=0.01)
-    assert max(gaps) < 0.05  # m
+        if not ref.accurate:  # OSQP ran out of iterations short of 1e-8: HPIPM must do no worse
+            assert c_got <= c_ref + 1e-4 * abs(c_ref) + 1e-3
+            continue
+        exact += 1
+        gaps.append(np.abs(got.z[:, :2] - ref.z[:, :2]).max())
+        # Optimal to HPIPM's tolerance (residuals 1e-6): the objective to 1e-4, the slacks to a
+        # millimetre; where the slacks dominate, the objective is flat along the rows and the plans
+        # may part by millimetres.
+        assert c_got == pytest.approx(c_ref, rel=1e-4, abs=1e-3)
+        np.testing.assert_allclose(got.slack, ref.slack, atol=1e-3)
+    assert exact >= 4 and max(gaps) < 0.01  # m
     assert len(set(np.round(costs, 6))) == len(costs)  # five different problems, each solved afresh
 
 

@@ -46,16 +46,16 @@ from simcrowd.simulation.planners.mpc.model import (
 )
 
 INF = np.inf
-# HPIPM's own settings (bench/qp_solvers.py): its fastest preset, started from the guess's primal
-# point, residuals to 1e-4.
+# HPIPM's own settings: its fastest preset, started from the guess's primal point, residuals to
+# 1e-6: at 1e-4 plans land up to 3-5 cm from the exact one, for 8 % less time (bench/qp_solvers.py).
 HPIPM_OPTIONS: dict[str, Any] = {
     "mode": "speed_abs",
     "warm_start": 1,
     "iter_max": 50,
-    "res_g_max": 1e-4,
-    "res_b_max": 1e-4,
-    "res_d_max": 1e-4,
-    "res_m_max": 1e-4,
+    "res_g_max": 1e-6,
+    "res_b_max": 1e-6,
+    "res_d_max": 1e-6,
+    "res_m_max": 1e-6,
 }
 
 
