@@ -7,7 +7,9 @@ chance constraints of Zhu & Alonso-Mora (RA-L 2019), the reference and the bound
 started from the shifted primal and the previous dual solution. The slack penalty is exact, so
 slack means the QP has no feasible point; then a relaxed back-off, and when no safe plan exists an
 evasive QP with the same rows maximises clearance (``core.evade_targets``), its slack
-weighted by how soon each row comes (``core.evade_slack_scale``).
+weighted by how soon each row comes (``core.evade_slack_scale``). With ``qp_solver = "hpipm"``
+the same QP, from the same linearisation (``model.linearise``), goes to HPIPM instead
+(``hpipm.py``).
 
 Static obstacles are rows of the same QP: per step a fixed number of half-planes, each at the
 closest point of one of the pieces nearest the linearisation point (``model.obstacle_rows``),
