@@ -9,11 +9,11 @@ each is printed beside its solve times, so the speed ratio is read at comparable
     python bench/mpc_speed.py --planner mpc:candidates=1 --planner mpc --planner mpc:candidates=4
     python bench/mpc_speed.py --baseline OLD_CHECKOUT --planner mpc --repeat 2   # before / after
 
-A planner is ``NAME[:KEY=VALUE,...]`` (integer values; ``true`` / ``false`` for a flag; a name,
-``mpc:qp_solver=hpipm``); the
-default runs the MPC with 1, 2 (its default) and 4 homotopy candidates, with HPIPM instead of OSQP
-(2 candidates) and the IPOPT reference (2 candidates), and prints the IPOPT / OSQP ratio of median
-solve times at 2 candidates.
+A planner is ``NAME[:KEY=VALUE,...]``, each value read as the option's declared type
+(``mpc:candidates=4``, ``mpc:qp_dualgap=false``, ``mpc:qp_solver=hpipm``); the default runs the
+MPC with 1, 2 (its default) and 4 homotopy candidates, with HPIPM instead of OSQP (2 candidates)
+and the IPOPT reference (2 candidates), and prints the IPOPT / OSQP ratio of median solve times at
+2 candidates.
 
 ``--baseline DIR`` times another checkout of the package (say the last commit, ``git archive
 HEAD | tar -x -C DIR``) in the same run: every episode runs in its own process, this tree's and
@@ -49,16 +49,15 @@ SCENARIOS = (
 METRICS = ("success", "collision_count", "path_length_ratio", "slack_frac", "min_distance_m")
 
 
-def spec(text: str) -> tuple[str, dict[str, int | bool | str]]:
-    """``NAME[:KEY=VALUE,...]`` with integer values, ``true`` / ``false``, or a name."""
+def spec(text: str) -> tuple[str, dict[str, object]]:
+    """``NAME[:KEY=VALUE,...]``: a registered planner and its options, each read as its declared
+    type (``planners.parse_options``, as ``simcrowd run --option``)."""
+    from simcrowd.simulation.planners import parse_options
+
     name, _, rest = text.partition(":")
-
-    def value(v: str) -> int | bool | str:
-        if v.lower() in ("true", "false"):
-            return v.lower() == "true"
-        return int(v) if v.lstrip("-").isdigit() else v
-
-    return name, {k: value(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+    return name, parse_options(
+        name, {k: v for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+    )
 
 
 def episode(name: str, planner: str, data: str | None) -> dict[str, Any]:

@@ -48,19 +48,20 @@ QUALITY = ("headline_success", "collision_robot_caused")
 TIMES = ("solve_time_p50_ms", "solve_time_p99_ms")
 
 
-# What each option's two settings are, for the page (today's default first).
+# Each option a study may vary: its page's title and what its two settings are (today's first).
 SETTINGS = {
     "qp_dualgap": (
+        "OSQP termination in closed loop",
         "OSQP's duality-gap termination test on (`qp_dualgap = true`, today's default and OSQP 1.x's) "
-        "and off (the residual tests alone, as OSQP 0.6 stopped)"
+        "and off (the residual tests alone, as OSQP 0.6 stopped)",
     ),
     "qp_solver": (
+        "OSQP and HPIPM in closed loop",
         "OSQP (`qp_solver = \"osqp\"`, today's default, warm started from the last plan's duals) and "
         'HPIPM (`qp_solver = "hpipm"`, the same QP laid out stage by stage, a structure-exploiting '
-        "interior-point solver)"
+        "interior-point solver)",
     ),
 }
-TITLES = {"qp_dualgap": "OSQP termination in closed loop", "qp_solver": "OSQP and HPIPM in closed loop"}
 
 
 def by_setting(
@@ -77,8 +78,9 @@ def by_setting(
     today = MPCConfig()
     seen: dict[str, set[Any]] = defaultdict(set)
     for r in distinct:
-        for key in set(dict(r["options"])) & set(SETTINGS):
-            seen[key].add(dict(r["options"])[key])
+        options = dict(r["options"])
+        for key in set(options) & set(SETTINGS):
+            seen[key].add(options[key])
     varied = [k for k, v in seen.items() if len(v | {getattr(today, k)}) > 1]
     if len(varied) != 1:
         raise SystemExit(f"expected a study varying one of {', '.join(SETTINGS)}, found {varied or 'none'}")
@@ -99,15 +101,15 @@ def tables(
     other) of option ``key``."""
     from simcrowd.core.stats import holm, paired
 
-    on, off = values.get(settings[0], {}), values.get(settings[1], {})
+    base, alt = values.get(settings[0], {}), values.get(settings[1], {})
     a, b = (f"{key} = {str(v).lower()}" for v in settings)
     tests = []
     for group in GROUPS:
-        keys = [k for k in on if k in off and (group == "all" or group_of(k[0]) == group)]
+        keys = [k for k in base if k in alt and (group == "all" or group_of(k[0]) == group)]
         if not keys:
             continue
         for metric in QUALITY:
-            res = paired({k: on[k][metric] for k in keys}, {k: off[k][metric] for k in keys})
+            res = paired({k: base[k][metric] for k in keys}, {k: alt[k][metric] for k in keys})
             tests.append((group, metric, res))
     adjusted = holm([t[2].p for t in tests])
     quality = [
@@ -129,13 +131,13 @@ def tables(
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for group in GROUPS:
-        keys = [k for k in on if k in off and (group == "all" or group_of(k[0]) == group)]
+        keys = [k for k in base if k in alt and (group == "all" or group_of(k[0]) == group)]
         if not keys:
             continue
         med = {
             (t, s): float(np.nanmedian([v[k][t] for k in keys]))
             for t in TIMES
-            for s, v in (("today", on), ("other", off))
+            for s, v in (("today", base), ("other", alt))
         }
         p50, p99 = ((med[(t, "today")], med[(t, "other")]) for t in TIMES)
         times.append(
@@ -158,7 +160,7 @@ def main() -> None:
 
         body = stored_note(args) + (
             f"The study `{Path(args.study).name}`: the MPC (2 homotopy candidates, CV forecasts) with "
-            f"{SETTINGS[key]}, on the same distinct episodes (a blind replay plays out the same under "
+            f"{SETTINGS[key][1]}, on the same distinct episodes (a blind replay plays out the same under "
             "any seed, so it is one episode).\n\n"
             "## Closed-loop quality, paired\n\n"
             "Headline success (reached the goal without a contact the robot caused; for a blind replay "
@@ -171,7 +173,7 @@ def main() -> None:
             + times
             + "\n"
         )
-        print(f"page: {write(args.page, TITLES[key], body, {'rows': rows})}")
+        print(f"page: {write(args.page, SETTINGS[key][0], body, {'rows': rows})}")
 
 
 if __name__ == "__main__":

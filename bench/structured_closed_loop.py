@@ -41,6 +41,7 @@ from simcrowd.core.stats import distinct_episodes, wilson_interval
 from simcrowd.core.tables import read_toml
 from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
+from simcrowd.simulation.planners import parse_options
 from simcrowd.simulation.scenario import Scenario, scenario_from_dict, shipped_scenarios
 
 KINDS = ("hallway-pass", "hallway-overtake", "doorway", "blind-corner", "intersection", "bottleneck",
@@ -166,7 +167,7 @@ def scenes(set_: str, only: str | None, limit_s: float | None) -> list[Scenario]
     return out
 
 
-def episode(task: tuple[str, Scenario, int, str | None, dict[str, Any]]) -> dict[str, Any]:
+def episode(task: tuple[str, Scenario, int, str | None, dict[str, object]]) -> dict[str, Any]:
     """One episode's outcome and the planner's solve times (ms, every step but the first)."""
     torch.set_num_threads(1)
     set_, sc, seed, data, options = task
@@ -231,19 +232,16 @@ def table(eps: list[dict[str, Any]], pooled: str) -> tuple[str, dict[str, Any]]:
     return "\n".join(lines), data
 
 
-def option(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE``: an integer, a number, ``true`` / ``false``, or a name."""
-    key, eq, value = text.partition("=")
-    if not eq or not key:
-        raise SystemExit(f"--option {text!r}: expected KEY=VALUE")
-    if value.lower() in ("true", "false"):
-        return key, value.lower() == "true"
-    for kind in (int, float):
-        try:
-            return key, kind(value)
-        except ValueError:
-            pass
-    return key, value
+def mpc_options(texts: list[str]) -> dict[str, object]:
+    """``--option KEY=VALUE`` texts as the MPC's options, each read as its declared type
+    (``planners.parse_options``, as ``simcrowd run --option``)."""
+    pairs = {}
+    for text in texts:
+        key, eq, value = text.partition("=")
+        if not eq or not key:
+            raise SystemExit(f"--option {text!r}: expected KEY=VALUE")
+        pairs[key] = value
+    return parse_options("mpc", pairs)
 
 
 def main() -> int:
@@ -263,7 +261,7 @@ def main() -> int:
                     help="an MPC option, e.g. qp_solver=hpipm (repeatable)")  # fmt: skip
     ap.add_argument("--page", type=Path, help="write the results page here (and its JSON beside it)")
     args = ap.parse_args()
-    options = dict(option(text) for text in args.option)
+    options = mpc_options(args.option)
     seeds = {
         "shipped": [0] if args.quick else args.seeds,
         "unshipped": [0] if args.quick else args.variant_seeds,
