@@ -184,6 +184,26 @@ def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None
             prepare(sc, seed=seed)
 
 
+
+def test_corridor_goals_stay_inside_the_corridor_at_any_seed() -> None:
+    """A goal's jitter across the corridor once sent someone 0.12 m past its bounds (1 seed in 500,
+    again found by the Gymnasium env's random seeds): goals are held to the walkable width."""
+    from simcrowd.simulation.crowd.spawns import spawn_pedestrians
+
+    sc = load_scenario("corridor")
+    spec = sc.crowd.spawn
+    assert spec is not None and spec.kind == "corridor" and spec.jitter_m > 0
+    half_w = spec.width_m / 2 - 0.3
+    robot = np.array(sc.robot.start), np.array(sc.robot.goal)
+    ys = []
+    for seed in range(3000):
+        start, goal, _, _ = spawn_pedestrians(
+            spec, robot_start=robot[0], robot_goal=robot[1], clearance_m=0.9, rng=np.random.default_rng(seed)
+        )
+        ys.append(np.abs(np.concatenate([start[:, 1], goal[:, 1]])))
+    assert np.max(ys) <= half_w + 1e-12
+    assert np.mean(np.concatenate(ys) > half_w - 0.05) > 0.01  # the jitter still reaches the edges
+
 ROUTES = """
 description = "routes"
 tags = ["t"]

@@ -98,7 +98,9 @@ def spawn_pedestrians(
             # Entering over time: from the entrance; otherwise spread along the corridor already.
             x0 = np.where(enter > 0, -sign * half_l, rng.uniform(-half_l, half_l * 0.6, n) * sign)
             start = c + np.stack([x0, y], 1)
-            goal = c + np.stack([sign * half_l, y + spec.jitter_m * rng.standard_normal(n)], 1)
+            # The jitter aims people across the corridor, never into its walls.
+            y_goal = np.clip(y + spec.jitter_m * rng.standard_normal(n), -half_w, half_w)
+            goal = c + np.stack([sign * half_l, y_goal], 1)
         elif spec.kind == "routes":  # each enters at its route's start, wherever it is by then
             start = ra[route] + rng.uniform(-1.0, 1.0, n)[:, None] * half[:, None] * na[route]
             goal = rb[route] + rng.uniform(-1.0, 1.0, n)[:, None] * half[:, None] * nb[route]
