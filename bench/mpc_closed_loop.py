@@ -58,24 +58,16 @@ PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "social-force", "stop-and-wait", "
 GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")
 
 
-def number(text: str) -> object:
-    """An option's value: int, float, true/false, else the text (as ``simcrowd run --option``)."""
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
+def planner_spec(spec: str, shared: dict[str, str]) -> tuple[str, dict[str, object], str | None]:
+    """``NAME[:KEY=VALUE,...][@PREDICTOR]``: a registered planner, its options with the ``shared``
+    ones (``--option``) each read as its declared type (``planners.parse_options``, as ``simcrowd
+    run --option``), and its predictor."""
+    from simcrowd.simulation.planners import parse_options
 
-
-def planner_spec(spec: str) -> tuple[str, dict[str, object], str | None]:
-    """``NAME[:KEY=VALUE,...][@PREDICTOR]``: a registered planner, its options, its predictor."""
     spec, _, predictor = spec.partition("@")
     name, _, rest = spec.partition(":")
-    options = {k: number(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
-    return name, options, predictor or None
+    own = {k: v for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
+    return name, parse_options(name, {**shared, **own}), predictor or None
 
 
 def group(s: Scenario) -> str:
@@ -101,15 +93,15 @@ def held_out(scenarios: list[Scenario], offsets: list[float]) -> list[Scenario]:
 
 
 def episode(
-    task: tuple[str, Scenario, int, str | None, dict[str, object]],
+    task: tuple[str, Scenario, int, str | None, dict[str, str]],
 ) -> tuple[dict[str, float], np.ndarray] | str:
     """One episode: its metrics and per-step (solve ms, fallback, infeasible, evade, homotopy);
     the reason, for a held-out moment that cannot start (the robot inside someone)."""
     torch.set_num_threads(1)
-    spec, sc, seed, data, options = task
-    name, own, pred = planner_spec(spec)
+    spec, sc, seed, data, shared = task
+    name, options, pred = planner_spec(spec, shared)
     pred = pred or ("oracle" if sc.crowd.source == "replay" else "social-pec")
-    pl, pr = episode_planner(name, sc, **options, **own), episode_predictor(pred, sc)
+    pl, pr = episode_planner(name, sc, **options), episode_predictor(pred, sc)
     try:
         res = run_episode(sc, pl, pr, seed=seed, data_dir=data, counterfactual=False)
     except ScenarioError as e:
@@ -169,7 +161,9 @@ def main() -> None:
         scenarios = list_scenarios(args.tag)
     if args.held_out:
         scenarios = held_out(scenarios, args.offsets)
-    options = {k: number(v) for k, _, v in (kv.partition("=") for kv in args.option)}
+    options = {k: v for k, _, v in (kv.partition("=") for kv in args.option)}
+    for p in planners:  # a bad option is refused before any episode runs
+        planner_spec(p, options)
     tasks = [(p, sc, seed, args.data, options) for p in planners for sc in scenarios for seed in args.seeds]
     t_start = time.perf_counter()
     with concurrent.futures.ProcessPoolExecutor(args.workers) as pool:
