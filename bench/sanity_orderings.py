@@ -36,7 +36,7 @@ below 0.05; "not held (reversed)" where it is significant the other way; otherwi
 difference is zero or in the expected direction (the absence of a significant reverse, not a proof
 of safety) and "not shown (n.s., b worse)" where it points the other way.
 
-    SIMCROWD_DATA=../shared/data/eth_ucy python bench/sanity_orderings.py            # ~35-40 min
+    SIMCROWD_DATA=../shared/data/eth_ucy python bench/sanity_orderings.py            # about an hour
     SIMCROWD_DATA=../shared/data/eth_ucy python bench/sanity_orderings.py --quick    # a smoke run
 """
 
