@@ -2,15 +2,16 @@
 risk level order clearance and efficiency as it should?
 
 Runs ``scenarios/studies/uncertainty-in-the-loop.toml`` (Social-PEC's Gaussian, Student-t and
-conformal error laws; delta 0.05 and 0.1; adaptive conformal levels off and on; 8 suite episodes per
-group) through ``run_batch`` and reports, per configuration and group:
+conformal error laws; delta 0.01, 0.05, 0.1 and 0.2; adaptive conformal levels off and on; 8 suite
+episodes per group) through ``run_batch`` and reports, per configuration and group:
 
 - the in-loop region coverage (``forecast_region_cover``), pooled over the group's episodes by
   their forecast points, against its nominal level (``forecast_region_level``); target: within 2
   points of 1 - delta;
-- the risk sweep, paired on the same episodes: delta 0.1 against 0.05 should give a smaller
-  clearance (``min_distance_m``) and a shorter path (``path_length_ratio``, over successes), with the
-  in-loop chance-constraint violation rate (``cc_violation_rate``) at or below delta.
+- the risk sweep, paired on the same episodes: a larger delta should give a smaller clearance
+  (``min_distance_m``) and a shorter path (``path_length_ratio``, over successes), in order over the
+  swept deltas (Page's L test over three or more), with the in-loop chance-constraint violation
+  rate (``cc_violation_rate``) at or below delta.
 
     python bench/uncertainty_in_the_loop.py --workers 2 --page docs/results/uncertainty-in-the-loop.md \\
         --plot docs/results/uncertainty-in-the-loop.png
@@ -139,76 +140,77 @@ def _key(r: Mapping[str, Any]) -> tuple[str, int]:
     return (str(r["scenario"]), int(r["seed"]))
 
 
+def _sweep_test(arms: Sequence[Mapping[tuple[str, int], float]]) -> tuple[str, int, float]:
+    """(test, n, p) that the values rise along ``arms`` (the deltas from largest to smallest): Page's
+    L over three or more, the two-sided Wilcoxon signed-rank over two."""
+    from simcrowd.core.stats import paired, trend
+
+    if len(arms) >= 3:
+        t = trend(arms)
+        return "Page", t.n, t.p
+    r = paired(arms[0], arms[1])
+    return "Wilcoxon", r.n, r.p
+
+
 def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) -> tuple[str, list[dict]]:
-    """delta 0.1 against 0.05, paired, per law and adaptive setting."""
-    from simcrowd.core.stats import holm, paired
+    """Per law and adaptive setting, clearance and path along the swept deltas, paired on the
+    episodes every delta shares, then the violation rate at each delta."""
+    from simcrowd.core.stats import holm
     from simcrowd.tooling.report import episode_values
 
-    # Per (law, adaptive): the paired comparisons, then the violation rates at both deltas.
-    tests: list[tuple[str, float, str, int, Any]] = []
-    viols: dict[tuple[str, float], tuple[float, float, int]] = {}
+    tests: list[dict] = []
     for pred in LAWS:
         for step in sorted({k[2] for k in by}):
-            a, b = by.get((pred, 0.05, step), []), by.get((pred, 0.1, step), [])
-            if not a or not b:
+            deltas = sorted(d for (p, d, a) in by if p == pred and a == step)
+            if len(deltas) < 2:
                 continue
-            va = {_key(r): episode_values(r) for r in a}
-            vb = {_key(r): episode_values(r) for r in b}
+            vals = {d: {_key(r): episode_values(r) for r in by[(pred, d, step)]} for d in deltas}
             for metric, expect in SWEEP_METRICS:
-                res = paired({k: v[metric] for k, v in va.items()}, {k: v[metric] for k, v in vb.items()})
-                tests.append((pred, step, metric, expect, res))
-            v05, v10 = (
-                float(np.nanmean([v["cc_violation_rate"] for v in vals.values()])) for vals in (va, vb)
-            )
-            viols[(pred, step)] = (v05, v10, len(va))
-    adj = iter(holm([t[4].p for t in tests]))
+                # Values rising as delta falls is the expected order when the metric falls with delta.
+                order = deltas[::-1] if expect < 0 else deltas
+                arms = [{k: v[metric] for k, v in vals[d].items()} for d in order]
+                test, n, p = _sweep_test(arms)
+                common = [k for k in arms[0] if all(k in a and math.isfinite(a[k]) for a in arms)]
+                means = (
+                    {d: float(np.mean([vals[d][k][metric] for k in common])) for d in deltas}
+                    if common
+                    else {}
+                )
+                steps = np.diff([means[d] for d in deltas]) if means else np.array([])
+                tests.append(
+                    {"predictor": pred, "adaptive_step": step, "metric": metric, "n": n, "deltas": deltas,
+                     "means": means, "monotone": bool(len(steps) and (np.sign(steps) == expect).all()),
+                     "test": test, "p": p}
+                )  # fmt: skip
+            rates = {d: float(np.nanmean([v["cc_violation_rate"] for v in vals[d].values()])) for d in deltas}
+            tests.append(
+                {"predictor": pred, "adaptive_step": step, "metric": "cc_violation_rate",
+                 "n": min(len(vals[d]) for d in deltas), "deltas": deltas, "means": rates,
+                 "as_expected": all(rates[d] <= d for d in deltas)}
+            )  # fmt: skip
+    adjusted = iter(holm([t["p"] for t in tests if "p" in t]))
     lines = [
-        "| forecast law | adaptive | metric | n | delta 0.05 | delta 0.1 | diff [95 % CI] | Holm p "
+        "| forecast law | adaptive | metric | n | mean at each delta | in order | test | p | Holm p "
         "| as expected |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    data = []
-    for pred, step, metric, expect, res in tests:
-        p = next(adj)
-        ok = bool(res.n >= 2 and np.sign(res.diff) == expect and p < 0.05)
-        lines.append(
-            f"| {pred} | {step:g} | `{metric}` | {res.n} | {res.mean_a:.3f} | {res.mean_b:.3f} | "
-            f"{res.diff:+.3f} [{res.lo:+.3f}, {res.hi:+.3f}] | {p:.2g} | {'yes' if ok else 'no'} |"
-        )
-        data.append(
-            {
-                "predictor": pred,
-                "adaptive_step": step,
-                "metric": metric,
-                "n": res.n,
-                "mean_005": res.mean_a,
-                "mean_010": res.mean_b,
-                "diff": res.diff,
-                "lo": res.lo,
-                "hi": res.hi,
-                "holm_p": p,
-                "as_expected": ok,
-            }
-        )
-        if metric == SWEEP_METRICS[-1][0]:  # after its comparisons, this setting's violation rates
-            v05, v10, n = viols[(pred, step)]
-            ok = v05 <= 0.05 and v10 <= 0.1
+    for t in tests:
+        cell = " / ".join(f"{d:g}: {t['means'][d]:.4g}" for d in t["deltas"] if d in t["means"]) or "–"
+        if "p" in t:
+            t["holm_p"] = next(adjusted)
+            t["as_expected"] = bool(t["monotone"] and t["holm_p"] < 0.05)
             lines.append(
-                f"| {pred} | {step:g} | cc_violation_rate | {n} | {v05:.4f} | {v10:.4f} | | | "
-                f"{'yes' if ok else 'no'} (at or below delta) |"
+                f"| {t['predictor']} | {t['adaptive_step']:g} | `{t['metric']}` | {t['n']} | {cell} | "
+                f"{'yes' if t['monotone'] else 'no'} | {t['test']} | {t['p']:.2g} | {t['holm_p']:.2g} | "
+                f"{'yes' if t['as_expected'] else 'no'} |"
             )
-            data.append(
-                {
-                    "predictor": pred,
-                    "adaptive_step": step,
-                    "metric": "cc_violation_rate",
-                    "n": n,
-                    "mean_005": v05,
-                    "mean_010": v10,
-                    "as_expected": ok,
-                }
+        else:
+            lines.append(
+                f"| {t['predictor']} | {t['adaptive_step']:g} | cc_violation_rate | {t['n']} | {cell} | | "
+                f"| | | {'yes' if t['as_expected'] else 'no'} (at or below delta) |"
             )
-    return "\n".join(lines), data
+        t["means"] = {f"{d:g}": m for d, m in t["means"].items()}
+    return "\n".join(lines), tests
 
 
 def plot(cover: list[dict], path: str) -> None:
@@ -294,12 +296,13 @@ def main() -> None:
             + "\n\n"
             + (f"![coverage]({Path(args.plot).name})\n\n" if args.plot else "")
             + "## Risk sweep\n\n"
-            "delta 0.1 against 0.05 on the same episodes (paired: Wilcoxon signed-rank, bootstrap interval "
-            "of the mean difference, Holm over the table's tests). Expected: a larger delta gives a "
-            "smaller clearance (`min_distance_m`) and a shorter path (`path_length_ratio`, successes "
-            "only), and the in-loop chance-constraint violation rate stays at or below delta.\n\n"
-            + sweep_md
-            + "\n"
+            "The swept deltas on the same episodes: each metric's mean at each delta over the episodes "
+            "every delta shares, whether those means move in the expected order, and a paired test of "
+            "that order (over three or more deltas Page's L test of the ordered alternative, one-sided; "
+            "over two the two-sided Wilcoxon signed-rank), Holm over the table's tests. Expected: a "
+            "larger delta gives a smaller clearance (`min_distance_m`) and a shorter path "
+            "(`path_length_ratio`, successes only), significantly and in order, and the in-loop "
+            "chance-constraint violation rate stays at or below delta.\n\n" + sweep_md + "\n"
         )
         print(f"page: {write(args.page, title, body, {'coverage': cover, 'sweep': sweep})}")
 

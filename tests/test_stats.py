@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simcrowd.core.stats import bootstrap_quantile, distinct_episodes, holm, paired
+from simcrowd.core.stats import bootstrap_quantile, distinct_episodes, holm, paired, trend
 
 
 def test_holm_against_a_hand_worked_example() -> None:
@@ -62,6 +62,24 @@ def test_paired_uses_only_common_finite_episodes() -> None:
     one = paired({("s", 0): 1.0}, {("s", 0): 2.0})
     assert one.n == 1 and one.diff == 1.0 and math.isnan(one.p) and math.isnan(one.lo)
     assert paired({}, b).n == 0 and math.isnan(paired({}, b).diff)
+
+
+def test_trend_against_page_by_hand_and_on_common_episodes() -> None:
+    """Two episodes, each rising over three arms: Page's L takes its largest value, 28 (ranks 1, 2, 3
+    in both), which 1 of the 36 equally likely rank layouts reaches: p = 1/36."""
+    arms = [{"e1": 0.1, "e2": 5.0}, {"e1": 0.2, "e2": 6.0}, {"e1": 0.9, "e2": 7.0}]
+    r = trend(arms)
+    assert r.n == 2 and r.means == pytest.approx((2.55, 3.1, 3.95)) and r.p == pytest.approx(1 / 36)
+    assert trend(arms[::-1]).p == pytest.approx(1.0)  # falling: no evidence of a rise
+    # Only episodes every arm has, with finite values, are ranked.
+    extra = [{**arms[0], "e3": 9.0, "e4": 1.0}, {**arms[1], "e3": float("nan")}, {**arms[2], "e4": 0.0}]
+    assert trend(extra).n == 2 and trend(extra).p == pytest.approx(1 / 36)
+    rng = np.random.default_rng(0)
+    noise = [dict(enumerate(rng.normal(size=40) + shift)) for shift in (0.0, 0.5, 1.0)]
+    assert trend(noise).p < 1e-3 and trend(noise[::-1]).p > 0.99
+    assert math.isnan(trend([{"e1": 1.0}] * 3).p)
+    with pytest.raises(ValueError, match="at least 3 arms"):
+        trend(arms[:2])
 
 
 def _row(seed: int, planner: str = "go-to-goal", **metrics: float) -> dict[str, Any]:

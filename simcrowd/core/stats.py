@@ -5,7 +5,8 @@ from simcrowd imported, so a bench script reaches the same numbers as the report
 intervals and means seeded bootstrap percentile intervals, which stay within the quantity's range
 where a Student t interval on a small skewed sample does not; the unit of a sample is a distinct
 episode (:func:`distinct_episodes`), and planners are compared on the episodes they share
-(:func:`paired`), corrected for the number of comparisons (:func:`holm`).
+(:func:`paired`; along an ordered sweep, :func:`trend`), corrected for the number of comparisons
+(:func:`holm`).
 """
 
 from __future__ import annotations
@@ -214,6 +215,36 @@ def paired(
             warnings.simplefilter("ignore", RuntimeWarning)
             p = float(wilcoxon(d, zero_method=WILCOXON_ZERO_METHOD).pvalue)
     return Paired(n, float(xa.mean()), float(xb.mean()), diff, float(lo), float(hi), p)
+
+
+@dataclass(frozen=True)
+class Trend:
+    """An ordered comparison of k >= 3 arms on their common episodes (Page's L test).
+
+    ``n``: episodes with a finite value in every arm; ``means``: each arm's mean over those, in the
+    order given; ``p``: the one-sided p-value of Page's L that the values rise in that order (ranked
+    within each episode, ties at their mean rank), NaN for fewer than 2 episodes.
+    """
+
+    n: int
+    means: tuple[float, ...]
+    p: float
+
+
+def trend(arms: Sequence[Mapping[Key, float]]) -> Trend:
+    """Whether a quantity rises along ``arms`` (e.g. a swept option's values in order), each mapping
+    episode identities to values: one test of the whole order, paired within each episode, where
+    the k - 1 neighbouring comparisons would each need their own evidence and correction."""
+    if len(arms) < 3:
+        raise ValueError(f"a trend needs at least 3 arms, got {len(arms)}")
+    keys = [k for k in arms[0] if all(k in a and math.isfinite(a[k]) for a in arms)]
+    x = np.asarray([[a[k] for a in arms] for k in keys], dtype=np.float64).reshape(len(keys), len(arms))
+    means = tuple(float(m) for m in x.mean(axis=0)) if len(keys) else (_NAN,) * len(arms)
+    if len(keys) < 2:
+        return Trend(len(keys), means, _NAN)
+    from scipy.stats import page_trend_test
+
+    return Trend(len(keys), means, float(page_trend_test(x).pvalue))
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
