@@ -184,7 +184,6 @@ def test_every_shipped_synthetic_scenario_holds_its_people_at_any_seed() -> None
             prepare(sc, seed=seed)
 
 
-
 def test_corridor_goals_stay_inside_the_corridor_at_any_seed() -> None:
     """A goal's jitter across the corridor once sent someone 0.12 m past its bounds (1 seed in 500,
     again found by the Gymnasium env's random seeds): goals are held to the walkable width."""
@@ -203,6 +202,7 @@ def test_corridor_goals_stay_inside_the_corridor_at_any_seed() -> None:
         ys.append(np.abs(np.concatenate([start[:, 1], goal[:, 1]])))
     assert np.max(ys) <= half_w + 1e-12
     assert np.mean(np.concatenate(ys) > half_w - 0.05) > 0.01  # the jitter still reaches the edges
+
 
 ROUTES = """
 description = "routes"
