@@ -36,9 +36,9 @@ def _commit() -> str:
         return out.stdout.strip()
 
     sha = git("rev-parse", "--short", "HEAD") or "unknown"
-    return sha + (
-        " (with uncommitted changes)" if git("status", "--porcelain", "--untracked-files=no") else ""
-    )
+    # The results pages are what benches write (a plot before its page): not the code that ran.
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", ":/", ":(exclude,top)docs/results")
+    return sha + (" (with uncommitted changes)" if changed else "")
 
 
 def provenance() -> dict[str, str]:
