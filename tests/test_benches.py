@@ -545,7 +545,7 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     metrics = ["min_distance_m", "path_length_ratio", "cc_violation_rate"]
     assert [d["metric"] for d in data["sweep"]] == metrics * 2
     assert all(list(d["means"]) == ["0.05", "0.1", "0.2"] for d in data["sweep"] if d["n"])
-    # Two deltas (the shipped-scenes study's sweep): each metric by the Wilcoxon test of the pair.
+    # A study sweeping two deltas: each metric by the Wilcoxon test of the pair.
     from simcrowd.tooling.report import load_results
 
     u = module("uncertainty_in_the_loop")
