@@ -303,12 +303,14 @@ def run_studies(out: Path, studies: Sequence[Path], workers: int, timeout_s: flo
     """Each study through ``run_batch`` into ``out/results.sqlite``; wall times appended to
     ``out/runtimes.jsonl``."""
     from simcrowd.tooling.batch import run_batch
+    from simcrowd.tooling.batch.study import code_version
 
     for path in studies:
         s = run_batch(path, out, workers=workers, episode_timeout_s=timeout_s, progress=True)
         line = {k: s[k] for k in ("study", "total", "skipped", "done", "failed", "wall_s")}
+        stamp = {"workers": workers, "code": code_version(), "at": time.strftime("%F %T")}
         with open(out / "runtimes.jsonl", "a") as fh:
-            fh.write(json.dumps({**line, "workers": workers, "at": time.strftime("%F %T")}) + "\n")
+            fh.write(json.dumps({**line, **stamp}) + "\n")
         print(
             f"{s['study']}: {s['total']} episodes, {s['skipped']} stored before, {s['done']} run, "
             f"{s['failed']} failed, {s['wall_s']:.0f} s",
@@ -844,12 +846,18 @@ def runtimes(out: Path, eps: Sequence[Ep], rows: Sequence[Mapping[str, Any]]) ->
     lines = []
     log = out / "runtimes.jsonl"
     if log.is_file():
-        runs = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        from simcrowd.tooling.batch.study import code_version
+
+        logged = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        # Runs of other code ran episodes this page does not show (their keys hold another digest).
+        runs = [r for r in logged if r.get("code") == code_version()]
         total = sum(r["wall_s"] for r in runs)
         ran = sum(r["done"] for r in runs)
+        workers = f", {runs[-1]['workers']} workers" if runs else ""
         lines.append(
-            f"Batch wall time, all runs into this store: {total / 60:.1f} min for {ran} episodes run "
-            f"({len(runs)} study runs, {runs[-1]['workers']} workers).\n"
+            f"Batch wall time, the logged runs of this code: {total / 60:.1f} min for {ran} episodes run "
+            f"({len(runs)} study runs{workers}; {len(logged) - len(runs)} logged runs of other code left "
+            "out; a run stopped before it finished logs nothing).\n"
         )
     per: dict[str, list[float]] = {}
     for r in rows:

@@ -422,6 +422,13 @@ def test_sanity_orderings_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
         '\n[[planners]]\nname = "go-to-goal"\n\n[[planners]]\nname = "orca"\n'
     )
     assert run_batch(study, out, progress=False)["done"] == 2
+    from simcrowd.tooling.batch.study import code_version
+
+    # Its runtimes log: a run of this code, and one of other code whose episodes the page leaves out.
+    run = {"study": "tiny", "total": 2, "skipped": 0, "done": 2, "failed": 0, "wall_s": 90.0, "workers": 2}
+    (out / "runtimes.jsonl").write_text(
+        json.dumps({**run, "code": code_version()}) + "\n" + json.dumps({**run, "code": "0.1.0+old"}) + "\n"
+    )
     page = tmp_path / "so.md"
     page.write_text(f"# old\n\n{so.HAND_MARKER}\n\nkept by hand\n")
     rc, printed = bench(
@@ -439,6 +446,10 @@ def test_sanity_orderings_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
     written = page.read_text()
     assert written.endswith(f"{so.HAND_MARKER}\n\nkept by hand\n")
     assert "## The orderings" in written
+    assert (
+        "the logged runs of this code: 1.5 min for 2 episodes run (1 study runs, 2 workers; 1 logged"
+        in written
+    )
     same = json.dumps(page_json(page)["data"]) == json.dumps(rows)  # as text: NaN != NaN
     assert same  # the page's JSON holds the rows --json wrote
 
