@@ -51,6 +51,7 @@ from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
 from simcrowd.simulation.feasibility import contact_avoidable
 from simcrowd.simulation.metrics import CAUSES, contact_onsets
+from simcrowd.simulation.planners import option_texts, planner_spec
 from simcrowd.simulation.robots.diff_drive import make_robot
 from simcrowd.simulation.scenario import Scenario, list_scenarios, load_scenario
 
@@ -58,16 +59,13 @@ PLANNERS = ("mpc", "mpc-mean", "orca", "dwa", "social-force", "stop-and-wait", "
 GROUPS = ("synthetic", "hand-over", "social-pec", "blind replay")
 
 
-def planner_spec(spec: str, shared: dict[str, str]) -> tuple[str, dict[str, object], str | None]:
+def spec_and_predictor(text: str, shared: dict[str, str]) -> tuple[str, dict[str, object], str | None]:
     """``NAME[:KEY=VALUE,...][@PREDICTOR]``: a registered planner, its options with the ``shared``
-    ones (``--option``) each read as its declared type (``planners.parse_options``, as ``simcrowd
-    run --option``), and its predictor."""
-    from simcrowd.simulation.planners import parse_options
-
-    spec, _, predictor = spec.partition("@")
-    name, _, rest = spec.partition(":")
-    own = {k: v for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
-    return name, parse_options(name, {**shared, **own}), predictor or None
+    ones (``--option``) beneath them, each read as its declared type (``planners.planner_spec``),
+    and its predictor."""
+    text, _, predictor = text.partition("@")
+    name, options = planner_spec(text, shared)
+    return name, options, predictor or None
 
 
 def group(s: Scenario) -> str:
@@ -99,7 +97,7 @@ def episode(
     the reason, for a held-out moment that cannot start (the robot inside someone)."""
     torch.set_num_threads(1)
     spec, sc, seed, data, shared = task
-    name, options, pred = planner_spec(spec, shared)
+    name, options, pred = spec_and_predictor(spec, shared)
     pred = pred or ("oracle" if sc.crowd.source == "replay" else "social-pec")
     pl, pr = episode_planner(name, sc, **options), episode_predictor(pred, sc)
     try:
@@ -161,9 +159,9 @@ def main() -> None:
         scenarios = list_scenarios(args.tag)
     if args.held_out:
         scenarios = held_out(scenarios, args.offsets)
-    options = {k: v for k, _, v in (kv.partition("=") for kv in args.option)}
+    options = option_texts(args.option)
     for p in planners:  # a bad option is refused before any episode runs
-        planner_spec(p, options)
+        spec_and_predictor(p, options)
     tasks = [(p, sc, seed, args.data, options) for p in planners for sc in scenarios for seed in args.seeds]
     t_start = time.perf_counter()
     with concurrent.futures.ProcessPoolExecutor(args.workers) as pool:

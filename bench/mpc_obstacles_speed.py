@@ -27,21 +27,12 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = (REPO / "tests/data/walled-hallway.toml", REPO / "tests/data/walled-doorway.toml")
 
 
-def spec(text: str) -> tuple[str, dict[str, int | float]]:
-    """``NAME[:KEY=VALUE,...]`` with numeric values."""
-    name, _, rest = text.partition(":")
-
-    def value(v: str) -> int | float:
-        return int(v) if v.lstrip("-").isdigit() else float(v)
-
-    return name, {k: value(v) for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
-
-
 def episode(path: str | Path, planner: str, walls: bool, limit_s: float | None = None) -> dict[str, Any]:
     """One episode: solve times (ms, all but the first step) and its outcome."""
     from simcrowd.simulation.crowd.replay import Oracle
     from simcrowd.simulation.episode import run_episode
     from simcrowd.simulation.factories import episode_planner
+    from simcrowd.simulation.planners import planner_spec
     from simcrowd.simulation.scenario import read_scenario
 
     sc = read_scenario(path)
@@ -49,7 +40,7 @@ def episode(path: str | Path, planner: str, walls: bool, limit_s: float | None =
         sc = dataclasses.replace(sc, obstacles=())
     if limit_s is not None:
         sc = dataclasses.replace(sc, time_limit_s=limit_s)
-    name, opts = spec(planner)
+    name, opts = planner_spec(planner)
     res = run_episode(sc, episode_planner(name, sc, **opts), Oracle(), counterfactual=False)
     m = res.metrics
     return {

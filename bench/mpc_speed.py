@@ -49,26 +49,16 @@ SCENARIOS = (
 METRICS = ("success", "collision_count", "path_length_ratio", "slack_frac", "min_distance_m")
 
 
-def spec(text: str) -> tuple[str, dict[str, object]]:
-    """``NAME[:KEY=VALUE,...]``: a registered planner and its options, each read as its declared
-    type (``planners.parse_options``, as ``simcrowd run --option``)."""
-    from simcrowd.simulation.planners import parse_options
-
-    name, _, rest = text.partition(":")
-    return name, parse_options(
-        name, {k: v for k, _, v in (kv.partition("=") for kv in rest.split(",") if kv)}
-    )
-
-
 def episode(name: str, planner: str, data: str | None) -> dict[str, Any]:
     """One episode: per-step solve times (ms, all but the first step, which builds the solver),
     fallback count, homotopy candidates solved per step and the closed-loop metrics."""
     from simcrowd.simulation.episode import run_episode
     from simcrowd.simulation.factories import episode_planner, episode_predictor
+    from simcrowd.simulation.planners import planner_spec
     from simcrowd.simulation.scenario import load_scenario
 
     torch.set_num_threads(1)
-    name_of, opts = spec(planner)
+    name_of, opts = planner_spec(planner)
     sc = load_scenario(name)
     planner_obj, predictor = episode_planner(name_of, sc, **opts), episode_predictor("cv", sc)
     res = run_episode(sc, planner_obj, predictor, data_dir=data, counterfactual=False)

@@ -37,11 +37,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from simcrowd.core.errors import SimCrowdError
 from simcrowd.core.stats import distinct_episodes, wilson_interval
 from simcrowd.core.tables import read_toml
 from simcrowd.simulation.episode import run_episode
 from simcrowd.simulation.factories import episode_planner, episode_predictor
-from simcrowd.simulation.planners import parse_options
+from simcrowd.simulation.planners import option_texts, parse_options
 from simcrowd.simulation.scenario import Scenario, scenario_from_dict, shipped_scenarios
 
 KINDS = ("hallway-pass", "hallway-overtake", "doorway", "blind-corner", "intersection", "bottleneck",
@@ -232,18 +233,6 @@ def table(eps: list[dict[str, Any]], pooled: str) -> tuple[str, dict[str, Any]]:
     return "\n".join(lines), data
 
 
-def mpc_options(texts: list[str]) -> dict[str, object]:
-    """``--option KEY=VALUE`` texts as the MPC's options, each read as its declared type
-    (``planners.parse_options``, as ``simcrowd run --option``)."""
-    pairs = {}
-    for text in texts:
-        key, eq, value = text.partition("=")
-        if not eq or not key:
-            raise SystemExit(f"--option {text!r}: expected KEY=VALUE")
-        pairs[key] = value
-    return parse_options("mpc", pairs)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", help="ETH/UCY folder (default $SIMCROWD_DATA)")
@@ -261,7 +250,10 @@ def main() -> int:
                     help="an MPC option, e.g. qp_solver=hpipm (repeatable)")  # fmt: skip
     ap.add_argument("--page", type=Path, help="write the results page here (and its JSON beside it)")
     args = ap.parse_args()
-    options = mpc_options(args.option)
+    try:
+        options = parse_options("mpc", option_texts(args.option))
+    except SimCrowdError as e:  # one line, as simcrowd run --option refuses it
+        raise SystemExit(str(e)) from None
     seeds = {
         "shipped": [0] if args.quick else args.seeds,
         "unshipped": [0] if args.quick else args.variant_seeds,

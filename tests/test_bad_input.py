@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from conftest import shared_toml
 
-from simcrowd.core.errors import ConfigError
+from simcrowd.core.errors import ConfigError, SimCrowdError
 from simcrowd.simulation.planners import OPTIONS, PLANNERS, make_planner
 from simcrowd.simulation.robots.diff_drive import DIFF_DRIVE
 from simcrowd.tooling.cli import main
@@ -125,6 +125,23 @@ def test_an_option_given_twice_is_refused() -> None:
         "run", "--planner", "mpc", "--option", "delta=0.1", "--option", "delta=0.2", "--quiet",
         match=("delta: given twice",),
     )  # fmt: skip
+
+
+def test_a_planner_spec_reads_its_options_as_declared_and_refuses_as_the_cli_does() -> None:
+    """The benches' ``NAME[:KEY=VALUE,...]``: the same reading and refusals as ``--option``."""
+    from simcrowd.simulation.planners import planner_spec
+
+    name, options = planner_spec("mpc:candidates=4,qp_solver=hpipm,qp_dualgap=false", {"delta": "0.1"})
+    assert (name, options) == (
+        "mpc",
+        {"delta": 0.1, "candidates": 4, "qp_solver": "hpipm", "qp_dualgap": False},
+    )
+    assert planner_spec("mpc:delta=0.2", {"delta": "0.1"})[1] == {"delta": 0.2}  # its own over the shared
+    assert planner_spec("go-to-goal") == ("go-to-goal", {})
+    for text, match in (("mpc:delta", "expected KEY=VALUE"), ("mpc:detla=0.1", "did you mean 'delta'"),
+                        ("mpc:delta=0.1,delta=0.2", "delta: given twice")):  # fmt: skip
+        with pytest.raises(SimCrowdError, match=match):
+            planner_spec(text)
 
 
 def test_every_planner_field_is_a_declared_option() -> None:

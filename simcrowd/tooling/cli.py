@@ -195,28 +195,13 @@ def _json_safe(x: object) -> object:
     return x
 
 
-def _options(pairs: list[str] | None) -> dict[str, str]:
-    """``KEY=VALUE`` planner options as text; each is read as its declared type by
-    ``planners.parse_options`` (one line naming the option when it is refused)."""
-    out: dict[str, str] = {}
-    for pair in pairs or []:
-        key, sep, text = pair.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ConfigError(f"--option {pair!r}: expected KEY=VALUE, e.g. delta=0.01")
-        if key in out:
-            raise ConfigError(f"--option {key}: given twice ({out[key]!r} and {text!r})")
-        out[key] = text.strip()
-    return out
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     from simcrowd.simulation.checks import check_forecast_clock
     from simcrowd.simulation.episode import run_episode
     from simcrowd.simulation.factories import episode_planner, episode_predictor
     from simcrowd.simulation.feasibility import add_avoidability
     from simcrowd.simulation.metrics import episode_outcome, format_metrics
-    from simcrowd.simulation.planners import parse_options
+    from simcrowd.simulation.planners import option_texts, parse_options
     from simcrowd.simulation.record import video_frames
     from simcrowd.simulation.scenario import DEFAULT_SCENARIO, load_scenario
     from simcrowd.viz.recording import viewer_command
@@ -228,7 +213,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_forecast_clock(args.forecast_clock)
     except UnknownNameError as e:
         raise ConfigError(f"--forecast-clock: {e}") from None
-    options = parse_options(args.planner, _options(args.option))
+    options = parse_options(args.planner, option_texts(args.option or []))
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     if args.record is not None:
         check_output_path(args.record, "recording", suffixes=(".rrd",))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
@@ -91,6 +91,21 @@ def planner_options(name: str) -> dict[str, Option]:
     return REGISTRY.get(name).options
 
 
+def option_texts(pairs: Iterable[str]) -> dict[str, str]:
+    """``KEY=VALUE`` planner options as text, for :func:`parse_options` (``--option``); a pair
+    without ``=`` or a key given twice is refused in one line."""
+    out: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--option {pair!r}: expected KEY=VALUE, e.g. delta=0.01")
+        if key in out:
+            raise ConfigError(f"--option {key}: given twice ({out[key]!r} and {text!r})")
+        out[key] = text.strip()
+    return out
+
+
 def parse_options(name: str, texts: Mapping[str, str]) -> dict[str, object]:
     """Command-line ``KEY=VALUE`` texts as planner ``name``'s typed options (``--option``), each
     read as its declared type and checked; an unknown key names the closest real one."""
@@ -101,6 +116,15 @@ def parse_options(name: str, texts: Mapping[str, str]) -> dict[str, object]:
             raise UnknownNameError(f"option of planner {name!r}", key, options)
         out[key] = options[key].parse(text, owner=name, key=key)
     return out
+
+
+def planner_spec(text: str, shared: Mapping[str, str] | None = None) -> tuple[str, dict[str, object]]:
+    """``NAME[:KEY=VALUE,...]``, a planner with its options in one text (the benches' ``--planner``):
+    its name and options, ``shared`` ones (``--option`` texts) beneath its own, each read as its
+    declared type by :func:`parse_options`."""
+    name, _, rest = text.partition(":")
+    own = option_texts(kv for kv in rest.split(",") if kv)
+    return name, parse_options(name, {**(shared or {}), **own})
 
 
 # Plugin configurations that passed check_planner in this process (name, robot, period, options).
