@@ -140,16 +140,17 @@ def _key(r: Mapping[str, Any]) -> tuple[str, int]:
     return (str(r["scenario"]), int(r["seed"]))
 
 
-def _sweep_test(arms: Sequence[Mapping[tuple[str, int], float]]) -> tuple[str, int, float]:
-    """(test, n, p) that the values rise along ``arms`` (the deltas from largest to smallest): Page's
-    L over three or more, the two-sided Wilcoxon signed-rank over two."""
+def _sweep_test(arms: Sequence[Mapping[tuple[str, int], float]]) -> tuple[str, int, tuple[float, ...], float]:
+    """(test, n, each arm's mean over the episodes every arm shares, p) that the values rise along
+    ``arms`` (the deltas from largest to smallest): Page's L over three or more, the two-sided
+    Wilcoxon signed-rank over two."""
     from simcrowd.core.stats import paired, trend
 
     if len(arms) >= 3:
         t = trend(arms)
-        return "Page", t.n, t.p
+        return "Page", t.n, t.means, t.p
     r = paired(arms[0], arms[1])
-    return "Wilcoxon", r.n, r.p
+    return "Wilcoxon", r.n, (r.mean_a, r.mean_b), r.p
 
 
 def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) -> tuple[str, list[dict]]:
@@ -169,13 +170,8 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
                 # Values rising as delta falls is the expected order when the metric falls with delta.
                 order = deltas[::-1] if expect < 0 else deltas
                 arms = [{k: v[metric] for k, v in vals[d].items()} for d in order]
-                test, n, p = _sweep_test(arms)
-                common = [k for k in arms[0] if all(k in a and math.isfinite(a[k]) for a in arms)]
-                means = (
-                    {d: float(np.mean([vals[d][k][metric] for k in common])) for d in deltas}
-                    if common
-                    else {}
-                )
+                test, n, arm_means, p = _sweep_test(arms)
+                means = dict(sorted(zip(order, arm_means, strict=True))) if n else {}
                 steps = np.diff([means[d] for d in deltas]) if means else np.array([])
                 tests.append(
                     {"predictor": pred, "adaptive_step": step, "metric": metric, "n": n, "deltas": deltas,
