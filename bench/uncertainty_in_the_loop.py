@@ -2,12 +2,12 @@
 risk level order clearance and efficiency as it should?
 
 Runs ``scenarios/studies/uncertainty-in-the-loop.toml`` (Social-PEC's Gaussian, Student-t and
-conformal error laws; delta 0.01, 0.05, 0.1 and 0.2; adaptive conformal levels off and on; 8 suite
+conformal error laws; delta 0.01, 0.05, 0.1 and 0.2; adaptive conformal regions off and on; 8 suite
 episodes per group) through ``run_batch`` and reports, per configuration and group:
 
 - the in-loop region coverage (``forecast_region_cover``), pooled over the group's episodes by
-  their forecast points, against its nominal level (``forecast_region_level``); target: within 2
-  points of 1 - delta;
+  their forecast points, with the regions' mean adapted scale (``forecast_region_scale``); target:
+  within 2 points of 1 - delta;
 - the risk sweep, paired on the same episodes: a larger delta should give a smaller clearance
   (``min_distance_m``) and a shorter path (``path_length_ratio``, over successes), in order over the
   swept deltas (Page's L test over three or more), with the in-loop chance-constraint violation
@@ -73,23 +73,23 @@ def rows_by_config(
 
 
 def pooled_cover(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float, int, int]:
-    """(coverage, nominal level, episodes, points) pooled by forecast points."""
-    c = lev_sum = n = 0.0
+    """(coverage, mean region scale, episodes, points) pooled by forecast points."""
+    c = scale_sum = n = 0.0
     eps = 0
     for r in rows:
         m = r["metrics"]
-        pts, cov, lev = (
+        pts, cov, scale = (
             m.get("forecast_points", 0.0),
             m.get("forecast_region_cover"),
-            m.get("forecast_region_level"),
+            m.get("forecast_region_scale"),
         )
-        if not (pts and cov is not None and math.isfinite(cov) and math.isfinite(lev)):
+        if not (pts and cov is not None and math.isfinite(cov) and math.isfinite(scale)):
             continue
         c += cov * pts
-        lev_sum += lev * pts
+        scale_sum += scale * pts
         n += pts
         eps += 1
-    return (c / n, lev_sum / n, eps, int(n)) if n else (math.nan, math.nan, 0, 0)
+    return (c / n, scale_sum / n, eps, int(n)) if n else (math.nan, math.nan, 0, 0)
 
 
 def in_group(rows: Sequence[Mapping[str, Any]], group: str) -> list[Mapping[str, Any]]:
@@ -112,11 +112,11 @@ def coverage_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]
     for (pred, delta, step), rows in sorted(by.items()):
         cells, ok = [], True
         for g in cols:
-            cov, lev, eps, pts = pooled_cover(in_group(rows, g))
+            cov, scale, eps, pts = pooled_cover(in_group(rows, g))
             target = 1 - delta
             dev = 100 * (cov - target)
             ok &= abs(dev) <= TOLERANCE_PT if g != "all" else True
-            cells.append(f"{100 * cov:.1f} (level {100 * lev:.1f}; {eps} ep.)")
+            cells.append(f"{100 * cov:.1f} ({f'scale {scale:.2f}; ' if step else ''}{eps} ep.)")
             data.append(
                 {
                     "predictor": pred,
@@ -124,7 +124,7 @@ def coverage_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]
                     "adaptive_step": step,
                     "group": g,
                     "cover": cov,
-                    "level": lev,
+                    "scale": scale,
                     "episodes": eps,
                     "points": pts,
                     "dev_pt": dev,
@@ -280,13 +280,15 @@ def main() -> None:
             "The robot is the chance-constrained MPC with Social-PEC "
             "forecasts carrying the Gaussian (`social-pec`), Student-t (`social-pec-t`) or conformal "
             "(`social-pec-conformal`) error law fitted on each fold's validation split; `adaptive` is the "
-            "MPC's `adaptive_step` per pedestrian (0: the regions stay at 1 - delta; above: adaptive "
-            "conformal levels, and the rows then back off by the regions).\n\n"
+            "MPC's `adaptive_step` per pedestrian (0: the regions stay the law's at 1 - delta; above: "
+            "adaptive conformal regions, each forecast step's region scaled online from the misses seen "
+            "so far in the episode, and the rows back off by the same scale).\n\n"
             "## In-loop region coverage\n\n"
             "Share of the forecast points (every pedestrian the planner was given, every forecast step) "
             "whose realised position lay inside the forecast's region at the planner's level, pooled over "
-            "the group's episodes by points; the nominal level in brackets (1 - delta, or the mean adapted "
-            f"level). Target: within {TOLERANCE_PT:g} points of 1 - delta on blind replay and on the "
+            "the group's episodes by points; where the regions adapt, their mean scale (a multiple of the "
+            "law's own radius at 1 - delta) in brackets. Target: within "
+            f"{TOLERANCE_PT:g} points of 1 - delta on blind replay and on the "
             "reactive crowds.\n\n"
             + cover_md
             + "\n\n"

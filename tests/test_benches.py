@@ -525,36 +525,42 @@ def test_the_mpc_gets_through_a_narrower_hallway_than_shipped_without_touching_i
 
 def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -> None:
     """Its study is 768 episodes: here its report (``--report-only``) of a store holding the MPC at
-    three deltas with two error laws on one synthetic suite scene for 2 s, its page and plot."""
+    three deltas, fixed and adaptive, with two error laws on one synthetic suite scene for 2 s, its
+    page and plot."""
     from simcrowd.tooling.batch import run_batch
 
     out = tmp_path / "store"
     study = tmp_path / "tiny.toml"
     study.write_text(
         'scenarios = ["suite-synthetic-circle-r4-12"]\npredictors = ["social-pec", "social-pec-t"]\n'
-        'seeds = [0]\ntime_limit_s = 2.0\n\n[[planners]]\nname = "mpc"\ngrid = { delta = [0.05, 0.1, 0.2] }\n'
+        'seeds = [0]\ntime_limit_s = 2.0\n\n[[planners]]\nname = "mpc"\ngrid = { delta = [0.05, 0.1, 0.2], '
+        "adaptive_step = [0.0, 0.02] }\n"
     )
-    assert run_batch(study, out, progress=False)["done"] == 6
+    assert run_batch(study, out, progress=False)["done"] == 12
     page, png = tmp_path / "u.md", tmp_path / "u.png"
     args = ("--out", out, "--report-only", "--page", page, "--plot", png)
     _, printed = bench("uncertainty_in_the_loop", *args)
     cover, sweep = tables(printed)
     assert [r[:3] for r in cover["rows"]] == [
-        ["social-pec", "0.05", "0"], ["social-pec", "0.1", "0"], ["social-pec", "0.2", "0"],
-        ["social-pec-t", "0.05", "0"], ["social-pec-t", "0.1", "0"], ["social-pec-t", "0.2", "0"],
+        [law, delta, step] for law in ("social-pec", "social-pec-t") for delta in ("0.05", "0.1", "0.2")
+        for step in ("0", "0.02")
     ]  # fmt: skip
+    # the adaptive rows say their regions' mean scale; a fixed region's is 1 and goes unsaid
+    assert all(("scale" in c) == (r[2] == "0.02") for r in cover["rows"] for c in r[3:6])
     # Per law: the two ordered metrics (Page's test over three deltas), then the violation rates at
     # every delta; one episode is no test.
-    assert [(r[0], r[2]) for r in sweep["rows"]] == [
-        (law, m) for law in ("social-pec", "social-pec-t")
+    assert [(r[0], r[1], r[2]) for r in sweep["rows"]] == [
+        (law, step, m) for law in ("social-pec", "social-pec-t") for step in ("0", "0.02")
         for m in ("`min_distance_m`", "`path_length_ratio`", "cc_violation_rate")
     ]  # fmt: skip
     assert all(r[-1] == "no" and r[6] == "Page" for r in sweep["rows"] if r[2] != "cc_violation_rate")
     assert png.read_bytes().startswith(PNG)
     data = page_json(page)["data"]
-    assert len(data["coverage"]) == 6 * 3  # replay, reactive, all: for each config
+    assert len(data["coverage"]) == 12 * 3  # replay, reactive, all: for each config
+    scales = {(d["adaptive_step"], d["scale"]) for d in data["coverage"] if d["episodes"]}
+    assert {s for a, s in scales if a == 0} == {1.0} and {s for a, s in scales if a > 0} - {1.0}
     metrics = ["min_distance_m", "path_length_ratio", "cc_violation_rate"]
-    assert [d["metric"] for d in data["sweep"]] == metrics * 2
+    assert [d["metric"] for d in data["sweep"]] == metrics * 4
     assert all(list(d["means"]) == ["0.05", "0.1", "0.2"] for d in data["sweep"] if d["n"])
     # A study sweeping two deltas: each metric by the Wilcoxon test of the pair.
     from simcrowd.tooling.report import load_results
@@ -562,8 +568,8 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     u = module("uncertainty_in_the_loop")
     by = {k: v for k, v in u.rows_by_config(load_results(out)).items() if k[1] != 0.2}
     md, two = u.sweep_table(by)
-    assert [d["test"] for d in two if "test" in d] == ["Wilcoxon"] * 4
-    assert [r[6] for r in tables(md)[0]["rows"] if r[2] != "cc_violation_rate"] == ["Wilcoxon"] * 4
+    assert [d["test"] for d in two if "test" in d] == ["Wilcoxon"] * 8
+    assert [r[6] for r in tables(md)[0]["rows"] if r[2] != "cc_violation_rate"] == ["Wilcoxon"] * 8
     assert all(0.0 <= d["cover"] <= 1.0 for d in data["coverage"] if d["episodes"])
 
 

@@ -1,5 +1,5 @@
 """Error laws: regions at any level and back-offs that hold what they say, their fits, the MPC's rows
-under them, adaptive conformal levels, and the in-loop region coverage."""
+under them, adaptive conformal regions, and the in-loop region coverage."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from simcrowd.prediction.error_laws import fit_conformal, fit_mixture_spread, fi
 from simcrowd.prediction.predictors.registry import SocialPEC, make_predictor
 from simcrowd.simulation.metrics import episode_metrics
 from simcrowd.simulation.planners.mpc.model import MPCConfig, kappa
-from simcrowd.simulation.planners.mpc.risk import AdaptiveLevels, scaled_rows
+from simcrowd.simulation.planners.mpc.risk import AdaptiveRegions, scaled_rows
 
 LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 
@@ -153,17 +153,18 @@ def test_the_mpc_rows_back_off_by_the_law_at_their_level() -> None:
         MPCConfig(chance_rows="regions")
 
 
-def test_adaptive_levels_bring_the_long_run_miss_rate_to_delta() -> None:
-    """Forecasts whose Gaussians are 1.5 times too narrow: at a fixed 90 % level their regions miss
-    over a third of the time; adapted, the long-run share of misses comes within a point of delta.
-    (Adapted levels stop at 0.999: errors twice the stated spread would miss 18 % even there.)"""
+def test_adaptive_regions_bring_the_long_run_miss_rate_to_delta() -> None:
+    """Forecasts whose Gaussians are half as wide as the errors: at a fixed 90 % level their regions
+    miss over half the time; adapted, the long-run share of misses comes within a point of delta and
+    each step's scale settles near the 2 the errors need (a level moved toward 1 could not get
+    there: at 0.999 these regions still miss 18 %)."""
     rng = np.random.default_rng(6)
     delta, h, m = 0.1, 3, 4
-    aci = AdaptiveLevels(delta, 0.01, h)
-    var = 1 / 1.5**2
+    aci = AdaptiveRegions(delta, 0.01, h)
+    var = 1 / 2.0**2
     mean, cov = np.zeros((m, h, 2)), np.tile(var * np.eye(2), (m, h, 1, 1))
     ids = np.arange(m)
-    misses, fixed, levels = [], [], []
+    misses, fixed, scales = [], [], []
     for t in range(3000):
         truth = rng.standard_normal((m, 2))  # where everyone is now, whatever was forecast
         r2_due = [item[5] for item in aci.pending if item[0] == t]  # the regions due now
@@ -172,12 +173,29 @@ def test_adaptive_levels_bring_the_long_run_miss_rate_to_delta() -> None:
         misses += [(far > r2).mean() for r2 in r2_due]
         fixed.append((far > GAUSSIAN.radius_sq(1 - delta, 1)[0]).mean())
         aci.issue(float(t), ids, mean, cov, 1.0, GAUSSIAN)
-        levels.append(aci.levels.copy())
+        scales.append(aci.scales.copy())
     assert len(misses) == 3 * 3000 - 6  # every step resolved once, but the last ticks' forecasts
-    assert np.mean(fixed) > 0.33  # the fixed 90 % regions miss a third of the time
+    assert np.mean(fixed) > 0.5
     assert np.mean(misses) == pytest.approx(delta, abs=0.01)
-    # widened from 0.9 toward the 0.994 at which these regions miss 10 %
-    assert (np.mean(levels[1500:], axis=0) > 0.97).all()
+    np.testing.assert_allclose(np.mean(scales[1500:], axis=0), 2.0, atol=0.1)
+    # a pedestrian not seen when its forecast comes due is not scored
+    before = aci.adapt.scale.copy()
+    aci.resolve(3000.0, ids, np.full((m, 2), np.nan), 0.01)
+    np.testing.assert_array_equal(aci.adapt.scale, before)
+
+
+def test_adapted_regions_scale_the_rows_back_off() -> None:
+    """A scale per forecast step multiplies each MPC step's back-off: 1 is the fixed MPC's rows."""
+    cfg = MPCConfig(delta=0.05)
+    cov = np.tile(0.04 * np.eye(2), (1, cfg.horizon, 1, 1))
+    active = np.array([True])
+    fixed, kap = scaled_rows(cov, active, GAUSSIAN, cfg.dt_s, cfg.horizon, cfg)
+    same, _ = scaled_rows(cov, active, GAUSSIAN, cfg.dt_s, cfg.horizon, cfg, np.ones(cfg.horizon))
+    np.testing.assert_allclose(same, fixed)
+    scales = np.linspace(0.5, 2.0, cfg.horizon)
+    wide, kap2 = scaled_rows(cov, active, GAUSSIAN, cfg.dt_s, cfg.horizon, cfg, scales)
+    assert kap2 == kap
+    np.testing.assert_allclose(np.sqrt(wide[0, :, 0, 0] / fixed[0, :, 0, 0]), scales)
 
 
 def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_level() -> None:
@@ -202,7 +220,7 @@ def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_leve
     log = make_log(np.tile([[30.0, 30.0]], (len(t), 1)), peds, dt=dt, forecasts=forecasts, plans=plans)
     m = episode_metrics(log)
     m2 = np.concatenate(m2s)
-    assert m["forecast_region_level"] == pytest.approx(0.9)
+    assert m["forecast_region_scale"] == pytest.approx(1.0)
     assert m["forecast_region_cover"] == pytest.approx(np.mean(m2 <= law.radius_sq(0.9, h)[0]), abs=1e-9)
     assert m["forecast_region_cover"] == pytest.approx(0.9, abs=0.03)
     # the Gaussian's 2-sigma ellipse misjudges the same heavy-tailed errors
@@ -210,23 +228,23 @@ def test_the_region_coverage_in_the_loop_counts_the_regions_at_the_planners_leve
 
 
 def test_online_coverage_adapts_to_a_scene_whose_errors_are_wider_and_never_looks_ahead() -> None:
-    """A test scene whose errors are 1.2 times what the Gaussian law says: fixed regions cover up to
-    12 points less than their level; adapted over the windows, each level within 1.5 points. (At
-    1.5 times, even the widest region, at 0.999, holds only 95.4 %.) Changing the last window's
+    """A test scene whose errors are 1.5 times what the Gaussian law says: fixed regions cover up to
+    29 points less than their level (at 99 %, 87.1 %; a level moved toward 1 would hold 95.4 % even
+    at 0.999); adapted over the windows, each level within 1.5 points. Changing the last window's
     truth changes only that window's own share, not its regions."""
     from simcrowd.prediction.error_laws import online_coverage
 
     rng = np.random.default_rng(8)
     w, m, h = 3000, 3, 2
-    r2 = ((1.2 * rng.standard_normal((w * m, h, 2))) ** 2).sum(-1)
+    r2 = ((1.5 * rng.standard_normal((w * m, h, 2))) ** 2).sum(-1)
     window = np.repeat(np.arange(w), m)
     present = np.arange(w, dtype=float)
     levels = np.array(LEVELS)
-    cover = online_coverage(r2, window, present, GAUSSIAN, levels, 0.05, (0.01, 0.999))
+    cover = online_coverage(r2, window, present, GAUSSIAN, levels, 0.05)
     fixed = np.stack([(r2 <= GAUSSIAN.radius_sq(p, h)).mean(0) for p in levels], axis=-1)
-    assert (100 * levels - 100 * fixed > 10).any()
+    assert (100 * levels - 100 * fixed > 25).any()
     np.testing.assert_allclose(cover, 100 * levels[None].repeat(h, 0), atol=1.5)
     later = r2.copy()
     later[-m:] = 1e6  # the last window's truth far outside every region
-    moved = online_coverage(later, window, present, GAUSSIAN, levels, 0.05, (0.01, 0.999))
+    moved = online_coverage(later, window, present, GAUSSIAN, levels, 0.05)
     np.testing.assert_allclose(moved, cover, atol=100 * m / (w * m) + 1e-9)

@@ -27,9 +27,10 @@ from scipy import special, stats
 from simcrowd.core.errors import ConfigError, UnknownNameError
 
 FORMS = ("gaussian", "student_t", "conformal")
-# Where adaptive levels may take a region (a region at level 1 is unbounded, and a conformal table
-# ends at 0.999).
-ADAPTIVE_LEVELS = (0.5, 0.999)
+# Where adaptive regions may take their scale, a multiple of the law's own region at the target
+# level (``simcrowd.prediction.error_laws.AdaptiveScale``): 0 is the forecast mean alone; 10 a region
+# no forecast of walking people has needed, which keeps an adapted back-off finite.
+ADAPTIVE_SCALES = (0.0, 10.0)
 # Levels of a conformal law's quantile tables (interpolated linearly between, 0 at level 0).
 CONFORMAL_LEVELS: tuple[float, ...] = (*(round(0.01 * k, 2) for k in range(1, 99)), 0.99, 0.995, 0.999)
 

@@ -9,12 +9,13 @@ sees the test scene.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import special
 
 from simcrowd.core.errors import ConfigError
-from simcrowd.core.laws import ADAPTIVE_LEVELS, CONFORMAL_LEVELS, ErrorLaw
+from simcrowd.core.laws import ADAPTIVE_SCALES, CONFORMAL_LEVELS, ErrorLaw
 
 COV_FLOOR_M2 = 1e-4  # as forecast_scores.gaussian_nll: (1 cm)^2 on each variance
 DOF_RANGE = (0.2, 200.0)  # degrees of freedom searched; a best fit on either end has not converged
@@ -159,6 +160,48 @@ def mixture_coverage(
     return np.moveaxis(own[None] >= tau, 0, -1)
 
 
+@dataclass
+class AdaptiveScale:
+    """Adaptive conformal regions by quantile tracking (Angelopoulos, Candès & Tibshirani, NeurIPS
+    2023): each region is its law's own at level ``1 - miss_rate`` with its radius times a scale, one
+    per entry of ``miss_rate`` (a forecast step, or a level and a step).
+
+    Each pedestrian scored moves its entry's scale by ``step * (miss - miss_rate)``: regions that miss
+    more often than ``miss_rate`` widen, those that never miss narrow, and in the long run the share of
+    misses approaches ``miss_rate`` whatever the law (their Prop. 1, for bounded errors). This is Gibbs
+    & Candès's adaptive conformal inference (NeurIPS 2021) moved from the level to the radius: a run
+    of misses grows a region by a step per miss, where moving the level toward 1 grows it as the
+    law's tail does, without bound at level 1 (a Student-t's radius at 0.999 is tens of sigmas). The
+    regions use the scale within ``core.laws.ADAPTIVE_SCALES`` while the scale itself moves freely, as
+    the guarantee needs.
+    """
+
+    miss_rate: np.ndarray
+    step: float
+    scale: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.miss_rate = np.asarray(self.miss_rate, dtype=np.float64)
+        self.scale = np.ones_like(self.miss_rate)
+
+    @property
+    def scales(self) -> np.ndarray:
+        """What multiplies each region's radius now (the shape of ``miss_rate``)."""
+        return np.clip(self.scale, *ADAPTIVE_SCALES)
+
+    def radius_sq(self, law: ErrorLaw) -> np.ndarray:
+        """The adapted regions' squared Mahalanobis radii now, the shape of ``miss_rate`` (its last axis
+        the forecast steps)."""
+        rate = self.miss_rate.reshape(-1, self.miss_rate.shape[-1])
+        base = np.stack([law.radius_sq(1.0 - r, len(r)) for r in rate]).reshape(self.miss_rate.shape)
+        return base * self.scales**2
+
+    def update(self, misses: np.ndarray | float, count: float, at: int) -> None:
+        """Score ``count`` pedestrians of forecast step ``at`` (the last axis), ``misses`` of them
+        outside their regions."""
+        self.scale[..., at] += self.step * (np.asarray(misses) - count * self.miss_rate[..., at])
+
+
 def online_coverage(
     r2: np.ndarray,
     window: np.ndarray,
@@ -166,44 +209,38 @@ def online_coverage(
     law: ErrorLaw,
     levels: np.ndarray,
     step: float,
-    level_range: tuple[float, float] = ADAPTIVE_LEVELS,
 ) -> np.ndarray:
-    """Coverage ``(H, L)`` of regions whose levels adapt online (adaptive conformal inference, as the
-    MPC's ``adaptive_step``), one target level of ``levels (L,)`` at a time.
+    """Coverage ``(H, L)`` of regions that adapt online (:class:`AdaptiveScale`, as the MPC's
+    ``adaptive_step``), one target level of ``levels (L,)`` at a time.
 
     ``r2 (S, H)``: each pedestrian's squared standardised error per step; ``window (S,)`` its
     window; ``present (W,)`` each window's present, in forecast steps (windows of one scene share a
     clock; scenes' clocks apart). Windows are taken in the order of their present; the forecast of
     a window's step h is scored once its moment has come (``present + h + 1``), never earlier, so no
     window's region is set by its own or a later truth. Each pedestrian scored moves that step's
-    alpha by ``step * ((1 - level) - miss)``; the regions' levels stay within ``level_range``.
+    scale by ``step * (miss - (1 - level))``.
     """
-    h, n_lev = r2.shape[1], len(levels)
-    alpha = np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1)  # (L, H)
-    target = alpha.copy()
-    lo, hi = 1.0 - level_range[1], 1.0 - level_range[0]
+    h = r2.shape[1]
+    adapt = AdaptiveScale(np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1), step)
     rows = np.split(np.arange(len(r2)), np.cumsum(np.bincount(window, minlength=len(present)))[:-1])
-    due: list[list[tuple[float, np.ndarray]]] = [[] for _ in range(h)]  # per step, FIFO by moment
+    due: list[list[tuple[float, np.ndarray, int]]] = [[] for _ in range(h)]  # per step, FIFO by moment
     heads = [0] * h
-    inside_sum = np.zeros((h, n_lev))
+    inside_sum = np.zeros((h, len(levels)))
     count = 0
     for i in np.argsort(present, kind="stable"):
         now = present[i]
         for k in range(h):
             q = due[k]
             while heads[k] < len(q) and q[heads[k]][0] <= now:
-                alpha[:, k] += step * q[heads[k]][1]
+                adapt.update(q[heads[k]][1], q[heads[k]][2], at=k)
                 heads[k] += 1
         idx = rows[i]
         if len(idx) == 0:
             continue
-        lev = 1.0 - np.clip(alpha, lo, hi)  # (L, H)
-        radius = np.stack([law.radius_sq(lev[j], h) for j in range(n_lev)])  # (L, H)
-        inside = r2[idx][:, None, :] <= radius[None]  # (m, L, H)
+        inside = r2[idx][:, None, :] <= adapt.radius_sq(law)[None]  # (m, L, H)
         inside_sum += inside.sum(0).T
         count += len(idx)
-        # Each pedestrian a step of the stream: the window's sum of (target - miss).
-        change = len(idx) * target - (len(idx) - inside.sum(0))  # (L, H)
+        misses = len(idx) - inside.sum(0)  # (L, H)
         for k in range(h):
-            due[k].append((now + k + 1, change[:, k]))
+            due[k].append((now + k + 1, misses[:, k], len(idx)))
     return 100 * inside_sum / max(count, 1)

@@ -23,8 +23,8 @@ from tqdm import tqdm
 
 from simcrowd.core.errors import ConfigError, UnknownNameError
 from simcrowd.core.interfaces import Predictor
-from simcrowd.core.laws import CONFORMAL_LEVELS, GAUSSIAN, ErrorLaw
 from simcrowd.core.laws import FORMS as LAW_FORMS
+from simcrowd.core.laws import GAUSSIAN, ErrorLaw
 from simcrowd.core.timebase import DT_S, OBS_LEN, PRED_LEN
 from simcrowd.core.types import Forecast, History
 from simcrowd.prediction.data import FOLDS, Windows, check_fold, load_split, subset_windows
@@ -73,10 +73,9 @@ TABLE_STEPS = (1, 4, 8, 12)
 # K-sample mixture's highest-density regions are estimated on (evenly spread; its threshold needs
 # draws from the mixture, 100 per pedestrian and step).
 REGION_LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
-# Adaptive conformal inference over the test windows (``online_coverage``): its step, and the levels
-# it may take (a conformal table's whole range: the lowest level checked is 50 %).
-ADAPTIVE_STEP = 0.01  # per pedestrian
-ADAPTIVE_RANGE = (CONFORMAL_LEVELS[0], CONFORMAL_LEVELS[-1])
+# Adaptive regions over the test windows (``online_coverage``): each scored pedestrian's move of its
+# region's scale, in multiples of the law's own radius.
+ADAPTIVE_STEP = 0.01
 MIXTURE_COVERAGE_PEDS = 2000  # prediction steps the text table and the plot show (1-based)
 # Social-NCE's COL (qiyan98/social-nce-stgcnn README, five-fold average, %), the reference for ours.
 COL_REFERENCE_PCT = {"Social-STGCNN (released weights)": 4.70, "Social-STGCNN + Social-NCE": 2.96}
@@ -142,7 +141,7 @@ def regions(
     each of ``REGION_LEVELS``; ``nll (H,)`` (nats; None for the conformal law, which has no density);
     ``worst_dev_pt``, the largest |coverage - nominal| over steps and levels (points). With ``clock``
     (each pedestrian's window, each window's present: ``window_clock``) also ``"<law> adaptive"``:
-    the same regions with levels adapted online over the windows (``online_coverage``, step
+    the same regions with their scales adapted online over the windows (``online_coverage``, step
     ``ADAPTIVE_STEP``)."""
     u, log_det = standardise(mean, cov, truth)
     r2 = (u**2).sum(-1)  # (M, H)
@@ -160,9 +159,7 @@ def regions(
         }
     if clock is not None:
         for name, law in laws.items():
-            cover = online_coverage(
-                r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), ADAPTIVE_STEP, ADAPTIVE_RANGE
-            )
+            cover = online_coverage(r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), ADAPTIVE_STEP)
             out[f"{name} adaptive"] = {
                 "cover_pct": cover.round(2).tolist(),
                 "nll": None,

@@ -30,12 +30,12 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
     ``forecast_scores.mahalanobis_sq``, covariance floored at (1 cm)^2) — a
     calibrated 2-D Gaussian gives 1 - exp(-1/2) = 0.393 and 1 - exp(-2) = 0.865; ``forecast_points``:
     the number of points compared. ``forecast_region_cover``: the share of points inside the region
-    of the forecast's error law (``Forecast.law``) at the planner's level: its ``cc_level_<h>`` per
-    step where it adapts them, else 1 - ``cc_delta``; ``forecast_region_level``: the mean of those
-    levels (the nominal coverage). Both over the control steps whose plan reports a ``cc_delta``
-    above 0. ``cc_violation_rate`` and ``cc_nominal_delta``: the empirical
-    chance-constraint violation rate and the planner's delta (see :func:`_chance`), NaN where no
-    plan reports a ``cc_delta``. NaN throughout without forecasts.
+    of the forecast's error law (``Forecast.law``) at the planner's level, 1 - ``cc_delta``, its
+    radius times the plan's ``cc_scale_<h>`` per step where the regions adapt;
+    ``forecast_region_scale``: the mean of those scales (1 for fixed regions). Both over the control
+    steps whose plan reports a ``cc_delta`` above 0. ``cc_violation_rate`` and ``cc_nominal_delta``:
+    the empirical chance-constraint violation rate and the planner's delta (see :func:`_chance`),
+    NaN where no plan reports a ``cc_delta``. NaN throughout without forecasts.
 
     Raises ConfigError for a forecast of a pedestrian id that is not in ``log.ped_ids`` or with
     malformed shapes.
@@ -43,7 +43,7 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
     # Forecasts grouped by horizon H (one group in practice): (control step, ids, mean, cov, dt, the
     # region's squared radius per step at the planner's level (H,), NaN where it reports none).
     groups: dict[int, list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]]] = {}
-    level_sum = level_n = 0.0
+    scale_sum = scale_n = 0.0
     for c, entry in enumerate(log.forecasts):
         if entry is None:
             continue
@@ -55,12 +55,13 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
                 f"found {ids.shape}, {mean.shape}, {cov.shape}"
             )
         if len(ids) and mean.shape[1]:
-            levels = _levels(log.plans[c].info if c < len(log.plans) else {}, mean.shape[1])
+            info = log.plans[c].info if c < len(log.plans) else {}
+            scales = _scales(info, mean.shape[1])
             r2 = np.full(mean.shape[1], np.nan)
-            if levels is not None:
-                r2 = fc.law.radius_sq(levels, mean.shape[1])
-                level_sum += float(levels.sum()) * len(ids)
-                level_n += mean.shape[1] * len(ids)
+            if scales is not None:
+                r2 = fc.law.radius_sq(1.0 - info["cc_delta"], mean.shape[1]) * scales**2
+                scale_sum += float(scales.sum()) * len(ids)
+                scale_n += mean.shape[1] * len(ids)
             groups.setdefault(mean.shape[1], []).append((c, ids, mean, cov, float(fc.dt_s), r2))
     index = _id_index(log)
 
@@ -124,21 +125,21 @@ def measure_forecasts(log: EpisodeLog) -> ForecastInLoop:
         forecast_cov_2sigma=in_2sigma / n_pts if n_pts else math.nan,
         forecast_points=float(n_pts),
         forecast_region_cover=in_region / n_region if n_region else math.nan,
-        forecast_region_level=level_sum / level_n if level_n else math.nan,
+        forecast_region_scale=scale_sum / scale_n if scale_n else math.nan,
         cc_violation_rate=violation_rate,
         cc_nominal_delta=nominal_delta,
     )
 
 
-def _levels(info: dict[str, float], horizon: int) -> np.ndarray | None:
-    """The regions' level per forecast step ``(horizon,)`` a plan reports, None without a risk."""
-    delta = info.get("cc_delta", 0.0)
-    if not delta > 0:
+def _scales(info: dict[str, float], horizon: int) -> np.ndarray | None:
+    """What multiplies the radius of the regions a plan reports, per forecast step ``(horizon,)``;
+    None without a risk."""
+    if not info.get("cc_delta", 0.0) > 0:
         return None
-    if "cc_level_1" in info:
-        got = [info[f"cc_level_{h}"] for h in range(1, horizon + 1) if f"cc_level_{h}" in info]
+    if "cc_scale_1" in info:
+        got = [info[f"cc_scale_{h}"] for h in range(1, horizon + 1) if f"cc_scale_{h}" in info]
         return np.array(got + [got[-1]] * (horizon - len(got)))
-    return np.full(horizon, 1.0 - delta)
+    return np.ones(horizon)
 
 
 def _chance(log: EpisodeLog, index: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:

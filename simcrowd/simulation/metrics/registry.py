@@ -129,7 +129,7 @@ class ForecastInLoop(NamedTuple):
     forecast_cov_2sigma: float
     forecast_points: float
     forecast_region_cover: float
-    forecast_region_level: float
+    forecast_region_scale: float
     cc_violation_rate: float
     cc_nominal_delta: float
 

@@ -42,7 +42,7 @@ from simcrowd.simulation.planners.mpc.model import (
     rollout_model,
     row_kappa,
 )
-from simcrowd.simulation.planners.mpc.risk import AdaptiveLevels, scaled_rows
+from simcrowd.simulation.planners.mpc.risk import AdaptiveRegions, scaled_rows
 from simcrowd.simulation.planners.route import route_corners
 from simcrowd.simulation.robots.diff_drive import DiffDriveParams, clip_command, wrap_angle
 
@@ -382,8 +382,8 @@ class ChanceMPC:
         self._failures = 0
         self.backend.reset()
         cfg = self.config
-        self._levels = (
-            AdaptiveLevels(cfg.delta, cfg.adaptive_step, PRED_LEN)
+        self._regions = (
+            AdaptiveRegions(cfg.delta, cfg.adaptive_step, PRED_LEN)
             if cfg.adaptive_step > 0 and cfg.delta > 0
             else None
         )
@@ -416,8 +416,8 @@ class ChanceMPC:
         walls = observation.obstacles
         corners = route_corners(walls, observation.robot_radius_m, robot_xy, self.goal) if walls else None
         if forecast is not None and observation.history.n_peds:
-            alpha = 1.0 - self._levels.levels if self._levels is not None else None
-            cov, kap = scaled_rows(cov, active, forecast.law, forecast.dt_s, forecast.horizon, cfg, alpha)
+            scales = self._regions.scales if self._regions is not None else None
+            cov, kap = scaled_rows(cov, active, forecast.law, forecast.dt_s, forecast.horizon, cfg, scales)
         else:
             kap = row_kappa(cfg, int(active.sum()))
         step = Step(z_now, self._u_prev.copy(), reference(robot_xy, self.goal, cfg, lim.v_max, corners), mu,
@@ -498,18 +498,18 @@ class ChanceMPC:
     def plan(self, observation: Observation, forecast: Forecast | None) -> PlanResult:
         t0 = time.perf_counter()
         cfg = self.config
-        levels = self._levels
-        if levels is not None:  # score the forecasts due now, before this step's levels are used
+        regions = self._regions
+        if regions is not None:  # score the forecasts due now, before this step's scales are used
             hist = observation.history
             seen = (
                 np.where(hist.mask[:, -1:], hist.positions[:, -1], np.nan)
                 if hist.n_peds
                 else np.zeros((0, 2))
             )
-            levels.resolve(observation.time_s, observation.ped_ids, seen, 0.5 * self.control_dt_s)
+            regions.resolve(observation.time_s, observation.ped_ids, seen, 0.5 * self.control_dt_s)
         step, first = self._step(observation, forecast)
-        if levels is not None and forecast is not None and len(forecast.mean):
-            levels.issue(
+        if regions is not None and forecast is not None and len(forecast.mean):
+            regions.issue(
                 observation.time_s,
                 observation.ped_ids,
                 forecast.mean,
@@ -534,8 +534,8 @@ class ChanceMPC:
             "evade": 0.0,
             "yield": 0.0,
         }
-        if levels is not None:  # the regions' level per forecast step, for the in-loop coverage
-            info.update({f"cc_level_{h + 1}": float(p) for h, p in enumerate(levels.levels)})
+        if regions is not None:  # the regions' scale per forecast step, for the in-loop coverage
+            info.update({f"cc_scale_{h + 1}": float(c) for h, c in enumerate(regions.scales)})
         guesses = [first]  # the other classes' guesses join after the first solve, if it needs them
         found, least, switched = self._best(
             step,

@@ -110,9 +110,9 @@ class MPCConfig:
     # the law's quantile at 1 - delta along the row's normal (the linearised chance constraint);
     # "region", the half-width of the law's region at 1 - delta (the robot keeps out of the region).
     chance_rows: str = choice("normal", CHANCE_ROWS)
-    # Adaptive conformal inference (``risk.AdaptiveLevels``): how far each resolved pedestrian moves
-    # its forecast step's level (0: off, the levels stay 1 - delta). It keeps regions calibrated,
-    # so the rows back off by the regions ("region") whatever ``chance_rows`` says.
+    # Adaptive conformal regions (``risk.AdaptiveRegions``): how far each resolved pedestrian moves
+    # its forecast step's region scale, in multiples of the law's own radius (0: off, the regions
+    # stay the law's at 1 - delta). The rows back off as ``chance_rows`` says, times the scale.
     adaptive_step: float = number(0.0, lo=0.0, hi=0.5, what="an adaptive conformal step size")
 
     @property

@@ -1,9 +1,10 @@
-"""What a chance row backs off by under a forecast's error law, and adaptive conformal levels.
+"""What a chance row backs off by under a forecast's error law, and adaptive conformal regions.
 
 The QP's rows back off ``kappa_row * sqrt(a^T Sigma a)`` (``model.row_kappa``: the Gaussian's
-``Phi^-1(1 - delta_row)``). Another law, or another level per forecast step, is the same row with
-each step's covariance scaled by ``(b_h / kappa_row)^2``, where ``b_h`` is that law's back-off at
-that step; so every backend, the exact check and the homotopy keep one form.
+``Phi^-1(1 - delta_row)``). Another law, or a region widened or narrowed online, is the same row
+with each step's covariance scaled by ``(b_h / kappa_row)^2``, where ``b_h`` is that law's back-off
+at that step (times the region's scale); so every backend, the exact check and the homotopy keep
+one form.
 """
 
 from __future__ import annotations
@@ -12,13 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from simcrowd.core.laws import ADAPTIVE_LEVELS, ErrorLaw
-from simcrowd.prediction.error_laws import standardise
+from simcrowd.core.laws import ErrorLaw
+from simcrowd.prediction.error_laws import AdaptiveScale, standardise
 from simcrowd.simulation.planners.mpc.model import MPCConfig, row_kappa
-
-# The regions' levels stay within core.laws.ADAPTIVE_LEVELS while alpha itself moves freely, as the
-# guarantee needs.
-ALPHA_MIN, ALPHA_MAX = 1.0 - ADAPTIVE_LEVELS[1], 1.0 - ADAPTIVE_LEVELS[0]
 
 
 def step_backoffs(law: ErrorLaw, levels: np.ndarray, rows: str) -> np.ndarray:
@@ -32,22 +29,19 @@ def step_backoffs(law: ErrorLaw, levels: np.ndarray, rows: str) -> np.ndarray:
 
 def scaled_rows(
     cov: np.ndarray, active: np.ndarray, law: ErrorLaw, forecast_dt_s: float, horizon: int, cfg: MPCConfig,
-    alpha: np.ndarray | None = None,
+    scales: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:  # fmt: skip
     """The slots' covariances ``cov (S, N, 2, 2)`` at the MPC's steps, scaled so that the rows back off
-    as ``law`` says, and the rows' ``kappa_row``. Each row's risk is its share of delta
-    (:func:`delta_share`), of ``alpha (H,)`` per forecast step instead when the levels adapt (then
-    the rows back off by the regions)."""
+    as ``law`` says at their share of delta (:func:`delta_share`), times ``scales (H,)`` per forecast
+    step where the regions adapt (:class:`AdaptiveRegions`), and the rows' ``kappa_row``."""
     kap = row_kappa(cfg, int(active.sum()))
     if kap <= 0 or not active.any():
         return cov, kap
-    risk = (
-        np.full(horizon, cfg.delta)
-        if alpha is None
-        else np.asarray(alpha)[np.minimum(np.arange(horizon), len(alpha) - 1)]
-    )
-    levels = 1.0 - risk * delta_share(cfg, int(active.sum()))
-    f = cov_factors(law, levels, "region" if alpha is not None else cfg.chance_rows, kap)
+    levels = np.full(horizon, 1.0 - cfg.delta * delta_share(cfg, int(active.sum())))
+    f = cov_factors(law, levels, cfg.chance_rows, kap)
+    if scales is not None:
+        per_forecast_step = np.asarray(scales)[np.minimum(np.arange(horizon), len(scales) - 1)]
+        f = (np.ones(horizon) if f is None else f) * per_forecast_step**2
     if f is None:
         return cov, kap
     per_step = np.interp(
@@ -78,36 +72,33 @@ def cov_factors(law: ErrorLaw, levels: np.ndarray, rows: str, kappa_row: float) 
 
 
 @dataclass
-class AdaptiveLevels:
-    """Adaptive conformal inference (Gibbs & Candès, NeurIPS 2021), one level per forecast step.
+class AdaptiveRegions:
+    """Adaptive conformal regions in the loop, one scale per forecast step (``AdaptiveScale``).
 
     A forecast issued at t for step h resolves at t + h dt: each pedestrian still seen then is a
-    miss when outside the region at the level in force for step h when it was issued. Each of them
-    is one step of the stream: ``alpha_h <- alpha_h + step (delta - miss)`` per pedestrian (those
-    resolved together, summed), so the share that counts is that of the pedestrian-steps, as the
-    in-loop coverage counts it; regions that miss more often than delta widen, regions that never
-    miss narrow. The regions' level is ``1 - alpha_h`` held
-    within [1 - ALPHA_MAX, 1 - ALPHA_MIN]. Long-run, the share of misses approaches delta whatever
-    the forecast's law (their Prop. 4.1), as long as the widest region can hold that much.
+    miss when outside the region at 1 - delta, times the scale in force for step h when it was
+    issued. Each of them is one step of the stream (those resolved together, summed), so the share
+    that counts is that of the pedestrian-steps, as the in-loop coverage counts it. The rows back off
+    as with fixed regions, times the scale: a scale of 1 is the fixed MPC.
     """
 
     delta: float
     step: float
     horizon: int
-    alpha: np.ndarray = field(init=False)
+    adapt: AdaptiveScale = field(init=False)
     pending: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray, float]] = field(init=False)
 
     def __post_init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
-        self.alpha = np.full(self.horizon, float(self.delta))
+        self.adapt = AdaptiveScale(np.full(self.horizon, float(self.delta)), self.step)
         self.pending = []
 
     @property
-    def levels(self) -> np.ndarray:
-        """The regions' level per forecast step now, ``(H,)``."""
-        return 1.0 - np.clip(self.alpha, ALPHA_MIN, ALPHA_MAX)
+    def scales(self) -> np.ndarray:
+        """What multiplies each forecast step's region now, ``(H,)``."""
+        return self.adapt.scales
 
     def resolve(self, time_s: float, ids: np.ndarray, positions: np.ndarray, tol_s: float) -> None:
         """Score the forecasts due at ``time_s`` (within ``tol_s``) against the pedestrians ``ids (M,)``
@@ -127,16 +118,15 @@ class AdaptiveLevels:
                 continue
             j, k = np.array(rows).T
             u, _ = standardise(mean[j], cov[j], positions[k])
-            misses = float(((u**2).sum(-1) > r2).sum())
-            self.alpha[h] += self.step * (self.delta * len(j) - misses)
+            self.adapt.update(float(((u**2).sum(-1) > r2).sum()), len(j), at=h)
         self.pending = keep
 
     def issue(self, time_s: float, ids: np.ndarray, mean: np.ndarray, cov: np.ndarray, dt_s: float,
               law: ErrorLaw) -> None:  # fmt: skip
         """Remember a forecast ``mean (M, H, 2)``, ``cov (M, H, 2, 2)`` issued now, with each step's
-        region at the level in force now."""
+        region at the scale in force now."""
         h = min(mean.shape[1], self.horizon)
-        r2 = law.radius_sq(self.levels[:h], h)
+        r2 = self.adapt.radius_sq(law)[:h]
         for k in range(h):
             self.pending.append(
                 (time_s + (k + 1) * dt_s, k, np.asarray(ids), mean[:, k], cov[:, k], float(r2[k]))
