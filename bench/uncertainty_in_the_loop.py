@@ -209,6 +209,43 @@ def sweep_table(by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]]) 
     return "\n".join(lines), tests
 
 
+def closed_loop_table(
+    by: Mapping[tuple[str, float, float], list[Mapping[str, Any]]],
+) -> tuple[str, list[dict]]:
+    """Per configuration: success and contact rates (Wilson 95 % intervals) and how often its rows
+    could not be met, the cause to look at when the sweep's order fails."""
+    from simcrowd.core.stats import wilson_interval
+
+    lines = [
+        "| forecast law | delta | adaptive | n | success | collision | steps with slack | fallback steps "
+        "| worst slack (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    data = []
+    for (pred, delta, step), rows in sorted(by.items()):
+        n = len(rows)
+
+        def mean(metric: str, rows: Sequence[Mapping[str, Any]] = rows) -> float:
+            return float(np.nanmean([r["metrics"].get(metric, math.nan) for r in rows]))
+
+        row = {"predictor": pred, "delta": delta, "adaptive_step": step, "n": n}
+        cells = []
+        for metric in ("success", "collision"):
+            k = sum(r["metrics"].get(metric, 0.0) > 0 for r in rows)
+            lo, hi = wilson_interval(k, n)
+            row[metric] = k / n
+            cells.append(f"{k / n:.2f} [{lo:.2f}, {hi:.2f}]")
+        row.update(
+            slack_frac=mean("slack_frac"),
+            fallback_frac=mean("fallback_frac"),
+            max_slack_m=mean("max_slack_m"),
+        )
+        cells += [f"{row['slack_frac']:.3f}", f"{row['fallback_frac']:.3f}", f"{row['max_slack_m']:.2f}"]
+        lines.append(f"| {pred} | {delta:g} | {step:g} | {n} | " + " | ".join(cells) + " |")
+        data.append(row)
+    return "\n".join(lines), data
+
+
 def plot(cover: list[dict], path: str) -> None:
     import matplotlib
 
@@ -261,7 +298,8 @@ def main() -> None:
     by = rows_by_config(study_rows(args))
     cover_md, cover = coverage_table(by)
     sweep_md, sweep = sweep_table(by)
-    print(cover_md, "\n", sweep_md, sep="\n")
+    loop_md, loop = closed_loop_table(by)
+    print(cover_md, "\n", sweep_md, "\n", loop_md, sep="\n")
     if args.plot:
         plot(cover, args.plot)
         print(f"plot: {args.plot}")
@@ -300,9 +338,17 @@ def main() -> None:
             "over two the two-sided Wilcoxon signed-rank), Holm over the table's tests. Expected: a "
             "larger delta gives a smaller clearance (`min_distance_m`) and a shorter path "
             "(`path_length_ratio`, successes only), significantly and in order, and the in-loop "
-            "chance-constraint violation rate stays at or below delta.\n\n" + sweep_md + "\n"
+            "chance-constraint violation rate stays at or below delta.\n\n" + sweep_md + "\n\n"
+            "## Closed loop\n\n"
+            "Per configuration, over its distinct episodes: the share that reached the goal and the share "
+            "with any contact (95 % Wilson intervals), and how often the rows could not be met: the mean "
+            "share of control steps whose plan needed slack (`slack_frac`) or fell back to braking "
+            "(`fallback_frac`), and the mean of each episode's largest slack (`max_slack_m`). Where the "
+            "rows cannot be met the plan follows the slack penalties rather than delta, which is what "
+            "to look at when the sweep's order fails.\n\n" + loop_md + "\n"
         )
-        print(f"page: {write(args.page, title, body, {'coverage': cover, 'sweep': sweep})}")
+        data = {"coverage": cover, "sweep": sweep, "closed_loop": loop}
+        print(f"page: {write(args.page, title, body, data)}")
 
 
 if __name__ == "__main__":

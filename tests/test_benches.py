@@ -540,7 +540,10 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     page, png = tmp_path / "u.md", tmp_path / "u.png"
     args = ("--out", out, "--report-only", "--page", page, "--plot", png)
     _, printed = bench("uncertainty_in_the_loop", *args)
-    cover, sweep = tables(printed)
+    cover, sweep, loop = tables(printed)
+    # the closed loop per configuration: rates out of its one episode, the rows' slack and fallbacks
+    assert [r[:4] for r in loop["rows"]] == [r[:3] + ["1"] for r in cover["rows"]]
+    assert all(r[4].split()[0] in ("0.00", "1.00") and float(r[6]) >= 0 for r in loop["rows"])
     assert [r[:3] for r in cover["rows"]] == [
         [law, delta, step] for law in ("social-pec", "social-pec-t") for delta in ("0.05", "0.1", "0.2")
         for step in ("0", "0.02")
@@ -556,6 +559,7 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     assert all(r[-1] == "no" and r[6] == "Page" for r in sweep["rows"] if r[2] != "cc_violation_rate")
     assert png.read_bytes().startswith(PNG)
     data = page_json(page)["data"]
+    assert len(data["closed_loop"]) == 12 and "## Closed loop" in page.read_text()
     assert len(data["coverage"]) == 12 * 3  # replay, reactive, all: for each config
     scales = {(d["adaptive_step"], d["scale"]) for d in data["coverage"] if d["episodes"]}
     assert {s for a, s in scales if a == 0} == {1.0} and {s for a, s in scales if a > 0} - {1.0}
