@@ -542,7 +542,7 @@ def test_uncertainty_in_the_loop_on_a_tiny_store(bench: Bench, tmp_path: Path) -
     _, printed = bench("uncertainty_in_the_loop", *args)
     cover, sweep, loop = tables(printed)
     # the closed loop per configuration: rates out of its one episode, the rows' slack and fallbacks
-    assert [r[:4] for r in loop["rows"]] == [r[:3] + ["1"] for r in cover["rows"]]
+    assert [r[:4] for r in loop["rows"]] == [[*r[:3], "1"] for r in cover["rows"]]
     assert all(r[4].split()[0] in ("0.00", "1.00") and float(r[6]) >= 0 for r in loop["rows"])
     assert [r[:3] for r in cover["rows"]] == [
         [law, delta, step] for law in ("social-pec", "social-pec-t") for delta in ("0.05", "0.1", "0.2")
