@@ -224,10 +224,6 @@ def closed_loop_table(
     data = []
     for (pred, delta, step), rows in sorted(by.items()):
         n = len(rows)
-
-        def mean(metric: str, rows: Sequence[Mapping[str, Any]] = rows) -> float:
-            return float(np.nanmean([r["metrics"].get(metric, math.nan) for r in rows]))
-
         row = {"predictor": pred, "delta": delta, "adaptive_step": step, "n": n}
         cells = []
         for metric in ("success", "collision"):
@@ -235,11 +231,8 @@ def closed_loop_table(
             lo, hi = wilson_interval(k, n)
             row[metric] = k / n
             cells.append(f"{k / n:.2f} [{lo:.2f}, {hi:.2f}]")
-        row.update(
-            slack_frac=mean("slack_frac"),
-            fallback_frac=mean("fallback_frac"),
-            max_slack_m=mean("max_slack_m"),
-        )
+        for metric in ("slack_frac", "fallback_frac", "max_slack_m"):
+            row[metric] = float(np.nanmean([r["metrics"].get(metric, math.nan) for r in rows]))
         cells += [f"{row['slack_frac']:.3f}", f"{row['fallback_frac']:.3f}", f"{row['max_slack_m']:.2f}"]
         lines.append(f"| {pred} | {delta:g} | {step:g} | {n} | " + " | ".join(cells) + " |")
         data.append(row)
