@@ -42,6 +42,72 @@ def validation_picks(folds: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def step_choice(per: dict, folds: tuple[str, ...], default: float) -> tuple[str, list[dict]]:
+    """The adaptive regions' worst deviation per fold (over forms and laws) at each step of the sweep,
+    and for each fold the step picked on the other four (least worst deviation over them)."""
+    worst: dict[str, dict[str, float]] = {}
+    for fold in folds:
+        rows = [
+            r["worst_dev_pt_at_step"]
+            for form in per[fold]["regions"].values()
+            if form is not None
+            for r in form.values()
+            if "worst_dev_pt_at_step" in r
+        ]
+        worst[fold] = {s: max(r[s] for r in rows) for s in rows[0]}
+    steps = list(worst[folds[0]])
+    lines = [
+        "| step | " + " | ".join(folds) + " | worst |",
+        "|---:|" + "---:|" * (len(folds) + 1),
+    ]
+    for s in steps:
+        mark = " (default)" if float(s) == default else ""
+        cells = " | ".join(f"{worst[f][s]:.1f}" for f in folds)
+        lines.append(f"| {s}{mark} | {cells} | {max(worst[f][s] for f in folds):.1f} |")
+    picks = []
+    for fold in folds:
+        others = [f for f in folds if f != fold]
+        best = min(steps, key=lambda s: max(worst[f][s] for f in others))
+        picks.append(
+            {
+                "held_out": fold,
+                "picked": float(best),
+                "others_worst_pt": max(worst[f][best] for f in others),
+                "held_out_worst_pt": worst[fold][best],
+            }
+        )
+    lines += [
+        "",
+        "| held-out fold | step picked on the other four | their worst (pt) | held-out worst (pt) |",
+        "|---|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {p['held_out']} | {p['picked']:g} | {p['others_worst_pt']:.1f} | {p['held_out_worst_pt']:.1f} |"
+        for p in picks
+    ]
+    return "\n".join(lines), picks
+
+
+def sampling_floor(
+    per: dict, folds: tuple[str, ...], levels: list[float], horizon: int, seed: int = 0
+) -> dict[str, float]:
+    """Per fold, the median worst deviation (points, over the ``horizon`` steps and the levels) of a
+    law that is exactly right, from the sampling of as many independent pedestrians per step as the
+    fold has: what the 3-point target asks of a fold of that size."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for fold in folds:
+        n, h = int(per[fold]["n_peds"]), horizon
+        worst = [
+            np.abs(
+                100 * (rng.random((n, h))[..., None] <= np.asarray(levels)).mean(0) - 100 * np.asarray(levels)
+            ).max()
+            for _ in range(200)
+        ]
+        out[fold] = float(np.median(worst))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=os.environ.get("SIMCROWD_DATA"), help="the ETH/UCY folder")
@@ -99,7 +165,12 @@ def main() -> None:
             f"| {s['form']} | {s['law']} | {s['worst_dev_pt']:.1f} | {'yes' if s['met'] else 'no'} | "
             f"{nll} | {rel} |"
         )
-    print(table, "", "\n".join(verdict), sep="\n")
+    from simcrowd.prediction.evaluation import ADAPTIVE_STEP
+
+    steps, step_picks = step_choice(per, FOLDS, ADAPTIVE_STEP)
+    floor = sampling_floor(per, FOLDS, levels, result["protocol"]["pred_len"])
+    floor_line = ", ".join(f"{f} {floor[f]:.1f} pt ({per[f]['n_peds']} pedestrians)" for f in FOLDS)
+    print(table, "", "\n".join(verdict), "", steps, "", "floor: " + floor_line, sep="\n")
     print(f"best-of-20 ADE/FDE per pedestrian, five-fold average: {avg['ade_ped']:.2f}/{avg['fde_ped']:.2f}")
     if args.plot:
         plot_regions(result, args.plot)
@@ -126,9 +197,26 @@ def main() -> None:
             + "\n\n## Verdict\n\nTarget: within 3 points of nominal at every level, step and fold, with "
             "an NLL "
             "no worse than the calibrated Gaussian's.\n\n" + "\n".join(verdict) + "\n\n"
+            "What the target asks of a fold of this size: a law exactly right, scored on as many "
+            "independent pedestrians per step as the fold has, deviates by a median of "
+            + floor_line
+            + " over the 12 steps and 5 levels (200 draws). A fixed law cannot beat that; adaptive "
+            "regions can, since each miss corrects the next.\n\n"
+            "## Adaptive step\n\n"
+            "The `<law> adaptive` rows move each region's log-scale by the step per pedestrian scored "
+            "(`simcrowd.prediction.evaluation.ADAPTIVE_STEP`). Worst deviation (pt, over forms, laws, "
+            "steps and levels) per fold at each step of the sweep; then, for each fold, the step picked "
+            "on the other four and how it holds on the one left out.\n\n" + steps + "\n\n"
             "## Per fold\n\n" + table + "\n\n![regions](error-laws.png)\n"
         )
-        data = {"summary": summary, "ade_fde": [avg["ade_ped"], avg["fde_ped"]], "regions": result["regions"]}
+        data = {
+            "summary": summary,
+            "ade_fde": [avg["ade_ped"], avg["fde_ped"]],
+            "regions": result["regions"],
+            "adaptive_step": ADAPTIVE_STEP,
+            "step_picks": step_picks,
+            "sampling_floor_pt": floor,
+        }
         print(f"page: {write(args.page, 'Error laws: regions at any level on the test folds', body, data)}")
 
 

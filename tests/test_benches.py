@@ -615,3 +615,32 @@ def test_qp_termination_on_a_tiny_study(bench: Bench, tmp_path: Path, grid: str)
     assert "4 run, 0 failed" in printed
     key = grid.split()[0]
     assert f"{key} = " in quality["columns"][3] and "(today)" in quality["columns"][3]
+
+
+def test_error_laws_picks_each_folds_adaptive_step_on_the_other_four() -> None:
+    """bench/error_laws.py's step table (the full evaluation runs for minutes): each fold's worst
+    deviation at each swept step, over forms and laws, and each fold's step picked by the worst over
+    the other four folds, never by its own; the sampling floor shrinks with the fold's size."""
+    el = module("error_laws")
+    folds = ("a", "b", "c")
+    worst = {"a": {"0.1": 9.0, "0.2": 1.0}, "b": {"0.1": 2.0, "0.2": 5.0}, "c": {"0.1": 1.0, "0.2": 3.0}}
+    per = {
+        f: {
+            "n_peds": 100 if f == "a" else 10_000,
+            "regions": {
+                "deterministic": {"gaussian adaptive": {"worst_dev_pt_at_step": worst[f]}},
+                "sampled": {"gaussian adaptive": {"worst_dev_pt_at_step": {s: 0.0 for s in worst[f]}}},
+            },
+        }
+        for f in folds
+    }
+    text, picks = el.step_choice(per, folds, 0.2)
+    assert "| 0.2 (default) | 1.0 | 5.0 | 3.0 | 5.0 |" in text
+    # a's own 9.0 at 0.1 does not decide a's pick: b and c are worst 5.0 at 0.2, 2.0 at 0.1
+    assert [(p["held_out"], p["picked"], p["held_out_worst_pt"]) for p in picks] == [
+        ("a", 0.1, 9.0),
+        ("b", 0.2, 5.0),
+        ("c", 0.2, 3.0),
+    ]
+    floor = el.sampling_floor(per, folds, [0.5, 0.8, 0.9, 0.95, 0.99], 12)
+    assert floor["a"] > 3 * floor["b"] > 0

@@ -179,9 +179,9 @@ def test_adaptive_regions_bring_the_long_run_miss_rate_to_delta() -> None:
     assert np.mean(misses) == pytest.approx(delta, abs=0.01)
     np.testing.assert_allclose(np.mean(scales[1500:], axis=0), 2.0, atol=0.1)
     # a pedestrian not seen when its forecast comes due is not scored
-    before = aci.adapt.scale.copy()
+    before = aci.adapt.log_scale.copy()
     aci.resolve(3000.0, ids, np.full((m, 2), np.nan), 0.01)
-    np.testing.assert_array_equal(aci.adapt.scale, before)
+    np.testing.assert_array_equal(aci.adapt.log_scale, before)
 
 
 def test_adapted_regions_scale_the_rows_back_off() -> None:
@@ -240,11 +240,43 @@ def test_online_coverage_adapts_to_a_scene_whose_errors_are_wider_and_never_look
     window = np.repeat(np.arange(w), m)
     present = np.arange(w, dtype=float)
     levels = np.array(LEVELS)
-    cover = online_coverage(r2, window, present, GAUSSIAN, levels, 0.05)
+    (cover,) = online_coverage(r2, window, present, GAUSSIAN, levels, [0.05])
     fixed = np.stack([(r2 <= GAUSSIAN.radius_sq(p, h)).mean(0) for p in levels], axis=-1)
     assert (100 * levels - 100 * fixed > 25).any()
     np.testing.assert_allclose(cover, 100 * levels[None].repeat(h, 0), atol=1.5)
     later = r2.copy()
     later[-m:] = 1e6  # the last window's truth far outside every region
-    moved = online_coverage(later, window, present, GAUSSIAN, levels, 0.05)
+    (moved,) = online_coverage(later, window, present, GAUSSIAN, levels, [0.05])
     np.testing.assert_allclose(moved, cover, atol=100 * m / (w * m) + 1e-9)
+
+
+def test_evaluations_adaptive_rows_correct_a_law_too_wide_or_too_narrow_alike_on_a_short_scene() -> None:
+    """A scene as short as eth's test fold (200 pedestrians per step) whose errors are a third or
+    three times what the Gaussian law says: its fixed regions are 50-75 points off nominal. Adapted
+    at the evaluation's step, which moves the log of the scale, each comes within 4 points at every
+    level and step, the too-wide law as the too-narrow one; the sweep reports every step's worst
+    deviation, smaller steps too slow for this scene, and the folds' summary keeps the worst."""
+    from simcrowd.prediction.evaluation import ADAPTIVE_STEP, ADAPTIVE_STEP_SWEEP, mean_regions, regions
+
+    rng = np.random.default_rng(3)
+    w, h = 200, 12
+    window, present = np.arange(w), 3.0 * np.arange(w)
+    mean, cov = np.zeros((w, h, 2)), np.tile(np.eye(2), (w, h, 1, 1))
+    folds = []
+    for spread in (1 / 3, 3.0):
+        truth = spread * rng.standard_normal((w, h, 2))
+        out = regions(mean, cov, truth, {"gaussian": GAUSSIAN}, clock=(window, present))
+        fixed, adapted = out["gaussian"], out["gaussian adaptive"]
+        assert fixed["worst_dev_pt"] > 45
+        assert adapted["worst_dev_pt"] <= 4.0
+        sweep = adapted["worst_dev_pt_at_step"]
+        assert list(sweep) == [f"{s:g}" for s in ADAPTIVE_STEP_SWEEP]
+        assert sweep[f"{ADAPTIVE_STEP:g}"] == adapted["worst_dev_pt"]
+        assert sweep["0.03"] > 15  # a step of 0.03 has not caught up by the scene's end
+        folds.append(out)
+    both = mean_regions(folds)
+    assert both is not None
+    for s in both["gaussian adaptive"]["worst_dev_pt_at_step"]:
+        assert both["gaussian adaptive"]["worst_dev_pt_at_step"][s] == max(
+            f["gaussian adaptive"]["worst_dev_pt_at_step"][s] for f in folds
+        )

@@ -27,10 +27,10 @@ from scipy import special, stats
 from simcrowd.core.errors import ConfigError, UnknownNameError
 
 FORMS = ("gaussian", "student_t", "conformal")
-# Where adaptive regions may take their scale, a multiple of the law's own region at the target
-# level (``simcrowd.prediction.error_laws.AdaptiveScale``): 0 is the forecast mean alone; the cap of
-# 10 keeps an adapted back-off finite, far above the mean scales the uncertainty studies adapt to.
-ADAPTIVE_SCALES = (0.0, 10.0)
+# The largest scale adaptive regions use, a multiple of the law's own region at the target level
+# (``simcrowd.prediction.error_laws.AdaptiveScale``): it keeps an adapted back-off finite, far above
+# the mean scales the uncertainty studies adapt to.
+ADAPTIVE_SCALE_MAX = 10.0
 # Levels of a conformal law's quantile tables (interpolated linearly between, 0 at level 0).
 CONFORMAL_LEVELS: tuple[float, ...] = (*(round(0.01 * k, 2) for k in range(1, 99)), 0.99, 0.995, 0.999)
 

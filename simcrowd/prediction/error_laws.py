@@ -9,13 +9,14 @@ sees the test scene.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import special
 
 from simcrowd.core.errors import ConfigError
-from simcrowd.core.laws import ADAPTIVE_SCALES, CONFORMAL_LEVELS, ErrorLaw
+from simcrowd.core.laws import ADAPTIVE_SCALE_MAX, CONFORMAL_LEVELS, ErrorLaw
 
 COV_FLOOR_M2 = 1e-4  # as forecast_scores.gaussian_nll: (1 cm)^2 on each variance
 DOF_RANGE = (0.2, 200.0)  # degrees of freedom searched; a best fit on either end has not converged
@@ -164,42 +165,51 @@ def mixture_coverage(
 class AdaptiveScale:
     """Adaptive conformal regions by quantile tracking (Angelopoulos, Candès & Tibshirani, NeurIPS
     2023): each region is its law's own at level ``1 - miss_rate`` with its radius times a scale, one
-    per entry of ``miss_rate`` (a forecast step, or a level and a step).
+    per entry of ``miss_rate`` (a forecast step, or a level and a step; leading axes may also run
+    several ``step`` sizes side by side, ``step`` then broadcasting against an entry's leading axes).
 
-    Each pedestrian scored moves its entry's scale by ``step * (miss - miss_rate)``: regions that miss
-    more often than ``miss_rate`` widen, those that never miss narrow, and in the long run the share of
-    misses approaches ``miss_rate`` whatever the law (their Prop. 1, for bounded errors). This is Gibbs
-    & Candès's adaptive conformal inference (NeurIPS 2021) moved from the level to the radius: a run
-    of misses grows a region by a step per miss, where moving the level toward 1 grows it as the
-    law's tail does, without bound at level 1 (a Student-t's radius at 0.999 is tens of sigmas). The
-    regions use the scale within ``core.laws.ADAPTIVE_SCALES`` while the scale itself moves freely, as
-    the guarantee needs.
+    The tracker runs on the log of the scale: each pedestrian scored moves its entry's log-scale by
+    ``step * (miss - miss_rate)``, so a miss widens the region by the factor ``exp(step * (1 -
+    miss_rate))`` and a hold narrows it by ``exp(-step * miss_rate)``. Regions that miss more often
+    than ``miss_rate`` widen, those that never miss narrow, and in the long run the share of misses
+    approaches ``miss_rate`` whatever the law (their Prop. 1 holds for any score, here the log of a
+    pedestrian's standardised error over the law's radius, when it is bounded). In the log a step is
+    relative: a region half what the errors need and one twice it adapt equally fast, where a step in
+    the scale itself is too slow for a large mismatch on a short stream (a test scene of 181
+    pedestrians per step) or too coarse for a small one. This is Gibbs & Candès's adaptive conformal
+    inference (NeurIPS 2021) moved from the level to the radius: a run of misses grows a region by a
+    factor per miss, where moving the level toward 1 grows it as the law's tail does, without bound
+    at level 1 (a Student-t's radius at 0.999 is tens of sigmas). The regions use the scale up to
+    ``core.laws.ADAPTIVE_SCALE_MAX`` while the log-scale itself moves freely, as the guarantee needs.
     """
 
     miss_rate: np.ndarray
-    step: float
-    scale: np.ndarray = field(init=False)
+    step: float | np.ndarray
+    log_scale: np.ndarray = field(init=False)
+    _base: tuple[ErrorLaw, np.ndarray] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.miss_rate = np.asarray(self.miss_rate, dtype=np.float64)
-        self.scale = np.ones_like(self.miss_rate)
+        self.log_scale = np.zeros_like(self.miss_rate)
 
     @property
     def scales(self) -> np.ndarray:
         """What multiplies each region's radius now (the shape of ``miss_rate``)."""
-        return np.clip(self.scale, *ADAPTIVE_SCALES)
+        return np.exp(np.minimum(self.log_scale, np.log(ADAPTIVE_SCALE_MAX)))
 
     def radius_sq(self, law: ErrorLaw) -> np.ndarray:
         """The adapted regions' squared Mahalanobis radii now, the shape of ``miss_rate`` (its last axis
         the forecast steps)."""
-        rate = self.miss_rate.reshape(-1, self.miss_rate.shape[-1])
-        base = np.stack([law.radius_sq(1.0 - r, len(r)) for r in rate]).reshape(self.miss_rate.shape)
-        return base * self.scales**2
+        if self._base is None or self._base[0] is not law:  # the law's own radii, kept: they never move
+            rate = self.miss_rate.reshape(-1, self.miss_rate.shape[-1])
+            base = np.stack([law.radius_sq(1.0 - r, len(r)) for r in rate]).reshape(self.miss_rate.shape)
+            self._base = (law, base)
+        return self._base[1] * self.scales**2
 
     def update(self, misses: np.ndarray | float, count: float, at: int) -> None:
         """Score ``count`` pedestrians of forecast step ``at`` (the last axis), ``misses`` of them
         outside their regions."""
-        self.scale[..., at] += self.step * (np.asarray(misses) - count * self.miss_rate[..., at])
+        self.log_scale[..., at] += self.step * (np.asarray(misses) - count * self.miss_rate[..., at])
 
 
 def online_coverage(
@@ -208,24 +218,26 @@ def online_coverage(
     present: np.ndarray,
     law: ErrorLaw,
     levels: np.ndarray,
-    step: float,
+    steps: Sequence[float],
 ) -> np.ndarray:
-    """Coverage ``(H, L)`` of regions that adapt online (:class:`AdaptiveScale`, as the MPC's
-    ``adaptive_step``), one target level of ``levels (L,)`` at a time.
+    """Coverage ``(K, H, L)`` of regions that adapt online (:class:`AdaptiveScale`, as the MPC's
+    ``adaptive_step``), one target level of ``levels (L,)`` at a time, for each of ``steps (K,)``
+    (run side by side, in one pass over the windows).
 
     ``r2 (S, H)``: each pedestrian's squared standardised error per step; ``window (S,)`` its
     window; ``present (W,)`` each window's present, in forecast steps (windows of one scene share a
     clock; scenes' clocks apart). Windows are taken in the order of their present; the forecast of
     a window's step h is scored once its moment has come (``present + h + 1``), never earlier, so no
     window's region is set by its own or a later truth. Each pedestrian scored moves that step's
-    scale by ``step * (miss - (1 - level))``.
+    log-scale by ``step * (miss - (1 - level))``.
     """
     h = r2.shape[1]
-    adapt = AdaptiveScale(np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1), step)
+    rate = np.repeat((1.0 - np.asarray(levels, dtype=np.float64))[:, None], h, axis=1)  # (L, H)
+    adapt = AdaptiveScale(np.broadcast_to(rate, (len(steps), *rate.shape)).copy(), np.asarray(steps)[:, None])
     rows = np.split(np.arange(len(r2)), np.cumsum(np.bincount(window, minlength=len(present)))[:-1])
     due: list[list[tuple[float, np.ndarray, int]]] = [[] for _ in range(h)]  # per step, FIFO by moment
     heads = [0] * h
-    inside_sum = np.zeros((h, len(levels)))
+    inside_sum = np.zeros((len(steps), h, len(levels)))
     count = 0
     for i in np.argsort(present, kind="stable"):
         now = present[i]
@@ -237,10 +249,11 @@ def online_coverage(
         idx = rows[i]
         if len(idx) == 0:
             continue
-        inside = r2[idx][:, None, :] <= adapt.radius_sq(law)[None]  # (m, L, H)
-        inside_sum += inside.sum(0).T
+        inside = r2[idx][:, None, None, :] <= adapt.radius_sq(law)[None]  # (m, K, L, H)
+        held = inside.sum(0)  # (K, L, H)
+        inside_sum += held.swapaxes(1, 2)
         count += len(idx)
-        misses = len(idx) - inside.sum(0)  # (L, H)
+        misses = len(idx) - held
         for k in range(h):
-            due[k].append((now + k + 1, misses[:, k], len(idx)))
+            due[k].append((now + k + 1, misses[..., k], len(idx)))
     return 100 * inside_sum / max(count, 1)

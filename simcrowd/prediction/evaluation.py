@@ -74,8 +74,10 @@ TABLE_STEPS = (1, 4, 8, 12)
 # draws from the mixture, 100 per pedestrian and step).
 REGION_LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 # Adaptive regions over the test windows (``online_coverage``): each scored pedestrian's move of its
-# region's scale, in multiples of the law's own radius.
-ADAPTIVE_STEP = 0.01
+# region's log-scale. The default is the step of the sweep picked by the least worst deviation over
+# four folds, for four of the five folds left out (``bench/error_laws.py`` makes the choice per fold).
+ADAPTIVE_STEP = 0.2
+ADAPTIVE_STEP_SWEEP = (0.03, 0.05, 0.1, 0.2, 0.3, 0.5)
 MIXTURE_COVERAGE_PEDS = 2000  # prediction steps the text table and the plot show (1-based)
 # Social-NCE's COL (qiyan98/social-nce-stgcnn README, five-fold average, %), the reference for ours.
 COL_REFERENCE_PCT = {"Social-STGCNN (released weights)": 4.70, "Social-STGCNN + Social-NCE": 2.96}
@@ -142,7 +144,8 @@ def regions(
     ``worst_dev_pt``, the largest |coverage - nominal| over steps and levels (points). With ``clock``
     (each pedestrian's window, each window's present: ``window_clock``) also ``"<law> adaptive"``:
     the same regions with their scales adapted online over the windows (``online_coverage``, step
-    ``ADAPTIVE_STEP``)."""
+    ``ADAPTIVE_STEP``), with ``worst_dev_pt_at_step``, the worst deviation at each step of
+    ``ADAPTIVE_STEP_SWEEP``."""
     u, log_det = standardise(mean, cov, truth)
     r2 = (u**2).sum(-1)  # (M, H)
     h = r2.shape[1]
@@ -159,11 +162,15 @@ def regions(
         }
     if clock is not None:
         for name, law in laws.items():
-            cover = online_coverage(r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), ADAPTIVE_STEP)
+            steps = sorted({ADAPTIVE_STEP, *ADAPTIVE_STEP_SWEEP})
+            swept = online_coverage(r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), steps)
+            covers = dict(zip(steps, swept, strict=True))
+            worst = {step: round(float(np.abs(c - nominal).max()), 2) for step, c in covers.items()}
             out[f"{name} adaptive"] = {
-                "cover_pct": cover.round(2).tolist(),
+                "cover_pct": covers[ADAPTIVE_STEP].round(2).tolist(),
                 "nll": None,
-                "worst_dev_pt": round(float(np.abs(cover - nominal).max()), 2),
+                "worst_dev_pt": worst[ADAPTIVE_STEP],
+                "worst_dev_pt_at_step": {f"{s:g}": worst[s] for s in ADAPTIVE_STEP_SWEEP},
             }
     return out
 
@@ -318,6 +325,10 @@ def mean_regions(per_fold: Sequence[dict[str, Any] | None]) -> dict[str, Any] | 
             "nll": nll,
             "worst_dev_pt": max(x["worst_dev_pt"] for x in rows),
         }
+        if all("worst_dev_pt_at_step" in x for x in rows):
+            out[n]["worst_dev_pt_at_step"] = {
+                s: max(x["worst_dev_pt_at_step"][s] for x in rows) for s in rows[0]["worst_dev_pt_at_step"]
+            }
     return out
 
 
