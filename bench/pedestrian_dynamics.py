@@ -24,13 +24,22 @@ from simcrowd.prediction.predictors.registry import SocialPEC
 from simcrowd.simulation.crowd.dynamics import (
     DENSITIES,
     DOOR_WIDTHS_M,
+    JAM_RADIUS_M,
     KRETZ_JS,
     SEYFRIED_JS,
+    SEYFRIED_WIDTHS_M,
     TOLERANCE,
+    WEIDMANN_RHO_MAX,
     WIDTHS_M,
     pedestrian_dynamics,
     plot_dynamics,
 )
+from simcrowd.simulation.crowd.people import HEADWAY_A_M, HEADWAY_B_S
+
+
+def headway(speed_m_s: float) -> float:
+    """The single-file headway at a walking speed (Seyfried et al. 2005), as the crowd caps it."""
+    return HEADWAY_A_M + HEADWAY_B_S * speed_m_s
 
 
 def _pct(x: float) -> str:
@@ -63,6 +72,20 @@ def main() -> None:
         corridor_measure_s=args.measure_s,
         corridor_warmup_s=args.warmup_s,
     )
+    # The same crowd with the body Weidmann's jam density implies, where the misses are: a
+    # sensitivity of the body size, not a change of the crowd.
+    jam = pedestrian_dynamics(
+        net=net,
+        densities=[d for d in densities if d >= 1.0],
+        widths_m=[b for b in widths if SEYFRIED_WIDTHS_M[0] - 1e-9 <= b <= SEYFRIED_WIDTHS_M[1] + 1e-9],
+        door_widths_m=[],
+        seeds=range(args.seeds),
+        corridor_measure_s=args.measure_s,
+        corridor_warmup_s=args.warmup_s,
+        corridor_radius_m=JAM_RADIUS_M,
+        bottleneck_radius_m=JAM_RADIUS_M,
+    )
+    res["jam_radius"] = jam["corridor"] + jam["bottleneck"]
     wall = time.perf_counter() - t0
     corr, neck = res["corridor"], res["bottleneck"]
     fd = ["| density set (ped/m²) | measured (ped/m²) | speed (m/s) | Weidmann (m/s) | error | "
@@ -73,15 +96,34 @@ def main() -> None:
             f"{r['weidmann_m_s']:.2f} | {_pct(r['rel_error'])} | {r['pref_speed_m_s']:.2f} | "
             f"{r['max_overlap_m']:.3f} |"
         )
-    bn = ["| width (m) | passed | J (ped/s) | J_s (ped/(m s)) | Seyfried J_s | error | max overlap (m) |",
-          "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    bn = ["| width (m) | passed | J (ped/s) | J_s (ped/(m s)) | Seyfried J_s | error "
+          "| speed in the opening (m/s) | spacing (m) | headway at that speed (m) | max overlap (m) |",
+          "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in neck:
         covered = bool(r["covered"])
         bn.append(
             f"| {r['width_m']:.2f} | {r['passed']:.0f} | {r['flow_per_s']:.2f} | {r['specific_flow']:.2f} | "
             f"{f'{SEYFRIED_JS:.1f}' if covered else '–'} | {_pct(r['rel_error']) if covered else '–'} | "
-            f"{r['max_overlap_m']:.3f} |"
+            f"{r['opening_speed_m_s']:.2f} | {r['passage_spacing_m']:.2f} | "
+            f"{headway(r['opening_speed_m_s']):.2f} | {r['max_overlap_m']:.3f} |"
         )
+    sens = ["| setting | default body (0.3 m) | jam-density body | published | error, jam-density body |",
+            "|---|---:|---:|---:|---:|"]  # fmt: skip
+    by_rho = {r["density"]: r for r in corr}
+    by_width = {r["width_m"]: r for r in neck}
+    for r in jam["corridor"]:
+        sens.append(
+            f"| corridor, {r['density']:.2f} ped/m², speed (m/s) | {by_rho[r['density']]['speed_m_s']:.2f} | "
+            f"{r['speed_m_s']:.2f} | {r['weidmann_m_s']:.2f} | {_pct(r['rel_error'])} |"
+        )
+    for r in jam["bottleneck"]:
+        sens.append(
+            f"| bottleneck, {r['width_m']:.2f} m, J_s (ped/(m s)) | "
+            f"{by_width[r['width_m']]['specific_flow']:.2f} | {r['specific_flow']:.2f} | {SEYFRIED_JS:.1f} | "
+            f"{_pct(r['rel_error'])} |"
+        )
+    single = [r for r in neck if r["covered"]]
+    jam_in = sum(abs(r["rel_error"]) <= TOLERANCE for r in jam["corridor"] + jam["bottleneck"])
     dw = ["| door width (m) | walkers | reached the far side | last arrival (s) | max overlap (m) |",
           "|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in res["doorway"]:
@@ -126,6 +168,12 @@ def main() -> None:
             "from it waits outside while someone coming the other way is in it or nearer "
             "(simcrowd/simulation/crowd/walls.py, yield_at_passages).",
             "\n".join(dw),
+            "## Body size",
+            f"The covered settings again with each pedestrian a disc of {JAM_RADIUS_M:.3f} m, the radius "
+            f"whose hexagonal packing is Weidmann's jam density ({WEIDMANN_RHO_MAX:g} ped/m²; about half "
+            "an adult's shoulder breadth), against the crowd's 0.3 m; nothing else changed. A "
+            "sensitivity, not the crowd the other tables measure.",
+            "\n".join(sens),
             "## What falls short, and why",
             "Each walker's speed toward the one ahead in its way is capped by the single-file headway "
             "relation d = 0.36 m + 1.06 s v (Seyfried et al., J. Stat. Mech. 2005, P10002), so the "
@@ -144,6 +192,14 @@ def main() -> None:
             "is uni-directional, so the door rule does not "
             "act there. Counter-flow through a door one person wide alternates one by "
             "one or in short platoons, slower than a uni-directional flow through the same door.",
+            "Through the covered openings successive passers walk "
+            + ", ".join(
+                f"{r['passage_spacing_m']:.2f} m apart at {r['opening_speed_m_s']:.2f} m/s "
+                f"({r['width_m']:.1f} m; the headway there {headway(r['opening_speed_m_s']):.2f} m)"
+                for r in single
+            )
+            + f". With the body Weidmann's jam density implies {jam_in} of {len(sens) - 2} of the covered "
+            "settings are within the tolerance (Body size).",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
         ]
     )

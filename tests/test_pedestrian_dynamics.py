@@ -11,6 +11,7 @@ import pytest
 from simcrowd.core.errors import ConfigError
 from simcrowd.prediction.predictors.registry import SocialPEC
 from simcrowd.prediction.predictors.social_pec import SocialPECNet
+from simcrowd.simulation.crowd.avoidance import AvoidanceParams
 from simcrowd.simulation.crowd.dynamics import (
     BottleneckResult,
     CorridorResult,
@@ -98,6 +99,11 @@ def test_flow_rises_with_bottleneck_width() -> None:
     assert max(narrow.max_overlap_m, wide.max_overlap_m) < 0.01
     assert wide.flow_per_s > 1.3 * narrow.flow_per_s
     assert narrow.specific_flow < 4.0
+    # Only those inside the opening are timed, walking; one lane through 0.8 m, so successive
+    # passers are at least two bodies apart less the squeeze strangers allow.
+    assert 0.1 < narrow.opening_speed_m_s < 2.0
+    assert narrow.passage_spacing_m >= 2 * 0.3 + AvoidanceParams().gap_m
+    assert narrow.passage_spacing_m == pytest.approx(narrow.opening_speed_m_s / narrow.flow_per_s)
 
 
 @pytest.mark.xdist_group("small-room-bottleneck")

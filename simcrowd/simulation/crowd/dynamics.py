@@ -61,6 +61,10 @@ SEYFRIED_JS = 1.9  # ped/(m s), over widths 0.8-1.2 m (a reading of their plot)
 SEYFRIED_WIDTHS_M = (0.8, 1.2)
 KRETZ_JS = (1.7, 2.0)  # ped/(m s), the wider openings up to 1.2 m (readings of their plots)
 TOLERANCE = 0.25  # the issue's target: within 25 % of the published values
+# The disc radius whose densest (hexagonal) packing is Weidmann's jam density, 1 / (2 sqrt(3) r^2):
+# the body his diagram implies (0.23 m, about half an adult's shoulder breadth), against the crowd's
+# 0.3 m (CrowdNav's humans). The bench measures both; the crowd keeps its own.
+JAM_RADIUS_M = math.sqrt(1 / (2 * math.sqrt(3) * WEIDMANN_RHO_MAX))
 
 DENSITIES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0)  # ped/m^2
 WIDTHS_M = (0.8, 1.0, 1.2, 1.6, 2.0)
@@ -312,8 +316,10 @@ def corridor_run(
 @dataclass(frozen=True)
 class BottleneckResult:
     """One bottleneck run: ``width_m``, the waiting crowd's size, those who passed, the flow (ped/s)
-    and specific flow (ped/(m s)) between the SKIP_PASSAGES-th first and last passages, and
-    ``max_overlap_m`` (see the module docstring)."""
+    and specific flow (ped/(m s)) between the SKIP_PASSAGES-th first and last passages,
+    ``max_overlap_m`` (see the module docstring), and what sets the flow: ``opening_speed_m_s``, the
+    median speed of those inside the opening, and ``passage_spacing_m``, that speed over the flow
+    (in single file, how far apart successive passers walk through it)."""
 
     width_m: float
     n_peds: int
@@ -321,6 +327,8 @@ class BottleneckResult:
     flow_per_s: float
     specific_flow: float
     max_overlap_m: float
+    opening_speed_m_s: float
+    passage_spacing_m: float
 
     @property
     def rel_error(self) -> float:
@@ -370,12 +378,16 @@ def bottleneck_run(
                    radius_m=radius_m, obstacles=walls, rng=rng)  # fmt: skip
     passed_at = np.full(n_peds, np.nan)
     overlap = 0.0
+    speeds: list[np.ndarray] = []
     for k in range(n_ticks - 1):
         i = PRE + k
         if not crowd.visible[i].any():
             break
         x_before = crowd.pos[i, :, 0].copy()
         crowd.step(None)
+        inside = (x_before >= 0) & (x_before <= wall_m) & (np.abs(crowd.pos[i, :, 1]) < width_m / 2)
+        inside &= crowd.visible[i + 1]
+        speeds.append(np.linalg.norm(crowd.pos[i + 1, inside] - crowd.pos[i, inside], axis=1) / DT_S)
         overlap = max(overlap, _overlap(walls, crowd.pos[i + 1, crowd.visible[i + 1]], radius_m))
         x_after = crowd.pos[i + 1, :, 0]
         crossed = np.isnan(passed_at) & (x_before < wall_m) & (x_after >= wall_m)
@@ -389,6 +401,8 @@ def bottleneck_run(
         flow = (n_between - 1) / (b - a) if b > a else math.nan
     else:
         flow = math.nan
+    inside_speed = np.concatenate(speeds) if speeds else np.zeros(0)
+    opening_speed = float(np.median(inside_speed)) if len(inside_speed) else math.nan
     return BottleneckResult(
         width_m=float(width_m),
         n_peds=n_peds,
@@ -396,6 +410,8 @@ def bottleneck_run(
         flow_per_s=float(flow),
         specific_flow=float(flow / width_m),
         max_overlap_m=overlap,
+        opening_speed_m_s=opening_speed,
+        passage_spacing_m=float(opening_speed / flow) if flow > 0 else math.nan,
     )
 
 
