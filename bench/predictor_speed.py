@@ -17,9 +17,14 @@ import simcrowd  # noqa: F401  # first: numpy and torch load with its AVX2 kerne
 # isort: split
 import argparse
 import dataclasses
+import importlib.util
 import itertools
 import statistics
+import tempfile
 import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,7 +32,14 @@ import torch.nn.functional as F
 from docs_page import targets_data, targets_md, write
 from torch import nn
 
-from simcrowd.prediction.predictors.social_pec import PEC, Encoder, SocialPECConfig, SocialPECNet, rollout
+from simcrowd.prediction.predictors.social_pec import (
+    PEC,
+    Encoder,
+    SocialPECConfig,
+    SocialPECNet,
+    encode_fused,
+    rollout,
+)
 
 
 def scene(m: int, seed: int = 0) -> torch.Tensor:
@@ -81,6 +93,86 @@ def plain_net(net: SocialPECNet) -> SocialPECNet:
     plain.target_enc = PlainEncoder(net.target_enc)  # type: ignore[assignment]
     plain.context_enc = PlainEncoder(net.context_enc)  # type: ignore[assignment]
     return plain.eval()
+
+
+class ExportedEncoder(nn.Module):
+    """An encoder's inference function (``encode_fused``, what the compiled kernels run) exported to
+    another runtime, in the place of ``Encoder.fused``: ONNX Runtime or OpenVINO, the candidates the
+    speed issue names beside ``torch.compile``. Measured here, not shipped."""
+
+    def __init__(self, enc: Encoder, runtime: str, threads: int) -> None:
+        super().__init__()
+        self.calls = {act: _export(_EncoderFn(enc, act), runtime, threads) for act in (True, False)}
+
+    def fused(self, phi: torch.Tensor, *, activate: bool) -> torch.Tensor:
+        return self.calls[activate](phi)
+
+
+class _EncoderFn(nn.Module):
+    """``encode_fused`` over an encoder's weights, as a module an exporter can trace."""
+
+    def __init__(self, enc: Encoder, activate: bool) -> None:
+        super().__init__()
+        pec = enc.pec
+        weights = (
+            pec._compute_distance_weights(),
+            pec.bias,
+            -pec.log_scale.exp(),
+            enc.conv.weight,
+            enc.conv.bias,
+        )
+        self.w, self.bias, self.neg_scale, self.conv_w, self.conv_b = (t.detach().clone() for t in weights)
+        self.eps2, self.kernel, self.activate = pec.eps_m**2, enc.kernel, activate
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        # Plain attributes, not buffers: the exported graph holds them as its constants.
+        w = (self.w, self.bias, self.neg_scale, self.conv_w, self.conv_b)
+        return encode_fused(phi, *w, self.eps2, self.kernel, self.activate)
+
+
+def _export(fn: nn.Module, runtime: str, threads: int) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``fn`` of tracks ``(B, 8, 2)``, any B, run by ``runtime`` on ``threads``."""
+    x = torch.randn(64, 8, 2)
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporters' own deprecations
+        if runtime == "onnxruntime":
+            import onnxruntime as ort
+
+            path = str(Path(tmp) / "encoder.onnx")
+            torch.onnx.export(
+                fn, (x,), path, input_names=["phi"], dynamic_axes={"phi": {0: "b"}}, dynamo=False
+            )
+            so = ort.SessionOptions()
+            so.intra_op_num_threads, so.inter_op_num_threads = threads, 1
+            sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+            return lambda phi: torch.from_numpy(sess.run(None, {"phi": phi.numpy()})[0])
+        import openvino as ov
+
+        model = ov.convert_model(fn, example_input=x)
+        model.reshape({0: [-1, 8, 2]})
+        cfg = {
+            "INFERENCE_NUM_THREADS": threads,
+            "INFERENCE_PRECISION_HINT": "f32",
+            "PERFORMANCE_HINT": "LATENCY",
+        }
+        req = ov.Core().compile_model(model, "CPU", cfg).create_infer_request()
+        return lambda phi: torch.from_numpy(req.infer({0: phi.numpy()})[0].copy())
+
+
+def exported_net(net: SocialPECNet, runtime: str, threads: int) -> SocialPECNet:
+    """A copy of ``net`` whose encoders run in ``runtime``, through the compiled kernels' path."""
+    out = SocialPECNet(net.config)
+    out.load_state_dict(net.state_dict())
+    out.eval()
+    out.target_enc = ExportedEncoder(net.target_enc, runtime, threads)  # type: ignore[assignment]
+    out.context_enc = ExportedEncoder(net.context_enc, runtime, threads)  # type: ignore[assignment]
+    out.inference = "compiled"  # SocialPECNet.forward then calls each encoder's ``fused``
+    return out
+
+
+def runtimes() -> list[str]:
+    """The exported runtimes installed here (neither is a simcrowd dependency)."""
+    return [name for name in ("onnxruntime", "openvino") if importlib.util.find_spec(name) is not None]
 
 
 def forecast_flops(cfg: SocialPECConfig, m: int, horizon: int, k: int) -> dict[str, float]:
@@ -193,6 +285,29 @@ def main() -> None:
             f"    4 m context radius (shipped): median {med(t_rad) * 1e3:7.1f} ms "
             f"({near:.0f} of {args.peds * (args.peds - 1)} pairs at the first step)"
         )
+    # The exported runtimes against eager's deterministic forecast (tolerance 1e-4 m).
+    with torch.inference_mode():
+        eager_paths, _ = rollout(net.set_inference("eager"), hist, horizon=12, n_samples=0)
+    exported = {}
+    for runtime in runtimes():
+        ex, ex_radius = (
+            exported_net(net, runtime, args.threads),
+            exported_net(radius_net, runtime, args.threads),
+        )
+        with torch.inference_mode():
+            paths, _ = rollout(ex, hist, horizon=12, n_samples=0)
+        t_det = timed(lambda e=ex: rollout(e, hist, horizon=12, n_samples=0), args.repeats)
+        t_smp = timed(
+            lambda e=ex: rollout(e, hist, horizon=12, n_samples=args.samples, generator=gen),
+            max(3, args.repeats // 3),
+        )
+        t_rad = timed(lambda e=ex_radius: rollout(e, hist, horizon=12, n_samples=0), args.repeats)
+        exported[runtime] = (med(t_det), med(t_smp), med(t_rad), float((paths - eager_paths).abs().max()))
+        print(
+            f"  [fp32, {runtime} encoders] deterministic {med(t_det) * 1e3:7.1f} ms, {args.samples} samples "
+            f"{med(t_smp) * 1e3:7.1f} ms, 4 m radius {med(t_rad) * 1e3:7.1f} ms; "
+            f"largest |difference| from eager {exported[runtime][3]:.1e} m"
+        )
     rate_bf16 = matmul_rate(n=args.matmul_size, dtype=torch.bfloat16)
     print(
         f"  a {args.matmul_size}^2 matmul on the same threads: fp32 {rate:.1f} GFLOP/s, "
@@ -242,8 +357,11 @@ def main() -> None:
             f"runs at {rate:.1f} GFLOP/s in fp32 and {rate_bf16:.1f} in bf16.\n\n"
             f"| kernels | deterministic, every neighbour (ms) | {args.samples} samples (ms) | "
             "samples / deterministic | deterministic, 4 m radius (ms) |\n"
-            "|---|---:|---:|---:|---:|\n" + table + "\n\n"
-            f"## Error laws\n\nA whole forecast with its calibration, {args.samples} samples, the shipped "
+            "|---|---:|---:|---:|---:|\n"
+            + table
+            + "\n\n"
+            + exported_md(exported, results["fp32, compiled"], args.samples)
+            + f"## Error laws\n\nA whole forecast with its calibration, {args.samples} samples, the shipped "
             "all-data weights, fp32 eager, against the Gaussian in the same run (target: at most +10 %).\n\n"
             "| predictor | median (ms) | against the Gaussian |\n|---|---:|---:|\n" + law_table + "\n\n"
             "## Targets\n\n" + targets_md(checks)
@@ -252,9 +370,41 @@ def main() -> None:
             "rows": rows,
             "plain_ms": 1e3 * med(t_plain),
             "laws_ms": {k: 1e3 * v for k, v in laws.items()},
+            "exported": {
+                k: {
+                    "deterministic_ms": 1e3 * v[0],
+                    "sampled_ms": 1e3 * v[1],
+                    "radius_4m_ms": 1e3 * v[2],
+                    "max_diff_m": v[3],
+                }
+                for k, v in exported.items()
+            },
             "targets": targets_data(checks),
         }
         print(write(args.page, "Social-PEC forecast speed", body, data))
+
+
+def exported_md(
+    exported: dict[str, tuple[float, float, float, float]], compiled: tuple[float, float, float], samples: int
+) -> str:
+    """The exported runtimes' section of the page (empty if none is installed)."""
+    if not exported:
+        return ""
+    rows = "\n".join(
+        f"| {name} | {1e3 * d:.1f} ({d / compiled[0]:.2f}x) | {1e3 * k:.1f} ({k / compiled[1]:.2f}x) | "
+        f"{1e3 * r:.1f} ({r / compiled[2]:.2f}x) | {diff:.1e} |"
+        for name, (d, k, r, diff) in exported.items()
+    )
+    return (
+        "## Exported runtimes\n\nThe compiled kernels' encoder function (`encode_fused`) exported to the "
+        "runtimes the speed issue names, in fp32, the rest of the forecast as above (measured here, not "
+        "shipped; neither runtime is a simcrowd dependency). In brackets: against the compiled kernels in "
+        "the same run.\n\n"
+        f"| runtime | deterministic, every neighbour (ms) | {samples} samples (ms) | "
+        "deterministic, 4 m radius (ms) | largest difference from eager (m) |\n|---|---:|---:|---:|---:|\n"
+        + rows
+        + "\n\n"
+    )
 
 
 def error_laws(hist: torch.Tensor, samples: int, repeats: int) -> dict[str, float]:

@@ -224,9 +224,15 @@ def test_predictor_speed(bench: Bench, tmp_path: Path) -> None:
         assert re.search(r"2 samples\s+median\s+[\d.]+ ms", block)
     assert "a 64^2 matmul on the same threads: fp32" in out
     assert len(re.findall(r"target <= .* (met|MISSED)$", out, re.M)) == 3
-    kernels, laws = tables(page.read_text())
+    kernels, *exported, laws = tables(page.read_text())
     assert [r[0] for r in kernels["rows"]] == ["fp32", "bf16", "fp32, compiled"]
     assert [r[0] for r in laws["rows"]] == ["social-pec", "social-pec-t", "social-pec-conformal"]
+    # ONNX Runtime and OpenVINO, where installed (neither is a dependency): within the 1e-4 m of eager
+    # that faster kernels may differ by.
+    installed = module("predictor_speed").runtimes()
+    assert [r[0] for t in exported for r in t["rows"]] == installed
+    for name in installed:
+        assert page_json(page)["data"]["exported"][name]["max_diff_m"] < 1e-4
     assert len(page_json(page)["data"]["targets"]) == 3
 
 
