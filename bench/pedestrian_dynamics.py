@@ -195,9 +195,12 @@ def main() -> None:
             "Through the covered openings successive passers walk "
             + ", ".join(
                 f"{r['passage_spacing_m']:.2f} m apart at {r['opening_speed_m_s']:.2f} m/s "
-                f"({r['width_m']:.1f} m; the headway there {headway(r['opening_speed_m_s']):.2f} m)"
+                f"({r['width_m']:.1f} m: {r['passage_spacing_m'] / headway(r['opening_speed_m_s']):.1f} "
+                "times the headway at that speed)"
                 for r in single
             )
+            + "; where that is well above 1, the opening is fed more slowly than the headway would let "
+            "people follow each other through it"
             + f". With the body Weidmann's jam density implies {jam_in} of {len(sens) - 2} of the covered "
             "settings are within the tolerance (Body size).",
             "![speed against density; specific flow against width](pedestrian-dynamics.png)",
