@@ -21,13 +21,20 @@ from typing import Any
 
 
 def _cpu() -> str:
+    """The CPU's model and its widest vector units: hosts of one model name differ in them (a bf16
+    matrix product runs at a few hundred GFLOP/s with AVX-512 BF16, below one without)."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        info = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
-    return platform.processor() or platform.machine()
+        return platform.processor() or platform.machine()
+    model = next(
+        (ln.split(":", 1)[1].strip() for ln in info if ln.startswith("model name")), platform.machine()
+    )
+    flags = set(next((ln.split(":", 1)[1].split() for ln in info if ln.startswith("flags")), []))
+    for flag, isa in (("avx512_bf16", "AVX-512 BF16"), ("avx512f", "AVX-512"), ("avx2", "AVX2")):
+        if flag in flags:
+            return f"{model}, {isa}"
+    return model
 
 
 def _commit() -> str:
