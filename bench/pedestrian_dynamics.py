@@ -54,6 +54,9 @@ def main() -> None:
     )
     ap.add_argument("--door", type=float, action="append", help="door width m, repeatable (default 1-1.6)")
     ap.add_argument("--seeds", type=int, default=1, help="seeds per setting (default 1)")
+    ap.add_argument(
+        "--door-seeds", type=int, default=8, help="seeds per door width (default 8: a door clears or jams)"
+    )
     ap.add_argument("--warmup-s", type=float, default=20.0, help="corridor warm-up (default 20 s)")
     ap.add_argument("--measure-s", type=float, default=24.0, help="corridor measuring time (default 24 s)")
     ap.add_argument("--page", help="write the tables here (.md)")
@@ -69,6 +72,7 @@ def main() -> None:
         widths_m=widths,
         door_widths_m=args.door or list(DOOR_WIDTHS_M),
         seeds=range(args.seeds),
+        door_seeds=range(args.door_seeds),
         corridor_measure_s=args.measure_s,
         corridor_warmup_s=args.warmup_s,
     )
@@ -124,13 +128,15 @@ def main() -> None:
         )
     single = [r for r in neck if r["covered"]]
     jam_in = sum(abs(r["rel_error"]) <= TOLERANCE for r in jam["corridor"] + jam["bottleneck"])
-    dw = ["| door width (m) | walkers | reached the far side | last arrival (s) | max overlap (m) |",
-          "|---:|---:|---:|---:|---:|"]  # fmt: skip
+    dw = ["| door width (m) | walkers | runs | reached the far side (mean) | runs all through | "
+          "last arrival, runs all through (s) | max overlap (m) |",
+          "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in res["doorway"]:
         last = "–" if not math.isfinite(r["last_s"]) else f"{r['last_s']:.1f}"
         dw.append(
-            f"| {r['width_m']:.2f} | {r['n_peds']:.0f} | {r['reached']:.1f} ({r['reached_share']:.0%}) | "
-            f"{last} | {r['max_overlap_m']:.3f} |"
+            f"| {r['width_m']:.2f} | {r['n_peds']:.0f} | {r['runs']:.0f} | {r['reached']:.1f} "
+            f"({r['reached_share']:.0%}) | {r['all_through'] * r['runs']:.0f} | {last} | "
+            f"{r['max_overlap_m']:.3f} |"
         )
     fd_in = [r for r in corr if abs(r["rel_error"]) <= TOLERANCE]
     bn_cov = [r for r in neck if r["covered"]]
@@ -163,7 +169,8 @@ def main() -> None:
             f"Within {TOLERANCE:.0%} of Seyfried et al.: {len(bn_in)} of {len(bn_cov)} widths they cover.",
             "## Counter-flow through a door",
             "Six walkers on each side of a door in a wall across a hallway 10 m x 4 m, all heading at "
-            "once for the mirror image of their start on the other side, 40 s allowed. A door "
+            f"once for the mirror image of their start on the other side, 40 s allowed, {args.door_seeds} "
+            "seeds per width. A door "
             "narrower than two people abreast (1.2 m) is passed in single file: whoever is farther "
             "from it waits outside while someone coming the other way is in it or nearer "
             "(simcrowd/simulation/crowd/walls.py, yield_at_passages).",

@@ -374,14 +374,17 @@ def test_crowd_validation(bench: Bench, tmp_path: Path, tiny_data: Path) -> None
 def test_pedestrian_dynamics(bench: Bench, tmp_path: Path) -> None:
     page, plot = tmp_path / "pd.md", tmp_path / "pd.png"
     bench("pedestrian_dynamics", "--density", "0.5", "--width", "1.0", "--door", "1.6", "--warmup-s", "0.8",
-          "--measure-s", "0.8", "--page", page, "--plot", plot)  # fmt: skip
-    fd, bn, door = tables(page.read_text())
+          "--measure-s", "0.8", "--door-seeds", "2", "--page", page, "--plot", plot)  # fmt: skip
+    fd, bn, door, body = tables(page.read_text())
     assert fd["columns"][0].startswith("density") and [r[0] for r in fd["rows"]] == ["0.50"]
     assert bn["columns"][0] == "width (m)" and [r[0] for r in bn["rows"]] == ["1.00"]
     assert int(bn["rows"][0][1]) > 40  # most of the waiting 80 got through
-    assert door["columns"][0] == "door width (m)" and [r[0] for r in door["rows"]] == ["1.60"]
+    assert door["columns"][0] == "door width (m)" and [r[:3] for r in door["rows"]] == [["1.60", "12", "2"]]
+    # The body-size sensitivity reruns only the covered settings: the 1.0 m opening, no density under 1.
+    assert [r[0] for r in body["rows"]] == ["bottleneck, 1.00 m, J_s (ped/(m s))"]
+    assert body["rows"][0][1] == bn["rows"][0][3]  # the default body's figure is the table's
     data = page_json(page)["data"]
-    assert set(data) == {"corridor", "bottleneck", "doorway"}
+    assert set(data) == {"corridor", "bottleneck", "doorway", "jam_radius"}
     assert plot.read_bytes().startswith(PNG)
 
 

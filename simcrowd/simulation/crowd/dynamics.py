@@ -494,11 +494,14 @@ def pedestrian_dynamics(
     door_widths_m: Sequence[float] = DOOR_WIDTHS_M,
     model: str = "reactive",
     seeds: Sequence[int] = (0,),
+    door_seeds: Sequence[int] | None = None,
     **options: Any,
 ) -> dict[str, list[dict[str, float]]]:
     """``{"corridor": [...], "bottleneck": [...], "doorway": [...]}``: one row per density and per
-    width, averaged over ``seeds``. ``options``: ``corridor_*``, ``bottleneck_*`` and ``doorway_*``
-    keywords of the three runs."""
+    width, averaged over ``seeds`` (the doorway over ``door_seeds``, default ``seeds``: a few seconds a
+    run, and a door either clears or jams, so one seed says little; its rows add ``all_through``, the
+    share of runs in which everyone reached the far side). ``options``: ``corridor_*``,
+    ``bottleneck_*`` and ``doorway_*`` keywords of the three runs."""
     m = CrowdModel(model)
     corr = {k.removeprefix("corridor_"): v for k, v in options.items() if k.startswith("corridor_")}
     neck = {k.removeprefix("bottleneck_"): v for k, v in options.items() if k.startswith("bottleneck_")}
@@ -517,15 +520,23 @@ def pedestrian_dynamics(
         row["covered"] = float(runs_b[0].covered)
         out["bottleneck"].append(row)
     for b in door_widths_m:
-        runs_d = [doorway_run(b, net=net, model=m, seed=s, **door) for s in seeds]
+        runs_d = [
+            doorway_run(b, net=net, model=m, seed=s, **door)
+            for s in (seeds if door_seeds is None else door_seeds)
+        ]
         row = _mean_rows([dataclasses.asdict(r) for r in runs_d])
         row["reached_share"] = float(np.mean([r.reached_share for r in runs_d]))
+        row["all_through"] = float(np.mean([r.reached == r.n_peds for r in runs_d]))
+        row["runs"] = float(len(runs_d))
         out["doorway"].append(row)
     return out
 
 
 def _mean_rows(rows: list[dict[str, float]]) -> dict[str, float]:
-    return {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]}
+    """The runs' mean of each field, but the deepest overlap of any of them."""
+    out = {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]}
+    out["max_overlap_m"] = max(r["max_overlap_m"] for r in rows)
+    return out
 
 
 # ---------------------------------------------------------------- tables and the plot
@@ -555,11 +566,12 @@ def format_dynamics(result: dict[str, list[dict[str, float]]]) -> str:
             f"{err}{r['max_overlap_m']:>11.3f}"
         )
     lines += ["", "counter-flow through a door (walkers from both sides at once):",
-              f"{'width m':>8s}{'walkers':>9s}{'reached':>9s}{'last s':>8s}{'overlap m':>11s}"]  # fmt: skip
+              f"{'width m':>8s}{'walkers':>9s}{'reached':>9s}{'all through':>13s}{'last s':>8s}"
+              f"{'overlap m':>11s}"]  # fmt: skip
     for r in result.get("doorway", []):
         lines.append(
-            f"{r['width_m']:>8.2f}{r['n_peds']:>9.0f}{r['reached']:>9.1f}{r['last_s']:>8.1f}"
-            f"{r['max_overlap_m']:>11.3f}"
+            f"{r['width_m']:>8.2f}{r['n_peds']:>9.0f}{r['reached']:>9.1f}{r['all_through']:>13.0%}"
+            f"{r['last_s']:>8.1f}{r['max_overlap_m']:>11.3f}"
         )
     return "\n".join(lines)
 
