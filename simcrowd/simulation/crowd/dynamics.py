@@ -533,8 +533,14 @@ def pedestrian_dynamics(
 
 
 def _mean_rows(rows: list[dict[str, float]]) -> dict[str, float]:
-    """The runs' mean of each field, but the deepest overlap of any of them."""
-    out = {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]}
+    """The runs' mean of each field over the runs that have it (NaN: none), but the deepest overlap of
+    any of them."""
+
+    def mean(xs: list[float]) -> float:
+        finite = [x for x in xs if math.isfinite(x)]
+        return float(np.mean(finite)) if finite else math.nan
+
+    out = {k: mean([r[k] for r in rows]) for k in rows[0]}
     out["max_overlap_m"] = max(r["max_overlap_m"] for r in rows)
     return out
 
