@@ -27,12 +27,12 @@ from simcrowd.simulation.crowd.dynamics import (
     JAM_RADIUS_M,
     KRETZ_JS,
     SEYFRIED_JS,
-    SEYFRIED_WIDTHS_M,
     TOLERANCE,
     WEIDMANN_RHO_MAX,
     WIDTHS_M,
     pedestrian_dynamics,
     plot_dynamics,
+    seyfried_covers,
 )
 from simcrowd.simulation.crowd.people import HEADWAY_A_M, HEADWAY_B_S
 
@@ -81,7 +81,7 @@ def main() -> None:
     jam = pedestrian_dynamics(
         net=net,
         densities=[d for d in densities if d >= 1.0],
-        widths_m=[b for b in widths if SEYFRIED_WIDTHS_M[0] - 1e-9 <= b <= SEYFRIED_WIDTHS_M[1] + 1e-9],
+        widths_m=[b for b in widths if seyfried_covers(b)],
         door_widths_m=[],
         seeds=range(args.seeds),
         corridor_measure_s=args.measure_s,
@@ -139,8 +139,7 @@ def main() -> None:
             f"{r['max_overlap_m']:.3f} |"
         )
     fd_in = [r for r in corr if abs(r["rel_error"]) <= TOLERANCE]
-    bn_cov = [r for r in neck if r["covered"]]
-    bn_in = [r for r in bn_cov if abs(r["rel_error"]) <= TOLERANCE]
+    bn_in = [r for r in single if abs(r["rel_error"]) <= TOLERANCE]
     body = "\n\n".join(
         [
             f"The reactive crowd (shipped weights, the mean of Social-PEC's forecast, no robot), "
@@ -166,7 +165,7 @@ def main() -> None:
             f"{KRETZ_JS[0]}-{KRETZ_JS[1]} ped/(m s) (readings of their plots, not checked against their "
             "tables). Widths beyond 1.2 m are outside Seyfried et al.'s range and held to no figure.",
             "\n".join(bn),
-            f"Within {TOLERANCE:.0%} of Seyfried et al.: {len(bn_in)} of {len(bn_cov)} widths they cover.",
+            f"Within {TOLERANCE:.0%} of Seyfried et al.: {len(bn_in)} of {len(single)} widths they cover.",
             "## Counter-flow through a door",
             "Six walkers on each side of a door in a wall across a hallway 10 m x 4 m, all heading at "
             f"once for the mirror image of their start on the other side, 40 s allowed, {args.door_seeds} "

@@ -87,12 +87,17 @@ class PlainEncoder(nn.Module):
         return torch.tanh(y) if activate else y
 
 
+def with_encoders(net: SocialPECNet, make: Callable[[Encoder], nn.Module]) -> SocialPECNet:
+    """A copy of ``net`` in inference with each encoder replaced by ``make(encoder)``."""
+    out = SocialPECNet(net.config)
+    out.load_state_dict(net.state_dict())
+    out.target_enc = make(net.target_enc)  # type: ignore[assignment]
+    out.context_enc = make(net.context_enc)  # type: ignore[assignment]
+    return out.eval()
+
+
 def plain_net(net: SocialPECNet) -> SocialPECNet:
-    plain = SocialPECNet(net.config)
-    plain.load_state_dict(net.state_dict())
-    plain.target_enc = PlainEncoder(net.target_enc)  # type: ignore[assignment]
-    plain.context_enc = PlainEncoder(net.context_enc)  # type: ignore[assignment]
-    return plain.eval()
+    return with_encoders(net, PlainEncoder)
 
 
 class ExportedEncoder(nn.Module):
@@ -113,16 +118,9 @@ class _EncoderFn(nn.Module):
 
     def __init__(self, enc: Encoder, activate: bool) -> None:
         super().__init__()
-        pec = enc.pec
-        weights = (
-            pec._compute_distance_weights(),
-            pec.bias,
-            -pec.log_scale.exp(),
-            enc.conv.weight,
-            enc.conv.bias,
-        )
+        *weights, self.eps2, self.kernel = enc.fused_args()
         self.w, self.bias, self.neg_scale, self.conv_w, self.conv_b = (t.detach().clone() for t in weights)
-        self.eps2, self.kernel, self.activate = pec.eps_m**2, enc.kernel, activate
+        self.activate = activate
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         # Plain attributes, not buffers: the exported graph holds them as its constants.
@@ -161,11 +159,7 @@ def _export(fn: nn.Module, runtime: str, threads: int) -> Callable[[torch.Tensor
 
 def exported_net(net: SocialPECNet, runtime: str, threads: int) -> SocialPECNet:
     """A copy of ``net`` whose encoders run in ``runtime``, through the compiled kernels' path."""
-    out = SocialPECNet(net.config)
-    out.load_state_dict(net.state_dict())
-    out.eval()
-    out.target_enc = ExportedEncoder(net.target_enc, runtime, threads)  # type: ignore[assignment]
-    out.context_enc = ExportedEncoder(net.context_enc, runtime, threads)  # type: ignore[assignment]
+    out = with_encoders(net, lambda enc: ExportedEncoder(enc, runtime, threads))
     out.inference = "compiled"  # SocialPECNet.forward then calls each encoder's ``fused``
     return out
 

@@ -161,8 +161,8 @@ def regions(
             "worst_dev_pt": round(float(np.abs(cover - nominal).max()), 2),
         }
     if clock is not None:
+        steps = sorted({ADAPTIVE_STEP, *ADAPTIVE_STEP_SWEEP})
         for name, law in laws.items():
-            steps = sorted({ADAPTIVE_STEP, *ADAPTIVE_STEP_SWEEP})
             swept = online_coverage(r2, clock[0], clock[1], law, np.asarray(REGION_LEVELS), steps)
             covers = dict(zip(steps, swept, strict=True))
             worst = {step: round(float(np.abs(c - nominal).max()), 2) for step, c in covers.items()}

@@ -296,12 +296,15 @@ class Encoder(nn.Module):
         self.kernel = kernel
         self.conv_dtype = torch.float32
 
-    def fused(self, phi: Tensor, *, activate: bool) -> Tensor:
-        """``forward`` in inference, as one compiled kernel (``SocialPECNet.set_inference``)."""
+    def fused_args(self) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, float, int]:
+        """``encode_fused``'s arguments between the track and ``activate``: this encoder's weights."""
         pec = self.pec
         w, neg_scale = pec._distance_weights(), -pec.log_scale.exp()
-        args = (w, pec.bias, neg_scale, self.conv.weight, self.conv.bias, pec.eps_m**2, self.kernel)
-        return compiled_encode()(phi, *args, activate)
+        return w, pec.bias, neg_scale, self.conv.weight, self.conv.bias, pec.eps_m**2, self.kernel
+
+    def fused(self, phi: Tensor, *, activate: bool) -> Tensor:
+        """``forward`` in inference, as one compiled kernel (``SocialPECNet.set_inference``)."""
+        return compiled_encode()(phi, *self.fused_args(), activate)
 
     def forward(self, phi: Tensor, *, activate: bool = True) -> Tensor:
         d = self.pec.summed_distances(phi)  # (B, T', N)

@@ -74,6 +74,11 @@ GOAL_AHEAD_M = 10.0  # a corridor walker always heads this far ahead along its l
 SKIP_PASSAGES = 10  # bottleneck passages left out at each end: the start and the last stragglers
 
 
+def seyfried_covers(width_m: float) -> bool:
+    """Whether a bottleneck width lies within Seyfried et al.'s (SEYFRIED_WIDTHS_M)."""
+    return SEYFRIED_WIDTHS_M[0] - 1e-9 <= width_m <= SEYFRIED_WIDTHS_M[1] + 1e-9
+
+
 def weidmann_speed(rho: np.ndarray | float) -> np.ndarray:
     """Weidmann's (1993) walking speed (m/s) at density ``rho`` (ped/m^2); 0 at and above rho_max."""
     r = np.asarray(rho, dtype=np.float64)
@@ -337,7 +342,7 @@ class BottleneckResult:
     @property
     def covered(self) -> bool:
         """Whether Seyfried et al.'s widths cover this one."""
-        return SEYFRIED_WIDTHS_M[0] - 1e-9 <= self.width_m <= SEYFRIED_WIDTHS_M[1] + 1e-9
+        return seyfried_covers(self.width_m)
 
 
 def bottleneck_run(
