@@ -12,7 +12,8 @@ seed 0 (the baseline); *compiled* at seeds 0 .. S-1. The tolerance:
   the sampled form's NLL, COL, and the sampled form's coverage at every step, level and law)
   differs from eager's at the same seed by no more than its spread over the compiled seeds.
 
-    python bench/evaluation_speed.py [--folds all] [--seeds 3] [--samples 20] [--threads 2] [--page PAGE.md]
+    python bench/evaluation_speed.py [--folds all] [--seeds 3] [--samples 20] [--threads 2] [--workers 2]
+        [--page PAGE.md]
 """
 
 from __future__ import annotations
@@ -114,6 +115,9 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3, help="compiled runs, seeds 0 .. S-1 (at least 2)")
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--threads", type=int, default=2, help="torch threads (this machine's 2 cores)")
+    ap.add_argument(
+        "--workers", type=int, default=2, help="processes of the compiled run with workers (one thread each)"
+    )
     ap.add_argument("--page", help="write the figures to this results page (markdown)")
     args = ap.parse_args()
     if args.seeds < 2:
@@ -121,17 +125,29 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     folds = list(FOLDS) if args.folds == ["all"] else args.folds
 
-    def run(inference: str, seed: int) -> tuple[float, dict[str, Any]]:
+    def run(inference: str, seed: int, workers: int = 1) -> tuple[float, dict[str, Any]]:
         t0 = time.perf_counter()
         r = evaluate(
-            args.data, folds=folds, n_samples=args.samples, seed=seed, inference=inference, progress=False
+            args.data,
+            folds=folds,
+            n_samples=args.samples,
+            seed=seed,
+            inference=inference,
+            workers=workers,
+            progress=False,
         )
         wall = time.perf_counter() - t0
-        print(f"{inference:8s} seed {seed}: {wall:7.1f} s", flush=True)
+        print(f"{inference:8s} seed {seed}, {workers} worker(s): {wall:7.1f} s", flush=True)
         return wall, r
 
     eager_s, eager = run("eager", 0)
     compiled = [run("compiled", s) for s in range(args.seeds)]
+    workers_s, in_workers = run("compiled", 0, args.workers)
+    # The workers' numbers against the one process's: equal to the last digit where that process runs
+    # one thread too (tests/test_evaluation.py); its threads here move the last digits.
+    one = {k: v for k, v in leaves(compiled[0][1]) if not k.endswith(("/seconds", "/workers"))}
+    many = {k: v for k, v in leaves(in_workers) if not k.endswith(("/seconds", "/workers"))}
+    workers_gap = max(abs(many[k] - v) / max(abs(v), 1e-12) for k, v in one.items())
     walls = [w for w, _ in compiled]
     ref, seeds = sampled_scores(eager), [sampled_scores(r) for _, r in compiled]
     rows: dict[str, dict[str, float]] = {}
@@ -158,6 +174,10 @@ def main() -> int:
     med = float(np.median(walls))
     print(f"eager {eager_s:.1f} s, compiled median {med:.1f} s over {args.seeds} seeds: {ratio:.2f}x")
     print(
+        f"compiled in {args.workers} workers {workers_s:.1f} s; largest relative difference from the "
+        f"one-process run: {workers_gap:.1e}"
+    )
+    print(
         f"deterministic forecasts: largest |compiled - eager| {det_gap:.2e} m (tolerance {TOLERANCE_M:g} m)"
     )
     print(f"eager's own rounding (each window translated by {SHIFT_M:g} m): largest move {floor:.2e} m")
@@ -180,7 +200,13 @@ def main() -> int:
             "| | wall time (s) |\n|---|---|\n"
             f"| eager, seed 0 | {eager_s:.1f} |\n"
             + "".join(f"| compiled, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
-            + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**.\n\n"
+            + f"| compiled, seed 0, `--workers {args.workers}` (one thread each) | {workers_s:.1f} |\n"
+            + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**; the compiled run in "
+            f"{args.workers} worker processes against the same run in one: **{walls[0] / workers_s:.2f}x**. "
+            f"Every score of the workers' run is within a relative **{workers_gap:.1e}** of the "
+            f"one-process run's: each batch draws the same samples in any process, and only the "
+            f"one process's {torch.get_num_threads()} torch threads move the last digits (against one "
+            "process of one thread they are equal to the last digit, tests/test_evaluation.py).\n\n"
             "Per fold, forecasting and scoring (seed 0):\n\n"
             "| fold | eager (s) | compiled (s) | ratio |\n|---|---|---|---|\n" + fold_rows + "\n\n"
             f"**Deterministic forecasts**: the largest |compiled - eager| over every step of every test "
@@ -197,6 +223,9 @@ def main() -> int:
         data = {
             "eager_s": eager_s,
             "compiled_s": walls,
+            "workers": args.workers,
+            "workers_s": workers_s,
+            "workers_gap_rel": workers_gap,
             "ratio": ratio,
             "per_fold_s": per_fold,
             "deterministic_gap_m": det_gap,

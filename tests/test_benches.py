@@ -262,6 +262,7 @@ def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
     assert re.search(r"^eager [\d.]+ s, compiled median [\d.]+ s over 2 seeds: [\d.]+x$", out, re.M)
     data = page_json(page)["data"]
     assert data["within_tolerance"] is True and 0 < data["deterministic_gap_m"] <= 1e-4
+    assert data["workers"] == 2 and data["workers_gap_rel"] < 1e-6  # the same draws, threads' rounding
 
 
 def test_oracle_cost(bench: Bench, tmp_path: Path) -> None:

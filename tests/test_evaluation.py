@@ -75,6 +75,33 @@ def test_evaluation_is_reproducible_and_seed_dependent(tiny_data: Path, tmp_path
     assert all(alone[k] == first["zara1"][k] for k in metrics)
 
 
+def _without_seconds(x: object) -> object:
+    if isinstance(x, dict):
+        return {k: _without_seconds(v) for k, v in x.items() if k not in ("seconds", "workers")}
+    return x
+
+
+def test_workers_give_the_same_numbers_as_one_process(tiny_data: Path, tmp_path: Path, capsys) -> None:
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "w.safetensors", SocialPECNet(SMALL))
+    w = load_split(tiny_data, "univ", "test")
+    assert len(window_batches(w, 200)) > 2  # the workers share the fold's batches between them
+    args = [
+        "predict", "evaluate", "--data", str(tiny_data), "--weights", str(tmp_path / "w.safetensors"),
+        "--fold", "univ", "--fold", "zara1", "--predictor", "social-pec", "--predictor", "cv-heading",
+        "--samples", "200", "--inference", "eager", "--json", "--quiet",
+    ]  # fmt: skip
+
+    def run(*extra: str) -> dict:
+        assert main([*args, *extra]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    one, two = run(), run("--workers", "2")
+    assert two["protocol"]["workers"] == 2
+    assert _without_seconds(one) == _without_seconds(two)
+    assert one["results"]["social-pec"]["univ"]["col_pct"] > 0  # samples that meet: the flags compared
+
+
 def test_more_samples_never_hurt_best_of_k(tiny_data: Path) -> None:
     net = SocialPECNet(SMALL).eval()
     w = load_split(tiny_data, "hotel", "test")

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import os
+import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -204,6 +207,92 @@ def predictor_laws(predictor: Predictor, form: str) -> dict[str, ErrorLaw]:
     return {}
 
 
+def score_batch(
+    predictor: Predictor,
+    w: Windows,
+    a: int,
+    b: int,
+    *,
+    n_samples: int,
+    rng: np.random.Generator,
+    extras: bool,
+) -> dict[str, Any]:
+    """The per-pedestrian scores of windows ``[a, b)`` of ``w`` (one forecast call), for
+    :func:`combine_batches`: displacement errors and NLL; with ``extras`` the COL flags, both forms'
+    Gaussians and law, the truth, the largest sample spread and (for a predictor with a mixture
+    spread) the samples."""
+    lo, hi = w.offsets[a], w.offsets[b]
+    groups = w.window_index()[lo:hi]
+    obs, truth = w.traj[lo:hi, :OBS_LEN], w.traj[lo:hi, OBS_LEN:].astype(np.float64)
+    hist = History.full(obs, DT_S)
+    fc = predictor.forecast(hist, horizon=PRED_LEN, n_samples=n_samples, rng=rng, groups=groups)
+    samples = fc.samples if fc.samples is not None else fc.mean[:, None]
+    e_ade, e_fde = displacement_errors(samples, truth)
+    out: dict[str, Any] = {"ade": e_ade, "fde": e_fde, "nll": gaussian_nll(fc.mean, fc.cov, truth).mean(-1)}
+    if not extras:
+        return out
+    # Own generator: the deterministic call must not shift the sampled call's random stream.
+    det = predictor.forecast(hist, horizon=PRED_LEN, n_samples=0, rng=np.random.default_rng(0), groups=groups)
+    # The predictor's own Gaussian of its samples (Social-PEC's is calibrated), else theirs.
+    mm = fc if fc.samples is not None else Forecast.from_samples(samples, DT_S)
+    out.update(
+        col=collisions(samples, w.offsets[a : b + 1] - lo),
+        forms={form: (f.mean, f.cov, f.law) for form, f in (("deterministic", det), ("sampled", mm))},
+        truth=truth,
+        spread_m=float(np.ptp(samples, axis=1).max(initial=0.0)),
+        samples=samples if _mixture_spread(predictor) else None,
+    )
+    return out
+
+
+def _mixture_spread(predictor: Predictor) -> tuple[float, ...]:
+    """The K-sample mixture's spread per step, when the predictor has one (only then are the samples
+    kept)."""
+    return predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
+
+
+def combine_batches(
+    predictor: Predictor, w: Windows, parts: Sequence[dict[str, Any]], *, extras: bool
+) -> dict[str, Any]:
+    """The metrics of ``w`` from its batches' :func:`score_batch` parts, in window order."""
+    out: dict[str, Any] = dict(
+        best_of_k(
+            np.concatenate([p["ade"] for p in parts]), np.concatenate([p["fde"] for p in parts]), w.offsets
+        )
+    )
+    out["nll"] = float(np.concatenate([p["nll"] for p in parts]).mean())
+    if not extras:
+        return out
+    flags = np.concatenate([p["col"] for p in parts])  # (S, K)
+    out["col_pct"] = float(100 * flags.mean())
+    out["col_scene_pct"] = float(100 * np.logical_or.reduceat(flags, w.offsets[:-1], axis=0).mean())
+    truth_all = np.concatenate([p["truth"] for p in parts])
+    spread_m = max(p["spread_m"] for p in parts)  # largest spread of any pedestrian's samples at any step
+    means = {f: np.concatenate([p["forms"][f][0] for p in parts]) for f in FORMS}
+    covs = {f: np.concatenate([p["forms"][f][1] for p in parts]) for f in FORMS}
+    own_law = {f: parts[-1]["forms"][f][2] for f in FORMS}  # the law each form's forecasts carried
+    out["calibration"] = {
+        f: None if f == "sampled" and spread_m == 0.0 else calibration(means[f], covs[f], truth_all)
+        for f in FORMS
+    }
+    out["regions"] = {}
+    for form in FORMS:
+        if out["calibration"][form] is None:
+            out["regions"][form] = None
+            continue
+        laws = predictor_laws(predictor, form) or {own_law[form].form: own_law[form]}
+        out["regions"][form] = regions(
+            means[form], covs[form], truth_all, laws, clock=(w.window_index(), window_clock(w))
+        )
+    spread_fit = _mixture_spread(predictor)
+    if spread_fit and out["regions"]["sampled"] is not None:
+        spread = np.asarray(spread_fit)[np.minimum(np.arange(PRED_LEN), len(spread_fit) - 1)]
+        out["regions"]["sampled"]["mixture"] = mixture_regions(
+            np.concatenate([p["samples"] for p in parts]), spread, truth_all, np.random.default_rng(0)
+        )
+    return out
+
+
 def evaluate_windows(
     predictor: Predictor,
     w: Windows,
@@ -222,73 +311,16 @@ def evaluate_windows(
     another's in the same joint sample (Social-NCE's convention, pedestrians of every window pooled);
     ``col_scene_pct``: share of (window, sample) pairs with any collision. The sampled form is None when
     the samples carry no spread (plain cv repeats its mean): a zero covariance has no calibration.
+    Each batch of ``window_batches`` draws from its own generator, spawned from ``rng``
+    (``Generator.spawn``), so the numbers do not depend on which process scores which batch.
     """
-    groups = w.window_index()
-    ade, fde, nll, col, truths = [], [], [], [], []
-    means: dict[str, list[np.ndarray]] = {f: [] for f in FORMS}  # (M, H, 2) per batch
-    covs: dict[str, list[np.ndarray]] = {f: [] for f in FORMS}  # (M, H, 2, 2) per batch
-    spread_m = 0.0  # largest spread of any pedestrian's samples at any step
-    own_law: dict[str, ErrorLaw] = {}  # the law each form's forecasts carried
-    # The K-sample mixture's spread, when the predictor has one: only then are the samples kept.
-    spread_fit = predictor.net.config.mixture_spread_m if isinstance(predictor, SocialPEC) else ()
-    draws: list[np.ndarray] = []  # (M, K, H, 2) per batch
-    for a, b in window_batches(w, n_samples):
-        lo, hi = w.offsets[a], w.offsets[b]
-        obs, truth = w.traj[lo:hi, :OBS_LEN], w.traj[lo:hi, OBS_LEN:].astype(np.float64)
-        hist = History.full(obs, DT_S)
-        fc = predictor.forecast(hist, horizon=PRED_LEN, n_samples=n_samples, rng=rng, groups=groups[lo:hi])
-        samples = fc.samples if fc.samples is not None else fc.mean[:, None]
-        e_ade, e_fde = displacement_errors(samples, truth)
-        ade.append(e_ade)
-        fde.append(e_fde)
-        nll.append(gaussian_nll(fc.mean, fc.cov, truth).mean(-1))
-        if extras:
-            col.append(collisions(samples, w.offsets[a : b + 1] - lo))
-            # Own generator: the deterministic call must not shift the sampled calls' random stream.
-            det = predictor.forecast(
-                hist, horizon=PRED_LEN, n_samples=0, rng=np.random.default_rng(0), groups=groups[lo:hi]
-            )
-            # The predictor's own Gaussian of its samples (Social-PEC's is calibrated), else theirs.
-            mm = fc if fc.samples is not None else Forecast.from_samples(samples, DT_S)
-            for form, f in (("deterministic", det), ("sampled", mm)):
-                means[form].append(f.mean)
-                covs[form].append(f.cov)
-                own_law[form] = f.law
-            truths.append(truth)
-            if spread_fit:
-                draws.append(samples)
-            spread_m = max(spread_m, float(np.ptp(samples, axis=1).max(initial=0.0)))
+    parts = []
+    batches = window_batches(w, n_samples)
+    for (a, b), g in zip(batches, rng.spawn(len(batches)), strict=True):
+        parts.append(score_batch(predictor, w, a, b, n_samples=n_samples, rng=g, extras=extras))
         if bar is not None:
             bar.update(b - a)
-    out: dict[str, Any] = dict(best_of_k(np.concatenate(ade), np.concatenate(fde), w.offsets))
-    out["nll"] = float(np.concatenate(nll).mean())
-    if extras:
-        flags = np.concatenate(col)  # (S, K)
-        out["col_pct"] = float(100 * flags.mean())
-        out["col_scene_pct"] = float(100 * np.logical_or.reduceat(flags, w.offsets[:-1], axis=0).mean())
-        truth_all = np.concatenate(truths)
-        out["calibration"] = {
-            f: None
-            if f == "sampled" and spread_m == 0.0
-            else calibration(np.concatenate(means[f]), np.concatenate(covs[f]), truth_all)
-            for f in FORMS
-        }
-        out["regions"] = {}
-        for form in FORMS:
-            if out["calibration"][form] is None:
-                out["regions"][form] = None
-                continue
-            laws = predictor_laws(predictor, form) or {own_law[form].form: own_law[form]}
-            out["regions"][form] = regions(
-                np.concatenate(means[form]), np.concatenate(covs[form]), truth_all, laws,
-                clock=(w.window_index(), window_clock(w)),
-            )  # fmt: skip
-        if spread_fit and out["regions"]["sampled"] is not None:
-            spread = np.asarray(spread_fit)[np.minimum(np.arange(PRED_LEN), len(spread_fit) - 1)]
-            out["regions"]["sampled"]["mixture"] = mixture_regions(
-                np.concatenate(draws), spread, truth_all, np.random.default_rng(0)
-            )
-    return out
+    return combine_batches(predictor, w, parts, extras=extras)
 
 
 def truth_collisions(w: Windows) -> dict[str, float]:
@@ -608,6 +640,89 @@ def fold_weights(weights: str | os.PathLike[str] | None, fold: str) -> Path | No
     return p / f"social_pec_{fold}.safetensors" if p.is_dir() else p
 
 
+def load_predictor(
+    name: str,
+    fold: str,
+    *,
+    weights: str | os.PathLike[str] | None = None,
+    precision: str = "fp32",
+    inference: str = "eager",
+) -> Predictor:
+    """The predictor ``name`` as the evaluation of ``fold`` runs it: Social-PEC with the weights
+    trained without the fold (see :func:`fold_weights`), any other predictor as registered."""
+    if name in SOCIAL_PEC_LAWS:
+        return SocialPEC.load(
+            fold_weights(weights, fold),
+            fold=fold,
+            precision=precision,
+            law=SOCIAL_PEC_LAWS[name],
+            inference=inference,
+        )
+    return make_predictor(name)
+
+
+# One evaluation worker process's state: its job's settings, the test windows and predictors it has
+# loaded (each fold's are loaded once, on its first batch there).
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_start(data_dir: str | None, load: dict[str, Any]) -> None:
+    torch.set_num_threads(1)  # N workers on N cores: more threads each only oversubscribe
+    _WORKER.update(data_dir=data_dir, load=load, windows={}, predictors={})
+
+
+def _worker_batch(
+    name: str, fold: str, a: int, b: int, n_samples: int, rng: np.random.Generator
+) -> tuple[dict[str, Any], float]:
+    """One batch's :func:`score_batch` part in a worker, and the seconds it took."""
+    windows, predictors = _WORKER["windows"], _WORKER["predictors"]
+    if fold not in windows:
+        windows[fold] = load_split(_WORKER["data_dir"], fold, "test")
+    if (name, fold) not in predictors:
+        predictors[name, fold] = load_predictor(name, fold, **_WORKER["load"])
+    t0 = time.perf_counter()
+    part = score_batch(predictors[name, fold], windows[fold], a, b, n_samples=n_samples, rng=rng, extras=True)
+    return part, time.perf_counter() - t0
+
+
+def _score_in_workers(
+    jobs: Sequence[tuple[str, str]],
+    tests: dict[str, Windows],
+    *,
+    data_dir: str | os.PathLike[str] | None,
+    load: dict[str, Any],
+    n_samples: int,
+    seed: int,
+    workers: int,
+    bar: tqdm,
+) -> dict[tuple[str, str], tuple[list[dict[str, Any]], float]]:
+    """Each (predictor, fold) job's batches scored in ``workers`` processes: its parts in window
+    order and the seconds they took, summed over the workers. Each batch draws from the generator
+    the serial evaluation gives it, so the numbers are the same for any number of workers."""
+    tasks = []
+    for name, fold in jobs:
+        batches = window_batches(tests[fold], n_samples)
+        gens = np.random.default_rng([seed, FOLDS.index(fold)]).spawn(len(batches))
+        tasks += [(name, fold, i, a, b, g) for i, ((a, b), g) in enumerate(zip(batches, gens, strict=True))]
+    parts: dict[tuple[str, str], dict[int, dict[str, Any]]] = {job: {} for job in jobs}
+    seconds = dict.fromkeys(jobs, 0.0)
+    # Forked on Linux, as the batch runner's workers (simcrowd/tooling/batch/executors.py): safe with
+    # torch loaded, as each worker runs it on one thread; macOS's fork is unsafe with its frameworks.
+    ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "forkserver")
+    dd = None if data_dir is None else str(data_dir)
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_start, initargs=(dd, load)) as pool:
+        futures = {
+            pool.submit(_worker_batch, name, fold, a, b, n_samples, g): (name, fold, i, b - a)
+            for name, fold, i, a, b, g in tasks
+        }
+        for fut in as_completed(futures):
+            name, fold, i, n = futures[fut]
+            parts[name, fold][i], sec = fut.result()
+            seconds[name, fold] += sec
+            bar.update(n)
+    return {job: ([p[i] for i in range(len(p))], seconds[job]) for job, p in parts.items()}
+
+
 def evaluate(
     data_dir: str | os.PathLike[str] | None,
     *,
@@ -618,6 +733,7 @@ def evaluate(
     weights: str | os.PathLike[str] | None = None,
     precision: str = "fp32",
     inference: str | None = None,
+    workers: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate each predictor on each fold's test split; ``folds`` None or ['all'] is all five.
@@ -626,6 +742,9 @@ def evaluate(
     every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each. ``inference``: its
     kernels (``SocialPECNet.set_inference``); None is "compiled" in fp32, the fastest within the
     tolerance (``bench/evaluation_speed.py``), and "eager" for bf16, which only eager runs.
+    ``workers`` > 1 scores the batches of windows in that many processes of one torch thread each,
+    with the numbers of one process on one thread (each fold's ``seconds`` are then summed over the
+    workers; torch's threads move the last digits).
     Returns ``{"protocol": ..., "results": {predictor: {fold: {metric: value}, "average": ...}},
     "ground_truth": {fold: {"col_pct": ..., "col_scene_pct": ...}, "average": ...}}``; each fold's
     ``calibration`` maps a form of ``FORMS`` to per-step lists (see :func:`calibration`) or None,
@@ -645,37 +764,46 @@ def evaluate(
             make_predictor(n)
     if n_samples < 1:
         raise ConfigError(f"--samples: expected >= 1, found {n_samples}")
+    if workers < 1:
+        raise ConfigError(f"--workers: expected >= 1, found {workers}")
     tests = {f: load_split(data_dir, f, "test") for f in fold_list}
     total = sum(t.n_windows for t in tests.values()) * len(names)
     bar = tqdm(total=total, disable=not progress, unit="window", dynamic_ncols=True)
+    load: dict[str, Any] = {"weights": weights, "precision": precision, "inference": inference}
+    jobs = [(name, fold) for name in names for fold in fold_list]
+    scored = {}
+    if workers > 1:
+        scored = _score_in_workers(
+            jobs,
+            tests,
+            data_dir=data_dir,
+            load=load,
+            n_samples=n_samples,
+            seed=seed,
+            workers=workers,
+            bar=bar,
+        )
     results: dict[str, Any] = {}
     region_summary: dict[str, Any] = {}
     for name in names:
         per: dict[str, Any] = {}
         for fold in fold_list:
-            if name in SOCIAL_PEC_LAWS:
-                pred: Predictor = SocialPEC.load(
-                    fold_weights(weights, fold),
-                    fold=fold,
-                    precision=precision,
-                    law=SOCIAL_PEC_LAWS[name],
-                    inference=inference,
-                )
-            else:
-                pred = make_predictor(name)
             bar.set_description(f"{name} {fold}")
-            t0 = time.perf_counter()
-            # Keyed by the fold, not its place in fold_list: `--fold zara1` alone draws what zara1
-            # draws in the five-fold table.
-            rng = np.random.default_rng([seed, FOLDS.index(fold)])
-            per[fold] = evaluate_windows(
-                pred, tests[fold], n_samples=n_samples, rng=rng, bar=bar, extras=True
-            )
-            per[fold].update(
-                n_windows=tests[fold].n_windows,
-                n_peds=tests[fold].n_peds,
-                seconds=time.perf_counter() - t0,
-            )
+            if (name, fold) in scored:  # the workers' forecasts: here only the laws and spread are read
+                pred = load_predictor(name, fold, **{**load, "inference": "eager"})
+                parts, seconds = scored[name, fold]
+                per[fold] = combine_batches(pred, tests[fold], parts, extras=True)
+            else:
+                t0 = time.perf_counter()
+                pred = load_predictor(name, fold, **load)
+                # Keyed by the fold, not its place in fold_list: `--fold zara1` alone draws what
+                # zara1 draws in the five-fold table.
+                rng = np.random.default_rng([seed, FOLDS.index(fold)])
+                per[fold] = evaluate_windows(
+                    pred, tests[fold], n_samples=n_samples, rng=rng, bar=bar, extras=True
+                )
+                seconds = time.perf_counter() - t0
+            per[fold].update(n_windows=tests[fold].n_windows, n_peds=tests[fold].n_peds, seconds=seconds)
         if len(fold_list) == len(FOLDS):
             per["average"] = {m: float(np.mean([per[f][m] for f in fold_list])) for m in METRICS}
             per["average"]["calibration"] = {
@@ -699,6 +827,7 @@ def evaluate(
         "seed": seed,
         "precision": precision,
         "inference": inference,
+        "workers": workers,
         "ade_ped/fde_ped": "best-of-K per pedestrian (Social-STGCNN)",
         "ade_scene/fde_scene": "best-of-K per scene (Social-GAN)",
         "nll": (

@@ -173,6 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         weights=args.weights,
         precision=args.precision,
         inference=args.inference,
+        workers=args.workers,
         progress=not args.quiet,
     )
     if plot_path is not None:
@@ -707,6 +708,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--inference",
         help="Social-PEC's kernels: compiled (fp32's default; faster, within eager's own rounding) or eager",
+    )
+    e.add_argument(
+        "--workers",
+        type=_count(1, 256),
+        default=1,
+        help="worker processes of one torch thread each: the numbers of one process on one thread (default 1)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument(
