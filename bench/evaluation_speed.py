@@ -35,6 +35,7 @@ from simcrowd.core.types import History
 from simcrowd.prediction.data import FOLDS, load_split
 from simcrowd.prediction.evaluation import DT_S, OBS_LEN, PRED_LEN, evaluate, window_batches
 from simcrowd.prediction.predictors.registry import SocialPEC
+from simcrowd.prediction.predictors.social_pec import fastest_precision
 
 TOLERANCE_M = 1e-4
 SHIFT_M = 1e-5  # a translation that changes only rounding: eager's own floor
@@ -88,14 +89,16 @@ def deterministic_mean(p: SocialPEC, obs: np.ndarray, groups: np.ndarray, shift:
     return fc.mean - shift
 
 
-def deterministic_gaps(data: str | None, folds: list[str]) -> tuple[float, float]:
-    """Largest |compiled - eager| of the deterministic forecast over every test window, and eager's
+def deterministic_gaps(data: str | None, folds: list[str], precision: str) -> tuple[float, float]:
+    """Largest |compiled - eager (fp32)| of the deterministic forecast over every test window (compiled
+    in ``precision``), and eager's
     own rounding floor: the largest move of eager's forecasts when each window is translated by
     ``SHIFT_M`` (the model is translation-invariant, so only the floats' rounding changes). Metres."""
     gap = floor = 0.0
     for fold in folds:
         w = load_split(data, fold, "test")
-        eager, compiled = (SocialPEC.load(None, fold=fold, inference=i) for i in ("eager", "compiled"))
+        eager = SocialPEC.load(None, fold=fold, inference="eager")
+        compiled = SocialPEC.load(None, fold=fold, precision=precision, inference="compiled")
         groups = w.window_index()
         for a, b in window_batches(w, 1):
             lo, hi = w.offsets[a], w.offsets[b]
@@ -125,24 +128,28 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     folds = list(FOLDS) if args.folds == ["all"] else args.folds
 
-    def run(inference: str, seed: int, workers: int = 1) -> tuple[float, dict[str, Any]]:
+    def run(inference: str, seed: int, precision: str, workers: int = 1) -> tuple[float, dict[str, Any]]:
         t0 = time.perf_counter()
         r = evaluate(
             args.data,
             folds=folds,
             n_samples=args.samples,
             seed=seed,
+            precision=precision,
             inference=inference,
             workers=workers,
             progress=False,
         )
         wall = time.perf_counter() - t0
-        print(f"{inference:8s} seed {seed}, {workers} worker(s): {wall:7.1f} s", flush=True)
+        print(f"{inference:8s} {precision:12s} seed {seed}, {workers} worker(s): {wall:7.1f} s", flush=True)
         return wall, r
 
-    eager_s, eager = run("eager", 0)
-    compiled = [run("compiled", s) for s in range(args.seeds)]
-    workers_s, in_workers = run("compiled", 0, args.workers)
+    # The evaluation's default: compiled, in the fastest precision within the tolerance here.
+    best = fastest_precision()
+    eager_s, eager = run("eager", 0, "fp32")
+    compiled = [run("compiled", s, best) for s in range(args.seeds)]
+    fp32_s = compiled[0][0] if best == "fp32" else run("compiled", 0, "fp32")[0]
+    workers_s, in_workers = run("compiled", 0, best, args.workers)
     # The workers' numbers against the one process's: equal to the last digit where that process runs
     # one thread too (tests/test_evaluation.py); its threads here move the last digits.
     one = {k: v for k, v in leaves(compiled[0][1]) if not k.endswith(("/seconds", "/workers"))}
@@ -159,7 +166,7 @@ def main() -> int:
         row["within"] += int(gap <= spread)
         row["gap"] = max(row["gap"], gap)
         row["spread"] = max(row["spread"], spread)
-    det_gap, floor = deterministic_gaps(args.data, folds)
+    det_gap, floor = deterministic_gaps(args.data, folds, best)
     within = all(r["within"] == r["n"] for r in rows.values())
     ok = det_gap <= TOLERANCE_M and within
     per_fold = {
@@ -194,13 +201,17 @@ def main() -> int:
         body = (
             f"`simcrowd predict evaluate` as the CLI runs it (`evaluation.evaluate`, every column, "
             f"K = {args.samples}, folds {', '.join(folds)}), timed whole, {torch.get_num_threads()} "
-            f"torch threads. *eager*: torch's kernels op by op (seed 0); *compiled*: the encoders as "
-            f"`torch.compile` kernels (`SocialPECNet.set_inference`), seeds 0 to {args.seeds - 1}; the "
-            "compiled runs include compiling (once per process).\n\n"
+            f"torch threads. *eager*: torch's kernels op by op, fp32 (seed 0); *compiled*: the encoders "
+            f"as `torch.compile` kernels (`SocialPECNet.set_inference`) in the evaluation's default "
+            f"precision on this host, {best} (`fastest_precision`: bf16 in the sampled forecasts on a "
+            f"CPU with bf16 units), seeds 0 to {args.seeds - 1}; the compiled runs include compiling "
+            "(once per process).\n\n"
             "| | wall time (s) |\n|---|---|\n"
-            f"| eager, seed 0 | {eager_s:.1f} |\n"
-            + "".join(f"| compiled, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
-            + f"| compiled, seed 0, `--workers {args.workers}` (one thread each) | {workers_s:.1f} |\n"
+            f"| eager, fp32, seed 0 | {eager_s:.1f} |\n"
+            + "".join(f"| compiled, {best}, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
+            + ("" if best == "fp32" else f"| compiled, fp32, seed 0 | {fp32_s:.1f} |\n")
+            + f"| compiled, {best}, seed 0, `--workers {args.workers}` (one thread each) "
+            f"| {workers_s:.1f} |\n"
             + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**; the compiled run in "
             f"{args.workers} worker processes against the same run in one: **{walls[0] / workers_s:.2f}x**. "
             f"Every score of the workers' run is within a relative **{workers_gap:.1e}** of the "
@@ -222,7 +233,9 @@ def main() -> int:
         )
         data = {
             "eager_s": eager_s,
+            "precision": best,
             "compiled_s": walls,
+            "compiled_fp32_s": fp32_s,
             "workers": args.workers,
             "workers_s": workers_s,
             "workers_gap_rel": workers_gap,

@@ -80,7 +80,10 @@ class PlainEncoder(nn.Module):
             self.conv.weight.copy_(enc.conv.weight.view(-1, enc.kernel, n).transpose(1, 2))
             self.conv.bias.copy_(enc.conv.bias)
 
-    def forward(self, phi: torch.Tensor, *, activate: bool = True) -> torch.Tensor:
+    def forward(
+        self, phi: torch.Tensor, *, activate: bool = True, conv_dtype: torch.dtype = torch.float32
+    ) -> torch.Tensor:
+        assert conv_dtype == torch.float32  # the plain reference runs as trained
         x = torch.tanh(self.pec(phi)).transpose(1, 2)
         x = F.max_pool1d(x, 2, 2, ceil_mode=True)
         y = self.conv(x).transpose(1, 2).flatten(1)
@@ -109,7 +112,10 @@ class ExportedEncoder(nn.Module):
         super().__init__()
         self.calls = {act: _export(_EncoderFn(enc, act), runtime, threads) for act in (True, False)}
 
-    def fused(self, phi: torch.Tensor, *, activate: bool) -> torch.Tensor:
+    def fused(
+        self, phi: torch.Tensor, *, activate: bool, conv_dtype: torch.dtype = torch.float32
+    ) -> torch.Tensor:
+        assert conv_dtype == torch.float32  # exported in fp32
         return self.calls[activate](phi)
 
 

@@ -429,8 +429,8 @@ def test_a_spawn_outside_explicit_bounds_is_refused_and_named_once(tmp_path: Pat
             "unknown inference 'compild'; did you mean 'compiled'?",
         ),
         (
-            ["predict", "evaluate", "--precision", "bf16", "--inference", "compiled"],
-            "inference 'compiled' runs in fp32; bf16 precision is eager only",
+            ["predict", "evaluate", "--precision", "bf16-sample"],
+            "unknown precision 'bf16-sample'; did you mean 'bf16-samples'?",
         ),
         (["scenarios", "list", "--tag", "replayy"], "unknown scenario tag 'replayy'; did you mean 'replay'?"),
     ],

@@ -253,13 +253,14 @@ def test_gym_speed(bench: Bench, real_data: Path) -> None:
 def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
     bench: Bench, tmp_path: Path, real_data: Path
 ) -> None:
-    # The smallest fold, 4 samples: eager once, compiled at two seeds; the bench fails unless the
+    # The smallest fold, 4 samples: eager once, compiled (the default precision here) at three seeds
+    # (two give each score a single difference for its spread); the bench fails unless the
     # deterministic forecasts agree within 1e-4 m and every sampled score within its seed spread.
     page = tmp_path / "evaluation-speed.md"
-    args = ("--data", real_data, "--folds", "eth", "--seeds", "2", "--samples", "4", "--page", page)
+    args = ("--data", real_data, "--folds", "eth", "--seeds", "3", "--samples", "4", "--page", page)
     rc, out = bench("evaluation_speed", *args)
     assert rc == 0 and "within tolerance: True" in out
-    assert re.search(r"^eager [\d.]+ s, compiled median [\d.]+ s over 2 seeds: [\d.]+x$", out, re.M)
+    assert re.search(r"^eager [\d.]+ s, compiled median [\d.]+ s over 3 seeds: [\d.]+x$", out, re.M)
     data = page_json(page)["data"]
     assert data["within_tolerance"] is True and 0 < data["deterministic_gap_m"] <= 1e-4
     assert data["workers"] == 2 and data["workers_gap_rel"] < 1e-6  # the same draws, threads' rounding

@@ -226,9 +226,15 @@ def test_bf16_convolutions_move_forecasts_by_millimetres() -> None:
     net = SocialPECNet().eval()
     hist = random_scene(12)
     exact, _ = rollout(net, hist, horizon=12, n_samples=0)
+    noise = torch.randn(20, 12, 12, 2, generator=torch.Generator().manual_seed(0))
+    exact_s, _ = rollout(net, hist, horizon=12, n_samples=20, noise=noise)
     fast, _ = rollout(net.set_precision("bf16"), hist, horizon=12, n_samples=0)
-    assert net.context_enc.conv_dtype == torch.bfloat16
     assert not torch.equal(exact, fast) and (exact - fast).abs().max() < 5e-3
+    # bf16-samples: the deterministic forecast fp32's to the bit, the sampled ones bf16's.
+    net.set_precision("bf16-samples")
+    assert torch.equal(rollout(net, hist, horizon=12, n_samples=0)[0], exact)
+    fast_s, _ = rollout(net, hist, horizon=12, n_samples=20, noise=noise)
+    assert not torch.equal(exact_s, fast_s) and (exact_s - fast_s).abs().max() < 5e-3
     again, _ = rollout(net.set_precision("fp32"), hist, horizon=12, n_samples=0)
     assert torch.equal(again, exact)
     with pytest.raises(Exception, match="did you mean 'bf16'"):
@@ -253,9 +259,15 @@ def test_compiled_inference_stays_within_a_tenth_of_a_millimetre_of_eager() -> N
     assert (eager - fused).abs().max() < 1e-4
     assert (eager_s - fused_s).abs().max() < 1e-3
     assert torch.equal(fused, rollout(pred.net, hist, horizon=12, n_samples=0)[0])  # reproducible
-    with pytest.raises(ConfigError, match="bf16 precision is eager only"):
-        pred.net.set_precision("bf16")
-    pred.net.set_inference("eager")
+    # bf16-samples in the compiled kernels: the deterministic forecast the compiled fp32 one.
+    pred.net.set_precision("bf16-samples")
+    assert torch.equal(rollout(pred.net, hist, horizon=12, n_samples=0)[0], fused)
+    bf16_s = rollout(pred.net, hist, horizon=12, n_samples=20, noise=noise)[0]
+    # The samples move by centimetres where they spread by metres (bench/evaluation_speed.py checks
+    # that their scores stay within the seed-to-seed spread).
+    spread = fused_s[:, :, -1].std(0).mean()
+    assert not torch.equal(bf16_s, fused_s) and (bf16_s - fused_s).abs().max() < 0.05 * spread, spread
+    pred.net.set_precision("fp32").set_inference("eager")
     assert torch.equal(rollout(pred.net, hist, horizon=12, n_samples=0)[0], eager)
     with pytest.raises(UnknownNameError, match="did you mean 'compiled'"):
         pred.net.set_inference("compild")

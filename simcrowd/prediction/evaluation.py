@@ -63,6 +63,7 @@ from simcrowd.prediction.predictors.social_pec import (
     SocialPECNet,
     check_inference,
     ego_frames,
+    fastest_precision,
     finite_k_factor,
 )
 
@@ -731,17 +732,19 @@ def evaluate(
     n_samples: int = 20,
     seed: int = 0,
     weights: str | os.PathLike[str] | None = None,
-    precision: str = "fp32",
-    inference: str | None = None,
+    precision: str | None = None,
+    inference: str = "compiled",
     workers: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate each predictor on each fold's test split; ``folds`` None or ['all'] is all five.
 
     Social-PEC uses the shipped weights trained without the fold; ``weights`` a checkpoint for
-    every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each. ``inference``: its
-    kernels (``SocialPECNet.set_inference``); None is "compiled" in fp32, the fastest within the
-    tolerance (``bench/evaluation_speed.py``), and "eager" for bf16, which only eager runs.
+    every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each. ``inference`` and
+    ``precision``: its kernels and its convolutions' dtypes (``SocialPECNet.set_inference``,
+    ``set_precision``); the defaults are the fastest within issue 35's tolerance here (compiled,
+    and ``fastest_precision``: bf16 in the sampled forecasts on a CPU with bf16 units, else fp32;
+    ``bench/evaluation_speed.py``).
     ``workers`` > 1 scores the batches of windows in that many processes of one torch thread each,
     with the numbers of one process on one thread (each fold's ``seconds`` are then summed over the
     workers; torch's threads move the last digits).
@@ -755,8 +758,7 @@ def evaluate(
     if folds and "all" in folds and list(folds) != ["all"]:
         raise ConfigError(f"folds: 'all' is every fold; give it alone or name the folds, found {list(folds)}")
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
-    if inference is None:
-        inference = "compiled" if precision == "fp32" else "eager"
+    precision = precision or fastest_precision()
     check_inference(inference, precision)  # before the data loads and the progress bar starts
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work

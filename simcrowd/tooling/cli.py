@@ -703,17 +703,20 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the shipped ones)",
     )
     e.add_argument(
-        "--precision", default="fp32", help="Social-PEC convolutions in fp32 (default, as trained) or bf16"
+        "--precision",
+        help="Social-PEC's convolutions: fp32 (as trained), bf16, or bf16-samples (bf16 in the sampled "
+        "forecasts only; the default on a CPU with bf16 units, fp32 elsewhere)",
     )
     e.add_argument(
         "--inference",
-        help="Social-PEC's kernels: compiled (fp32's default; faster, within eager's own rounding) or eager",
+        default="compiled",
+        help="Social-PEC's kernels: compiled (default; faster, within eager's own rounding) or eager",
     )
     e.add_argument(
         "--workers",
         type=_count(1, 256),
         default=1,
-        help="worker processes of one torch thread each: the numbers of one process on one thread (default 1)",
+        help="worker processes of one thread each (the numbers of one process on one thread; default 1)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument(

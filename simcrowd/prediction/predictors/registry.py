@@ -22,6 +22,7 @@ from simcrowd.prediction.predictors.checkpoint import read_checkpoint
 from simcrowd.prediction.predictors.conformance import ConformanceError, check_predictor
 from simcrowd.prediction.predictors.social_pec import (
     INFERENCE,
+    PRECISIONS,
     SocialPECNet,
     ego_frames,
     finite_k_factor,
@@ -97,7 +98,8 @@ class SocialPEC:
     ) -> SocialPEC:
         """From a checkpoint file, or the shipped weights of ``fold`` when ``weights`` is None.
 
-        ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``);
+        ``precision='bf16'`` runs the encoders' convolutions in bfloat16 (faster, see ``Encoder``),
+        'bf16-samples' only those of sampled forecasts (``SocialPECNet.set_precision``);
         ``inference='compiled'`` runs them as compiled kernels (see ``SocialPECNet.set_inference``).
         """
         net, info = read_checkpoint(weights if weights is not None else shipped_weights(fold))
@@ -184,7 +186,7 @@ _BUILTIN: tuple[tuple[str, Callable[..., Predictor], dict[str, Option]], ...] = 
             {
                 "weights": Option(str, what="a checkpoint path"),
                 "fold": Option(str, choices=WEIGHT_NAMES),
-                "precision": Option(str, choices=("fp32", "bf16")),
+                "precision": Option(str, choices=tuple(PRECISIONS)),
                 "inference": Option(str, choices=INFERENCE),
             },
         )

@@ -282,7 +282,8 @@ class Encoder(nn.Module):
     steps (``nn.Conv1d``'s function in the (B, T, N) layout the PEC produces, with no transposes).
 
     ``conv_dtype = torch.bfloat16`` runs that product in bfloat16 (inference only): the CPU's bf16
-    matrix units do it several times faster, and 12-step forecasts move by about a millimetre.
+    matrix units do it several times faster, and 12-step forecasts move by about a millimetre
+    (``SocialPECNet.set_precision`` picks it per forecast form).
 
     ``activate=False`` returns the convolution's output before its tanh, for a caller that max-pools
     first: tanh is monotonic, so pooling then tanh is the same function, bit for bit, on fewer
@@ -294,7 +295,6 @@ class Encoder(nn.Module):
         self.pec = PEC(n_patterns, kernel, eps_m)
         self.conv = nn.Linear(kernel * n_patterns, channels)
         self.kernel = kernel
-        self.conv_dtype = torch.float32
 
     def fused_args(self) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, float, int]:
         """``encode_fused``'s arguments between the track and ``activate``: this encoder's weights."""
@@ -302,23 +302,25 @@ class Encoder(nn.Module):
         w, neg_scale = pec._distance_weights(), -pec.log_scale.exp()
         return w, pec.bias, neg_scale, self.conv.weight, self.conv.bias, pec.eps_m**2, self.kernel
 
-    def fused(self, phi: Tensor, *, activate: bool) -> Tensor:
+    def fused(self, phi: Tensor, *, activate: bool, conv_dtype: torch.dtype = torch.float32) -> Tensor:
         """``forward`` in inference, as one compiled kernel (``SocialPECNet.set_inference``)."""
-        return compiled_encode()(phi, *self.fused_args(), activate)
+        return compiled_encode()(phi, *self.fused_args(), activate, conv_dtype)
 
-    def forward(self, phi: Tensor, *, activate: bool = True) -> Tensor:
+    def forward(
+        self, phi: Tensor, *, activate: bool = True, conv_dtype: torch.dtype = torch.float32
+    ) -> Tensor:
         d = self.pec.summed_distances(phi)  # (B, T', N)
         t = d.shape[1]
         pooled = torch.minimum(d[:, 0 : t - 1 : 2], d[:, 1:t:2])  # pairs (0, 1), (2, 3), ...
         if t % 2:  # ceil mode: the last step is a window of its own
             pooled = torch.cat([pooled, d[:, t - 1 :]], 1)
-        x = torch.tanh(self.pec.activation(pooled)).to(self.conv_dtype)  # (B, T'', N)
+        x = torch.tanh(self.pec.activation(pooled)).to(conv_dtype)  # (B, T'', N)
         t_enc = x.shape[1] - self.kernel + 1
         x = torch.cat([x[:, k : k + t_enc] for k in range(self.kernel)], -1)
-        if self.conv_dtype == torch.float32:
+        if conv_dtype == torch.float32:
             y = self.conv(x)
         else:
-            y = torch.nn.functional.linear(x, self.conv.weight.to(self.conv_dtype)).float() + self.conv.bias
+            y = torch.nn.functional.linear(x, self.conv.weight.to(conv_dtype)).float() + self.conv.bias
         return torch.tanh(y).flatten(1) if activate else y.flatten(1)
 
 
@@ -338,12 +340,14 @@ def encode_fused(
     eps2: float,
     length: int,
     activate: bool,
+    conv_dtype: torch.dtype = torch.float32,
 ) -> Tensor:
     """``Encoder.forward`` as one function of its parameters, for ``torch.compile``: every step from
     the track to the convolution's input fuses into one loop (eager runs a product of inner size 4
     and eight passes over a (B, T, L * N) tensor), and the tanh is ``fast_tanh``. The convolution
     stays a BLAS call. ``w`` is ``PEC._distance_weights``: its rows (-2 p_x, -2 p_y, 1, |p|^2 + eps^2)
-    make the same squared distances as its product, element by element."""
+    make the same squared distances as its product, element by element. ``conv_dtype`` as in
+    ``Encoder``."""
     t = phi.shape[1]
     n = bias.shape[0]
     xx = phi.square().sum(-1, keepdim=True)
@@ -359,26 +363,58 @@ def encode_fused(
     x = fast_tanh(torch.addcmul(bias, torch.log(pooled), neg_scale))
     t_enc = x.shape[1] - length + 1
     x = torch.cat([x[:, k : k + t_enc] for k in range(length)], -1)
-    y = torch.nn.functional.linear(x, conv_w, conv_b)
+    if conv_dtype == torch.float32:
+        y = torch.nn.functional.linear(x, conv_w, conv_b)
+    else:
+        y = torch.nn.functional.linear(x.to(conv_dtype), conv_w.to(conv_dtype)).float() + conv_b
     return (fast_tanh(y) if activate else y).flatten(1)
 
 
 @functools.cache
 def compiled_encode() -> Callable[..., Tensor]:
     """``encode_fused`` compiled once per process, for any batch size (``dynamic=True``)."""
+    # One kernel per (activate, conv_dtype) and torch thread count (a forked evaluation worker runs
+    # one): past torch's default of 8 per function the rest would silently run eager.
+    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 32)
     return torch.compile(encode_fused, dynamic=True)
 
 
 # Inference backends of ``SocialPECNet.set_inference``.
 INFERENCE = ("eager", "compiled")
+# ``SocialPECNet.set_precision``'s names: the encoders' convolution dtype in the deterministic and in
+# the sampled forecasts. "bf16-samples" keeps the deterministic forecast fp32's to the bit and runs
+# the twenty-fold costlier sampled rollouts on the bf16 matrix units, where the samples only need to
+# match fp32's in distribution (bench/evaluation_speed.py).
+PRECISIONS = {
+    "fp32": (torch.float32, torch.float32),
+    "bf16": (torch.bfloat16, torch.bfloat16),
+    "bf16-samples": (torch.float32, torch.bfloat16),
+}
 
 
 def check_inference(inference: str, precision: str) -> None:
-    """Refuse an unknown inference backend, or the compiled kernels with bf16 (only eager runs it)."""
+    """Refuse an unknown inference backend or precision."""
     if inference not in INFERENCE:
         raise UnknownNameError("inference", inference, INFERENCE)
-    if inference == "compiled" and precision != "fp32":
-        raise ConfigError("inference 'compiled' runs in fp32; bf16 precision is eager only")
+    if precision not in PRECISIONS:
+        raise UnknownNameError("precision", precision, PRECISIONS)
+
+
+def has_bf16_units() -> bool:
+    """Whether this host's CPU does bf16 matrix products in hardware (AVX-512 BF16 or AMX), where
+    they run several times faster than fp32's and elsewhere far slower."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((ln.split(":", 1)[1].split() for ln in f if ln.startswith("flags")), [])
+    except OSError:
+        return False
+    return bool({"avx512_bf16", "amx_bf16"} & set(flags))
+
+
+def fastest_precision() -> str:
+    """The fastest precision within issue 35's tolerance here: "bf16-samples" on a CPU with bf16
+    units, else "fp32"."""
+    return "bf16-samples" if has_bf16_units() else "fp32"
 
 
 # Pairs per context-encoder call. Training's gradient sums depend on the chunks, so its size is
@@ -409,6 +445,7 @@ class SocialPECNet(nn.Module):
             nn.init.zeros_(last.bias)
         self.head = nn.Sequential(*layers, last)
         self.inference = "eager"
+        self.precision = "fp32"
 
     def set_inference(self, inference: str) -> SocialPECNet:
         """'eager' (torch's kernels, op by op: the floats every other host gets) or 'compiled' (the
@@ -417,14 +454,15 @@ class SocialPECNet(nn.Module):
         compiler, and compiles for about 20 s on first use in a process, or a few with torch's
         cache warm). Compiling happens here, so a machine that cannot is refused in one line
         before any work."""
-        check_inference(inference, "fp32" if self.target_enc.conv_dtype == torch.float32 else "bf16")
+        check_inference(inference, self.precision)
         if inference == "compiled":
             probe = torch.zeros(2, self.config.obs_len, 2)
             try:  # torch's compiler warns of its own deprecations, nothing a user can act on
                 with torch.inference_mode(), warnings.catch_warnings():
                     warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.")
-                    self.target_enc.fused(probe, activate=True)
-                    self.context_enc.fused(probe, activate=False)
+                    for dt in set(PRECISIONS[self.precision]):
+                        self.target_enc.fused(probe, activate=True, conv_dtype=dt)
+                        self.context_enc.fused(probe, activate=False, conv_dtype=dt)
             except Exception as e:  # the compiler's own errors have no common base class
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise ConfigError(
@@ -434,20 +472,24 @@ class SocialPECNet(nn.Module):
         return self
 
     def set_precision(self, precision: str) -> SocialPECNet:
-        """'fp32' (as trained) or 'bf16' (the encoders' convolutions in bfloat16, for inference)."""
-        dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
-        if precision not in dtypes:
-            raise UnknownNameError("precision", precision, dtypes)
-        if precision != "fp32" and self.training:
-            raise ConfigError("bf16 precision is for inference; call .eval() first")
+        """The encoders' convolutions (``PRECISIONS``): 'fp32' (as trained), 'bf16' (bfloat16, for
+        inference) or 'bf16-samples' (fp32 in deterministic forecasts, bf16 in sampled ones)."""
         check_inference(self.inference, precision)
-        self.target_enc.conv_dtype = self.context_enc.conv_dtype = dtypes[precision]
-        return self
+        if precision != "fp32" and self.training:
+            raise ConfigError(f"{precision} precision is for inference; call .eval() first")
+        self.precision = precision
+        return self.set_inference(self.inference)  # compiled kernels for its dtypes, checked here
 
-    def forward(self, target: Tensor, context: Tensor, owner: Tensor) -> Tensor:
-        """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``."""
+    def forward(self, target: Tensor, context: Tensor, owner: Tensor, *, sampled: bool = False) -> Tensor:
+        """``target (B, T, 2)``, ``context (Q, T, 2)`` with ``owner (Q,)`` its target -> ``(B, 5)``;
+        ``sampled``: a step of a sampled rollout (its convolutions in the precision's sampled dtype)."""
         fused = self.inference == "compiled" and not self.training
-        h_target = self.target_enc.fused(target, activate=True) if fused else self.target_enc(target)
+        dt = PRECISIONS[self.precision][sampled]
+        h_target = (
+            self.target_enc.fused(target, activate=True, conv_dtype=dt)
+            if fused
+            else self.target_enc(target, conv_dtype=dt)
+        )
         # In inference the pairs are max-pooled before the context encoder's last tanh (monotonic:
         # the same function, one tanh per target instead of one per pair); tanh(-inf) = -1 is the
         # pooled value of a target without neighbours, as in training.
@@ -457,9 +499,9 @@ class SocialPECNet(nn.Module):
         for a in range(0, context.shape[0], chunk):
             part = context[a : a + chunk]
             h_ctx = (
-                self.context_enc.fused(part, activate=False)
+                self.context_enc.fused(part, activate=False, conv_dtype=dt)
                 if fused
-                else self.context_enc(part, activate=not fast)
+                else self.context_enc(part, activate=not fast, conv_dtype=dt)
             )
             idx = owner[a : a + chunk, None].expand(-1, self.context_dim)
             pooled = self._pool(pooled, idx, h_ctx)
@@ -668,7 +710,7 @@ def rollout(
             owner, neigh = owner[near], neigh[near]
         target = to_frame(window, origin, rot)
         context = to_frame(window[neigh], origin[owner], rot[owner])
-        out = net(target, context, owner)
+        out = net(target, context, owner, sampled=n_samples > 0)
         if h == 0 and k > 1:  # every sample starts from the same history: predict once, then branch
             out, origin, rot = (x.repeat(k, *[1] * (x.dim() - 1)) for x in (out, origin, rot))
             window = window.repeat(k, 1, 1)
