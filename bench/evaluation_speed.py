@@ -3,7 +3,8 @@ compiled kernels, in one run, and whether the compiled ones stay within issue 35
 
 Each run is ``evaluation.evaluate`` as the CLI calls it (every column, 20 samples, the shipped
 weights of each fold), timed whole: loading, compiling, forecasting and scoring. *eager* runs once at
-seed 0 (the baseline); *compiled* at seeds 0 .. S-1. The tolerance:
+seed 0 (the baseline); *compiled* at seeds 0 .. S-1; compiled with ``bf16-samples`` (bf16 in the
+sampled forecasts) and compiled in worker processes at seed 0. The tolerance:
 
 - deterministic forecasts: the largest difference from eager's at any step of any test window of
   the folds, at most 1e-4 m (a pass over every window with both kernels, after the timed runs),
@@ -35,7 +36,6 @@ from simcrowd.core.types import History
 from simcrowd.prediction.data import FOLDS, load_split
 from simcrowd.prediction.evaluation import DT_S, OBS_LEN, PRED_LEN, evaluate, window_batches
 from simcrowd.prediction.predictors.registry import SocialPEC
-from simcrowd.prediction.predictors.social_pec import fastest_precision
 
 TOLERANCE_M = 1e-4
 SHIFT_M = 1e-5  # a translation that changes only rounding: eager's own floor
@@ -89,16 +89,15 @@ def deterministic_mean(p: SocialPEC, obs: np.ndarray, groups: np.ndarray, shift:
     return fc.mean - shift
 
 
-def deterministic_gaps(data: str | None, folds: list[str], precision: str) -> tuple[float, float]:
-    """Largest |compiled - eager (fp32)| of the deterministic forecast over every test window (compiled
-    in ``precision``), and eager's
+def deterministic_gaps(data: str | None, folds: list[str]) -> tuple[float, float]:
+    """Largest |compiled - eager| of the deterministic forecast over every test window, and eager's
     own rounding floor: the largest move of eager's forecasts when each window is translated by
     ``SHIFT_M`` (the model is translation-invariant, so only the floats' rounding changes). Metres."""
     gap = floor = 0.0
     for fold in folds:
         w = load_split(data, fold, "test")
         eager = SocialPEC.load(None, fold=fold, inference="eager")
-        compiled = SocialPEC.load(None, fold=fold, precision=precision, inference="compiled")
+        compiled = SocialPEC.load(None, fold=fold, inference="compiled")
         groups = w.window_index()
         for a, b in window_batches(w, 1):
             lo, hi = w.offsets[a], w.offsets[b]
@@ -144,12 +143,12 @@ def main() -> int:
         print(f"{inference:8s} {precision:12s} seed {seed}, {workers} worker(s): {wall:7.1f} s", flush=True)
         return wall, r
 
-    # The evaluation's default: compiled, in the fastest precision within the tolerance here.
-    best = fastest_precision()
+    # The evaluation's default (compiled, fp32) at every seed: its seeds give the spread; bf16 in the
+    # sampled forecasts once, the candidate held to the same spread.
     eager_s, eager = run("eager", 0, "fp32")
-    compiled = [run("compiled", s, best) for s in range(args.seeds)]
-    fp32_s = compiled[0][0] if best == "fp32" else run("compiled", 0, "fp32")[0]
-    workers_s, in_workers = run("compiled", 0, best, args.workers)
+    compiled = [run("compiled", s, "fp32") for s in range(args.seeds)]
+    bf16_s, bf16 = run("compiled", 0, "bf16-samples")
+    workers_s, in_workers = run("compiled", 0, "fp32", args.workers)
     # The workers' numbers against the one process's: equal to the last digit where that process runs
     # one thread too (tests/test_evaluation.py); its threads here move the last digits.
     one = {k: v for k, v in leaves(compiled[0][1]) if not k.endswith(("/seconds", "/workers"))}
@@ -157,16 +156,28 @@ def main() -> int:
     workers_gap = max(abs(many[k] - v) / max(abs(v), 1e-12) for k, v in one.items())
     walls = [w for w, _ in compiled]
     ref, seeds = sampled_scores(eager), [sampled_scores(r) for _, r in compiled]
-    rows: dict[str, dict[str, float]] = {}
-    for path, v in ref.items():
-        vals = np.array([s[path] for s in seeds])
-        row = rows.setdefault(family(path), {"n": 0, "within": 0, "gap": 0.0, "spread": 0.0})
-        gap, spread = abs(seeds[0][path] - v), float(np.ptp(vals))
-        row["n"] += 1
-        row["within"] += int(gap <= spread)
-        row["gap"] = max(row["gap"], gap)
-        row["spread"] = max(row["spread"], spread)
-    det_gap, floor = deterministic_gaps(args.data, folds, best)
+    spread = {path: float(np.ptp([s[path] for s in seeds])) for path in ref}
+
+    def within_spread(candidate: dict[str, float]) -> tuple[dict[str, dict[str, float]], list[str]]:
+        """Per family of scores: how many of ``candidate``'s are within the seed spread of eager's at
+        seed 0, the largest gap and spread; and the paths outside it, farthest first."""
+        rows: dict[str, dict[str, float]] = {}
+        outside = []
+        for path, v in ref.items():
+            row = rows.setdefault(family(path), {"n": 0, "within": 0, "gap": 0.0, "spread": 0.0})
+            gap = abs(candidate[path] - v)
+            row["n"] += 1
+            row["within"] += int(gap <= spread[path])
+            row["gap"] = max(row["gap"], gap)
+            row["spread"] = max(row["spread"], spread[path])
+            if gap > spread[path]:
+                outside.append((gap - spread[path], f"{path}: gap {gap:.4g}, spread {spread[path]:.4g}"))
+        return rows, [t for _, t in sorted(outside, reverse=True)]
+
+    rows, _ = within_spread(seeds[0])
+    bf16_rows, bf16_outside = within_spread(sampled_scores(bf16))
+    bf16_ok = all(r["within"] == r["n"] for r in bf16_rows.values())
+    det_gap, floor = deterministic_gaps(args.data, folds)
     within = all(r["within"] == r["n"] for r in rows.values())
     ok = det_gap <= TOLERANCE_M and within
     per_fold = {
@@ -192,50 +203,64 @@ def main() -> int:
         gaps = f"largest gap {r['gap']:.4g}, spread {r['spread']:.4g}"
         print(f"{name:28s} {r['within']}/{r['n']} within the seed spread; {gaps}")
     print("within tolerance:", ok)
+    print(
+        f"compiled bf16-samples, seed 0: {bf16_s:.1f} s ({walls[0] / bf16_s:.2f}x compiled fp32's at seed 0)"
+    )
+    for name, r in bf16_rows.items():
+        gaps = f"largest gap {r['gap']:.4g}, spread {r['spread']:.4g}"
+        print(f"  {name:26s} {r['within']}/{r['n']} within the seed spread; {gaps}")
+    for line in bf16_outside[:8]:
+        print(f"  outside: {line}")
+    print("bf16-samples within tolerance:", bf16_ok)
     if args.page:
         fold_rows = "\n".join(f"| {f} | {e:.1f} | {c:.1f} | {e / c:.2f} |" for f, (e, c) in per_fold.items())
         score_rows = "\n".join(
-            f"| {k} | {r['within']} / {r['n']} | {r['gap']:.4g} | {r['spread']:.4g} |"
-            for k, r in rows.items()
+            f"| {k} | {r['within']} / {r['n']} | {r['gap']:.4g} | {b['within']} / {b['n']} | {b['gap']:.4g} "
+            f"| {r['spread']:.4g} |"
+            for (k, r), b in zip(rows.items(), bf16_rows.values(), strict=True)
         )
+        outside = "".join(f"- {line}\n" for line in bf16_outside[:8])
         body = (
             f"`simcrowd predict evaluate` as the CLI runs it (`evaluation.evaluate`, every column, "
             f"K = {args.samples}, folds {', '.join(folds)}), timed whole, {torch.get_num_threads()} "
-            f"torch threads. *eager*: torch's kernels op by op, fp32 (seed 0); *compiled*: the encoders "
-            f"as `torch.compile` kernels (`SocialPECNet.set_inference`) in the evaluation's default "
-            f"precision on this host, {best} (`fastest_precision`: bf16 in the sampled forecasts on a "
-            f"CPU with bf16 units), seeds 0 to {args.seeds - 1}; the compiled runs include compiling "
-            "(once per process).\n\n"
+            f"torch threads. *eager*: torch's kernels op by op (seed 0); *compiled*: the encoders as "
+            f"`torch.compile` kernels (`SocialPECNet.set_inference`), the evaluation's default, seeds 0 "
+            f"to {args.seeds - 1}; *bf16-samples*: the same with the sampled forecasts' convolutions in "
+            "bf16 (`SocialPECNet.set_precision`), seed 0. All fp32 but that one; the compiled runs "
+            "include compiling (once per process).\n\n"
             "| | wall time (s) |\n|---|---|\n"
-            f"| eager, fp32, seed 0 | {eager_s:.1f} |\n"
-            + "".join(f"| compiled, {best}, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
-            + ("" if best == "fp32" else f"| compiled, fp32, seed 0 | {fp32_s:.1f} |\n")
-            + f"| compiled, {best}, seed 0, `--workers {args.workers}` (one thread each) "
-            f"| {workers_s:.1f} |\n"
-            + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**; the compiled run in "
-            f"{args.workers} worker processes against the same run in one: **{walls[0] / workers_s:.2f}x**. "
-            f"Every score of the workers' run is within a relative **{workers_gap:.1e}** of the "
-            f"one-process run's: each batch draws the same samples in any process, and only the "
-            f"one process's {torch.get_num_threads()} torch threads move the last digits (against one "
-            "process of one thread they are equal to the last digit, tests/test_evaluation.py).\n\n"
+            f"| eager, seed 0 | {eager_s:.1f} |\n"
+            + "".join(f"| compiled, seed {s} | {w:.1f} |\n" for s, w in enumerate(walls))
+            + f"| compiled, bf16-samples, seed 0 | {bf16_s:.1f} |\n"
+            + f"| compiled, seed 0, `--workers {args.workers}` (one thread each) | {workers_s:.1f} |\n"
+            + f"\nSpeed-up (eager over the compiled median): **{ratio:.2f}x**; bf16-samples against "
+            f"compiled fp32 at seed 0: **{walls[0] / bf16_s:.2f}x**; the compiled run in {args.workers} "
+            f"worker processes against the same run in one: **{walls[0] / workers_s:.2f}x**. Every score "
+            f"of the workers' run is within a relative **{workers_gap:.1e}** of the one-process run's: "
+            "each batch draws the same samples in any process, and only the one process's "
+            f"{torch.get_num_threads()} torch threads move the last digits (against one process of one "
+            "thread they are equal to the last digit, tests/test_evaluation.py).\n\n"
             "Per fold, forecasting and scoring (seed 0):\n\n"
             "| fold | eager (s) | compiled (s) | ratio |\n|---|---|---|---|\n" + fold_rows + "\n\n"
             f"**Deterministic forecasts**: the largest |compiled - eager| over every step of every test "
-            f"window is **{det_gap:.2e} m** (tolerance {TOLERANCE_M:g} m). Eager's own rounding floor: "
-            f"its forecasts of each window translated by {SHIFT_M:g} m (which changes only how the floats "
+            f"window is **{det_gap:.2e} m** (tolerance {TOLERANCE_M:g} m; bf16-samples leaves them "
+            f"compiled fp32's to the bit, tests/test_social_pec.py). Eager's own rounding floor: its "
+            f"forecasts of each window translated by {SHIFT_M:g} m (which changes only how the floats "
             f"round) move by up to **{floor:.2e} m**; a pedestrian standing still, whose forecast steps "
             "straddle the ego frame's 1 cm still threshold, doubles any such difference at each step.\n\n"
             "**Sampled forecasts, in distribution**: each score that depends on the samples, at seed 0, "
-            "compiled against eager, beside that score's spread (max - min) over the compiled seeds:\n\n"
-            "| scores | within the spread | largest gap | largest spread |\n|---|---|---|---|\n"
+            "compiled (and bf16-samples) against eager, beside that score's spread (max - min) over the "
+            "compiled seeds:\n\n"
+            "| scores | compiled: within the spread | largest gap | bf16-samples: within the spread "
+            "| largest gap | largest spread |\n|---|---|---|---|---|---|\n"
             + score_rows
-            + f"\n\nWithin tolerance: **{ok}**.\n"
+            + f"\n\nWithin tolerance: **{ok}**; bf16-samples: **{bf16_ok}**.\n"
+            + (f"\nbf16-samples' scores farthest outside their spread:\n\n{outside}" if outside else "")
         )
         data = {
             "eager_s": eager_s,
-            "precision": best,
             "compiled_s": walls,
-            "compiled_fp32_s": fp32_s,
+            "bf16_samples_s": bf16_s,
             "workers": args.workers,
             "workers_s": workers_s,
             "workers_gap_rel": workers_gap,
@@ -244,7 +269,10 @@ def main() -> int:
             "deterministic_gap_m": det_gap,
             "eager_rounding_floor_m": floor,
             "scores": rows,
+            "bf16_samples_scores": bf16_rows,
+            "bf16_samples_outside": bf16_outside,
             "within_tolerance": ok,
+            "bf16_samples_within_tolerance": bf16_ok,
         }
         print(write(args.page, "Evaluation speed", body, data))
     return 0 if ok else 1

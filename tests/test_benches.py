@@ -253,7 +253,7 @@ def test_gym_speed(bench: Bench, real_data: Path) -> None:
 def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
     bench: Bench, tmp_path: Path, real_data: Path
 ) -> None:
-    # The smallest fold, 4 samples: eager once, compiled (the default precision here) at three seeds
+    # The smallest fold, 4 samples: eager once, compiled at three seeds
     # (two give each score a single difference for its spread); the bench fails unless the
     # deterministic forecasts agree within 1e-4 m and every sampled score within its seed spread.
     page = tmp_path / "evaluation-speed.md"
@@ -264,6 +264,7 @@ def test_evaluation_speed_holds_the_compiled_kernels_to_the_tolerance(
     data = page_json(page)["data"]
     assert data["within_tolerance"] is True and 0 < data["deterministic_gap_m"] <= 1e-4
     assert data["workers"] == 2 and data["workers_gap_rel"] < 1e-6  # the same draws, threads' rounding
+    assert isinstance(data["bf16_samples_within_tolerance"], bool) and data["bf16_samples_s"] > 0
 
 
 def test_oracle_cost(bench: Bench, tmp_path: Path) -> None:

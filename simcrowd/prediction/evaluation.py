@@ -63,7 +63,6 @@ from simcrowd.prediction.predictors.social_pec import (
     SocialPECNet,
     check_inference,
     ego_frames,
-    fastest_precision,
     finite_k_factor,
 )
 
@@ -732,7 +731,7 @@ def evaluate(
     n_samples: int = 20,
     seed: int = 0,
     weights: str | os.PathLike[str] | None = None,
-    precision: str | None = None,
+    precision: str = "fp32",
     inference: str = "compiled",
     workers: int = 1,
     progress: bool = True,
@@ -742,9 +741,8 @@ def evaluate(
     Social-PEC uses the shipped weights trained without the fold; ``weights`` a checkpoint for
     every fold, or a folder holding ``social_pec_<fold>.safetensors`` for each. ``inference`` and
     ``precision``: its kernels and its convolutions' dtypes (``SocialPECNet.set_inference``,
-    ``set_precision``); the defaults are the fastest within issue 35's tolerance here (compiled,
-    and ``fastest_precision``: bf16 in the sampled forecasts on a CPU with bf16 units, else fp32;
-    ``bench/evaluation_speed.py``).
+    ``set_precision``); the defaults, compiled in fp32, are the fastest within issue 35's tolerance
+    (``bench/evaluation_speed.py``).
     ``workers`` > 1 scores the batches of windows in that many processes of one torch thread each,
     with the numbers of one process on one thread (each fold's ``seconds`` are then summed over the
     workers; torch's threads move the last digits).
@@ -758,7 +756,6 @@ def evaluate(
     if folds and "all" in folds and list(folds) != ["all"]:
         raise ConfigError(f"folds: 'all' is every fold; give it alone or name the folds, found {list(folds)}")
     fold_list = list(FOLDS) if not folds or list(folds) == ["all"] else [check_fold(f) for f in folds]
-    precision = precision or fastest_precision()
     check_inference(inference, precision)  # before the data loads and the progress bar starts
     names = list(predictors or ["social-pec"])
     for n in names:  # refuse a bad name, or a plugin failing check_predictor, before any work

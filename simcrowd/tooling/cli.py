@@ -704,8 +704,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--precision",
-        help="Social-PEC's convolutions: fp32 (as trained), bf16, or bf16-samples (bf16 in the sampled "
-        "forecasts only; the default on a CPU with bf16 units, fp32 elsewhere)",
+        default="fp32",
+        help="Social-PEC's convolutions: fp32 (default, as trained), bf16, or bf16-samples (bf16 in the "
+        "sampled forecasts only)",
     )
     e.add_argument(
         "--inference",

@@ -400,23 +400,6 @@ def check_inference(inference: str, precision: str) -> None:
         raise UnknownNameError("precision", precision, PRECISIONS)
 
 
-def has_bf16_units() -> bool:
-    """Whether this host's CPU does bf16 matrix products in hardware (AVX-512 BF16 or AMX), where
-    they run several times faster than fp32's and elsewhere far slower."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((ln.split(":", 1)[1].split() for ln in f if ln.startswith("flags")), [])
-    except OSError:
-        return False
-    return bool({"avx512_bf16", "amx_bf16"} & set(flags))
-
-
-def fastest_precision() -> str:
-    """The fastest precision within issue 35's tolerance here: "bf16-samples" on a CPU with bf16
-    units, else "fp32"."""
-    return "bf16-samples" if has_bf16_units() else "fp32"
-
-
 # Pairs per context-encoder call. Training's gradient sums depend on the chunks, so its size is
 # fixed with the shipped weights; inference's floats do not (each pair is encoded alone and the max
 # over neighbours is exact), and smaller chunks keep its temporaries nearer the cache: 20 sampled
