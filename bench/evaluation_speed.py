@@ -149,10 +149,13 @@ def main() -> int:
     compiled = [run("compiled", s, "fp32") for s in range(args.seeds)]
     bf16_s, bf16 = run("compiled", 0, "bf16-samples")
     workers_s, in_workers = run("compiled", 0, "fp32", args.workers)
+
     # The workers' numbers against the one process's: equal to the last digit where that process runs
     # one thread too (tests/test_evaluation.py); its threads here move the last digits.
-    one = {k: v for k, v in leaves(compiled[0][1]) if not k.endswith(("/seconds", "/workers"))}
-    many = {k: v for k, v in leaves(in_workers) if not k.endswith(("/seconds", "/workers"))}
+    def numbers(result: dict[str, Any]) -> dict[str, float]:
+        return {k: v for k, v in leaves(result) if not k.endswith(("/seconds", "/workers"))}
+
+    one, many = numbers(compiled[0][1]), numbers(in_workers)
     workers_gap = max(abs(many[k] - v) / max(abs(v), 1e-12) for k, v in one.items())
     walls = [w for w, _ in compiled]
     ref, seeds = sampled_scores(eager), [sampled_scores(r) for _, r in compiled]

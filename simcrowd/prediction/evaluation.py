@@ -207,6 +207,21 @@ def predictor_laws(predictor: Predictor, form: str) -> dict[str, ErrorLaw]:
     return {}
 
 
+def batch_plan(
+    w: Windows, n_samples: int, rng: np.random.Generator
+) -> list[tuple[int, int, np.random.Generator]]:
+    """The batches ``[a, b)`` of ``window_batches`` each with its own generator, spawned from ``rng``
+    (``Generator.spawn``): in one process or many, each batch draws the same samples."""
+    batches = window_batches(w, n_samples)
+    return [(a, b, g) for (a, b), g in zip(batches, rng.spawn(len(batches)), strict=True)]
+
+
+def fold_rng(seed: int, fold: str) -> np.random.Generator:
+    """The generator of ``fold``'s evaluation, keyed by the fold, not its place in the list of folds
+    evaluated: `--fold zara1` alone draws what zara1 draws in the five-fold table."""
+    return np.random.default_rng([seed, FOLDS.index(fold)])
+
+
 def score_batch(
     predictor: Predictor,
     w: Windows,
@@ -311,12 +326,11 @@ def evaluate_windows(
     another's in the same joint sample (Social-NCE's convention, pedestrians of every window pooled);
     ``col_scene_pct``: share of (window, sample) pairs with any collision. The sampled form is None when
     the samples carry no spread (plain cv repeats its mean): a zero covariance has no calibration.
-    Each batch of ``window_batches`` draws from its own generator, spawned from ``rng``
-    (``Generator.spawn``), so the numbers do not depend on which process scores which batch.
+    Each batch draws from its own generator (``batch_plan``), so the numbers do not depend on which
+    process scores which batch.
     """
     parts = []
-    batches = window_batches(w, n_samples)
-    for (a, b), g in zip(batches, rng.spawn(len(batches)), strict=True):
+    for a, b, g in batch_plan(w, n_samples, rng):
         parts.append(score_batch(predictor, w, a, b, n_samples=n_samples, rng=g, extras=extras))
         if bar is not None:
             bar.update(b - a)
@@ -699,11 +713,11 @@ def _score_in_workers(
     """Each (predictor, fold) job's batches scored in ``workers`` processes: its parts in window
     order and the seconds they took, summed over the workers. Each batch draws from the generator
     the serial evaluation gives it, so the numbers are the same for any number of workers."""
-    tasks = []
-    for name, fold in jobs:
-        batches = window_batches(tests[fold], n_samples)
-        gens = np.random.default_rng([seed, FOLDS.index(fold)]).spawn(len(batches))
-        tasks += [(name, fold, i, a, b, g) for i, ((a, b), g) in enumerate(zip(batches, gens, strict=True))]
+    tasks = [
+        (name, fold, i, a, b, g)
+        for name, fold in jobs
+        for i, (a, b, g) in enumerate(batch_plan(tests[fold], n_samples, fold_rng(seed, fold)))
+    ]
     parts: dict[tuple[str, str], dict[int, dict[str, Any]]] = {job: {} for job in jobs}
     seconds = dict.fromkeys(jobs, 0.0)
     # Forked on Linux, as the batch runner's workers (simcrowd/tooling/batch/executors.py): safe with
@@ -795,11 +809,8 @@ def evaluate(
             else:
                 t0 = time.perf_counter()
                 pred = load_predictor(name, fold, **load)
-                # Keyed by the fold, not its place in fold_list: `--fold zara1` alone draws what
-                # zara1 draws in the five-fold table.
-                rng = np.random.default_rng([seed, FOLDS.index(fold)])
                 per[fold] = evaluate_windows(
-                    pred, tests[fold], n_samples=n_samples, rng=rng, bar=bar, extras=True
+                    pred, tests[fold], n_samples=n_samples, rng=fold_rng(seed, fold), bar=bar, extras=True
                 )
                 seconds = time.perf_counter() - t0
             per[fold].update(n_windows=tests[fold].n_windows, n_peds=tests[fold].n_peds, seconds=seconds)
